@@ -1,0 +1,152 @@
+"""Symbolic plants: continuous-time dynamics ``xdot = f(x, u)`` in CasADi SX.
+
+A :class:`Plant` holds a state vector, a control vector, the right-hand side and
+a control box.  It discretises itself with CasADi's fixed-step Runge-Kutta
+(``casadi.simpleRK``) or an explicit Euler step, and simulates open-loop control
+sequences.  Derivatives of everything here come from CasADi.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Plant", "check_finite"]
+
+
+def check_finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """Return ``value`` as a float array, raising ``ValueError`` naming ``name``.
+
+    Checks the shape (when given; ``-1`` matches any size) and that every entry
+    is finite.
+    """
+    arr = np.asarray(value, dtype=float)
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(s in (-1, a) for s, a in zip(shape, arr.shape))
+        if not ok:
+            want = "(" + ", ".join("any" if s == -1 else str(s) for s in shape) + ")"
+            raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
+        raise ValueError(f"{name}: contains {bad} non-finite value(s) (NaN or inf)")
+    return arr
+
+
+def _names(given: Sequence[str] | None, sym: ca.SX, field: str) -> tuple[str, ...]:
+    if given is None:
+        return tuple(sym[i].name() if sym[i].is_symbolic() else f"{field}{i}"
+                     for i in range(sym.numel()))
+    given = tuple(given)
+    if len(given) != sym.numel():
+        raise ValueError(f"{field}_names: expected {sym.numel()} names, got {len(given)}")
+    return given
+
+
+class Plant:
+    """A continuous-time plant ``xdot = rhs(state, control)``.
+
+    Parameters
+    ----------
+    name : str
+        Label used in CasADi function names and in summaries.
+    state, control : casadi.SX
+        Column vectors of purely symbolic entries.
+    rhs : casadi.SX
+        Right-hand side, same length as ``state``; a function of ``state`` and
+        ``control`` only (no free symbols).
+    control_bounds : (lo, hi)
+        Box on the controls, each of length ``nu``; entries may be infinite but
+        ``lo <= hi`` must hold.
+    state_names, control_names : sequence of str, optional
+        Defaults to the symbols' names.
+    """
+
+    def __init__(self, name: str, state: ca.SX, control: ca.SX, rhs: ca.SX,
+                 control_bounds, state_names=None, control_names=None):
+        for field, sym in (("state", state), ("control", control)):
+            if not isinstance(sym, ca.SX) or not sym.is_column() or not sym.is_valid_input():
+                raise ValueError(f"{field}: must be a column casadi.SX of pure symbols")
+        if not isinstance(rhs, ca.SX):
+            rhs = ca.SX(rhs)
+        if rhs.shape != state.shape:
+            raise ValueError(f"rhs: expected shape {state.shape} (like state), got {rhs.shape}")
+        dynamics = ca.Function(f"{name}_rhs", [state, control], [rhs], ["x", "u"], ["xdot"],
+                               {"allow_free": True})
+        if dynamics.has_free():
+            free = ", ".join(str(s) for s in dynamics.free_sx())
+            raise ValueError(f"rhs: free symbols not in state or control: {free}")
+        self.name = str(name)
+        self.state, self.control, self.rhs = state, control, rhs
+        self.nx, self.nu = state.numel(), control.numel()
+        self.state_names = _names(state_names, state, "state")
+        self.control_names = _names(control_names, control, "control")
+        lo, hi = control_bounds
+        lo = np.broadcast_to(np.asarray(lo, dtype=float), (self.nu,)).copy()
+        hi = np.broadcast_to(np.asarray(hi, dtype=float), (self.nu,)).copy()
+        if np.isnan(lo).any() or np.isnan(hi).any():
+            raise ValueError("control_bounds: NaN in bounds")
+        if (lo > hi).any():
+            i = int(np.argmax(lo > hi))
+            raise ValueError(f"control_bounds: lo > hi for control {self.control_names[i]!r} "
+                             f"({lo[i]} > {hi[i]})")
+        self.control_lower, self.control_upper = lo, hi
+        self.dynamics = dynamics
+        self._discrete: dict = {}
+
+    def __repr__(self) -> str:
+        return (f"Plant({self.name!r}, state={list(self.state_names)}, "
+                f"control={list(self.control_names)})")
+
+    @property
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.control_lower, self.control_upper
+
+    def discretize(self, dt: float, method: str = "rk4", substeps: int = 1) -> ca.Function:
+        """Return the SX Function ``(x, u) -> x_next`` for one step of length ``dt``.
+
+        ``method`` is ``"rk4"`` (``casadi.simpleRK``) or ``"euler"``; each step
+        is split into ``substeps`` equal sub-steps.  Results are cached.
+        """
+        dt = float(dt)
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt: must be a positive finite number, got {dt}")
+        if method not in ("rk4", "euler"):
+            raise ValueError(f"method: expected 'rk4' or 'euler', got {method!r}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps: must be a positive integer, got {substeps}")
+        key = (dt, method, int(substeps))
+        if key not in self._discrete:
+            x, u = self.state, self.control
+            if method == "rk4":
+                step = ca.simpleRK(self.dynamics, int(substeps), 4)
+                x_next = step(x, u, dt)
+            else:
+                h, x_next = dt / substeps, x
+                for _ in range(int(substeps)):
+                    x_next = x_next + h * self.dynamics(x_next, u)
+            fn = ca.Function(f"{self.name}_step", [x, u], [x_next], ["x", "u"], ["x_next"])
+            self._discrete[key] = fn.expand() if not fn.is_a("SXFunction") else fn
+        return self._discrete[key]
+
+    def simulate(self, x0, controls, dt: float, method: str = "rk4",
+                 substeps: int = 1) -> np.ndarray:
+        """Simulate an open-loop control sequence.
+
+        Parameters
+        ----------
+        x0 : array (nx,)
+        controls : array (N, nu)
+        dt : float
+
+        Returns
+        -------
+        x : array (N + 1, nx)
+        """
+        x0 = check_finite("x0", x0, (self.nx,))
+        controls = check_finite("controls", np.atleast_2d(controls), (-1, self.nu))
+        step = self.discretize(dt, method, substeps)
+        roll = step.mapaccum(controls.shape[0])
+        xs = np.asarray(roll(x0, controls.T)).T
+        return np.vstack([x0, xs])

@@ -1,0 +1,152 @@
+"""The optimal-control problem and the result type shared by every solver.
+
+``minimise_u  w . xi(x, u)``  subject to  ``x_{t+1} = F(x_t, u_t)``, ``x_0`` given,
+``lo <= u_t <= hi``, where ``F`` is the plant's discretised step and ``xi`` the
+cost basis's feature vector (eq. 3/4).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from models.plant import Plant, check_finite
+
+from .features import CostBasis
+
+__all__ = ["OCP", "OCPResult", "initial_controls"]
+
+
+@dataclass(frozen=True, eq=False)
+class OCP:
+    """A finite-horizon OCP: plant, cost basis and weights, start state, grid.
+
+    Parameters
+    ----------
+    plant : Plant
+    basis : CostBasis
+    weights : array (basis.size,)
+        Follow the basis's feature order: terminal first, then running.
+    x0 : array (nx,)
+    dt : float
+        Control period [s].
+    horizon : int
+        Number of control steps ``N``.
+    integrator : {"rk4", "euler"}
+    substeps : int
+        Integrator sub-steps per control step.
+    """
+
+    plant: Plant
+    basis: CostBasis
+    weights: np.ndarray
+    x0: np.ndarray
+    dt: float
+    horizon: int
+    integrator: str = "rk4"
+    substeps: int = 1
+
+    def __post_init__(self):
+        if not isinstance(self.plant, Plant):
+            raise TypeError(f"plant: expected a Plant, got {type(self.plant).__name__}")
+        if not isinstance(self.basis, CostBasis):
+            raise TypeError(f"basis: expected a CostBasis, got {type(self.basis).__name__}")
+        set_ = object.__setattr__
+        set_(self, "weights", self.basis.check_weights(self.weights))
+        set_(self, "x0", check_finite("x0", np.ravel(self.x0), (self.plant.nx,)))
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"horizon: must be a positive integer, got {self.horizon}")
+        set_(self, "horizon", int(self.horizon))
+        set_(self, "dt", float(self.dt))
+        self.step  # validates dt, integrator and substeps
+
+    @property
+    def step(self) -> ca.Function:
+        """The discrete dynamics ``(x, u) -> x_next``."""
+        return self.plant.discretize(self.dt, self.integrator, self.substeps)
+
+    @property
+    def structure(self) -> tuple:
+        """What a compiled solver depends on; weights and ``x0`` are inputs."""
+        return (id(self.plant), id(self.basis), self.dt, self.horizon,
+                self.integrator, self.substeps)
+
+    def replace(self, **changes) -> "OCP":
+        """A copy with fields changed, e.g. ``problem.replace(weights=w)``."""
+        return dataclasses.replace(self, **changes)
+
+    def rollout(self, u) -> np.ndarray:
+        """States (N + 1, nx) under the open-loop controls ``u`` (N, nu)."""
+        u = check_finite("u", u, (self.horizon, self.plant.nu))
+        return self.plant.simulate(self.x0, u, self.dt, self.integrator, self.substeps)
+
+    def evaluate(self, u) -> tuple[np.ndarray, float, np.ndarray]:
+        """Roll out ``u`` and return ``(x, cost, features)``."""
+        x = self.rollout(u)
+        xi = self.basis.evaluate(x, u, self.dt)
+        return x, float(self.weights @ xi), xi
+
+
+@dataclass
+class OCPResult:
+    """Solution of an :class:`OCP`, in the spirit of ``scipy.optimize.OptimizeResult``.
+
+    Attributes
+    ----------
+    x : array (N + 1, nx)
+        States, the rollout of ``u`` through the discrete dynamics.
+    u : array (N, nu)
+    cost : float
+        ``weights . features``.
+    features : array (basis.size,)
+        The trajectory's feature (value) vector ``xi``.
+    success : bool
+    message : str
+    iterations : int
+    solve_time : float
+        Wall time of the solve [s].
+    K, k : arrays (N, nu, nx), (N, nu), optional
+        Feedback gains and feed-forward terms (ILQG only): ``u = u_bar + k + K (x - x_bar)``
+        in the last backward pass; the policy is ``u_t = u[t] + K[t] (x - x[t])``.
+    log : list of dict
+        Per-iteration record (solver specific).
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    cost: float
+    features: np.ndarray
+    success: bool
+    message: str
+    iterations: int
+    solve_time: float
+    K: np.ndarray | None = None
+    k: np.ndarray | None = None
+    log: list = field(default_factory=list)
+    solver: str = ""
+
+    def __repr__(self) -> str:
+        return (f"OCPResult(solver={self.solver!r}, success={self.success}, "
+                f"message={self.message!r}, cost={self.cost:.6g}, "
+                f"iterations={self.iterations}, solve_time={self.solve_time:.3g}s)")
+
+
+def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
+    """Controls (N, nu) to start from: a previous result, an array, or the box midpoint.
+
+    Infinite bounds count as 0 for the midpoint.  Guesses are clipped to the box.
+    """
+    lo, hi = problem.plant.control_bounds
+    shape = (problem.horizon, problem.plant.nu)
+    if initial_guess is None:
+        mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi),
+                       np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi), hi, 0.0)))
+        u = np.tile(mid, (problem.horizon, 1))
+    else:
+        u = initial_guess.u if isinstance(initial_guess, OCPResult) else initial_guess
+        u = check_finite("initial_guess", np.reshape(np.asarray(u, float), (-1, shape[1]))
+                         if np.size(u) == np.prod(shape) else u, shape)
+    return np.clip(u, lo, hi)
