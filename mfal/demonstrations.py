@@ -1,0 +1,148 @@
+"""Demonstration and transition data, and the expert's feature expectations (eq. 5).
+
+Both containers are plain validated arrays with one control period ``dt``.
+Files are ``.npz`` (read with ``allow_pickle=False``) or CSV; nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ocp.features import CostBasis
+
+__all__ = ["Demonstrations", "Transitions", "feature_expectations",
+           "load_demonstrations", "check_array"]
+
+
+def check_array(name: str, value, ndim: int) -> np.ndarray:
+    """A finite float array with ``ndim`` dimensions, or a ``ValueError`` naming ``name``."""
+    if isinstance(value, (list, tuple)) and len(value) and hasattr(value[0], "__len__"):
+        lengths = {np.shape(v) for v in value}
+        if len(lengths) > 1:
+            raise ValueError(f"{name}: ragged input, element shapes differ: {sorted(lengths)}")
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != ndim:
+        raise ValueError(f"{name}: expected a {ndim}-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
+        raise ValueError(f"{name}: contains {bad} non-finite value(s) (NaN or inf)")
+    return arr
+
+
+def _check_dt(dt) -> float:
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be a positive finite number, got {dt}")
+    return dt
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstrations:
+    """``K`` trajectories of ``N`` steps: ``x`` (K, N+1, nx), ``u`` (K, N, nu), period ``dt``."""
+
+    x: np.ndarray
+    u: np.ndarray
+    dt: float
+
+    def __post_init__(self):
+        x = check_array("demonstrations.x", self.x, 3)
+        u = check_array("demonstrations.u", self.u, 3)
+        if u.shape[0] != x.shape[0] or u.shape[1] + 1 != x.shape[1]:
+            raise ValueError(f"demonstrations: x must be (K, N+1, nx) and u (K, N, nu); "
+                             f"got x {x.shape}, u {u.shape}")
+        if u.shape[1] < 1:
+            raise ValueError("demonstrations: need at least one step")
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "u", u)
+        object.__setattr__(self, "dt", _check_dt(self.dt))
+
+    K = property(lambda self: self.x.shape[0])
+    horizon = property(lambda self: self.u.shape[1])
+    start_states = property(lambda self: self.x[:, 0])
+
+    def save(self, path) -> None:
+        """Write an ``.npz`` file (no pickled objects)."""
+        np.savez(path, x=self.x, u=self.u, dt=self.dt)
+
+
+def load_demonstrations(path) -> Demonstrations:
+    """Read demonstrations from ``.npz`` (keys ``x``, ``u``, ``dt``) or CSV.
+
+    CSV columns: ``trajectory, step, x0..x{nx-1}, u0..u{nu-1}``, with a first
+    comment line ``# dt=<seconds>``; a trajectory's last row (step ``N``) has
+    empty controls.
+    """
+    path = Path(path)
+    if path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as f:
+            missing = {"x", "u", "dt"} - set(f.files)
+            if missing:
+                raise ValueError(f"{path}: missing array(s) {', '.join(sorted(missing))}")
+            return Demonstrations(f["x"], f["u"], float(f["dt"]))
+    with open(path, newline="") as fh:
+        first = fh.readline().strip()
+        if not first.startswith("# dt="):
+            raise ValueError(f"{path}: first line must be '# dt=<seconds>', got {first!r}")
+        dt = float(first[5:])
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{path}: no data rows")
+    cols = list(rows[0])
+    xs = [c for c in cols if c.startswith("x")]
+    us = [c for c in cols if c.startswith("u")]
+    trajectories: dict[str, list] = {}
+    for r in rows:
+        trajectories.setdefault(r["trajectory"], []).append(r)
+    X, U = [], []
+    for key, rs in trajectories.items():
+        rs.sort(key=lambda r: int(r["step"]))
+        X.append([[float(r[c]) for c in xs] for r in rs])
+        U.append([[float(r[c]) for c in us] for r in rs[:-1]])
+    return Demonstrations(check_array("demonstrations.x", X, 3),
+                          check_array("demonstrations.u", U, 3), dt)
+
+
+@dataclass(frozen=True, eq=False)
+class Transitions:
+    """Recorded one-step transitions ``(x_m, u_m) -> x_next_m`` with period ``dt``."""
+
+    x: np.ndarray
+    u: np.ndarray
+    x_next: np.ndarray
+    dt: float
+
+    def __post_init__(self):
+        x = check_array("transitions.x", self.x, 2)
+        u = check_array("transitions.u", self.u, 2)
+        xn = check_array("transitions.x_next", self.x_next, 2)
+        if not (x.shape[0] == u.shape[0] == xn.shape[0]) or x.shape != xn.shape:
+            raise ValueError(f"transitions: x (M, nx), u (M, nu), x_next (M, nx) must agree; "
+                             f"got {x.shape}, {u.shape}, {xn.shape}")
+        for k, v in (("x", x), ("u", u), ("x_next", xn)):
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "dt", _check_dt(self.dt))
+
+    M = property(lambda self: self.x.shape[0])
+    nx = property(lambda self: self.x.shape[1])
+    nu = property(lambda self: self.u.shape[1])
+
+    def subset(self, index) -> "Transitions":
+        return Transitions(self.x[index], self.u[index], self.x_next[index], self.dt)
+
+    def running_costs(self, basis: CostBasis) -> np.ndarray:
+        """Each transition's running features times ``dt``: (M, n_running)."""
+        return basis.running_values(self.x, self.u, self.x_next, self.dt) * self.dt
+
+    def terminal_costs(self, basis: CostBasis) -> np.ndarray:
+        """Terminal features at ``x_next``: (M, n_terminal)."""
+        return basis.terminal_values(self.x_next)
+
+
+def feature_expectations(demonstrations: Demonstrations, basis: CostBasis) -> np.ndarray:
+    """The expert's value vector ``ve_i = mean_k xi_i(x^k, u^k)`` (eq. 5)."""
+    xi = basis.evaluate(demonstrations.x, demonstrations.u, demonstrations.dt)
+    return xi.mean(axis=0)
