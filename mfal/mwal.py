@@ -1,0 +1,178 @@
+"""Multiplicative Weights Apprenticeship Learning, the loop of Algorithms 1 and 3.
+
+One loop serves both learners: it takes the expert's value vector ``ve``
+(eq. 5) and a *value oracle* ``w -> v(w)``: the feature values of the policy
+that is optimal for ``w``, estimated by Monte Carlo on a model (Algorithm 1)
+or by LSPIf/LSTDf on data (Algorithm 3).
+
+Update rule (erratum 1 of the notes: the sign that converges).  With the
+range-normalised gradient ``g_i = clip((v_i - ve_i) / range_i, -1, 1)`` of
+``J_MWAL = w . (v - ve)`` (eq. 6; by the envelope theorem ``v - ve`` is its
+gradient in ``w``),
+
+    ``w_i <- w_i exp(eta_i g_i)``, then ``w <- w / |w|_1``,
+
+so weight grows on features where the learner's cost exceeds the expert's.
+
+``step_rule="adaptive"`` (default) gives each feature its own step ``eta_i``,
+grown by ``grow`` while the sign of ``g_i`` persists and cut by ``shrink`` when
+it flips (Rprop in log-weight space).  Why: a constant step either crawls or
+overshoots to a simplex vertex (notes.md, pitfalls); ``J_MWAL`` is concave in
+``w`` with curvature ``dv/dw`` that differs by orders between directions, and
+sign flips are the cheapest reliable curvature signal an oracle gives.  Near
+the solution the steps shrink geometrically, so the iterate converges instead
+of cycling, and ``tol`` on the weight change is a meaningful stop.
+
+``step_rule="mwal"`` is the printed rule, ``w_i <- w_i beta^(alpha (ve_i - v_i)/range_i)``
+with ``beta = 1 / (1 + sqrt(2 ln n / L))`` (Syed & Schapire 2008); its output
+is the average of the iterates (MWAL's mixed policy) when ``average=True``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["mwal", "MWALResult"]
+
+Oracle = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class MWALResult:
+    """Outcome of :func:`mwal`.
+
+    Attributes
+    ----------
+    weights : array (n,)
+        The estimate (last iterate, or the average for ``average=True``).
+    values : array (n,)
+        The oracle's ``v`` at the last iterate.
+    expert_values : array (n,)
+    history : dict of arrays
+        Per iteration ``k`` (before the update): ``weights`` (L, n), ``values``
+        (L, n), ``J_MWAL`` (L,), and ``weight_error`` (L,) when the truth is known.
+    iterations : int
+    converged : bool
+        True when the weight change fell below ``tol``.
+    message : str
+    wall_time : float
+    """
+
+    weights: np.ndarray
+    values: np.ndarray
+    expert_values: np.ndarray
+    history: dict = field(default_factory=dict)
+    iterations: int = 0
+    converged: bool = False
+    message: str = ""
+    wall_time: float = 0.0
+
+
+def _simplex(w) -> np.ndarray:
+    w = np.asarray(w, dtype=float).ravel()
+    if not np.all(np.isfinite(w)) or (w <= 0).any():
+        raise ValueError("initial_weights: must be finite and positive")
+    return w / w.sum()
+
+
+def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 200,
+         tol: float = 1e-6, step_rule: str = "adaptive", eta: float = 0.5,
+         grow: float = 1.2, shrink: float = 0.5, eta_max: float = 2.0,
+         alpha: float = 1.0, average: bool = False, initial_weights=None,
+         true_weights=None, callback: Callable | None = None) -> MWALResult:
+    """Learn cost weights whose optimal policy matches the expert's feature values.
+
+    Parameters
+    ----------
+    oracle : callable ``w -> v``
+        Value vector of the policy optimal for ``w`` (same feature order).
+    expert_values : array (n,)
+        ``ve`` from the demonstrations (eq. 5).
+    ranges : array (n,), optional
+        Per-feature scale normalising ``v - ve`` (``CostBasis.scales``).  Never
+        ``|ve|``: the expert's accuracy feature is nearly 0.  Default: ones.
+    max_iterations : int
+        ``L``; also sets ``beta`` of the ``"mwal"`` rule.
+    tol : float
+        Stop when ``max |w_{k+1} - w_k| < tol``.
+    step_rule : {"adaptive", "mwal"}
+    eta, grow, shrink, eta_max : float
+        Initial per-feature step and its adaptation (``"adaptive"``).
+    alpha : float
+        Learning rate of the ``"mwal"`` rule.
+    average : bool
+        Return the mean of the iterates instead of the last one.
+    initial_weights : array (n,), optional
+        Default: uniform ``1/n`` (step 2 of the algorithms).
+    true_weights : array (n,), optional
+        Records the weight error (L2) per iteration.
+    callback : callable ``(k, w, v)``, optional
+
+    Returns
+    -------
+    MWALResult
+    """
+    ve = np.asarray(expert_values, dtype=float).ravel()
+    n = ve.size
+    if not np.all(np.isfinite(ve)):
+        raise ValueError("expert_values: contains NaN or inf")
+    ranges = np.ones(n) if ranges is None else np.asarray(ranges, dtype=float).ravel()
+    if ranges.size != n or not np.all(np.isfinite(ranges) & (ranges > 0)):
+        raise ValueError(f"ranges: need {n} positive finite scales, got {ranges}")
+    if step_rule not in ("adaptive", "mwal"):
+        raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
+    if max_iterations < 1:
+        raise ValueError(f"max_iterations: must be >= 1, got {max_iterations}")
+    w = np.full(n, 1.0 / n) if initial_weights is None else _simplex(initial_weights)
+    if w.size != n:
+        raise ValueError(f"initial_weights: expected {n} weights, got {w.size}")
+    truth = None if true_weights is None else _simplex(true_weights)
+    log_beta = -np.log1p(np.sqrt(2 * np.log(max(n, 2)) / max_iterations))
+    steps = np.full(n, float(eta))
+    previous_sign = np.zeros(n)
+    hist = {"weights": [], "values": [], "J_MWAL": [], "weight_error": []}
+    start = time.perf_counter()
+    converged, message, v = False, "reached max_iterations", np.full(n, np.nan)
+    k = 0
+    for k in range(1, max_iterations + 1):
+        v = np.asarray(oracle(w), dtype=float).ravel()
+        if v.size != n:
+            raise ValueError(f"oracle: returned {v.size} values for {n} features")
+        if not np.all(np.isfinite(v)):
+            message = f"oracle returned non-finite values at iteration {k}"
+            break
+        hist["weights"].append(w.copy())
+        hist["values"].append(v)
+        hist["J_MWAL"].append(float(w @ (v - ve)))
+        if truth is not None:
+            hist["weight_error"].append(float(np.linalg.norm(w - truth)))
+        if callback is not None:
+            callback(k, w.copy(), v.copy())
+        g = np.clip((v - ve) / ranges, -1.0, 1.0)
+        if step_rule == "adaptive":
+            sign = np.sign(g)
+            agree = sign * previous_sign
+            steps = np.where(agree > 0, np.minimum(steps * grow, eta_max),
+                             np.where(agree < 0, steps * shrink, steps))
+            previous_sign = sign
+            exponent = steps * g
+        else:
+            exponent = -alpha * log_beta * g      # beta^(alpha (ve - v)/range)
+        exponent -= exponent.max()                # scale-free; avoids overflow
+        w_new = w * np.exp(exponent)
+        w_new /= w_new.sum()
+        change = float(np.max(np.abs(w_new - w)))
+        w = w_new
+        if change < tol:
+            converged, message = True, f"weights changed by {change:.2e} < tol"
+            break
+    W = np.array(hist["weights"]) if hist["weights"] else w[None]
+    estimate = W.mean(axis=0) if average else w
+    history = {key: np.asarray(val) for key, val in hist.items() if val}
+    return MWALResult(weights=estimate, values=v, expert_values=ve, history=history,
+                      iterations=k, converged=converged, message=message,
+                      wall_time=time.perf_counter() - start)
