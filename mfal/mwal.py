@@ -15,8 +15,9 @@ gradient in ``w``),
 so weight grows on features where the learner's cost exceeds the expert's.
 
 ``step_rule="adaptive"`` (default) gives each feature its own step ``eta_i``,
-grown by ``grow`` while the sign of ``g_i`` persists and cut by ``shrink`` when
-it flips (Rprop in log-weight space).  Why: a constant step either crawls or
+grown by ``grow`` while the sign of ``g_i - w . g`` (the part of ``g`` tangent to
+the simplex) persists and cut by ``shrink`` when it flips (Rprop in log-weight
+space).  Why: a constant step either crawls or
 overshoots to a simplex vertex (notes.md, pitfalls); ``J_MWAL`` is concave in
 ``w`` with curvature ``dv/dw`` that differs by orders between directions, and
 sign flips are the cheapest reliable curvature signal an oracle gives.  Near
@@ -154,6 +155,10 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
             callback(k, w.copy(), v.copy())
         g = np.clip((v - ve) / ranges, -1.0, 1.0)
         if step_rule == "adaptive":
+            # Normalisation makes the update blind to a common shift of the
+            # exponents, so test signs of the simplex-tangent part of g: with a
+            # wrong model the fixed point has g_i equal but non-zero.
+            g = g - w @ g
             sign = np.sign(g)
             agree = sign * previous_sign
             steps = np.where(agree > 0, np.minimum(steps * grow, eta_max),

@@ -1,0 +1,158 @@
+"""The LQR study of Section III-C (Table I): point mass, cost (13), K = 7 demonstrations.
+
+Setting: ``x = (q, qdot)``, ``qdot' = u / m`` with ``m = 0.01 kg`` (the paper
+leaves ``m`` unstated; with 1 kg the features barely depend on ``w``, see
+:func:`models.point_mass`), 50 Hz control, ``T = 0.04 s`` (2 steps), RK4,
+starts ``q0 in {-3, ..., 3}`` at rest.  The "incorrect model" multiplies ``b``
+by 0.8.  ``v*(w)`` of the truly optimal policy comes from the finite-horizon
+discrete Riccati recursion on the true plant, and the value error of a method
+is ``||v_k - v*(w_k)||`` averaged over its MWAL iterations ``k`` (Table I, row 1:
+the quality of the learning signal).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+
+import casadi as ca
+import numpy as np
+
+from mfal import feature_expectations
+from mfal.model_based import ModelBasedOracle, expert_demonstrations
+from mfal.mwal import mwal
+from models import point_mass
+from ocp import quadratic_basis
+
+from .runner import Study
+
+__all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
+
+SETTINGS = {
+    "mass": 0.01,
+    "dt": 0.02,
+    "horizon": 2,
+    "true_weights": [0.8, 0.2],
+    "starts": [[float(q), 0.0] for q in range(-3, 4)],
+    "incorrect_input_scale": 0.8,
+    "solver": "ilqg",
+    "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.0, 2.0]},
+}
+
+# Table I of the paper, x 1e-3: (value error, weight error) per column.
+PAPER_TABLE = {"mb_correct": ("0", "4.33e-4"), "mb_incorrect": ("338.87", "53.02"),
+               "mf_poly": ("0", "4.33e-4"), "mf_laplacian_300": ("45.27 ± 62.69", "10.29 ± 12.89"),
+               "mf_laplacian_600": ("19.61 ± 28.35", "4.47 ± 6.22"),
+               "mf_laplacian_900": ("18.84 ± 22.43", "3.62 ± 3.86")}
+
+
+@functools.lru_cache(maxsize=4)
+def _linear_model(mass: float, dt: float, input_scale: float = 1.0):
+    plant = point_mass(mass, input_scale)
+    x, u = plant.state, plant.control
+    step = plant.discretize(dt)(x, u)
+    jac = ca.Function("linearised_step", [x, u], [ca.jacobian(step, x), ca.jacobian(step, u)])
+    A, B = (np.array(m) for m in jac(np.zeros(2), 0.0))
+    return A, B
+
+
+def riccati_values(weights, settings: dict = SETTINGS) -> np.ndarray:
+    """``v*(w)``: mean features of the Riccati-optimal policy from the study's starts."""
+    A, B = _linear_model(settings["mass"], settings["dt"])
+    dt, N = settings["dt"], settings["horizon"]
+    w1, w2 = weights
+    P, gains = w1 * np.eye(2), []
+    for _ in range(N):
+        K = np.linalg.solve(w2 * dt + B.T @ P @ B, B.T @ P @ A)
+        P = A.T @ P @ (A - B @ K)
+        gains.append(K)
+    gains.reverse()
+    values = []
+    for x in np.array(settings["starts"]):
+        control = 0.0
+        for K in gains:
+            u = -K @ x
+            control += float(u @ u) * dt
+            x = A @ x + B @ u
+        values.append([float(x @ x), control])
+    return np.mean(values, axis=0)
+
+
+@functools.lru_cache(maxsize=4)
+def _demonstrations(settings_json: str):
+    s = json.loads(settings_json)
+    basis = quadratic_basis()
+    demos = expert_demonstrations(point_mass(s["mass"]), basis, s["true_weights"], s["starts"],
+                                  s["dt"], s["horizon"], solver=s["solver"])
+    return demos, feature_expectations(demos, basis)
+
+
+def learn(settings: dict, oracle) -> dict:
+    """Run MWAL with ``oracle`` against the study's demonstrations; Table I's metrics."""
+    _, ve = _demonstrations(json.dumps(settings, sort_keys=True))
+    opts = dict(settings["mwal"])
+    ranges = opts.pop("ranges")
+    result = mwal(oracle, ve, ranges=ranges, true_weights=settings["true_weights"], **opts)
+    W, V = result.history["weights"], result.history["values"]
+    truth = np.array([riccati_values(w, settings) for w in W])
+    return {
+        "metrics": {
+            "weights": result.weights,
+            "weight_error": float(np.linalg.norm(result.weights - settings["true_weights"])),
+            "value_error": float(np.mean(np.linalg.norm(V - truth, axis=1))),
+            "iterations": result.iterations,
+            "converged": float(result.converged),
+        },
+        "curves": {"J_MWAL": result.history["J_MWAL"],
+                   "weight_error": result.history["weight_error"]},
+    }
+
+
+def _model_based(settings: dict, input_scale: float) -> dict:
+    demos, _ = _demonstrations(json.dumps(settings, sort_keys=True))
+    model = point_mass(settings["mass"], input_scale)
+    oracle = ModelBasedOracle(model, quadratic_basis(), demos.start_states, settings["dt"],
+                              settings["horizon"], solver=settings["solver"])
+    return learn(settings, oracle)
+
+
+def mb_correct(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-based MWAL with the true point mass."""
+    return _model_based(settings, 1.0)
+
+
+def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-based MWAL with ``b`` scaled by ``incorrect_input_scale``."""
+    return _model_based(settings, settings["incorrect_input_scale"])
+
+
+def _cell(entry: dict | None, key: str) -> str:
+    if not entry or key not in entry or entry[key]["mean"] is None:
+        return "-"
+    m, s = 1e3 * entry[key]["mean"], 1e3 * entry[key]["std"]
+    return f"{m:.3g} ± {s:.2g}" if s > 1e-3 * abs(m) + 1e-12 else f"{m:.3g}"
+
+
+def table(summary: dict) -> str:
+    """Table I layout (values x 1e-3), ours beside the paper's."""
+    methods = summary["methods"]
+    lines = [f"# LQR study (Table I), {summary['trials']} trials, seed {summary['seed']}, "
+             f"true weights {summary['true_weights']}", "",
+             "Values are (mean ± s.d.) x 1e-3; paper in brackets.", "",
+             "| method | ‖v̂ − v*‖ | paper | ‖ŵ − w*‖ | paper | iterations |",
+             "|---|---|---|---|---|---|"]
+    for name, entry in methods.items():
+        pv, pw = PAPER_TABLE.get(name, ("", ""))
+        it = entry.get("iterations", {}).get("mean")
+        lines.append(f"| {name} | {_cell(entry, 'value_error')} | {pv} | "
+                     f"{_cell(entry, 'weight_error')} | {pw} | {it:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+STUDY = Study(
+    name="lqr",
+    settings=SETTINGS,
+    methods={"mb_correct": mb_correct, "mb_incorrect": mb_incorrect},
+    default_methods=("mb_correct", "mb_incorrect"),
+    table=table,
+)

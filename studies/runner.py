@@ -1,0 +1,225 @@
+"""The study runner: seeded independent trials, executors, resume, summaries.
+
+A study is a :class:`Study`: a name, JSON settings and a set of methods, each a
+module-level function ``method(settings, rng) -> {"metrics": {...}, "curves": {...}}``.
+Every (method, trial) pair is one task with its own seed derived from the
+study seed and the trial index, so results do not depend on the executor, the
+number of jobs or the order of completion.  Each finished task is written
+atomically to ``DIR/trials/<method>/<trial>.json`` by the parent process; a
+rerun with the same arguments loads those and runs only what is missing.
+
+``summary.json`` is a pure function of the trial files.  Its only
+non-deterministic entries are the measured ``wall_time_s``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Study", "STUDIES", "get_study", "run_study", "trial_seed", "summarise",
+           "write_json"]
+
+# name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
+STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",
+           "sensors": "studies.sensors:STUDY"}
+
+
+@dataclass
+class Study:
+    """A named study: default settings, methods and a Markdown table writer."""
+
+    name: str
+    settings: dict
+    methods: dict[str, Callable]
+    default_methods: tuple[str, ...]
+    table: Callable[[dict], str] | None = None
+    figures: Callable[[dict, Path], list] | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def get_study(name: str) -> Study:
+    """The registered study ``name`` (see :data:`STUDIES`)."""
+    if name not in STUDIES:
+        raise ValueError(f"study: unknown study {name!r}; known: {', '.join(STUDIES)}")
+    module, attr = STUDIES[name].split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def trial_seed(seed: int, trial: int) -> int:
+    """The seed of trial ``trial``; shared by all methods of that trial."""
+    return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
+
+
+def write_json(path: Path, data) -> None:
+    """Write JSON atomically (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=1, sort_keys=True)
+    os.replace(tmp, path)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    return obj
+
+
+def execute_trial(study_name: str, method: str, trial: int, seed: int, settings: dict) -> dict:
+    """Run one (method, trial) task; module-level so that workers can import it."""
+    import time
+
+    study = get_study(study_name)
+    rng = np.random.default_rng(trial_seed(seed, trial))
+    start = time.perf_counter()
+    out = study.methods[method](settings, rng)
+    metrics = dict(out.get("metrics", {}))
+    metrics["wall_time_s"] = time.perf_counter() - start
+    return _jsonable({"method": method, "trial": trial, "seed": trial_seed(seed, trial),
+                      "metrics": metrics, "curves": out.get("curves", {})})
+
+
+def _aggregate(values: list):
+    arr = np.array([np.nan if v is None else v for v in values], dtype=float)
+    if arr.ndim == 1:
+        return {"mean": float(np.nanmean(arr)) if np.isfinite(arr).any() else None,
+                "std": float(np.nanstd(arr)) if np.isfinite(arr).any() else None,
+                "values": values}
+    return {"mean": np.nanmean(arr, axis=0).tolist(), "std": np.nanstd(arr, axis=0).tolist(),
+            "values": values}
+
+
+def summarise(study_name: str, seed: int, trials: int, settings: dict,
+              records: dict[str, list[dict]]) -> dict:
+    """``summary.json``: per method, ``{"mean", "std", "values"}`` of every metric."""
+    methods = {}
+    for method, recs in records.items():
+        recs = sorted(recs, key=lambda r: r["trial"])
+        keys = sorted({k for r in recs for k in r["metrics"]})
+        methods[method] = {k: _aggregate([r["metrics"].get(k) for r in recs]) for k in keys}
+    return _jsonable({"study": study_name, "seed": seed, "trials": trials,
+                      "true_weights": settings.get("true_weights"), "settings": settings,
+                      "methods": methods})
+
+
+def _client(scheduler: str):
+    try:
+        from distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise RuntimeError("--scheduler needs dask.distributed: pip install -e '.[dist]'") from exc
+    return Client(scheduler)
+
+
+def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int = 0,
+              out: str | Path = "results/study", jobs: int | None = None,
+              scheduler: str | None = None, settings: dict | None = None,
+              progress: bool = True) -> dict:
+    """Run (or resume) a study and write ``summary.json`` and ``table.md`` under ``out``.
+
+    Parameters
+    ----------
+    study : str or Study
+    methods : sequence of str, optional
+        Default: the study's default methods.
+    trials : int
+    seed : int
+    out : path
+    jobs : int, optional
+        Local worker processes (default: the core count); 1 runs in-process.
+    scheduler : str, optional
+        Address of a running Dask scheduler; trials run there instead.
+    settings : dict, optional
+        Overrides of the study's default settings (recorded in the summary).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        The summary.
+    """
+    spec = get_study(study) if isinstance(study, str) else study
+    methods = list(methods or spec.default_methods)
+    unknown = [m for m in methods if m not in spec.methods]
+    if unknown:
+        raise ValueError(f"methods: unknown for study {spec.name!r}: {', '.join(unknown)}; "
+                         f"known: {', '.join(spec.methods)}")
+    if int(trials) < 1:
+        raise ValueError(f"trials: must be >= 1, got {trials}")
+    cfg = _jsonable({**spec.settings, **(settings or {})})
+    out = Path(out)
+    identity = {"study": spec.name, "seed": int(seed), "settings": cfg}
+    ident_path = out / "study.json"
+    if ident_path.exists():
+        if json.loads(ident_path.read_text()) != identity:
+            raise ValueError(f"out: {out} holds a study with other settings or seed; "
+                             "choose another --out or delete it")
+    else:
+        write_json(ident_path, identity)
+    records: dict[str, list[dict]] = {m: [] for m in methods}
+    todo = []
+    for m in methods:
+        for t in range(int(trials)):
+            path = out / "trials" / m / f"{t:04d}.json"
+            if path.exists():
+                records[m].append(json.loads(path.read_text()))
+            else:
+                todo.append((m, t))
+
+    def finish(rec):
+        write_json(out / "trials" / rec["method"] / f"{rec['trial']:04d}.json", rec)
+        records[rec["method"]].append(rec)
+
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
+    args = [(spec.name, m, t, int(seed), cfg) for m, t in todo]
+    jobs = jobs or os.cpu_count() or 1
+    if scheduler:
+        from distributed import as_completed as dask_completed
+        client = _client(scheduler)
+        futures = [client.submit(execute_trial, *a, pure=False) for a in args]
+        for fut in dask_completed(futures):
+            finish(fut.result())
+            bar and bar.update()
+    elif jobs == 1 or len(args) <= 1:
+        for a in args:
+            finish(execute_trial(*a))
+            bar and bar.update()
+    else:
+        import multiprocessing as mp
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            for fut in as_completed([pool.submit(execute_trial, *a) for a in args]):
+                finish(fut.result())
+                bar and bar.update()
+    if bar:
+        bar.close()
+    summary = summarise(spec.name, int(seed), int(trials), cfg, records)
+    write_json(out / "summary.json", summary)
+    if spec.table:
+        (out / "table.md").write_text(spec.table(summary))
+    if spec.figures:
+        summary_figures = spec.figures(summary, out)
+        if summary_figures:
+            write_json(out / "figures.json", [str(p) for p in summary_figures])
+    return summary
