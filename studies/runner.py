@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Study", "STUDIES", "get_study", "run_study", "trial_seed", "summarise",
+__all__ = ["Study", "STUDIES", "get_study", "run_study", "trial_seed", "summarise", "load_trials",
            "write_json"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
@@ -223,3 +223,12 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         if summary_figures:
             write_json(out / "figures.json", [str(p) for p in summary_figures])
     return summary
+
+
+def load_trials(out: str | Path) -> dict[str, list[dict]]:
+    """Every finished trial record under ``out/trials``, per method, in trial order."""
+    records: dict[str, list[dict]] = {}
+    for path in sorted(Path(out, "trials").glob("*/*.json")):
+        rec = json.loads(path.read_text())
+        records.setdefault(rec["method"], []).append(rec)
+    return records

@@ -1,0 +1,129 @@
+"""The ``mfal`` command: solve OCPs, run studies, reproduce the paper."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+PLANTS = ("wrist", "maccepa", "point-mass")
+
+
+def _plant_problem(name: str, weights, q0_deg: float, dt: float, horizon: int):
+    import models
+    import ocp
+
+    if name == "point-mass":
+        plant, basis = models.point_mass(), ocp.quadratic_basis()
+        x0 = [q0_deg, 0.0]                       # q0 in metres here
+    else:
+        plant = models.wrist() if name == "wrist" else models.maccepa()
+        basis = ocp.hitting_basis()
+        q0 = np.deg2rad(q0_deg)
+        x0 = [q0, 0.0] if name == "wrist" else [q0, 0.0, q0, 0.0, 0.0, 0.0]
+    return ocp.OCP(plant, basis, weights, x0, dt, horizon)
+
+
+def cmd_solve(args) -> int:
+    from mfal.model_based import get_solver
+
+    default_w = [0.8, 0.2] if args.plant == "point-mass" else [0.6, 0.02, 0.38]
+    try:
+        problem = _plant_problem(args.plant, args.weights or default_w, args.q0, args.dt,
+                                 args.horizon)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    result = get_solver(args.solver)(problem)
+    names = problem.basis.names
+    print(f"{problem.plant.name} / {result.solver}: {result.message} "
+          f"(success={result.success}, {result.iterations} iterations, "
+          f"{1e3 * result.solve_time:.1f} ms)")
+    print(f"cost = {result.cost:.6g}")
+    for n, v, w in zip(names, result.features, problem.weights):
+        print(f"  {n:>10s}: xi = {v: .6g}   w = {w:.4g}")
+    if args.plant != "point-mass":
+        print(f"  q(T) = {np.rad2deg(result.x[-1, 0]):.2f} deg, qdot(T) = {result.x[-1, 1]:.2f} rad/s")
+    if args.plot:
+        from .report import plot_solution
+        print(f"plot: {plot_solution(problem, result, args.plot)}")
+    return 0 if result.success else 1
+
+
+def cmd_study(args) -> int:
+    from .runner import get_study, run_study
+
+    settings = {}
+    if args.true_weights:
+        settings["true_weights"] = args.true_weights
+    spec = get_study(args.name)
+    out = args.out or f"results/{args.name}"
+    t0 = time.perf_counter()
+    summary = run_study(spec, methods=args.methods.split(",") if args.methods else None,
+                        trials=args.trials if args.trials else spec.extra.get("trials", 50),
+                        seed=args.seed, out=out, jobs=args.jobs, scheduler=args.scheduler,
+                        settings=settings, progress=not args.quiet)
+    print((Path(out) / "table.md").read_text() if (Path(out) / "table.md").exists()
+          else json.dumps(summary["methods"], indent=1))
+    print(f"summary: {Path(out) / 'summary.json'} ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    report = reproduce(out=args.out, quick=args.quick, jobs=args.jobs, seed=args.seed,
+                       scheduler=args.scheduler)
+    print(f"report: {report}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mfal", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("solve", help="solve one hitting (or LQR) OCP and print a summary")
+    s.add_argument("plant", choices=PLANTS)
+    s.add_argument("--weights", type=float, nargs="+", help="cost weights (basis order)")
+    s.add_argument("--q0", type=float, default=0.0, help="start angle [deg] (point mass: q0 [m])")
+    s.add_argument("--solver", default="ilqg", choices=("ilqg", "dms"))
+    s.add_argument("--dt", type=float, default=0.02)
+    s.add_argument("--horizon", type=int, default=25)
+    s.add_argument("--plot", metavar="FILE.png")
+    s.set_defaults(func=cmd_solve)
+
+    s = sub.add_parser("study", help="run (or resume) a comparison study")
+    s.add_argument("name", choices=("lqr", "wrist", "sensors"))
+    s.add_argument("--methods", help="comma-separated method names")
+    s.add_argument("--trials", type=int)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--true-weights", type=float, nargs="+", dest="true_weights")
+    s.add_argument("--jobs", type=int, help="local worker processes (default: core count)")
+    s.add_argument("--scheduler", help="address of a Dask scheduler to run trials on")
+    s.add_argument("--out", help="output folder (default: results/<study>)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_study)
+
+    s = sub.add_parser("reproduce", help="run every study and write DIR/report.md")
+    s.add_argument("--quick", action="store_true", help="few trials (minutes, not an hour)")
+    s.add_argument("--out", default="results")
+    s.add_argument("--jobs", type=int)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--scheduler")
+    s.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""Figures and the Markdown report (matplotlib, PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_solution", "plot_learning_curves", "write_report"]
+
+
+def plot_solution(problem, result, path, title: str | None = None) -> Path:
+    """State, control and feature panels of one OCP solution."""
+    plant, basis = problem.plant, problem.basis
+    t = np.arange(problem.horizon + 1) * problem.dt
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    ax = axes[0]
+    for i, name in enumerate(plant.state_names[:2]):
+        scale, unit = (180 / np.pi, "deg") if i == 0 else (1.0, "rad/s")
+        (ax if i == 0 else ax.twinx()).plot(t, result.x[:, i] * scale,
+                                            color=f"C{i}", label=f"{name} [{unit}]")
+    ax.set_xlabel("time [s]")
+    ax.set_title("state")
+    fig.legend(loc="upper left", fontsize=8)
+    ax = axes[1]
+    for j, name in enumerate(plant.control_names):
+        ax.step(t[:-1], result.u[:, j], where="post", label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_title("control")
+    ax.legend(fontsize=8)
+    ax = axes[2]
+    contrib = problem.weights * result.features
+    ax.bar(basis.names, contrib, color=["C2" if c <= 0 else "C3" for c in contrib])
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_title(f"w_i xi_i (cost {result.cost:.4g})")
+    fig.suptitle(title or f"{plant.name}: {result.solver} {result.message}")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_learning_curves(curves: dict[str, list[dict]], path, title: str = "") -> Path:
+    """``J_MWAL`` and weight error against MWAL iteration: median and spread per method.
+
+    ``curves`` maps method -> list of per-trial dicts with ``J_MWAL`` and
+    ``weight_error`` sequences (trials may stop at different iterations; a
+    finished trial is held at its last value).
+    """
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for c, (method, trials) in enumerate(curves.items()):
+        for ax, key in zip(axes, ("J_MWAL", "weight_error")):
+            seqs = [np.asarray(tr[key], float) for tr in trials if tr.get(key)]
+            if not seqs:
+                continue
+            L = max(len(s) for s in seqs)
+            M = np.array([np.pad(s, (0, L - len(s)), mode="edge") for s in seqs])
+            it = np.arange(1, L + 1)
+            y = np.abs(M) if key == "J_MWAL" else M
+            ax.plot(it, np.median(y, axis=0), color=f"C{c}", label=method)
+            ax.fill_between(it, np.percentile(y, 10, axis=0), np.percentile(y, 90, axis=0),
+                            color=f"C{c}", alpha=0.2)
+    axes[0].set_ylabel("|J_MWAL| = |w.(v - ve)|")
+    axes[1].set_ylabel("||w - w*||")
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[1].set_xlabel("MWAL iteration")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title or "learning curves (median, 10-90% band)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(out, sections: list[tuple[str, str, list]]) -> Path:
+    """``out/report.md`` from (title, markdown table, figure paths) sections."""
+    out = Path(out)
+    lines = ["# Reproduction report", "",
+             "Mori, Howard & Vijayakumar, *Model-Free Apprenticeship Learning for Transfer of "
+             "Human Impedance Behaviour* (Humanoids 2011).", ""]
+    for title, table_md, figures in sections:
+        lines += [f"## {title}", "", table_md, ""]
+        for fig in figures:
+            rel = Path(fig).resolve().relative_to(out.resolve())
+            lines += [f"![{rel.stem}]({rel.as_posix()})", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path

@@ -1,0 +1,57 @@
+"""``mfal reproduce``: every study, its tables beside the paper's, figures, one report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .report import plot_learning_curves, plot_solution, write_report
+from .runner import get_study, load_trials, run_study
+
+__all__ = ["reproduce", "REPRODUCTION"]
+
+# study -> trials (full, quick); a study whose module is absent is skipped with a note.
+REPRODUCTION = {"lqr": (50, 3), "wrist": (50, 3), "sensors": (10, 2)}
+
+
+def _solution_figures(out: Path) -> list[Path]:
+    import models
+    import ocp
+    from mfal.model_based import get_solver
+
+    basis, w = ocp.hitting_basis(), [0.6, 0.02, 0.38]
+    figs = []
+    for name, plant, x0 in (("wrist", models.wrist(), [np.deg2rad(-20), 0.0]),
+                            ("maccepa", models.maccepa(),
+                             [np.deg2rad(-20), 0, np.deg2rad(-20), 0, 0, 0])):
+        problem = ocp.OCP(plant, basis, w, x0, 0.02, 25)
+        result = get_solver("ilqg" if hasattr(ocp, "solve_ilqg") else "dms")(problem)
+        figs.append(plot_solution(problem, result, out / f"solve_{name}.png",
+                                  title=f"{name}: hitting task, w = {w}, q0 = -20 deg"))
+    return figs
+
+
+def reproduce(out: str | Path = "results", quick: bool = False, jobs: int | None = None,
+              seed: int = 0, scheduler: str | None = None) -> Path:
+    """Run the studies (``quick``: few trials) and write ``out/report.md``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    sections = []
+    for name, (full, few) in REPRODUCTION.items():
+        try:
+            spec = get_study(name)
+        except (ImportError, AttributeError):
+            sections.append((f"{name} study", "_not available in this version_", []))
+            continue
+        study_out = out / name
+        summary = run_study(spec, trials=few if quick else full, seed=seed, out=study_out,
+                            jobs=jobs, scheduler=scheduler)
+        curves = {m: [r["curves"] for r in recs] for m, recs in load_trials(study_out).items()
+                  if m in summary["methods"]}
+        figs = [plot_learning_curves(curves, study_out / "learning_curves.png",
+                                     title=f"{name} study: MWAL learning curves")]
+        figs += spec.figures(summary, study_out) if spec.figures else []
+        sections.append((f"{name} study", (study_out / "table.md").read_text(), figs))
+    sections.append(("Hitting task solved on both plants", "", _solution_figures(out)))
+    return write_report(out, sections)
