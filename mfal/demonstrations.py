@@ -98,10 +98,13 @@ def load_demonstrations(path) -> Demonstrations:
     for r in rows:
         trajectories.setdefault(r["trajectory"], []).append(r)
     X, U = [], []
-    for key, rs in trajectories.items():
-        rs.sort(key=lambda r: int(r["step"]))
-        X.append([[float(r[c]) for c in xs] for r in rs])
-        U.append([[float(r[c]) for c in us] for r in rs[:-1]])
+    try:
+        for key, rs in trajectories.items():
+            rs.sort(key=lambda r: int(r["step"]))
+            X.append([[float(r[c]) for c in xs] for r in rs])
+            U.append([[float(r[c]) for c in us] for r in rs[:-1]])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: trajectory {key!r}: non-numeric entry ({exc})") from None
     return Demonstrations(check_array("demonstrations.x", X, 3),
                           check_array("demonstrations.u", U, 3), dt)
 

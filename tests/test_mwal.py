@@ -1,0 +1,99 @@
+"""MWAL on problems with known answers, and the model-based oracle."""
+
+import numpy as np
+import pytest
+
+import models
+import ocp
+from mfal import feature_expectations
+from mfal.model_based import ModelBasedOracle, expert_demonstrations, policy_rollouts
+from mfal.mwal import mwal
+
+
+def ellipse_oracle(center, M):
+    """v(w) = argmin over an ellipse of w.v: a smooth, strictly convex feature set."""
+    def oracle(w):
+        return center - M @ w / np.sqrt(w @ M @ w)
+    return oracle
+
+
+@pytest.mark.parametrize("w_true", [[0.5, 0.3, 0.2], [0.1, 0.1, 0.8], [0.7, 0.25, 0.05]])
+def test_mwal_recovers_known_weights(w_true):
+    M = np.array([[2.0, 0.3, 0.0], [0.3, 1.0, 0.2], [0.0, 0.2, 0.5]])
+    oracle = ellipse_oracle(np.array([1.0, 2.0, 3.0]), M)
+    ve = oracle(np.array(w_true))
+    res = mwal(oracle, ve, max_iterations=500, tol=1e-10, true_weights=w_true)
+    assert res.converged
+    assert np.linalg.norm(res.weights - w_true) < 1e-6
+    # history is recorded per iteration, weight error falls
+    assert res.history["weights"].shape == (res.iterations, 3)
+    assert res.history["weight_error"][-1] < res.history["weight_error"][0]
+    assert abs(res.history["J_MWAL"][-1]) < 1e-8
+
+
+def test_printed_sign_diverges_and_corrected_converges():
+    """Erratum 1: the printed sign moves weight away from the expert."""
+    M = np.diag([1.0, 1.0])
+    oracle = ellipse_oracle(np.zeros(2), M)
+    w_true = np.array([0.7, 0.3])
+    ve = oracle(w_true)
+    good = mwal(oracle, ve, step_rule="mwal", alpha=5.0, max_iterations=400, tol=0)
+    bad = mwal(oracle, ve, step_rule="mwal", alpha=-5.0, max_iterations=400, tol=0)
+    assert np.linalg.norm(good.weights - w_true) < 0.05
+    assert np.linalg.norm(bad.weights - w_true) > 0.3
+
+
+def test_mwal_errors():
+    oracle = ellipse_oracle(np.zeros(2), np.eye(2))
+    with pytest.raises(ValueError, match="expert_values"):
+        mwal(oracle, [np.nan, 1.0])
+    with pytest.raises(ValueError, match="ranges"):
+        mwal(oracle, [1.0, 1.0], ranges=[1.0, -1.0])
+    with pytest.raises(ValueError, match="step_rule"):
+        mwal(oracle, [1.0, 1.0], step_rule="sgd")
+    with pytest.raises(ValueError, match="oracle"):
+        mwal(lambda w: np.ones(3), [1.0, 1.0])
+    res = mwal(lambda w: np.array([np.nan, 0.0]), [1.0, 1.0])
+    assert not res.converged and "non-finite" in res.message
+
+
+LQR = dict(dt=0.02, horizon=2, starts=[[q, 0.0] for q in range(-3, 4)])
+
+
+@pytest.mark.parametrize("w_true", [[0.8, 0.2], [0.4, 0.6]])
+def test_model_based_lqr_correct_and_incorrect(w_true):
+    basis = ocp.quadratic_basis()
+    demos = expert_demonstrations(models.point_mass(), basis, w_true, LQR["starts"],
+                                  LQR["dt"], LQR["horizon"], solver="dms")
+    ve = feature_expectations(demos, basis)
+    right = ModelBasedOracle(models.point_mass(), basis, demos.start_states, 0.02, 2,
+                             solver="dms")
+    res = mwal(right, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
+    assert np.linalg.norm(res.weights - w_true) < 1e-3
+    wrong = ModelBasedOracle(models.point_mass(input_scale=0.8), basis, demos.start_states,
+                             0.02, 2, solver="dms")
+    res_wrong = mwal(wrong, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
+    assert np.linalg.norm(res_wrong.weights - w_true) >= 0.02
+    assert right.failures == 0 and right.calls == res.iterations
+
+
+def test_monte_carlo_rollouts_match_plan_without_noise_and_spread_with_noise():
+    basis = ocp.quadratic_basis()
+    problem = ocp.OCP(models.point_mass(), basis, [0.8, 0.2], [2.0, 0.0], 0.02, 2)
+    plan = ocp.solve_dms(problem)
+    X, U = policy_rollouts(problem, plan, 4, 0.0, np.random.default_rng(0))
+    np.testing.assert_allclose(X, np.broadcast_to(plan.x, X.shape), atol=1e-12)
+    Xn, _ = policy_rollouts(problem, plan, 200, 0.01, np.random.default_rng(0))
+    assert 0.005 < Xn[:, -1, 0].std() < 0.05
+    Xm, _ = policy_rollouts(problem, plan, 200, 0.01, np.random.default_rng(0))
+    np.testing.assert_array_equal(Xn, Xm)          # seeded
+
+
+def test_expert_demonstrations_noise_is_seeded():
+    basis = ocp.quadratic_basis()
+    kw = dict(solver="dms", sensor_noise=0.01)
+    a = expert_demonstrations(models.point_mass(), basis, [0.8, 0.2], LQR["starts"][:2], 0.02, 2,
+                              rng=np.random.default_rng(3), **kw)
+    b = expert_demonstrations(models.point_mass(), basis, [0.8, 0.2], LQR["starts"][:2], 0.02, 2,
+                              rng=np.random.default_rng(3), **kw)
+    np.testing.assert_array_equal(a.x, b.x)

@@ -1,0 +1,107 @@
+"""The study runner: seeds, resume after a killed run, summaries, bad arguments."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studies.runner import Study, run_study, trial_seed, STUDIES
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _noisy(settings, rng):
+    x = rng.normal(size=3)
+    return {"metrics": {"weight_error": float(abs(x[0])), "weights": x.tolist()},
+            "curves": {"J_MWAL": x.tolist()}}
+
+
+TOY = Study(name="toy", settings={"true_weights": [1.0, 0.0], "scale": 1.0},
+            methods={"a": _noisy, "b": _noisy}, default_methods=("a", "b"),
+            table=lambda s: f"toy {s['trials']}\n")
+STUDIES["toy"] = "test_runner:TOY"
+
+
+def _strip_time(summary):
+    s = json.loads(json.dumps(summary))
+    for m in s["methods"].values():
+        m.pop("wall_time_s", None)
+    return s
+
+
+def test_same_seed_same_summary_and_seeds_differ(tmp_path):
+    a = run_study("toy", trials=5, seed=3, out=tmp_path / "a", jobs=1, progress=False)
+    b = run_study("toy", trials=5, seed=3, out=tmp_path / "b", jobs=1, progress=False)
+    c = run_study("toy", trials=5, seed=4, out=tmp_path / "c", jobs=1, progress=False)
+    assert _strip_time(a) == _strip_time(b)
+    assert _strip_time(a) != _strip_time(c)
+    assert set(a["methods"]["a"]) == {"weight_error", "weights", "wall_time_s"}
+    w = a["methods"]["a"]["weights"]
+    assert len(w["mean"]) == 3 and len(w["values"]) == 5
+    assert trial_seed(3, 0) != trial_seed(3, 1)
+    assert (tmp_path / "a" / "table.md").read_text() == "toy 5\n"
+
+
+def test_resume_redoes_no_finished_trial(tmp_path):
+    run_study("toy", trials=3, seed=1, out=tmp_path, jobs=1, progress=False)
+    first = {p: p.stat().st_mtime_ns for p in (tmp_path / "trials").glob("*/*.json")}
+    full = run_study("toy", trials=6, seed=1, out=tmp_path, jobs=1, progress=False)
+    for p, mtime in first.items():
+        assert p.stat().st_mtime_ns == mtime
+    fresh = run_study("toy", trials=6, seed=1, out=tmp_path / "fresh", jobs=1, progress=False)
+    assert _strip_time(full) == _strip_time(fresh)
+
+
+def test_other_settings_in_same_folder_refused(tmp_path):
+    run_study("toy", trials=1, seed=1, out=tmp_path, jobs=1, progress=False)
+    with pytest.raises(ValueError, match="other settings or seed"):
+        run_study("toy", trials=1, seed=2, out=tmp_path, jobs=1, progress=False)
+    with pytest.raises(ValueError, match="unknown for study"):
+        run_study("toy", methods=["c"], trials=1, out=tmp_path / "x", progress=False)
+    with pytest.raises(ValueError, match="unknown study"):
+        run_study("nope", trials=1, out=tmp_path / "y", progress=False)
+
+
+def test_process_pool_matches_in_process(tmp_path):
+    settings = {"solver": "dms", "mwal": {"max_iterations": 50, "tol": 1e-9,
+                                          "ranges": [3.0, 2.0]}}
+    serial = run_study("lqr", trials=2, seed=0, out=tmp_path / "s", jobs=1,
+                       settings=settings, progress=False)
+    pooled = run_study("lqr", trials=2, seed=0, out=tmp_path / "p", jobs=2,
+                       settings=settings, progress=False)
+    assert _strip_time(serial) == _strip_time(pooled)
+
+
+def test_killed_study_resumes_to_the_same_summary(tmp_path):
+    """Kill a real `mfal study` process half-way, rerun it, compare with a clean run."""
+    cmd = [sys.executable, "-m", "studies.cli", "study", "lqr", "--methods", "mb_correct",
+           "--trials", "8", "--seed", "5", "--jobs", "1", "--quiet"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(cmd + ["--out", str(tmp_path / "k")], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    trials = tmp_path / "k" / "trials" / "mb_correct"
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(trials.glob("*.json"))) < 3:
+        assert proc.poll() is None, "the study process died on its own"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = {p.name: p.stat().st_mtime_ns for p in trials.glob("*.json")}
+    assert 3 <= len(done) < 8, "the run should have been killed half-way"
+    assert not (tmp_path / "k" / "summary.json").exists()
+    subprocess.run(cmd + ["--out", str(tmp_path / "k")], cwd=ROOT, env=env, check=True,
+                   stdout=subprocess.DEVNULL)
+    for name, mtime in done.items():
+        assert (trials / name).stat().st_mtime_ns == mtime, f"{name} was redone"
+    subprocess.run(cmd + ["--out", str(tmp_path / "c")], cwd=ROOT, env=env, check=True,
+                   stdout=subprocess.DEVNULL)
+    resumed = json.loads((tmp_path / "k" / "summary.json").read_text())
+    clean = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert _strip_time(resumed) == _strip_time(clean)
+    assert np.isclose(clean["methods"]["mb_correct"]["weight_error"]["mean"], 0, atol=1e-3)
