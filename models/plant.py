@@ -82,9 +82,15 @@ class Plant:
         self.nx, self.nu = state.numel(), control.numel()
         self.state_names = _names(state_names, state, "state")
         self.control_names = _names(control_names, control, "control")
-        lo, hi = control_bounds
-        lo = np.broadcast_to(np.asarray(lo, dtype=float), (self.nu,)).copy()
-        hi = np.broadcast_to(np.asarray(hi, dtype=float), (self.nu,)).copy()
+        if len(control_bounds) != 2:
+            raise ValueError(f"control_bounds: expected a pair (lo, hi), got {len(control_bounds)} items")
+        lo, hi = (np.asarray(b, dtype=float) for b in control_bounds)
+        for side, b in (("lo", lo), ("hi", hi)):
+            if b.size not in (1, self.nu) or b.ndim > 1:
+                raise ValueError(f"control_bounds: {side} must be a scalar or have length "
+                                 f"nu={self.nu}, got shape {b.shape}")
+        lo = np.broadcast_to(lo.ravel(), (self.nu,)).copy()
+        hi = np.broadcast_to(hi.ravel(), (self.nu,)).copy()
         if np.isnan(lo).any() or np.isnan(hi).any():
             raise ValueError("control_bounds: NaN in bounds")
         if (lo > hi).any():

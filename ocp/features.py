@@ -117,6 +117,19 @@ class CostBasis:
             self._fns[key] = (hf, lf)
         return self._fns[key]
 
+    def _terminal_function(self, nx: int) -> ca.Function:
+        # Terminal features alone: running ones may index controls that a dummy nu lacks.
+        key = ("terminal", int(nx))
+        if key not in self._fns:
+            x = ca.SX.sym("x", nx)
+            h = [ca.SX(f(x)) for f in self.terminal.values()]
+            for name, e in zip(self.names, h):
+                if e.numel() != 1:
+                    raise ValueError(f"feature {name!r}: must be scalar, got shape {e.shape}")
+            self._fns[key] = ca.Function(f"{self.name}_terminal", [x],
+                                         [ca.vertcat(*h) if h else ca.SX(0, 1)], ["x"], ["h"])
+        return self._fns[key]
+
     def step_function(self, step: ca.Function, dt: float) -> ca.Function:
         """``(x, u) -> l(x, u, (step(x, u) - x) / dt)`` for a discrete model ``step``."""
         x = ca.SX.sym("x", step.size1_in(0))
@@ -127,7 +140,7 @@ class CostBasis:
     def terminal_values(self, x) -> np.ndarray:
         """Terminal features at states ``x`` (M, nx) -> (M, n_terminal)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
-        hf, _ = self.functions(x.shape[1], 1)
+        hf = self._terminal_function(x.shape[1])
         return np.asarray(hf.map(x.shape[0])(x.T)).T.reshape(x.shape[0], self.n_terminal)
 
     def running_values(self, x, u, x_next, dt: float) -> np.ndarray:

@@ -70,8 +70,13 @@ class OCP:
 
     @property
     def structure(self) -> tuple:
-        """What a compiled solver depends on; weights and ``x0`` are inputs."""
-        return (id(self.plant), id(self.basis), self.dt, self.horizon,
+        """What a compiled solver depends on; weights and ``x0`` are inputs.
+
+        Holds the plant and basis themselves (hashed by identity), not their
+        ``id``: a cache keyed on ``id`` could hand a freed plant's solver to a
+        new plant allocated at the same address.
+        """
+        return (self.plant, self.basis, self.dt, self.horizon,
                 self.integrator, self.substeps)
 
     def replace(self, **changes) -> "OCP":
@@ -142,8 +147,9 @@ def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
     lo, hi = problem.plant.control_bounds
     shape = (problem.horizon, problem.plant.nu)
     if initial_guess is None:
-        mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi),
-                       np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi), hi, 0.0)))
+        with np.errstate(invalid="ignore"):  # inf + -inf in the unused branch
+            mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi),
+                           np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi), hi, 0.0)))
         u = np.tile(mid, (problem.horizon, 1))
     else:
         u = initial_guess.u if isinstance(initial_guess, OCPResult) else initial_guess
