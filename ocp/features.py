@@ -42,6 +42,8 @@ def eps_abs(x, eps: float):
         s = ca.SX.sym("x")
         _eps_abs_numeric[eps] = ca.Function("eps_abs", [s], [_eps_abs_expr(s, eps)])
     arr = np.asarray(x, dtype=float)
+    if arr.size == 0:  # CasADi refuses a map of length 0
+        return arr.copy()
     flat = arr.reshape(1, -1)
     out = np.asarray(_eps_abs_numeric[eps].map(flat.shape[1])(flat)).reshape(arr.shape)
     return out if arr.ndim else float(out)

@@ -87,6 +87,7 @@ def test_eps_abs_shapes_and_types():
     assert isinstance(dm, ca.DM)
     np.testing.assert_allclose(np.asarray(dm).ravel(), reference_eps_abs([0.05, -2.0], 0.1))
     assert isinstance(eps_abs(ca.MX.sym("m"), 0.1), ca.MX)
+    assert eps_abs(np.zeros((0, 3)), 0.1).shape == (0, 3)
 
 
 @pytest.mark.parametrize("eps", [0.0, -0.1, np.nan, np.inf])
