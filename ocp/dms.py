@@ -80,7 +80,7 @@ def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult
     z = np.asarray(sol["x"]).ravel()
     u = np.clip(z[nX:].reshape(N, plant.nu), lo, hi)
     x, cost, xi = problem.evaluate(u)
-    ok = bool(stats.get("success", False)) and np.isfinite(cost)
+    ok = bool(stats.get("success", False)) and bool(np.isfinite(cost))
     message = stats.get("return_status", "unknown")
     if not np.isfinite(cost):
         message = f"{message}; rollout of the solution is not finite"
