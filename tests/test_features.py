@@ -195,7 +195,8 @@ def test_ocp_cost_is_weighted_features():
     problem = OCP(plant, basis, w, [0.0, 0.0], 0.02, 5)
     u = np.tile([0.9, 0.1], (5, 1))
     x, cost, xi = problem.evaluate(u)
-    np.testing.assert_allclose(xi, basis.evaluate(plant.simulate([0, 0], u, 0.02), u, 0.02))
+    np.testing.assert_allclose(x, plant.simulate([0, 0], u, 0.02), rtol=1e-15)
+    np.testing.assert_allclose(xi, basis.evaluate(x, u, 0.02), rtol=1e-15)
     assert cost == pytest.approx(float(w @ xi), rel=1e-15)
 
 
@@ -219,11 +220,11 @@ def test_weight_errors_name_the_basis():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(), "needs at least one terminal or running feature"),
-    (dict(terminal={"a": lambda x: x[0]}, running={"a": lambda x, u, xd: u[0]}),
+    ({}, "needs at least one terminal or running feature"),
+    ({"terminal": {"a": lambda x: x[0]}, "running": {"a": lambda x, u, xd: u[0]}},
      "feature names must be unique"),
-    (dict(terminal={"a": lambda x: x[0]}, scales={"b": 1.0}), r"scales: unknown feature\(s\) b"),
-    (dict(terminal={"a": lambda x: x[0]}, scales={"a": 0.0}), "scales: every scale must be"),
+    ({"terminal": {"a": lambda x: x[0]}, "scales": {"b": 1.0}}, r"scales: unknown feature\(s\) b"),
+    ({"terminal": {"a": lambda x: x[0]}, "scales": {"a": 0.0}}, "scales: every scale must be"),
 ])
 def test_basis_construction_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):

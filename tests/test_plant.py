@@ -22,8 +22,8 @@ def linear_plant(bounds=(-np.inf, np.inf)) -> Plant:
 
 def plant_args(**changes):
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
-    args = dict(name="toy", state=x, control=u, rhs=ca.vertcat(x[1], u[0] - u[1]),
-                control_bounds=([0.0, 0.0], [1.0, 1.0]))
+    args = {"name": "toy", "state": x, "control": u, "rhs": ca.vertcat(x[1], u[0] - u[1]),
+                "control_bounds": ([0.0, 0.0], [1.0, 1.0])}
     args.update(changes)
     return args, x, u
 
@@ -178,11 +178,11 @@ def test_discretize_is_cached_and_sx():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(dt=0.0), "dt: must be a positive finite number"),
-    (dict(dt=np.nan), "dt: must be a positive finite number"),
-    (dict(dt=0.1, method="rk45"), "method: expected 'rk4' or 'euler'"),
-    (dict(dt=0.1, substeps=0), "substeps: must be a positive integer"),
-    (dict(dt=0.1, substeps=1.5), "substeps: must be a positive integer"),
+    ({"dt": 0.0}, "dt: must be a positive finite number"),
+    ({"dt": np.nan}, "dt: must be a positive finite number"),
+    ({"dt": 0.1, "method": "rk45"}, "method: expected 'rk4' or 'euler'"),
+    ({"dt": 0.1, "substeps": 0}, "substeps: must be a positive integer"),
+    ({"dt": 0.1, "substeps": 1.5}, "substeps: must be a positive integer"),
 ])
 def test_discretize_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -221,14 +221,14 @@ def test_check_finite_any_size_and_errors():
 # ---------------------------------------------------------------- parameter validation
 
 @pytest.mark.parametrize("factory, kwargs, message", [
-    (point_mass, dict(mass=0.0), "mass: must be positive and finite"),
-    (point_mass, dict(mass=np.nan), "mass: must be positive and finite"),
-    (point_mass, dict(input_scale=np.inf), "input_scale: must be finite"),
-    (wrist, dict(stiffness=1.0), r"wrist: unknown parameter\(s\) stiffness"),
-    (wrist, dict(k0=np.nan), r"wrist: non-finite parameter\(s\) k0"),
-    (wrist, dict(damping_scale=np.inf), r"wrist: non-finite parameter\(s\) damping_scale"),
-    (maccepa, dict(spring=1.0, kappa=300.0), r"maccepa: unknown parameter\(s\) spring"),
-    (maccepa, dict(kappa=np.inf, B=np.nan), r"maccepa: non-finite parameter\(s\) kappa, B"),
+    (point_mass, {"mass": 0.0}, "mass: must be positive and finite"),
+    (point_mass, {"mass": np.nan}, "mass: must be positive and finite"),
+    (point_mass, {"input_scale": np.inf}, "input_scale: must be finite"),
+    (wrist, {"stiffness": 1.0}, r"wrist: unknown parameter\(s\) stiffness"),
+    (wrist, {"k0": np.nan}, r"wrist: non-finite parameter\(s\) k0"),
+    (wrist, {"damping_scale": np.inf}, r"wrist: non-finite parameter\(s\) damping_scale"),
+    (maccepa, {"spring": 1.0, "kappa": 300.0}, r"maccepa: unknown parameter\(s\) spring"),
+    (maccepa, {"kappa": np.inf, "B": np.nan}, r"maccepa: non-finite parameter\(s\) kappa, B"),
 ])
 def test_plant_parameter_validation(factory, kwargs, message):
     with pytest.raises(ValueError, match=message):
