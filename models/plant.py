@@ -153,6 +153,8 @@ class Plant:
         x0 = check_finite("x0", x0, (self.nx,))
         controls = check_finite("controls", np.atleast_2d(controls), (-1, self.nu))
         step = self.discretize(dt, method, substeps)
+        if controls.shape[0] == 0:  # CasADi refuses a mapaccum of length 0
+            return x0[None].copy()
         roll = step.mapaccum(controls.shape[0])
         xs = np.asarray(roll(x0, controls.T)).T
         return np.vstack([x0, xs])

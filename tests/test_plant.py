@@ -199,6 +199,7 @@ def test_simulate_shape_and_steps():
     step = plant.discretize(0.02)
     np.testing.assert_allclose(x[3], np.asarray(step(x[2], controls[2])).ravel(), rtol=1e-14)
     assert x[-1, 0] > 0  # flexor drives q positive
+    np.testing.assert_array_equal(plant.simulate([0.1, 0.2], np.zeros((0, 2)), 0.02), [[0.1, 0.2]])
 
 
 @pytest.mark.parametrize("x0, controls, message", [
