@@ -83,7 +83,8 @@ class Plant:
         self.state_names = _names(state_names, state, "state")
         self.control_names = _names(control_names, control, "control")
         if len(control_bounds) != 2:
-            raise ValueError(f"control_bounds: expected a pair (lo, hi), got {len(control_bounds)} items")
+            raise ValueError(f"control_bounds: expected a pair (lo, hi), "
+                             f"got {len(control_bounds)} items")
         lo, hi = (np.asarray(b, dtype=float) for b in control_bounds)
         for side, b in (("lo", lo), ("hi", hi)):
             if b.size not in (1, self.nu) or b.ndim > 1:
