@@ -242,3 +242,21 @@ def test_initial_guess_errors_name_the_field():
         solve_dms(problem, initial_guess=np.zeros((4, 2)))
     with pytest.raises(ValueError, match="initial_guess: contains 1 non-finite"):
         solve_dms(problem, initial_guess=np.r_[np.zeros(9), np.nan])
+
+
+@pytest.mark.parametrize("changes, error, message", [
+    ({"horizon": 0}, ValueError, "horizon: must be a positive integer"),
+    ({"horizon": 2.5}, ValueError, "horizon: must be a positive integer"),
+    ({"dt": -0.02}, ValueError, "dt: must be a positive finite number"),
+    ({"integrator": "rk45"}, ValueError, "method: expected 'rk4' or 'euler'"),
+    ({"x0": [0.0, np.inf]}, ValueError, "x0: contains 1 non-finite"),
+    ({"x0": [0.0]}, ValueError, r"x0: expected shape \(2\)"),
+    ({"plant": "wrist"}, TypeError, "plant: expected a Plant"),
+    ({"basis": None}, TypeError, "basis: expected a CostBasis"),
+])
+def test_ocp_bad_arguments(changes, error, message):
+    args = {"plant": wrist(), "basis": hitting_basis(), "weights": HIT_WEIGHTS,
+            "x0": [0.0, 0.0], "dt": 0.02, "horizon": 5}
+    args.update(changes)
+    with pytest.raises(error, match=message):
+        OCP(**args)
