@@ -70,8 +70,13 @@ class OCP:
 
     @property
     def structure(self) -> tuple:
-        """What a compiled solver depends on; weights and ``x0`` are inputs."""
-        return (id(self.plant), id(self.basis), self.dt, self.horizon,
+        """What a compiled solver depends on; weights and ``x0`` are inputs.
+
+        Holds the plant and basis themselves (hashed by identity), not their
+        ``id``: a cache keyed on ``id`` could hand a freed plant's solver to a
+        new plant allocated at the same address.
+        """
+        return (self.plant, self.basis, self.dt, self.horizon,
                 self.integrator, self.substeps)
 
     def replace(self, **changes) -> "OCP":
