@@ -1,0 +1,194 @@
+"""The simulation study of Section IV-A (Fig. 3): wrist demonstrations, MACCEPA transfer.
+
+The expert is the wrist model (eqs. 14-16) planning under the true weights of
+the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
+
+- ``mb_correct``: model-based, the true wrist;
+- ``mb_incorrect``: model-based, damping ``B'(u) = 1.5 B(u)``;
+- ``mf``: model-free, graph-Laplacian LSPIf/LSTDf on 600 auxiliary transitions;
+- ``exact``: no learning, the true weights (the "exact transfer" column).
+
+Each learnt ``w`` then drives an ILQG plan on the true wrist (does it predict
+the demonstrator?) and on MACCEPA (does the behaviour transfer?), scored under
+the *true* weights, as in Fig. 3(a).
+
+Task scaling: ``eps = 0.1 rad`` (about the ball's size), ``Z = 0.01``,
+``w* = (0.5, 0.03, 0.47)``.  With the notes' ``eps = 0.01, Z = 0.005`` the
+accuracy term acts like an L1 penalty and one simplex direction barely changes
+behaviour (range-normalised ``dv/dw`` singular values 0.43 and 0.005); this
+scaling lifts the small one by an order of magnitude.  See the README.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+
+import models
+from mfal import feature_expectations
+from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
+from mfal.mwal import mwal
+from ocp import OCP, hitting_basis
+
+from .runner import Study
+
+__all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
+
+SETTINGS = {
+    "target_deg": 30.0,
+    "eps": 0.1,
+    "Z": 0.01,
+    "dt": 0.02,
+    "horizon": 25,
+    "starts_deg": [-20.0, -10.0, 0.0, 10.0, 20.0],
+    "true_weights": [0.5, 0.03, 0.47],
+    "incorrect_damping_scale": 1.5,
+    "solver": "ilqg",
+    "mwal": {"max_iterations": 150, "tol": 1e-6},
+    "model_free": {"samples": 600},
+}
+
+PAPER = {"weight_error": {"mb_correct": "0.002", "mb_incorrect": "0.452",
+                          "mf": "0.033 ± 0.021", "exact": "-"},
+         "cost_human": {"exact": "-0.343", "mb_correct": "-", "mb_incorrect": "0.367",
+                        "mf": "-0.322 ± 0.028"},
+         "cost_maccepa": {"exact": "-0.030", "mb_correct": "-", "mb_incorrect": "0.286",
+                          "mf": "-0.030 ± 0.000"}}
+
+
+def basis_from(settings: dict):
+    """The hitting basis (17) of the study's task scaling."""
+    return hitting_basis(np.deg2rad(settings["target_deg"]), settings["Z"], settings["eps"])
+
+
+def wrist_starts(settings: dict) -> np.ndarray:
+    return np.array([[np.deg2rad(q), 0.0] for q in settings["starts_deg"]])
+
+
+def maccepa_starts(settings: dict) -> np.ndarray:
+    return np.array([[np.deg2rad(q), 0.0, np.deg2rad(q), 0.0, 0.0, 0.0]
+                     for q in settings["starts_deg"]])
+
+
+@functools.lru_cache(maxsize=4)
+def demonstrations(settings_json: str):
+    """The expert's demonstrations and feature expectations (cached per process)."""
+    s = json.loads(settings_json)
+    basis = basis_from(s)
+    demos = expert_demonstrations(models.wrist(), basis, s["true_weights"], wrist_starts(s),
+                                  s["dt"], s["horizon"], solver=s["solver"])
+    return demos, feature_expectations(demos, basis)
+
+
+def transfer_metrics(settings: dict, weights) -> tuple[dict, dict]:
+    """Plan with ``weights`` on the wrist and on MACCEPA; score under the true weights.
+
+    Returns metrics (``cost_human``, ``hit_error_human`` [deg], ``impact_velocity_human``
+    [rad/s], ``effort_human``, and the same for ``maccepa``) and the planned angle
+    trajectories (deg) for the figures.
+    """
+    basis, solve = basis_from(settings), get_solver(settings["solver"])
+    w_true = np.asarray(settings["true_weights"])
+    target = settings["target_deg"]
+    metrics, plans = {}, {}
+    for name, plant, starts in (("human", models.wrist(), wrist_starts(settings)),
+                                ("maccepa", models.maccepa(), maccepa_starts(settings))):
+        xis, qs, ok = [], [], True
+        for x0 in starts:
+            r = solve(OCP(plant, basis, weights, x0, settings["dt"], settings["horizon"]))
+            ok &= r.success
+            xis.append(r.features)
+            qs.append(np.rad2deg(r.x[:, 0]))
+        xis, qs = np.array(xis), np.array(qs)
+        metrics[f"cost_{name}"] = float(np.mean(xis @ w_true))
+        metrics[f"hit_error_{name}"] = float(np.mean(np.abs(qs[:, -1] - target)))
+        metrics[f"impact_velocity_{name}"] = float(np.mean(-xis[:, 1]))
+        metrics[f"effort_{name}"] = float(np.mean(xis[:, 2]))
+        metrics[f"plans_converged_{name}"] = float(ok)
+        plans[name] = qs
+    return metrics, plans
+
+
+def _learnt(settings: dict, oracle, extra: dict | None = None) -> dict:
+    _, ve = demonstrations(json.dumps(settings, sort_keys=True))
+    basis = basis_from(settings)
+    result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
+                  **settings["mwal"])
+    metrics, plans = transfer_metrics(settings, result.weights)
+    metrics.update(weights=result.weights, iterations=result.iterations,
+                   weight_error=float(np.linalg.norm(result.weights - settings["true_weights"])),
+                   converged=float(result.converged), **(extra or {}))
+    return {"metrics": metrics,
+            "curves": {"J_MWAL": result.history["J_MWAL"],
+                       "weight_error": result.history["weight_error"], "plans": plans}}
+
+
+def _model_based(settings: dict, damping_scale: float) -> dict:
+    demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
+    oracle = ModelBasedOracle(models.wrist(damping_scale=damping_scale), basis_from(settings),
+                              demos.start_states, settings["dt"], settings["horizon"],
+                              solver=settings["solver"])
+    return _learnt(settings, oracle, {"solver_failures": oracle.failures})
+
+
+def mb_correct(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-based MWAL on the true wrist."""
+    return _model_based(settings, 1.0)
+
+
+def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-based MWAL on the wrist with overestimated damping."""
+    return _model_based(settings, settings["incorrect_damping_scale"])
+
+
+def exact(settings: dict, rng: np.random.Generator) -> dict:
+    """Exact transfer: plan with the true weights."""
+    metrics, plans = transfer_metrics(settings, settings["true_weights"])
+    metrics.update(weights=list(settings["true_weights"]), weight_error=0.0, iterations=0)
+    return {"metrics": metrics, "curves": {"plans": plans}}
+
+
+def _fmt(entry: dict, key: str, digits: int = 3) -> str:
+    if key not in entry or entry[key]["mean"] is None:
+        return "-"
+    m, s = entry[key]["mean"], entry[key]["std"]
+    return f"{m:.{digits}f} ± {s:.{digits}f}"
+
+
+def table(summary: dict) -> str:
+    """Fig. 3(a)'s table, ours beside the paper's, plus behaviour on both plants."""
+    methods = summary["methods"]
+    order = [m for m in ("exact", "mb_correct", "mb_incorrect", "mf") if m in methods]
+    order += [m for m in methods if m not in order]
+    head = "| | " + " | ".join(order) + " |"
+    rule = "|---|" + "---|" * len(order)
+    lines = [f"# Wrist study (Fig. 3a), {summary['trials']} trials, seed {summary['seed']}, "
+             f"true weights {summary['true_weights']}", "",
+             "Mean ± s.d. over trials; the paper's value in brackets (its task scaling differs).",
+             "", head, rule]
+    rows = [("weight error ‖ŵ − w*‖", "weight_error"), ("cost, human", "cost_human"),
+            ("cost, MACCEPA", "cost_maccepa")]
+    for label, key in rows:
+        cells = [f"{_fmt(methods[m], key)} [{PAPER.get(key, {}).get(m, '-')}]" for m in order]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    for plant in ("human", "maccepa"):
+        for label, key, d in (("hit error [deg]", "hit_error", 2),
+                              ("impact velocity [rad/s]", "impact_velocity", 2),
+                              ("effort", "effort", 3)):
+            cells = [_fmt(methods[m], f"{key}_{plant}", d) for m in order]
+            lines.append(f"| {label}, {plant} | " + " | ".join(cells) + " |")
+    weights = [f"{m}: ({', '.join(f'{v:.3f}' for v in methods[m]['weights']['mean'])})"
+               for m in order]
+    lines += ["", "Learnt weights (mean): " + "; ".join(weights)]
+    return "\n".join(lines) + "\n"
+
+
+STUDY = Study(
+    name="wrist",
+    settings=SETTINGS,
+    methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect},
+    default_methods=("exact", "mb_correct", "mb_incorrect"),
+    table=table,
+)
