@@ -24,6 +24,7 @@ from mfal.mwal import mwal
 from models import point_mass
 from ocp import quadratic_basis
 
+from .figures import lqr_figures
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
@@ -155,4 +156,5 @@ STUDY = Study(
     methods={"mb_correct": mb_correct, "mb_incorrect": mb_incorrect},
     default_methods=("mb_correct", "mb_incorrect"),
     table=table,
+    figures=lqr_figures,
 )

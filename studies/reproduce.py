@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
-from .report import plot_learning_curves, plot_solution, write_report
-from .runner import get_study, load_trials, run_study
+from .report import plot_solution, write_report
+from .runner import get_study, run_study
 
 __all__ = ["reproduce", "REPRODUCTION"]
 
@@ -45,13 +46,9 @@ def reproduce(out: str | Path = "results", quick: bool = False, jobs: int | None
             sections.append((f"{name} study", "_not available in this version_", []))
             continue
         study_out = out / name
-        summary = run_study(spec, trials=few if quick else full, seed=seed, out=study_out,
-                            jobs=jobs, scheduler=scheduler)
-        curves = {m: [r["curves"] for r in recs] for m, recs in load_trials(study_out).items()
-                  if m in summary["methods"]}
-        figs = [plot_learning_curves(curves, study_out / "learning_curves.png",
-                                     title=f"{name} study: MWAL learning curves")]
-        figs += spec.figures(summary, study_out) if spec.figures else []
+        run_study(spec, trials=few if quick else full, seed=seed, out=study_out, jobs=jobs,
+                  scheduler=scheduler)
+        figs = [study_out / f for f in json.loads((study_out / "figures.json").read_text())]
         sections.append((f"{name} study", (study_out / "table.md").read_text(), figs))
     sections.append(("Hitting task solved on both plants", "", _solution_figures(out)))
     return write_report(out, sections)

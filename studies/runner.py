@@ -216,13 +216,26 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         bar.close()
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
     write_json(out / "summary.json", summary)
+    write_outputs(spec, summary, out)
+    return summary
+
+
+def write_outputs(spec: Study, summary: dict, out: Path) -> list[Path]:
+    """``table.md``, the learning curves and the study's figures (listed in ``figures.json``)."""
+    from .report import plot_learning_curves
+
     if spec.table:
         (out / "table.md").write_text(spec.table(summary))
+    curves = {m: [r["curves"] for r in recs] for m, recs in load_trials(out).items()
+              if m in summary["methods"] and any(r["curves"].get("J_MWAL") for r in recs)}
+    figures = []
+    if curves:
+        figures.append(plot_learning_curves(curves, out / "learning_curves.png",
+                                            title=f"{spec.name} study: MWAL learning curves"))
     if spec.figures:
-        summary_figures = spec.figures(summary, out)
-        if summary_figures:
-            write_json(out / "figures.json", [str(p) for p in summary_figures])
-    return summary
+        figures += spec.figures(summary, out)
+    write_json(out / "figures.json", [Path(p).name for p in figures])
+    return figures
 
 
 def load_trials(out: str | Path) -> dict[str, list[dict]]:

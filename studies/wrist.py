@@ -32,6 +32,7 @@ from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.mwal import mwal
 from ocp import OCP, hitting_basis
 
+from .figures import wrist_figures
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
@@ -191,4 +192,5 @@ STUDY = Study(
     methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect},
     default_methods=("exact", "mb_correct", "mb_incorrect"),
     table=table,
+    figures=wrist_figures,
 )

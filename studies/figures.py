@@ -1,0 +1,110 @@
+"""Study figures: Fig. 3(d)/(e) planned trajectories, Table I as a plot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .runner import load_trials  # noqa: E402
+
+__all__ = ["plot_transfer", "plot_lqr_error_vs_samples", "wrist_figures", "lqr_figures"]
+
+ORDER = ("exact", "mb_correct", "mb_incorrect", "mf")
+
+
+def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path:
+    """One column per method: angle trajectories with the hit region shaded (top),
+    impact velocity as bars (middle), effort as circle areas (bottom)."""
+    methods = [m for m in ORDER if m in summary["methods"]]
+    methods += [m for m in summary["methods"] if m not in methods]
+    trials = load_trials(out)
+    s = summary["settings"]
+    t = np.arange(s["horizon"] + 1) * s["dt"]
+    target = s["target_deg"]
+    fig, axes = plt.subplots(3, len(methods), figsize=(3.2 * len(methods), 7.5),
+                             gridspec_kw={"height_ratios": [3, 1.3, 1.3]}, squeeze=False)
+    entries = summary["methods"]
+    vmax = max(entries[m][f"impact_velocity_{plant}"]["mean"] for m in methods)
+    emax = max(entries[m][f"effort_{plant}"]["mean"] for m in methods)
+    starts = s["starts_deg"]
+    for j, m in enumerate(methods):
+        ax = axes[0, j]
+        ax.axhspan(target - ball_deg, target + ball_deg, color="0.85", label="ball")
+        first = trials.get(m, [{}])[0].get("curves", {}).get("plans", {}).get(plant)
+        if first is not None:
+            for k, q in enumerate(np.asarray(first)):
+                ax.plot(t, q, color=plt.cm.viridis(k / max(len(first) - 1, 1)), lw=1.4)
+        ax.axvline(t[-1], color="k", lw=0.6, ls=":")
+        err = entries[m][f"hit_error_{plant}"]["mean"]
+        ax.set_title(f"{m}\nhit error {err:.2f} deg", fontsize=9)
+        ax.set_xlabel("time [s]")
+        if j == 0:
+            ax.set_ylabel("joint angle [deg]")
+        e = entries[m][f"impact_velocity_{plant}"]
+        axes[1, j].bar([0], [e["mean"]], yerr=[e["std"]], color="C1", width=0.5)
+        axes[1, j].set_xlim(-1, 1)
+        axes[1, j].set_ylim(0, 1.15 * vmax)
+        axes[1, j].set_xticks([])
+        axes[1, j].set_ylabel("impact velocity [rad/s]" if j == 0 else "")
+        eff = entries[m][f"effort_{plant}"]["mean"]
+        ax3 = axes[2, j]
+        ax3.scatter([0], [0], s=2500 * eff / emax, color="C4", alpha=0.5)
+        ax3.text(0, 0, f"{eff:.3f}", ha="center", va="center", fontsize=9)
+        ax3.set_xlim(-1, 1)
+        ax3.set_ylim(-1, 1)
+        ax3.axis("off")
+        if j == 0:
+            ax3.set_title("effort (circle area)", fontsize=9, loc="left")
+    fig.suptitle(f"Plans under the learnt weights on the {plant} model "
+                 f"(starts {starts} deg; first trial)")
+    fig.tight_layout()
+    path = out / f"transfer_{plant}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def wrist_figures(summary: dict, out: Path) -> list[Path]:
+    ball = np.rad2deg(summary["settings"]["eps"])
+    return [plot_transfer(summary, Path(out), p, ball) for p in ("human", "maccepa")]
+
+
+def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
+    """Table I as a plot: weight and value error of the Laplacian basis against M."""
+    entries = {int(m.rsplit("_", 1)[1]): e for m, e in summary["methods"].items()
+               if m.startswith("mf_laplacian_")}
+    if not entries:
+        return None
+    Ms = sorted(entries)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    paper = {"value_error": [45.27, 19.61, 18.84], "weight_error": [10.29, 4.47, 3.62]}
+    for ax, key in zip(axes, ("value_error", "weight_error")):
+        mean = [1e3 * entries[M][key]["mean"] for M in Ms]
+        std = [1e3 * entries[M][key]["std"] for M in Ms]
+        ax.errorbar(Ms, mean, yerr=std, marker="o", capsize=4, label="this toolkit")
+        ax.plot([300, 600, 900], paper[key], "s--", color="0.5", label="paper")
+        for ref, style in (("mb_correct", ":"), ("mf_poly", "-.")):
+            if ref in summary["methods"]:
+                ax.axhline(max(1e3 * summary["methods"][ref][key]["mean"], 1e-9), ls=style,
+                           color="k", lw=0.8, label=ref)
+        ax.set_xlabel("auxiliary samples M")
+        ax.set_ylabel(f"{key.replace('_', ' ')} x 1e-3")
+        ax.set_yscale("symlog", linthresh=1e-2)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("LQR study: graph-Laplacian error against sample size (Table I)")
+    fig.tight_layout()
+    path = Path(out) / "lqr_error_vs_samples.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def lqr_figures(summary: dict, out: Path) -> list[Path]:
+    path = plot_lqr_error_vs_samples(summary, out)
+    return [path] if path else []
