@@ -197,11 +197,11 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     jobs = jobs or os.cpu_count() or 1
     if scheduler:
         from distributed import as_completed as dask_completed
-        client = _client(scheduler)
-        futures = [client.submit(execute_trial, *a, pure=False) for a in args]
-        for fut in dask_completed(futures):
-            finish(fut.result())
-            bar and bar.update()
+        with _client(scheduler) as client:
+            futures = [client.submit(execute_trial, *a, pure=False) for a in args]
+            for fut in dask_completed(futures):
+                finish(fut.result())
+                bar and bar.update()
     elif jobs == 1 or len(args) <= 1:
         for a in args:
             finish(execute_trial(*a))
