@@ -82,7 +82,7 @@ def _simplex(w) -> np.ndarray:
 
 def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 200,
          tol: float = 1e-6, step_rule: str = "adaptive", eta: float = 0.5,
-         grow: float = 1.2, shrink: float = 0.5, eta_max: float = 2.0,
+         grow: float = 1.5, shrink: float = 0.5, eta_max: float = 30.0,
          alpha: float = 1.0, average: bool = False, initial_weights=None,
          true_weights=None, callback: Callable | None = None) -> MWALResult:
     """Learn cost weights whose optimal policy matches the expert's feature values.
