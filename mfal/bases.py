@@ -1,0 +1,346 @@
+"""Action-value bases ``phi(x, u)`` for LSPIf/LSTDf (paper Section III-C).
+
+Two families share one protocol: ``basis(x (M, nx), u (M, nu)) -> Phi (M, size)``,
+vectorised over rows, with ``.size`` and ``.n_inputs = nx + nu``.  Inputs are
+rescaled to ``[-1, 1]`` per dimension of ``z = (x, u)`` by a box ``scale = (lo, hi)``.
+
+- :class:`Polynomial`: monomials of the scaled inputs, given explicitly or by a
+  total degree.  The paper's LQR basis ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)``
+  is :meth:`Polynomial.paper_lqr`.  When every monomial has degree <= 2 in ``u``
+  the basis is *quadratic in u* and exposes :meth:`Polynomial.u_quadratic_form`,
+  which the greedy step uses for a closed-form ``argmin_u``.
+- :class:`GraphLaplacian` (Mahadevan & Maggioni 2007, the paper's [16]): smallest
+  eigenvectors of the normalised Laplacian of a symmetrised k-nearest-neighbour
+  Gaussian graph over ``L`` reference samples, extended to any point by Nystrom.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+from scipy.spatial import cKDTree
+
+__all__ = ["ValueBasis", "Polynomial", "GraphLaplacian", "QuadraticInU"]
+
+MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
+
+
+def _check_rows(name: str, value, width: int | None = None) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != 2:
+        raise ValueError(f"{name}: expected a 2-D array (M, dim), got shape {arr.shape}")
+    if width is not None and arr.shape[1] != width:
+        raise ValueError(f"{name}: expected {width} columns, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
+        raise ValueError(f"{name}: contains {bad} non-finite value(s) (NaN or inf)")
+    return arr
+
+
+def _check_scale(scale, n: int | None) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        lo, hi = scale
+    except (TypeError, ValueError):
+        raise ValueError("scale: expected a pair (lo, hi) of per-dimension bounds") from None
+    lo, hi = np.atleast_1d(np.asarray(lo, float)), np.atleast_1d(np.asarray(hi, float))
+    if n is not None:
+        lo, hi = np.broadcast_to(lo, (n,)).copy(), np.broadcast_to(hi, (n,)).copy()
+    if lo.shape != hi.shape or lo.ndim != 1:
+        raise ValueError(f"scale: lo and hi must be 1-D of equal length, got {lo.shape}, {hi.shape}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+        raise ValueError(f"scale: need finite lo < hi in every dimension, got lo={lo}, hi={hi}")
+    return lo, hi
+
+
+class ValueBasis:
+    """Protocol of a stationary basis ``phi(x, u)``: subclasses implement ``_features``."""
+
+    size: int
+    n_inputs: int
+    quadratic_in_u: bool = False
+    default_ridge: float = 1e-8  # relative ridge LSPIf uses unless told otherwise
+
+    def __init__(self, n_inputs: int, scale):
+        self.n_inputs = int(n_inputs)
+        self.lower, self.upper = _check_scale(scale, self.n_inputs)
+
+    def scaled(self, z: np.ndarray) -> np.ndarray:
+        """Map ``z = (x, u)`` from the box ``scale`` to ``[-1, 1]`` per dimension."""
+        return 2.0 * (z - self.lower) / (self.upper - self.lower) - 1.0
+
+    def inputs(self, x, u) -> np.ndarray:
+        """Validated, stacked ``z = (x, u)`` (M, n_inputs)."""
+        x, u = _check_rows("basis input x", x), _check_rows("basis input u", u)
+        if x.shape[0] != u.shape[0]:
+            raise ValueError(f"basis inputs: x has {x.shape[0]} rows but u has {u.shape[0]}")
+        if x.shape[1] + u.shape[1] != self.n_inputs:
+            raise ValueError(f"basis inputs: x ({x.shape[1]} cols) and u ({u.shape[1]} cols) must "
+                             f"have {self.n_inputs} columns together")
+        return np.hstack([x, u])
+
+    def __call__(self, x, u) -> np.ndarray:
+        """Features ``Phi`` (M, size) of state-action pairs."""
+        return self._features(self.scaled(self.inputs(x, u)))
+
+    def _features(self, zs: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class QuadraticInU:
+    """``phi_f(x, u) = u^T H_f(x) u + g_f(x)^T u + c_f(x)`` at fixed states, in raw ``u``.
+
+    ``H`` (P, size, nu, nu), ``g`` (P, size, nu), ``c`` (P, size).  For weights
+    ``theta`` the action value is ``u^T H u + g^T u + c`` with :meth:`coefficients`.
+    """
+
+    def __init__(self, H: np.ndarray, g: np.ndarray, c: np.ndarray):
+        self.H, self.g, self.c = H, g, c
+
+    def coefficients(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H (P, nu, nu), g (P, nu), c (P,))`` of ``phi(x, u)^T theta``."""
+        theta = np.asarray(theta, float)
+        return (np.einsum("pfij,f->pij", self.H, theta), np.einsum("pfi,f->pi", self.g, theta),
+                self.c @ theta)
+
+
+class Polynomial(ValueBasis):
+    """Monomials of the scaled inputs ``z = (x, u)`` in ``[-1, 1]``.
+
+    Parameters
+    ----------
+    nx, nu : int
+        State and control dimensions (``z`` has ``nx + nu`` entries, state first).
+    monomials : sequence of exponent tuples, optional
+        One tuple of ``nx + nu`` non-negative integers per feature.
+    degree : int, optional
+        Instead of ``monomials``: every monomial of total degree ``0..degree``
+        (constant included), with at most ``max_u_degree`` in the controls.
+    max_u_degree : int, optional
+        With ``degree``; ``2`` keeps the basis quadratic in ``u`` (closed-form greedy step).
+    scale : (lo, hi)
+        Per-dimension box mapped to ``[-1, 1]``.  A box symmetric about 0 keeps
+        monomials proportional to the raw ones (needed for the paper's exact LQR basis).
+    """
+
+    # No ridge: with as many samples in general position as monomials the fit is
+    # exact (the paper's LQR case), and any ridge would bias it.
+    default_ridge = 0.0
+
+    def __init__(self, nx: int, nu: int, *, monomials: Sequence[Sequence[int]] | None = None,
+                 degree: int | None = None, max_u_degree: int | None = None, scale=None):
+        nx, nu = int(nx), int(nu)
+        if nx < 1 or nu < 1:
+            raise ValueError(f"nx, nu: must be positive, got {nx}, {nu}")
+        if (monomials is None) == (degree is None):
+            raise ValueError("Polynomial: give exactly one of monomials or degree")
+        if monomials is None:
+            if int(degree) != degree or degree < 1:
+                raise ValueError(f"degree: must be a positive integer, got {degree}")
+            cap = int(degree) if max_u_degree is None else int(max_u_degree)
+            monomials = [e for d in range(int(degree) + 1)
+                         for e in _exponents(nx + nu, d) if sum(e[nx:]) <= cap]
+        exps = np.asarray(monomials)
+        if exps.ndim != 2 or exps.shape[1] != nx + nu or exps.shape[0] == 0:
+            raise ValueError(f"monomials: expected tuples of {nx + nu} exponents, got shape "
+                             f"{exps.shape}")
+        if not np.issubdtype(exps.dtype, np.integer) or np.any(exps < 0):
+            raise ValueError("monomials: exponents must be non-negative integers")
+        if len({tuple(e) for e in exps}) != len(exps):
+            raise ValueError("monomials: duplicate monomials make A singular")
+        super().__init__(nx + nu, scale if scale is not None else (-np.ones(nx + nu),
+                                                                 np.ones(nx + nu)))
+        self.nx, self.nu = nx, nu
+        self.exponents = exps.astype(int)
+        self.size = len(exps)
+        self.quadratic_in_u = bool(np.all(self.exponents[:, nx:].sum(axis=1) <= 2))
+
+    @classmethod
+    def paper_lqr(cls, scale=None) -> "Polynomial":
+        """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``, scalar ``u``."""
+        return cls(2, 1, monomials=[(2, 0, 0), (0, 2, 0), (0, 0, 2), (1, 1, 0), (1, 0, 1),
+                                    (0, 1, 1)], scale=scale)
+
+    def __repr__(self) -> str:
+        return f"Polynomial(size={self.size}, nx={self.nx}, nu={self.nu})"
+
+    def _features(self, zs: np.ndarray) -> np.ndarray:
+        return np.prod(zs[:, None, :] ** self.exponents[None], axis=2)
+
+    def u_quadratic_form(self, x) -> QuadraticInU:
+        """Per-state coefficients of every feature as a quadratic in raw ``u``.
+
+        With ``s = a * u + b`` the scaled controls, a monomial's control part is
+        1, ``s_i``, ``s_i^2`` or ``s_i s_j``; expanding in ``u`` gives ``H, g, c``.
+        """
+        if not self.quadratic_in_u:
+            raise ValueError("u_quadratic_form: basis has monomials of degree > 2 in u")
+        nx, nu = self.nx, self.nu
+        x = _check_rows("x", x, nx)
+        xs = 2.0 * (x - self.lower[:nx]) / (self.upper[:nx] - self.lower[:nx]) - 1.0
+        xpart = np.prod(xs[:, None, :] ** self.exponents[None, :, :nx], axis=2)  # (P, F)
+        a = 2.0 / (self.upper[nx:] - self.lower[nx:])
+        b = -1.0 - a * self.lower[nx:]
+        F = self.size
+        Hs, gs, cs = np.zeros((F, nu, nu)), np.zeros((F, nu)), np.zeros(F)
+        for f, e in enumerate(self.exponents[:, nx:]):  # control part in scaled s
+            idx = [i for i in range(nu) for _ in range(e[i])]
+            if not idx:
+                cs[f] = 1.0
+            elif len(idx) == 1:
+                gs[f, idx[0]] = 1.0
+            else:
+                i, j = idx
+                Hs[f, i, j] += 0.5
+                Hs[f, j, i] += 0.5
+        # s^T Hs s + gs.s + cs with s = a u + b, in u
+        Hu = Hs * a[None, :, None] * a[None, None, :]
+        gu = (2.0 * np.einsum("fij,j->fi", Hs, b) + gs) * a[None, :]
+        cu = np.einsum("i,fij,j->f", b, Hs, b) + gs @ b + cs
+        return QuadraticInU(xpart[:, :, None, None] * Hu[None], xpart[:, :, None] * gu[None],
+                            xpart * cu[None])
+
+
+def _exponents(n: int, d: int):
+    for combo in itertools.combinations_with_replacement(range(n), d):
+        e = [0] * n
+        for i in combo:
+            e[i] += 1
+        yield tuple(e)
+
+
+class GraphLaplacian(ValueBasis):
+    """Smallest eigenvectors of a normalised graph Laplacian, extended by Nystrom.
+
+    Graph: nodes are ``L`` reference samples in scaled ``z``-space; ``i ~ j`` when
+    ``d_ij <= R_ij = max(r_i, r_j)`` with ``r_i`` the distance to node ``i``'s k-th
+    nearest other node (the kNN graph symmetrised by "or"), self-loops included,
+    Gaussian weights ``exp(-d^2 / 2 s^2)`` shifted by their value at ``R_ij`` so that
+    they fall to 0 at the cut-off (``s = kernel_width``).  The shift makes the
+    out-of-sample extension continuous: a plain truncated kNN kernel jumps where
+    neighbour sets change, and the greedy ``argmin_u`` exploits such jumps.  With ``S = D^-1/2 W D^-1/2`` the
+    Laplacian is ``I - S``; its smallest eigenvalues ``lambda`` are ``1 - mu`` for
+    the largest eigenvalues ``mu`` of ``S``.  Eigenvectors are scaled to unit RMS
+    over the nodes.
+
+    A point ``z`` gets weights ``w_j(z)`` to the nodes by the same rule (its own
+    radius ``r_z``: the distance to its (k+1)-th nearest node), degree ``d(z)``, and
+    ``phi_e(z) = (1 / mu_e) sum_j w_j(z) v_je / sqrt(d(z) d_j)``: at a node that is
+    row ``i`` of ``S V / mu``, i.e. the eigenvector itself.
+
+    Parameters
+    ----------
+    n_eigenvectors : int
+    k : int
+        Neighbours per node.
+    kernel_width : float
+        Gaussian width in scaled units (the box ``scale`` maps to ``[-1, 1]``).
+    reference : array (L, nz) or int
+        Reference samples in raw ``z = (x, u)``, or their number ``L`` drawn
+        uniformly in the box ``scale`` with ``rng``.
+    scale : (lo, hi)
+        Per-dimension box of ``z``.
+    rng : numpy.random.Generator, optional
+        Needed when ``reference`` is a number.
+    constant : bool
+        Prepend a column of ones.
+    """
+
+    def __init__(self, n_eigenvectors: int, k: int = 10, kernel_width: float = 0.5, *,
+                 reference, scale, rng: np.random.Generator | None = None,
+                 constant: bool = False):
+        lo, hi = _check_scale(scale, None)
+        super().__init__(lo.size, (lo, hi))
+        if np.ndim(reference) == 0:
+            L = int(reference)
+            if L != reference or L < 2:
+                raise ValueError(f"reference: a sample count must be an integer >= 2, got {reference}")
+            if rng is None:
+                raise ValueError("rng: a numpy Generator is needed to draw reference samples")
+            reference = rng.uniform(self.lower, self.upper, size=(L, self.n_inputs))
+        ref = _check_rows("reference", reference, self.n_inputs)
+        L = ref.shape[0]
+        if int(k) != k or not 1 <= k < L:
+            raise ValueError(f"k: must be an integer in [1, L-1] = [1, {L - 1}], got {k}")
+        if int(n_eigenvectors) != n_eigenvectors or not 1 <= n_eigenvectors <= L:
+            raise ValueError(f"n_eigenvectors: must be an integer in [1, L={L}], got {n_eigenvectors}")
+        if not (np.isfinite(kernel_width) and kernel_width > 0):
+            raise ValueError(f"kernel_width: must be positive and finite, got {kernel_width}")
+        self.k, self.kernel_width, self.constant = int(k), float(kernel_width), bool(constant)
+        self.reference = ref
+        self.nodes = self.scaled(ref)
+        self.tree = cKDTree(self.nodes)
+        d, _ = self.tree.query(self.nodes, self.k + 1)
+        self.radius = d[:, self.k]  # k-th nearest other node (index 0 is the node itself)
+        W = self._weights(self.nodes)
+        W = W.maximum(W.T).tocsr()  # exact symmetry despite rounding ties
+        self.degree = np.asarray(W.sum(axis=1)).ravel()
+        if np.any(self.degree <= 0):
+            raise ValueError("GraphLaplacian: a node has zero degree; increase kernel_width")
+        inv_sqrt = 1.0 / np.sqrt(self.degree)
+        S = scipy.sparse.diags(inv_sqrt) @ W @ scipy.sparse.diags(inv_sqrt)
+        n = int(n_eigenvectors)
+        if L <= 2000:
+            mu, V = scipy.linalg.eigh(S.toarray(), subset_by_index=(L - n, L - 1))
+        else:
+            mu, V = scipy.sparse.linalg.eigsh(S, k=n, which="LA")
+        order = np.argsort(-mu)
+        mu, V = mu[order], V[:, order]
+        if np.any(np.abs(mu) < MIN_NYSTROM_EIGENVALUE):
+            raise ValueError(f"n_eigenvectors: eigenvalue {mu.min():.2e} of D^-1/2 W D^-1/2 is "
+                             f"below {MIN_NYSTROM_EIGENVALUE}; Nystrom divides by it, amplifying "
+                             f"rounding: use fewer eigenvectors or a wider kernel")
+        V = V * np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(n)])  # deterministic sign
+        self.mu = mu
+        self.eigenvalues = 1.0 - mu        # of the normalised Laplacian, ascending
+        self.eigenvectors = V * np.sqrt(L)  # unit RMS over the nodes
+        self.n_eigenvectors = n
+        self.size = n + int(self.constant)
+        self.weights_matrix = W
+
+    def __repr__(self) -> str:
+        return (f"GraphLaplacian(n_eigenvectors={self.n_eigenvectors}, k={self.k}, "
+                f"kernel_width={self.kernel_width}, L={len(self.nodes)}, constant={self.constant})")
+
+    def _weights(self, zs: np.ndarray) -> scipy.sparse.csr_matrix:
+        """Sparse (P, L) weights of scaled points to the nodes by the graph's edge rule.
+
+        ``w_j(z) = exp(-d^2 / 2 s^2) - exp(-R^2 / 2 s^2)`` for ``d <= R = max(r_z, r_j)``,
+        else 0, with ``r_z`` the distance to the (k+1)-th nearest node.  ``r_z`` is
+        continuous in ``z`` and equals ``r_i`` at node ``i`` (itself the first
+        neighbour), so the weights are continuous and reproduce the graph at the nodes.
+        """
+        P, L, k = zs.shape[0], len(self.nodes), self.k
+        d, idx = self.tree.query(zs, k + 1)
+        r_z = d[:, k]
+        rows, cols, dist = [np.repeat(np.arange(P), k + 1)], [idx.ravel()], [d.ravel()]
+        # nodes that have z within their own radius r_j (the "or" of the symmetrisation)
+        pairs = cKDTree(zs).sparse_distance_matrix(self.tree, float(self.radius.max()),
+                                                   output_type="ndarray")
+        rev = pairs["v"] <= self.radius[pairs["j"]]
+        rows.append(pairs["i"][rev])
+        cols.append(pairs["j"][rev])
+        dist.append(pairs["v"][rev])
+        rows, cols, dist = (np.concatenate(a) for a in (rows, cols, dist))
+        _, first = np.unique(rows.astype(np.int64) * L + cols, return_index=True)
+        rows, cols, dist = rows[first], cols[first], dist[first]
+        R = np.maximum(r_z[rows], self.radius[cols])
+        two_s2 = 2.0 * self.kernel_width**2
+        w = np.maximum(np.exp(-dist**2 / two_s2) - np.exp(-R**2 / two_s2), 0.0)
+        return scipy.sparse.csr_matrix((w, (rows, cols)), shape=(P, L))
+
+    def _features(self, zs: np.ndarray, chunk: int = 50_000) -> np.ndarray:
+        out = np.empty((zs.shape[0], self.size))
+        for s in range(0, zs.shape[0], chunk):
+            Wz = self._weights(zs[s:s + chunk])
+            dz = np.asarray(Wz.sum(axis=1)).ravel()
+            scaled_v = self.eigenvectors / np.sqrt(self.degree)[:, None] / self.mu[None]
+            with np.errstate(divide="ignore"):
+                inv = np.where(dz > 0, 1.0 / np.sqrt(dz), 0.0)  # far points: weights underflow
+            phi = (Wz @ scaled_v) * inv[:, None]
+            out[s:s + chunk] = np.hstack([np.ones((phi.shape[0], 1)), phi]) if self.constant else phi
+        return out

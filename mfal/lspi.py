@@ -1,0 +1,328 @@
+"""Finite-horizon LSPI and LSTD (paper Algorithm 2, eqs. 7-11).
+
+``Q_t(x, u) ~ phi(x, u)^T theta_t`` with a stationary basis and time-indexed
+``theta_t``.  Backwards from ``V_T = h``, each step solves the normal equations
+(8)/(11) ``A theta_t = sum_m phi_m (j_m + V_{t+1}(xbar_m))`` with
+``A = sum_m phi_m phi_m^T``, which depends on nothing but the data: it is
+Cholesky-factorised once (with a ridge) and reused for every step, every call
+and every right-hand-side column.
+
+- LSPIf (:meth:`LSPIf.optimise`): the greedy step (10)
+  ``pi_t(x) = argmin_u phi(x, u)^T theta_t`` over the control box, closed-form for
+  bases quadratic in ``u`` (box-constrained QP solved exactly by enumerating
+  faces), otherwise a search over a candidate grid with local pattern refinement.
+- LSTDf (:meth:`LSPIf.evaluate`): the same recursion with the policy fixed, for
+  many cost features at once (a matrix right-hand side, one column per feature).
+
+The greedy step is evaluated only at the samples' next states and the start
+states, so their candidate features are computed once in the constructor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .bases import ValueBasis, _check_rows
+
+__all__ = ["LSPIf", "GreedyPolicy", "GreedyStep", "box_qp_argmin", "candidate_grid"]
+
+
+def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
+    """Full grid of ``points_per_dim`` values per control dimension: (n^nu, nu)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ValueError("control_bounds: a candidate search needs finite control bounds")
+    if int(points_per_dim) != points_per_dim or points_per_dim < 2:
+        raise ValueError(f"candidates: points per dimension must be an integer >= 2, "
+                         f"got {points_per_dim}")
+    axes = [np.linspace(a, b, int(points_per_dim)) for a, b in zip(lower, upper)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lower.size)
+
+
+def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ``argmin_u u^T H u + g^T u + c`` over a box, per row, for small ``nu``.
+
+    Every face of the box (each coordinate free, at ``lo`` or at ``hi``) is tried:
+    the stationary point of the free coordinates is a candidate when their
+    Hessian block is positive definite and the point lies in the box.  The
+    global minimum of a quadratic over a box lies at such a point even when
+    ``H`` is indefinite.  Raises ``ValueError`` when unbounded below.
+    """
+    P, nu = g.shape
+    lower, upper = np.broadcast_to(lower, (nu,)), np.broadcast_to(upper, (nu,))
+    best_u, best_q = np.full((P, nu), np.nan), np.full(P, np.inf)
+    scale = np.maximum(np.abs(H).reshape(P, -1).max(axis=1), 1e-300)
+    for faces in np.ndindex(*(3,) * nu):  # 0 free, 1 at lower, 2 at upper
+        faces = np.array(faces)
+        fixed_val = np.where(faces == 1, lower, upper)
+        fixed = faces != 0
+        if np.any(~np.isfinite(fixed_val[fixed])):
+            continue
+        u = np.broadcast_to(np.where(fixed, fixed_val, 0.0), (P, nu)).copy()
+        ok = np.ones(P, bool)
+        free = np.flatnonzero(~fixed)
+        if free.size:
+            Hff = H[:, free][:, :, free]
+            rhs = -(g[:, free] + 2.0 * np.einsum("pij,pj->pi", H[:, free][:, :, fixed],
+                                                 u[:, fixed]))
+            ok = np.linalg.eigvalsh(Hff)[:, 0] > 1e-12 * scale
+            sol = np.zeros((P, free.size))
+            if ok.any():
+                sol[ok] = np.linalg.solve(2.0 * Hff[ok], rhs[ok][..., None])[..., 0]
+            tol = 1e-12 * (1.0 + np.abs(sol))
+            ok &= np.all((sol >= lower[free] - tol) & (sol <= upper[free] + tol), axis=1)
+            u[:, free] = np.clip(sol, lower[free], upper[free])
+        q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+        better = ok & (q < best_q)
+        best_u[better], best_q[better] = u[better], q[better]
+    if not np.all(np.isfinite(best_q)):
+        raise ValueError("greedy step: phi(x, u)^T theta is unbounded below in u (Hessian in u "
+                         "not positive definite and unbounded controls); bound the controls")
+    return best_u, best_q
+
+
+class GreedyStep:
+    """``argmin_u phi(x, u)^T theta`` over the control box at a fixed set of states.
+
+    What depends only on the states is computed here once: the quadratic form in
+    ``u`` for a basis quadratic in ``u``, else the features of every candidate.
+
+    Parameters
+    ----------
+    basis : ValueBasis
+    states : array (P, nx)
+    lower, upper : arrays (nu,)
+        Control box (may be infinite only with the closed form).
+    candidates : int or array (C, nu)
+        Grid points per control dimension, or an explicit candidate set.
+    refine : int
+        Rounds of local pattern search around the best candidate (step halves each round).
+    closed_form : bool, optional
+        Default: whenever ``basis.quadratic_in_u``.
+    """
+
+    def __init__(self, basis: ValueBasis, states, lower, upper, *, candidates=11,
+                 refine: int = 2, closed_form: bool | None = None):
+        self.basis, self.states = basis, np.asarray(states, float)
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.nu = self.lower.size
+        self.closed_form = basis.quadratic_in_u if closed_form is None else bool(closed_form)
+        if self.closed_form:
+            self.form = basis.u_quadratic_form(self.states)
+            return
+        if np.ndim(candidates) == 0:
+            self.candidates = candidate_grid(self.lower, self.upper, candidates)
+            self.step = (self.upper - self.lower) / (int(candidates) - 1)
+        else:
+            self.candidates = _check_rows("candidates", candidates, self.nu)
+            if np.any(self.candidates < self.lower) or np.any(self.candidates > self.upper):
+                raise ValueError("candidates: every candidate action must lie in the control box")
+            self.step = (self.upper - self.lower) / max(round(len(self.candidates) ** (1 / self.nu)) - 1, 1)
+        if int(refine) != refine or refine < 0:
+            raise ValueError(f"refine: must be a non-negative integer, got {refine}")
+        self.refine = int(refine)
+        P, C = len(self.states), len(self.candidates)
+        xs = np.repeat(self.states, C, axis=0)
+        us = np.tile(self.candidates, (P, 1))
+        self.candidate_features = basis(xs, us).reshape(P, C, basis.size)
+        offsets = np.array(list(np.ndindex(*(3,) * self.nu))) - 1
+        self.offsets = offsets[np.any(offsets != 0, axis=1)]
+
+    def __call__(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Greedy actions (P, nu), their features (P, size) and values (P,)."""
+        theta = np.asarray(theta, float)
+        if self.closed_form:
+            u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
+            return u, self.basis(self.states, u), q
+        Q = self.candidate_features @ theta                       # (P, C)
+        best = np.argmin(Q, axis=1)
+        rows = np.arange(len(best))
+        u, q = self.candidates[best], Q[rows, best]
+        phi = self.candidate_features[rows, best]
+        h = self.step / 2.0
+        P, T = len(u), len(self.offsets)
+        for _ in range(self.refine):
+            trial = np.clip(u[:, None, :] + self.offsets[None] * h, self.lower, self.upper)
+            tphi = self.basis(np.repeat(self.states, T, axis=0),
+                              trial.reshape(-1, self.nu)).reshape(P, T, -1)
+            tq = tphi @ theta
+            j = np.argmin(tq, axis=1)
+            better = tq[rows, j] < q
+            u[better], q[better] = trial[rows, j][better], tq[rows, j][better]
+            phi[better] = tphi[rows, j][better]
+            h = h / 2.0
+        return u, phi, q
+
+
+@dataclass
+class GreedyPolicy:
+    """Result of LSPIf: time-indexed ``theta_t`` and the greedy actions it takes on the data.
+
+    ``next_actions[t - 1]``, ``next_features[t - 1]`` are ``pi_t`` and
+    ``phi(xbar_m, pi_t(xbar_m))`` at the samples' next states for ``t = 1..N-1``.
+    """
+
+    theta: np.ndarray            # (N, size)
+    next_actions: np.ndarray     # (N - 1, M, nu)
+    next_features: np.ndarray    # (N - 1, M, size)
+    start_actions: np.ndarray    # (K, nu)
+    start_features: np.ndarray   # (K, size)
+    start_values: np.ndarray     # (K,) V_0 at the start states
+    info: dict = field(default_factory=dict)
+
+
+class LSPIf:
+    """Finite-horizon LSPI/LSTD on a fixed sample set (Algorithm 2).
+
+    Parameters
+    ----------
+    basis : ValueBasis
+    x, u, x_next : arrays (M, nx), (M, nu), (M, nx)
+        Transitions; ``xbar_m = x_next[m]``.
+    start_states : array (K, nx)
+        Where ``V_0`` is wanted.
+    horizon : int
+        Number of steps ``N``.
+    control_bounds : (lo, hi)
+    ridge : float, optional
+        Added to ``A``'s diagonal, relative to its mean diagonal entry
+        (``ridge * trace(A) / size``).  Default: ``basis.default_ridge``.
+    candidates, refine : see :class:`GreedyStep`.
+    """
+
+    def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
+                 control_bounds, *, ridge: float | None = None, candidates=11,
+                 refine: int = 2):
+        x, u = _check_rows("x", x), _check_rows("u", u)
+        x_next = _check_rows("x_next", x_next, x.shape[1])
+        if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
+            raise ValueError(f"transitions: x, u, x_next need equal rows, got {x.shape[0]}, "
+                             f"{u.shape[0]}, {x_next.shape[0]}")
+        start_states = _check_rows("start_states", start_states, x.shape[1])
+        if int(horizon) != horizon or horizon < 1:
+            raise ValueError(f"horizon: must be a positive integer, got {horizon}")
+        lo, hi = (np.broadcast_to(np.asarray(b, float), (u.shape[1],)).copy()
+                  for b in control_bounds)
+        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+            raise ValueError(f"control_bounds: need lo <= hi without NaN, got {lo}, {hi}")
+        ridge = basis.default_ridge if ridge is None else ridge
+        if not (np.isfinite(ridge) and ridge >= 0):
+            raise ValueError(f"ridge: must be non-negative and finite, got {ridge}")
+        self.basis, self.horizon = basis, int(horizon)
+        self.x, self.u, self.x_next, self.start_states = x, u, x_next, start_states
+        self.lower, self.upper = lo, hi
+        self.greedy_options = {"candidates": candidates, "refine": refine}
+        self.Phi = basis(x, u)
+        if self.Phi.shape != (x.shape[0], basis.size):
+            raise ValueError(f"basis: returned shape {self.Phi.shape}, expected "
+                             f"({x.shape[0]}, {basis.size})")
+        A = self.Phi.T @ self.Phi
+        self.ridge = float(ridge) * np.trace(A) / basis.size
+        A[np.diag_indices_from(A)] += self.ridge
+        self.condition_number = float(np.linalg.cond(A))
+        try:
+            self.factor = scipy.linalg.cho_factor(A)
+        except np.linalg.LinAlgError:
+            raise ValueError(f"A = sum phi phi^T is singular ({x.shape[0]} samples, {basis.size} "
+                             f"features, ridge {ridge}): add samples or increase ridge") from None
+        self.greedy_next = GreedyStep(basis, x_next, lo, hi, **self.greedy_options)
+        self.greedy_start = GreedyStep(basis, start_states, lo, hi, **self.greedy_options)
+        self._holdout: dict = {}
+
+    def solve(self, targets) -> np.ndarray:
+        """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets."""
+        return scipy.linalg.cho_solve(self.factor, self.Phi.T @ targets)
+
+    def optimise(self, running_cost, terminal_cost) -> GreedyPolicy:
+        """LSPIf: the greedy policy for costs ``j_m`` (M,) and ``h(xbar_m)`` (M,)."""
+        j = np.asarray(running_cost, float).ravel()
+        h = np.asarray(terminal_cost, float).ravel()
+        M, N = self.Phi.shape[0], self.horizon
+        if j.shape != (M,) or h.shape != (M,):
+            raise ValueError(f"costs: expected ({M},) running and terminal costs, got {j.shape}, "
+                             f"{h.shape}")
+        theta = np.empty((N, self.basis.size))
+        acts = np.empty((N - 1, M, self.lower.size))
+        feats = np.empty((N - 1, M, self.basis.size))
+        target = j + h
+        theta[N - 1] = self.solve(target)
+        sq_res, sq_tgt = np.sum((self.Phi @ theta[N - 1] - target) ** 2), np.sum(target**2)
+        for t in range(N - 2, -1, -1):
+            acts[t], feats[t], v_next = self.greedy_next(theta[t + 1])
+            target = j + v_next
+            theta[t] = self.solve(target)
+            sq_res += np.sum((self.Phi @ theta[t] - target) ** 2)
+            sq_tgt += np.sum(target**2)
+        u0, phi0, v0 = self.greedy_start(theta[0])
+        fit = float(np.sqrt(sq_res / max(sq_tgt, 1e-300)))
+        return GreedyPolicy(theta, acts, feats, u0, phi0, v0, {"fit_residual": fit})
+
+    def evaluate(self, policy: GreedyPolicy, running_costs, terminal_costs):
+        """LSTDf of a fixed policy for every column of the costs (M, F).
+
+        Returns
+        -------
+        values : array (K, F)
+            ``V_0`` at the start states, per cost column.
+        theta : array (N, size, F)
+        """
+        R = np.asarray(running_costs, float)
+        Hc = np.asarray(terminal_costs, float)
+        M, N = self.Phi.shape[0], self.horizon
+        if R.ndim != 2 or R.shape[0] != M or Hc.shape != R.shape:
+            raise ValueError(f"costs: expected matching (M={M}, F) running and terminal arrays, "
+                             f"got {R.shape}, {Hc.shape}")
+        theta = np.empty((N, self.basis.size, R.shape[1]))
+        theta[N - 1] = self.solve(R + Hc)
+        for t in range(N - 2, -1, -1):
+            theta[t] = self.solve(R + policy.next_features[t] @ theta[t + 1])
+        return policy.start_features @ theta[0], theta
+
+    def fixed_policy(self, policy_fn) -> GreedyPolicy:
+        """Any policy ``policy_fn(t, states (P, nx)) -> actions (P, nu)`` as LSTDf input.
+
+        Evaluates the policy at the samples' next states (``t = 1..N-1``) and at the
+        start states; ``theta`` is left empty (NaN).
+        """
+        N, M, nu = self.horizon, self.x.shape[0], self.lower.size
+        acts = np.empty((N - 1, M, nu))
+        for t in range(1, N):
+            acts[t - 1] = _check_rows("policy actions", policy_fn(t, self.x_next), nu)
+        feats = np.stack([self.basis(self.x_next, a) for a in acts]) if N > 1 else \
+            np.empty((0, M, self.basis.size))
+        u0 = _check_rows("policy actions", policy_fn(0, self.start_states), nu)
+        return GreedyPolicy(np.full((N, self.basis.size), np.nan), acts, feats, u0,
+                            self.basis(self.start_states, u0), np.full(len(u0), np.nan))
+
+    def act(self, policy: GreedyPolicy, t: int, states) -> np.ndarray:
+        """``pi_t(x)`` at arbitrary states (K, nx) -> (K, nu), e.g. for rollouts."""
+        step = GreedyStep(self.basis, _check_rows("states", states, self.x.shape[1]),
+                          self.lower, self.upper, **self.greedy_options)
+        return step(policy.theta[t])[0]
+
+    def holdout(self, x, u, x_next) -> tuple:
+        """Precompute held-out transitions for :meth:`td_error`: (features, greedy step)."""
+        x, u = _check_rows("holdout x", x, self.x.shape[1]), _check_rows("holdout u", u, self.lower.size)
+        x_next = _check_rows("holdout x_next", x_next, self.x.shape[1])
+        return self.basis(x, u), GreedyStep(self.basis, x_next, self.lower, self.upper,
+                                            **self.greedy_options)
+
+    def td_error(self, policy: GreedyPolicy, holdout: tuple, running_cost, terminal_cost) -> float:
+        """Relative TD error of ``policy`` on held-out transitions, all steps pooled.
+
+        ``sqrt(mean (phi(x,u)^T theta_t - j - V_{t+1}(xbar))^2) / sqrt(mean target^2)``
+        with ``V_{t+1}`` the greedy value and ``V_N = h`` (the paper's cross-validation).
+        """
+        phi, greedy = holdout
+        j = np.asarray(running_cost, float).ravel()
+        h = np.asarray(terminal_cost, float).ravel()
+        res, tgt = [], []
+        for t in range(self.horizon):
+            target = j + (h if t == self.horizon - 1 else greedy(policy.theta[t + 1])[2])
+            res.append(phi @ policy.theta[t] - target)
+            tgt.append(target)
+        res, tgt = np.concatenate(res), np.concatenate(tgt)
+        return float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(tgt**2)), 1e-300))

@@ -1,0 +1,125 @@
+"""Model-free value oracle for MWAL (paper Algorithm 3, steps 5-6).
+
+``oracle(w) -> v``: LSPIf on the auxiliary transitions with costs
+``j_m = w . xi_running(x_m, u_m, xbar_m) dt`` and terminal ``w . h(xbar_m)``
+(step 5), then LSTDf of that greedy policy for every cost feature in one
+backward pass (step 6); ``v_i`` is the mean of ``V_0^i`` over the
+demonstrations' start states.  Costs come from the recorded transitions through
+the shared :class:`ocp.CostBasis` (``xdot = (xbar - x) / dt``); no dynamics
+model is evaluated anywhere in this module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ocp.features import CostBasis
+
+from .bases import ValueBasis, _check_rows
+from .demonstrations import Transitions
+from .lspi import GreedyPolicy, LSPIf
+
+__all__ = ["ModelFreeOracle", "OracleRecord"]
+
+
+@dataclass
+class OracleRecord:
+    """One oracle call: weights, value vector, the greedy policy and diagnostics."""
+
+    weights: np.ndarray
+    values: np.ndarray            # (size,) v
+    start_values: np.ndarray      # (K, size) V_0^i at each start state
+    policy: GreedyPolicy
+    diagnostics: dict = field(default_factory=dict)
+
+
+class ModelFreeOracle:
+    """``w -> v(w)`` from transitions alone (LSPIf + LSTDf).
+
+    Parameters
+    ----------
+    transitions : Transitions
+        Auxiliary data ``aD``.
+    cost_basis : CostBasis
+        The features ``xi`` (terminal first, then running).
+    value_basis : ValueBasis
+        ``phi(x, u)`` for the action values, e.g. :class:`mfal.bases.GraphLaplacian`.
+    start_states : array (K, nx)
+        The demonstrations' start states.
+    horizon : int
+        Number of control steps ``N`` (of length ``transitions.dt``).
+    control_bounds : (lo, hi)
+        Box of the greedy step.
+    ridge : float, optional
+        Relative ridge on ``A`` (see :class:`mfal.lspi.LSPIf`); default ``value_basis.default_ridge``.
+    candidates, refine
+        Greedy step options for bases not quadratic in ``u``.
+    holdout : Transitions, optional
+        Held-out transitions; each call then reports their relative TD error.
+    """
+
+    def __init__(self, transitions: Transitions, cost_basis: CostBasis, value_basis: ValueBasis,
+                 start_states, horizon: int, control_bounds, *, ridge: float | None = None,
+                 candidates=11, refine: int = 2, holdout: Transitions | None = None):
+        if not isinstance(transitions, Transitions):
+            raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
+        if not isinstance(cost_basis, CostBasis):
+            raise TypeError(f"cost_basis: expected CostBasis, got {type(cost_basis).__name__}")
+        if value_basis.n_inputs != transitions.nx + transitions.nu:
+            raise ValueError(f"value_basis: takes {value_basis.n_inputs} inputs but transitions "
+                             f"have nx + nu = {transitions.nx + transitions.nu}")
+        start_states = _check_rows("start_states", start_states, transitions.nx)
+        self.transitions, self.cost_basis, self.value_basis = transitions, cost_basis, value_basis
+        self.start_states, self.horizon = start_states, int(horizon)
+        self.running_costs, self.terminal_costs = self._costs(transitions)
+        self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
+                          start_states, horizon, control_bounds, ridge=ridge,
+                          candidates=candidates, refine=refine)
+        self.holdout = None
+        if holdout is not None:
+            if not isinstance(holdout, Transitions) or holdout.dt != transitions.dt:
+                raise ValueError("holdout: must be Transitions with the same dt as transitions")
+            self.holdout = (self.lspi.holdout(holdout.x, holdout.u, holdout.x_next),
+                            *self._costs(holdout))
+        self.calls = 0
+        self.last: OracleRecord | None = None
+
+    def _costs(self, data: Transitions) -> tuple[np.ndarray, np.ndarray]:
+        """Per-feature running (j_m) and terminal (h(xbar_m)) columns, each (M, size)."""
+        b, M = self.cost_basis, data.M
+        running = np.zeros((M, b.size))
+        terminal = np.zeros((M, b.size))
+        terminal[:, :b.n_terminal] = data.terminal_costs(b)
+        running[:, b.n_terminal:] = data.running_costs(b)
+        for name, arr in (("running", running), ("terminal", terminal)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"transitions: {name} costs are not finite")
+        return running, terminal
+
+    condition_number = property(lambda self: self.lspi.condition_number)
+
+    def __call__(self, weights) -> np.ndarray:
+        """The value vector ``v`` (size,) of the greedy policy for ``weights``."""
+        w = self.cost_basis.check_weights(weights)
+        policy = self.lspi.optimise(self.running_costs @ w, self.terminal_costs @ w)
+        start_values, _ = self.lspi.evaluate(policy, self.running_costs, self.terminal_costs)
+        v = start_values.mean(axis=0)
+        diag = {"condition_number": self.condition_number,
+                "fit_residual": policy.info["fit_residual"]}
+        if self.holdout is not None:
+            prepared, run, term = self.holdout
+            diag["td_error"] = self.lspi.td_error(policy, prepared, run @ w, term @ w)
+        self.calls += 1
+        self.last = OracleRecord(w, v, start_values, policy, diag)
+        return v
+
+    def action(self, t: int, states, record: OracleRecord | None = None) -> np.ndarray:
+        """The greedy policy ``pi_t`` of the last (or given) call at states (K, nx)."""
+        record = record or self.last
+        if record is None:
+            raise ValueError("action: the oracle has not been called yet")
+        if not 0 <= int(t) < self.horizon:
+            raise ValueError(f"t: must be in [0, {self.horizon - 1}], got {t}")
+        return self.lspi.act(record.policy, int(t), states)

@@ -1,0 +1,65 @@
+"""Auxiliary data ``aD`` for simulation studies (paper Section III-B, Algorithm 3 input).
+
+The human's "random movements": state-action points drawn uniformly in a box and
+stepped once through the *demonstrator's* plant.  This simulates the human, so it
+lives with the studies; the learner sees only the resulting :class:`Transitions`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mfal.demonstrations import Transitions
+from models.plant import Plant
+
+__all__ = ["auxiliary_transitions"]
+
+
+def _box(name: str, box, n: int) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        lo, hi = box
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a pair (lo, hi)") from None
+    try:
+        lo = np.broadcast_to(np.asarray(lo, float), (n,)).copy()
+        hi = np.broadcast_to(np.asarray(hi, float), (n,)).copy()
+    except ValueError:
+        raise ValueError(f"{name}: lo and hi must have {n} entries, got {np.shape(lo)}, "
+                         f"{np.shape(hi)}") from None
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
+        raise ValueError(f"{name}: need finite lo <= hi of length {n}, got lo={lo}, hi={hi}")
+    return lo, hi
+
+
+def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
+                          state_box, control_box=None, method: str = "rk4",
+                          substeps: int = 1) -> Transitions:
+    """``samples`` uniform ``(x, u)`` in a box, each stepped once through ``plant``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The demonstrator's (true) dynamics.
+    dt : float
+        Control period of one transition.
+    samples : int
+        ``M``.
+    rng : numpy.random.Generator
+        Seeded generator; the same seed gives the same data.
+    state_box : (lo, hi)
+        Per-state-dimension sampling box.
+    control_box : (lo, hi), optional
+        Default: the plant's control bounds (must then be finite).
+    """
+    if int(samples) != samples or samples < 1:
+        raise ValueError(f"samples: must be a positive integer, got {samples}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    xlo, xhi = _box("state_box", state_box, plant.nx)
+    ulo, uhi = _box("control_box", plant.control_bounds if control_box is None else control_box,
+                    plant.nu)
+    x = rng.uniform(xlo, xhi, size=(int(samples), plant.nx))
+    u = rng.uniform(ulo, uhi, size=(int(samples), plant.nu))
+    step = plant.discretize(dt, method, substeps).map(int(samples))
+    x_next = np.asarray(step(x.T, u.T)).T.reshape(x.shape)
+    return Transitions(x, u, x_next, dt)

@@ -1,0 +1,79 @@
+"""Greedy step (closed form and candidate search), LSPIf/LSTDf plumbing and its errors."""
+
+import numpy as np
+import pytest
+
+from mfal.bases import Polynomial
+from mfal.lspi import LSPIf, GreedyStep, box_qp_argmin, candidate_grid
+
+
+def test_box_qp_matches_dense_grid_including_indefinite():
+    rng = np.random.default_rng(0)
+    P = 200
+    Mx = rng.normal(size=(P, 2, 2))
+    H = 0.5 * (Mx + Mx.transpose(0, 2, 1))           # indefinite in general
+    g, c = rng.normal(size=(P, 2)) * 2, rng.normal(size=P)
+    u, q = box_qp_argmin(H, g, c, np.zeros(2), np.ones(2))
+    grid = candidate_grid([0, 0], [1, 1], 201)
+    qg = (np.einsum("ci,pij,cj->pc", grid, H, grid) + g @ grid.T + c[:, None]).min(axis=1)
+    assert np.all(q <= qg + 1e-12) and np.all(q >= qg - 1e-4)
+    assert np.all((u >= 0) & (u <= 1))
+
+
+def test_box_qp_unbounded_raises():
+    with pytest.raises(ValueError, match="unbounded below"):
+        box_qp_argmin(-np.ones((1, 1, 1)), np.zeros((1, 1)), np.zeros(1), -np.inf, np.inf)
+
+
+def test_candidate_search_with_refinement_approaches_closed_form():
+    rng = np.random.default_rng(1)
+    basis = Polynomial(2, 2, degree=2, scale=([-1, -1, 0, 0], [1, 1, 1, 1]))
+    states = rng.uniform(-1, 1, (100, 2))
+    theta = rng.normal(size=basis.size)
+    theta[[i for i, e in enumerate(basis.exponents) if tuple(e[2:]) in ((2, 0), (0, 2))]] += 3
+    exact = GreedyStep(basis, states, np.zeros(2), np.ones(2))
+    coarse = GreedyStep(basis, states, np.zeros(2), np.ones(2), candidates=5, refine=0,
+                        closed_form=False)
+    fine = GreedyStep(basis, states, np.zeros(2), np.ones(2), candidates=5, refine=6,
+                      closed_form=False)
+    q_exact, q_coarse, q_fine = exact(theta)[2], coarse(theta)[2], fine(theta)[2]
+    assert np.all(q_exact <= q_fine + 1e-12) and np.all(q_fine <= q_coarse + 1e-12)
+    assert np.max(q_fine - q_exact) < 1e-3 < np.max(q_coarse - q_exact)
+    u, phi, q = fine(theta)
+    np.testing.assert_allclose(phi, basis(states, u))
+    np.testing.assert_allclose(q, phi @ theta)
+
+
+def _problem(M=30, seed=0, **kw):
+    rng = np.random.default_rng(seed)
+    x, u = rng.uniform(-1, 1, (M, 1)), rng.uniform(-1, 1, (M, 1))
+    basis = Polynomial(1, 1, degree=2)
+    return LSPIf(basis, x, u, 0.9 * x + 0.1 * u, np.array([[0.5]]), 3, (-1, 1), **kw)
+
+
+def test_lstdf_matrix_rhs_equals_columnwise_solves():
+    lspi = _problem()
+    rng = np.random.default_rng(2)
+    R, H = rng.normal(size=(30, 3)), rng.normal(size=(30, 3))
+    policy = lspi.optimise(R[:, 0], H[:, 0])
+    both, _ = lspi.evaluate(policy, R, H)
+    for f in range(3):
+        one, _ = lspi.evaluate(policy, R[:, [f]], H[:, [f]])
+        np.testing.assert_allclose(one[:, 0], both[:, f], rtol=1e-12)
+    assert policy.start_values[0] == pytest.approx(both[0, 0], rel=1e-10)
+
+
+def test_lspi_errors():
+    with pytest.raises(ValueError, match="singular"):
+        _problem(M=4, ridge=0.0)
+    with pytest.raises(ValueError, match="horizon"):
+        LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)), np.zeros((5, 1)),
+              np.zeros((1, 1)), 0, (-1, 1))
+    with pytest.raises(ValueError, match="x_next: expected 1 columns"):
+        LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)), np.zeros((5, 2)),
+              np.zeros((1, 1)), 2, (-1, 1))
+    lspi = _problem()
+    with pytest.raises(ValueError, match="costs"):
+        lspi.optimise(np.zeros(29), np.zeros(30))
+    with pytest.raises(ValueError, match="finite control bounds"):
+        GreedyStep(Polynomial(1, 1, degree=3), np.zeros((2, 1)), -np.inf, np.inf)
