@@ -19,11 +19,14 @@ import casadi as ca
 import numpy as np
 
 from mfal import feature_expectations
+from mfal.bases import GraphLaplacian, Polynomial
+from mfal.model_free import ModelFreeOracle
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from mfal.mwal import mwal
 from models import point_mass
 from ocp import quadratic_basis
 
+from .auxiliary import auxiliary_transitions
 from .figures import lqr_figures
 from .runner import Study
 
@@ -38,6 +41,13 @@ SETTINGS = {
     "incorrect_input_scale": 0.8,
     "solver": "ilqg",
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.0, 2.0]},
+    # auxiliary data: uniform in this box (covers the optimal paths for w on the
+    # MWAL path; at w* the state reaches qdot = -21 and |u| = 10)
+    "state_box": [[-3.5, -30.0], [3.5, 30.0]],
+    "control_box": [[-15.0], [15.0]],
+    "poly_samples": 6,
+    "laplacian": {"reference": 125, "n_eigenvectors": 60, "k": 30, "kernel_width": 0.6,
+                  "constant": True, "candidates": 41, "refine": 1},
 }
 
 # Table I of the paper, x 1e-3: (value error, weight error) per column.
@@ -127,6 +137,42 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
     return _model_based(settings, settings["incorrect_input_scale"])
 
 
+def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
+    return auxiliary_transitions(point_mass(settings["mass"]), settings["dt"], samples, rng,
+                                 state_box=settings["state_box"],
+                                 control_box=settings["control_box"])
+
+
+def _z_box(settings: dict):
+    (xlo, xhi), (ulo, uhi) = settings["state_box"], settings["control_box"]
+    return list(xlo) + list(ulo), list(xhi) + list(uhi)
+
+
+def mf_poly(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-free MWAL, the paper's six monomials, ``M = 6`` random transitions."""
+    demos, _ = _demonstrations(json.dumps(settings, sort_keys=True))
+    data = _auxiliary(settings, settings["poly_samples"], rng)
+    oracle = ModelFreeOracle(data, quadratic_basis(), Polynomial.paper_lqr(scale=_z_box(settings)),
+                             demos.start_states, settings["horizon"], (-np.inf, np.inf))
+    return learn(settings, oracle)
+
+
+def _mf_laplacian(samples: int):
+    def method(settings: dict, rng: np.random.Generator) -> dict:
+        demos, _ = _demonstrations(json.dumps(settings, sort_keys=True))
+        data = _auxiliary(settings, samples, rng)
+        opts = dict(settings["laplacian"])
+        greedy = {k: opts.pop(k) for k in ("candidates", "refine")}
+        basis = GraphLaplacian(opts.pop("n_eigenvectors"), rng=rng, scale=_z_box(settings),
+                               **opts)
+        oracle = ModelFreeOracle(data, quadratic_basis(), basis, demos.start_states,
+                                 settings["horizon"], settings["control_box"], **greedy)
+        return learn(settings, oracle)
+    method.__doc__ = (f"Model-free MWAL, graph Laplacian (L reference samples redrawn per "
+                      f"trial), M = {samples}.")
+    return method
+
+
 def _cell(entry: dict | None, key: str) -> str:
     if not entry or key not in entry or entry[key]["mean"] is None:
         return "-"
@@ -153,8 +199,10 @@ def table(summary: dict) -> str:
 STUDY = Study(
     name="lqr",
     settings=SETTINGS,
-    methods={"mb_correct": mb_correct, "mb_incorrect": mb_incorrect},
-    default_methods=("mb_correct", "mb_incorrect"),
+    methods={"mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf_poly": mf_poly,
+             **{f"mf_laplacian_{M}": _mf_laplacian(M) for M in (300, 600, 900)}},
+    default_methods=("mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300",
+                     "mf_laplacian_600", "mf_laplacian_900"),
     table=table,
     figures=lqr_figures,
 )
