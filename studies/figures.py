@@ -60,6 +60,9 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
         ax3.axis("off")
         if j == 0:
             ax3.set_title("effort (circle area)", fontsize=9, loc="left")
+    lims = [a.get_ylim() for a in axes[0]]
+    for a in axes[0]:
+        a.set_ylim(min(lo for lo, _ in lims), max(hi for _, hi in lims))
     fig.suptitle(f"Plans under the learnt weights on the {plant} model "
                  f"(starts {starts} deg; first trial)")
     fig.tight_layout()
