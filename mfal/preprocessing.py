@@ -1,0 +1,241 @@
+"""The paper's preprocessing of recorded demonstrations (Section IV-B).
+
+(i) zero-phase Butterworth smoothing of angle and EMG, velocity from the smoothed
+angle, (ii) detection of the impact time and temporal alignment of every trial so
+that its impact falls at the task duration ``T``, then trimming to ``[0, T]`` and
+resampling to the control period ``dt``, and finally averaging of the trials of each
+start position into the ``K`` mean demonstrations ``eD`` with ``x = (q, qdot)`` and
+``u`` the chosen EMG channels.
+
+Resampling: alignment puts the control grid at sub-sample offsets, so states are
+interpolated at the grid points and each control is the exact mean of the (linearly
+interpolated) EMG over its control interval, matching a zero-order-hold control.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.integrate import cumulative_trapezoid
+from scipy.signal import butter, savgol_filter, sosfiltfilt
+
+from .demonstrations import Demonstrations
+from .recordings import Recording
+
+__all__ = ["Smoothing", "smooth", "velocity", "detect_impact", "resample_window",
+           "interval_means", "window_means", "smoothed_signals", "preprocess_trial", "average_trials",
+           "demonstrations_from_recordings", "sorted_labels"]
+
+
+@dataclass(frozen=True)
+class Smoothing:
+    """Butterworth low-pass settings; cut-offs in Hz, ``order`` of the single pass.
+
+    ``sosfiltfilt`` runs the filter forward and backward, so the effective order is
+    doubled and the phase is zero.  ``velocity`` is ``"gradient"`` (central
+    differences of the smoothed angle) or ``"savgol"`` (Savitzky-Golay derivative,
+    window ``savgol_window`` samples, cubic).
+    """
+
+    angle_cutoff: float = 30.0
+    emg_cutoff: float = 30.0
+    order: int = 4
+    velocity: str = "gradient"
+    savgol_window: int = 11
+
+
+def smooth(signal, sample_rate: float, cutoff: float, order: int = 4) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``)."""
+    x = np.asarray(signal, dtype=float)
+    nyquist = 0.5 * float(sample_rate)
+    if not (0 < cutoff < nyquist):
+        raise ValueError(f"cutoff: must lie in (0, {nyquist:g}) Hz (Nyquist), got {cutoff}")
+    if int(order) != order or order < 1:
+        raise ValueError(f"order: must be a positive integer, got {order}")
+    sos = butter(int(order), cutoff, btype="low", output="sos", fs=float(sample_rate))
+    padlen = 3 * (2 * len(sos) + 1)
+    if x.shape[0] <= padlen:
+        raise ValueError(f"signal: {x.shape[0]} samples, the filter needs more than {padlen}")
+    return sosfiltfilt(sos, x, axis=0)
+
+
+def velocity(angle, sample_rate: float, method: str = "gradient",
+             savgol_window: int = 11) -> np.ndarray:
+    """Angular velocity [rad/s] of an (already smoothed) angle sampled at ``sample_rate``."""
+    angle = np.asarray(angle, dtype=float)
+    h = 1.0 / float(sample_rate)
+    if method == "gradient":
+        return np.gradient(angle, h)
+    if method == "savgol":
+        return savgol_filter(angle, int(savgol_window), 3, deriv=1, delta=h)
+    raise ValueError(f"velocity: method must be 'gradient' or 'savgol', got {method!r}")
+
+
+def detect_impact(time, angle, qdot, method: str = "crossing",
+                  target: float | None = None) -> float:
+    """Impact time [s] of one trial, to sub-sample precision.
+
+    ``"crossing"``: first upward crossing of ``target`` [rad] by the angle, linearly
+    interpolated between samples.  ``"peak_velocity"``: maximum of ``qdot``, refined by
+    a parabola through the peak sample and its neighbours.
+    """
+    time, angle, qdot = (np.asarray(a, dtype=float) for a in (time, angle, qdot))
+    if method == "crossing":
+        if target is None:
+            raise ValueError("target: the 'crossing' impact method needs a target angle")
+        above = angle >= target
+        idx = np.flatnonzero(above[1:] & ~above[:-1])
+        if idx.size == 0:
+            raise ValueError(f"angle: never crosses the target {np.rad2deg(target):.4g} deg "
+                             f"from below (range {np.rad2deg(angle.min()):.4g} to "
+                             f"{np.rad2deg(angle.max()):.4g} deg)")
+        i = int(idx[0])
+        frac = (target - angle[i]) / (angle[i + 1] - angle[i])
+        return float(time[i] + frac * (time[i + 1] - time[i]))
+    if method == "peak_velocity":
+        i = int(np.argmax(qdot))
+        if 0 < i < len(qdot) - 1:
+            y0, y1, y2 = qdot[i - 1:i + 2]
+            curvature = y0 - 2 * y1 + y2
+            offset = 0.5 * (y0 - y2) / curvature if curvature < 0 else 0.0
+            return float(time[i] + offset * (time[i + 1] - time[i]))
+        return float(time[i])
+    raise ValueError(f"impact: method must be 'crossing' or 'peak_velocity', got {method!r}")
+
+
+def window_means(time, signal, starts, ends) -> np.ndarray:
+    """Mean of the linearly interpolated ``signal`` (n, c) over each ``[starts[k], ends[k]]``."""
+    time = np.asarray(time, dtype=float)
+    signal = np.asarray(signal, dtype=float)
+    starts, ends = np.asarray(starts, dtype=float), np.asarray(ends, dtype=float)
+    if np.any(ends <= starts):
+        raise ValueError("ends: every window must end after it starts")
+    # Cumulative trapezoid = integral of the linear interpolant at the samples; window
+    # edges between samples interpolate it linearly (error O(h^2) per edge).
+    integral = cumulative_trapezoid(signal, time, axis=0, initial=0.0)
+    at = [np.column_stack([np.interp(e, time, integral[:, j]) for j in range(signal.shape[1])])
+          for e in (starts, ends)]
+    return (at[1] - at[0]) / (ends - starts)[:, None]
+
+
+def interval_means(time, signal, edges) -> np.ndarray:
+    """Mean of the linearly interpolated ``signal`` (n, c) over each ``[edges[k], edges[k+1]]``."""
+    edges = np.asarray(edges, dtype=float)
+    return window_means(time, signal, edges[:-1], edges[1:])
+
+
+def resample_window(time, angle, qdot, emg, start: float, dt: float,
+                    steps: int, source: str = "<memory>") -> tuple[np.ndarray, np.ndarray]:
+    """States (steps+1, 2) at ``start + k dt`` and interval-mean controls (steps, c)."""
+    grid = start + dt * np.arange(steps + 1)
+    if grid[0] < time[0] - 1e-9 or grid[-1] > time[-1] + 1e-9:
+        raise ValueError(f"{source}: time: the window {grid[0]:.4g}..{grid[-1]:.4g} s does not "
+                         f"fit in the trial ({time[0]:.4g}..{time[-1]:.4g} s); the trial is "
+                         f"too short for the horizon")
+    x = np.column_stack([np.interp(grid, time, angle), np.interp(grid, time, qdot)])
+    return x, interval_means(time, emg, grid)
+
+
+def smoothed_signals(rec: Recording, smoothing: Smoothing) -> tuple[np.ndarray, ...]:
+    """Smoothed angle, its velocity and smoothed EMG of one trial: ``(q, qdot, emg)``."""
+    q = smooth(rec.angle, rec.sample_rate, smoothing.angle_cutoff, smoothing.order)
+    qd = velocity(q, rec.sample_rate, smoothing.velocity, smoothing.savgol_window)
+    emg = (smooth(rec.emg, rec.sample_rate, smoothing.emg_cutoff, smoothing.order)
+           if rec.emg.shape[1] else rec.emg)
+    return q, qd, emg
+
+
+def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T: float,
+                     target: float | None = None, smoothing: Smoothing = Smoothing(),
+                     impact: str = "crossing") -> tuple[np.ndarray, np.ndarray, float]:
+    """One demonstration trial -> ``(x (N+1, 2), u (N, c), impact_time)``.
+
+    The impact (see :func:`detect_impact`; ``target`` is the crossing angle) is placed
+    at ``T``: the window is ``[t_impact - T, t_impact]`` with ``N = round(T / dt)``
+    steps.  ``T`` must be a whole number of control periods.
+    """
+    steps = _steps(dt, T)
+    rec = recording.select(channels)
+    q, qd, emg = smoothed_signals(rec, smoothing)
+    t_impact = detect_impact(rec.time, q, qd, impact, target)
+    try:
+        x, u = resample_window(rec.time, q, qd, emg, t_impact - T, dt, steps, rec.source)
+    except ValueError as err:
+        raise ValueError(f"{err} (impact detected at {t_impact:.4g} s)") from None
+    return x, u, t_impact
+
+
+def _steps(dt: float, T: float) -> int:
+    if not (dt > 0 and T > 0):
+        raise ValueError(f"dt, T: must be positive, got dt={dt}, T={T}")
+    steps = int(round(T / dt))
+    if steps < 1 or abs(steps * dt - T) > 1e-9 * max(T, 1.0):
+        raise ValueError(f"T: {T} s is not a whole number of control periods dt={dt} s")
+    return steps
+
+
+def sorted_labels(labels: Sequence[str]) -> list[str]:
+    """Distinct labels, numerically descending when all are numbers, else alphabetical."""
+    distinct = list(dict.fromkeys(labels))
+    try:
+        return sorted(distinct, key=lambda s: -float(s))
+    except ValueError:
+        return sorted(distinct)
+
+
+def average_trials(x_trials, u_trials, labels: Sequence[str]) -> tuple[np.ndarray, np.ndarray,
+                                                                      list[str]]:
+    """Mean trajectory per label: ``x`` (K, N+1, nx), ``u`` (K, N, nu), label order."""
+    x_trials, u_trials = np.asarray(x_trials, float), np.asarray(u_trials, float)
+    order = sorted_labels(labels)
+    labels = np.asarray(labels)
+    x = np.stack([x_trials[labels == lab].mean(axis=0) for lab in order])
+    u = np.stack([u_trials[labels == lab].mean(axis=0) for lab in order])
+    return x, u, order
+
+
+def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Sequence[str],
+                                   dt: float, T: float, target: float | None = None, *,
+                                   smoothing: Smoothing = Smoothing(), impact: str = "crossing",
+                                   return_labels: bool = False):
+    """The ``K`` mean demonstrations ``eD`` from raw demonstration trials.
+
+    Parameters
+    ----------
+    recordings : sequence of Recording
+        Demonstration trials (babbling trials are an error); grouped by ``start_label``.
+    channels : sequence of str
+        EMG channels forming ``u``, in this order.
+    dt : float
+        Control period [s].
+    T : float
+        Task duration [s]; the impact is aligned to ``T``.
+    target : float, optional
+        Target angle [rad], needed by ``impact="crossing"``.
+    smoothing : Smoothing
+    impact : {"crossing", "peak_velocity"}
+    return_labels : bool
+        Also return the start labels in the order of ``Demonstrations.x``.
+
+    Returns
+    -------
+    Demonstrations, or (Demonstrations, labels)
+        Labels are ordered by :func:`sorted_labels`.
+    """
+    if not recordings:
+        raise ValueError("recordings: no demonstration trials given")
+    if not channels:
+        raise ValueError("channels: choose at least one EMG channel for u")
+    xs, us, labels = [], [], []
+    for rec in recordings:
+        if rec.kind != "demonstration":
+            raise ValueError(f"{rec.source}: kind: expected a demonstration, got {rec.kind!r}")
+        x, u, _ = preprocess_trial(rec, channels, dt, T, target, smoothing, impact)
+        xs.append(x)
+        us.append(u)
+        labels.append(rec.start_label)
+    x, u, order = average_trials(xs, us, labels)
+    demos = Demonstrations(x, u, dt)
+    return (demos, order) if return_labels else demos

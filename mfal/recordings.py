@@ -1,0 +1,308 @@
+"""Recording files of the paper's experiment (Section IV-B): one trial per file.
+
+A trial holds the joint angle (the paper: a Flock of Birds sensor at 500 Hz) and any
+number of surface-EMG channels, sampled on one regular clock.  Two encodings:
+
+* CSV: leading ``# key=value`` comment lines (metadata), one header row naming the
+  columns ``time``, ``angle`` and the EMG channels, then one row per sample.
+* ``.npz`` (read with ``allow_pickle=False``): arrays ``time`` (n,), ``angle`` (n,),
+  ``emg`` (n, c), ``channels`` (c,) strings, and metadata as 0-d arrays.
+
+Metadata: ``sample_rate`` [Hz] and ``kind`` (``demonstration`` or ``babbling``) are
+required; ``start_label`` is required for demonstrations; ``angle_unit`` is ``rad``
+(default) or ``deg``.  Other keys are kept as strings.  The format is described for
+users in ``docs/recordings.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["Recording", "load_recording", "save_recording", "load_recordings", "KINDS"]
+
+KINDS = ("demonstration", "babbling")
+_RESERVED = ("sample_rate", "kind", "start_label", "angle_unit")
+# Largest tolerated deviation of one sampling interval from 1 / sample_rate (relative).
+_TIME_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """One recorded trial on a regular clock.
+
+    Parameters
+    ----------
+    time : array (n,)
+        Sample times [s], strictly increasing with period ``1 / sample_rate``.
+    angle : array (n,)
+        Joint angle [rad].
+    emg : array (n, c)
+        EMG channels, columns named by ``channels``.
+    channels : tuple of str
+    sample_rate : float
+        [Hz].
+    kind : {"demonstration", "babbling"}
+    start_label : str
+        Groups the trials of one start position (demonstrations); may be empty for babbling.
+    source : str
+        Where the trial came from (a file path), used in error messages.
+    metadata : dict of str -> str
+        Any further ``key=value`` entries of the file.
+    """
+
+    time: np.ndarray
+    angle: np.ndarray
+    emg: np.ndarray
+    channels: tuple
+    sample_rate: float
+    kind: str
+    start_label: str = ""
+    source: str = "<memory>"
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        where = self.source
+        t = _finite(where, "time", self.time, 1)
+        angle = _finite(where, "angle", self.angle, 1)
+        emg = _finite(where, "emg", self.emg, 2)
+        channels = tuple(str(c) for c in self.channels)
+        if emg.shape[1] != len(channels):
+            raise ValueError(f"{where}: emg has {emg.shape[1]} column(s) but channels names "
+                             f"{len(channels)}: {list(channels)}")
+        if len(set(channels)) != len(channels):
+            raise ValueError(f"{where}: channels: duplicate names in {list(channels)}")
+        if not (t.size == angle.size == emg.shape[0]):
+            raise ValueError(f"{where}: time ({t.size}), angle ({angle.size}) and emg "
+                             f"({emg.shape[0]}) must have the same number of samples")
+        if t.size < 2:
+            raise ValueError(f"{where}: time: need at least 2 samples, got {t.size}")
+        if self.kind not in KINDS:
+            raise ValueError(f"{where}: kind: must be one of {KINDS}, got {self.kind!r}")
+        if self.kind == "demonstration" and not str(self.start_label):
+            raise ValueError(f"{where}: start_label: required for a demonstration")
+        rate = float(self.sample_rate)
+        if not (np.isfinite(rate) and rate > 0):
+            raise ValueError(f"{where}: sample_rate: must be positive and finite, got {rate}")
+        _check_clock(where, t, rate)
+        set_ = object.__setattr__
+        for name, value in (("time", t), ("angle", angle), ("emg", emg), ("channels", channels),
+                            ("sample_rate", rate), ("start_label", str(self.start_label)),
+                            ("metadata", {str(k): str(v) for k, v in self.metadata.items()})):
+            set_(self, name, value)
+
+    n_samples = property(lambda self: self.time.size)
+    duration = property(lambda self: float(self.time[-1] - self.time[0]))
+
+    def select(self, channels: Sequence[str] | None) -> "Recording":
+        """The same trial with only ``channels`` (in that order), or all when ``None``."""
+        if channels is None:
+            return self
+        channels = tuple(channels)
+        missing = [c for c in channels if c not in self.channels]
+        if missing:
+            raise ValueError(f"{self.source}: channels: missing {missing}; "
+                             f"the file has {list(self.channels)}")
+        cols = [self.channels.index(c) for c in channels]
+        return Recording(self.time, self.angle, self.emg[:, cols], channels, self.sample_rate,
+                         self.kind, self.start_label, self.source, self.metadata)
+
+
+def _finite(where: str, name: str, value, ndim: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if ndim == 2 and arr.ndim == 1 and arr.size == 0:
+        arr = arr.reshape(0, 0)
+    if arr.ndim != ndim:
+        raise ValueError(f"{where}: {name}: expected a {ndim}-D array, got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = int(np.argwhere(bad)[0][0])
+        raise ValueError(f"{where}: {name}: {int(bad.sum())} NaN or inf value(s), "
+                         f"first at sample {row}")
+    return arr
+
+
+def _check_clock(where: str, t: np.ndarray, rate: float) -> None:
+    step = np.diff(t)
+    if np.any(step <= 0):
+        i = int(np.argmax(step <= 0))
+        raise ValueError(f"{where}: time: not strictly increasing at sample {i + 1} "
+                         f"({t[i]:.6g} s -> {t[i + 1]:.6g} s)")
+    period = 1.0 / rate
+    deviation = np.abs(step - period) / period
+    if np.any(deviation > _TIME_TOLERANCE):
+        i = int(np.argmax(deviation))
+        median_rate = 1.0 / float(np.median(step))
+        if abs(median_rate - rate) / rate > _TIME_TOLERANCE:
+            raise ValueError(f"{where}: sample_rate: declared {rate:g} Hz but the time column "
+                             f"runs at {median_rate:.6g} Hz")
+        raise ValueError(f"{where}: time: irregular sampling, interval {step[i]:.6g} s at "
+                         f"sample {i + 1} (expected {period:.6g} s)")
+
+
+def _metadata(where: str, meta: dict) -> dict:
+    for key in ("sample_rate", "kind"):
+        if key not in meta:
+            raise ValueError(f"{where}: {key}: missing from the metadata")
+    try:
+        rate = float(meta["sample_rate"])
+    except ValueError:
+        raise ValueError(f"{where}: sample_rate: not a number: {meta['sample_rate']!r}") from None
+    unit = meta.get("angle_unit", "rad")
+    if unit not in ("rad", "deg"):
+        raise ValueError(f"{where}: angle_unit: must be 'rad' or 'deg', got {unit!r}")
+    extra = {k: v for k, v in meta.items() if k not in _RESERVED}
+    return {"sample_rate": rate, "kind": meta["kind"], "start_label": meta.get("start_label", ""),
+            "unit": unit, "metadata": extra}
+
+
+def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
+    text = path.read_text()
+    lines = text.splitlines()
+    meta, i = {}, 0
+    while i < len(lines) and lines[i].startswith("#"):
+        entry = lines[i][1:].strip()
+        if entry:
+            if "=" not in entry:
+                raise ValueError(f"{path}: metadata line {i + 1}: expected '# key=value', "
+                                 f"got {lines[i]!r}")
+            key, value = entry.split("=", 1)
+            meta[key.strip()] = value.strip()
+        i += 1
+    if i >= len(lines):
+        raise ValueError(f"{path}: header: no column header row after the metadata")
+    header = [c.strip() for c in next(csv.reader([lines[i]]))]
+    body = "\n".join(lines[i + 1:])
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+    except ValueError as err:
+        raise ValueError(f"{path}: data: unreadable row ({err})") from None
+    if data.shape[0] and data.shape[1] != len(header):
+        raise ValueError(f"{path}: data: rows have {data.shape[1]} values, the header names "
+                         f"{len(header)} columns")
+    return meta, header, data
+
+
+def _from_columns(where: str, meta: dict, header: list[str], data: np.ndarray) -> dict:
+    for col in ("time", "angle"):
+        if col not in header:
+            raise ValueError(f"{where}: {col}: column missing (header: {header})")
+    channels = [c for c in header if c not in ("time", "angle")]
+    return {"time": data[:, header.index("time")], "angle": data[:, header.index("angle")],
+            "emg": data[:, [header.index(c) for c in channels]].reshape(len(data), len(channels)),
+            "channels": channels, "meta": meta}
+
+
+def _read_npz(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as f:
+        missing = [k for k in ("time", "angle", "emg", "channels") if k not in f.files]
+        if missing:
+            raise ValueError(f"{path}: {', '.join(missing)}: array(s) missing")
+        arrays = {k: f[k] for k in ("time", "angle", "emg")}
+        channels = [str(c) for c in np.atleast_1d(f["channels"])]
+        meta = {k: str(f[k][()]) for k in f.files if k not in ("time", "angle", "emg", "channels")}
+    return {**arrays, "channels": channels, "meta": meta}
+
+
+def load_recording(path, channels: Sequence[str] | None = None,
+                   expected_rate: float | None = None,
+                   min_duration: float | None = None) -> Recording:
+    """Read and validate one trial (``.csv`` or ``.npz``).
+
+    Parameters
+    ----------
+    path : str or Path
+    channels : sequence of str, optional
+        EMG channels to keep, in this order; a missing one is an error.  Default: all.
+    expected_rate : float, optional
+        Required sample rate [Hz]; a file declaring another is an error.
+    min_duration : float, optional
+        Shortest acceptable trial [s] (e.g. the task duration plus filter margins).
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the field: missing metadata or columns, NaN/inf, non-monotonic
+        or irregular time, a wrong sample rate, missing channels, a too short trial.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: path: no such file")
+    if path.suffix == ".npz":
+        cols = _read_npz(path)
+    elif path.suffix == ".csv":
+        cols = _from_columns(str(path), *_read_csv(path))
+    else:
+        raise ValueError(f"{path}: path: unknown extension {path.suffix!r} (use .csv or .npz)")
+    meta = _metadata(str(path), cols["meta"])
+    angle = np.asarray(cols["angle"], dtype=float)
+    if meta["unit"] == "deg":
+        angle = np.deg2rad(angle)
+    rec = Recording(cols["time"], angle, cols["emg"], tuple(cols["channels"]),
+                    meta["sample_rate"], meta["kind"], meta["start_label"], str(path),
+                    meta["metadata"])
+    if expected_rate is not None and abs(rec.sample_rate - expected_rate) > 1e-9 * expected_rate:
+        raise ValueError(f"{path}: sample_rate: {rec.sample_rate:g} Hz, expected "
+                         f"{expected_rate:g} Hz")
+    if min_duration is not None and rec.duration < min_duration:
+        raise ValueError(f"{path}: time: trial lasts {rec.duration:.4g} s, shorter than the "
+                         f"required {min_duration:.4g} s")
+    return rec.select(channels)
+
+
+def save_recording(recording: Recording, path) -> Path:
+    """Write ``recording`` as ``.csv`` or ``.npz`` (chosen by the suffix); returns the path."""
+    path = Path(path)
+    meta = {"sample_rate": repr(recording.sample_rate), "kind": recording.kind,
+            "start_label": recording.start_label, "angle_unit": "rad", **recording.metadata}
+    if path.suffix == ".npz":
+        np.savez(path, time=recording.time, angle=recording.angle, emg=recording.emg,
+                 channels=np.array(recording.channels, dtype=str),
+                 **{k: np.array(str(v)) for k, v in meta.items()})
+    elif path.suffix == ".csv":
+        for key in meta:
+            if any(ch in str(key) + str(meta[key]) for ch in "\n\r") or "=" in str(key):
+                raise ValueError(f"metadata: key {key!r} or its value cannot be written to CSV")
+        data = np.column_stack([recording.time, recording.angle, recording.emg])
+        head = "".join(f"# {k}={v}\n" for k, v in meta.items())
+        head += ",".join(("time", "angle") + recording.channels) + "\n"
+        with open(path, "w") as fh:
+            fh.write(head)
+            np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+    else:
+        raise ValueError(f"{path}: path: unknown extension {path.suffix!r} (use .csv or .npz)")
+    return path
+
+
+def load_recordings(source, channels: Sequence[str] | None = None,
+                    expected_rate: float | None = None, kind: str | None = None,
+                    min_duration: float | None = None) -> list[Recording]:
+    """Load every trial of a directory (``*.csv``, ``*.npz``, sorted by name) or of a list of paths.
+
+    ``kind`` keeps only demonstrations or only babbling; the other arguments are those
+    of :func:`load_recording`, applied to every file.
+    """
+    if isinstance(source, (str, Path)) and Path(source).is_dir():
+        paths = sorted(p for p in Path(source).iterdir() if p.suffix in (".csv", ".npz"))
+        if not paths:
+            raise ValueError(f"{source}: directory holds no .csv or .npz recordings")
+    elif isinstance(source, (str, Path)):
+        paths = [Path(source)]
+    else:
+        paths = [Path(p) for p in _as_list(source)]
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"kind: must be one of {KINDS}, got {kind!r}")
+    recs = [load_recording(p, channels, expected_rate, min_duration) for p in paths]
+    return [r for r in recs if kind is None or r.kind == kind]
+
+
+def _as_list(source: Iterable) -> list:
+    items = list(source)
+    if not items:
+        raise ValueError("source: no recording paths given")
+    return items
