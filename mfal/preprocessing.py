@@ -36,11 +36,14 @@ class Smoothing:
     ``sosfiltfilt`` runs the filter forward and backward, so the effective order is
     doubled and the phase is zero.  ``velocity`` is ``"gradient"`` (central
     differences of the smoothed angle) or ``"savgol"`` (Savitzky-Golay derivative,
-    window ``savgol_window`` samples, cubic).
+    window ``savgol_window`` samples, cubic).  The 50 Hz defaults suit a 500 Hz angle
+    sensor and EMG envelopes feeding a 25-50 Hz controller: on the simulated experiment
+    they recover the expert's plan to about 0.3 deg and 0.5 rad/s at impact (see
+    ``benchmarks/results/recordings.md``); raw EMG must be rectified first.
     """
 
-    angle_cutoff: float = 30.0
-    emg_cutoff: float = 30.0
+    angle_cutoff: float = 50.0
+    emg_cutoff: float = 50.0
     order: int = 4
     velocity: str = "gradient"
     savgol_window: int = 11
@@ -73,13 +76,15 @@ def velocity(angle, sample_rate: float, method: str = "gradient",
     raise ValueError(f"velocity: method must be 'gradient' or 'savgol', got {method!r}")
 
 
-def detect_impact(time, angle, qdot, method: str = "crossing",
+def detect_impact(time, angle, qdot, method: str = "deceleration",
                   target: float | None = None) -> float:
     """Impact time [s] of one trial, to sub-sample precision.
 
     ``"crossing"``: first upward crossing of ``target`` [rad] by the angle, linearly
-    interpolated between samples.  ``"peak_velocity"``: maximum of ``qdot``, refined by
-    a parabola through the peak sample and its neighbours.
+    interpolated between samples.  ``"peak_velocity"``: maximum of ``qdot``.
+    ``"deceleration"``: the strongest deceleration (minimum of ``d qdot / dt``), where
+    the ball takes the paddle's momentum.  Extrema are refined by a parabola through
+    the extreme sample and its neighbours.
     """
     time, angle, qdot = (np.asarray(a, dtype=float) for a in (time, angle, qdot))
     if method == "crossing":
@@ -95,14 +100,21 @@ def detect_impact(time, angle, qdot, method: str = "crossing",
         frac = (target - angle[i]) / (angle[i + 1] - angle[i])
         return float(time[i] + frac * (time[i + 1] - time[i]))
     if method == "peak_velocity":
-        i = int(np.argmax(qdot))
-        if 0 < i < len(qdot) - 1:
-            y0, y1, y2 = qdot[i - 1:i + 2]
-            curvature = y0 - 2 * y1 + y2
-            offset = 0.5 * (y0 - y2) / curvature if curvature < 0 else 0.0
-            return float(time[i] + offset * (time[i + 1] - time[i]))
-        return float(time[i])
-    raise ValueError(f"impact: method must be 'crossing' or 'peak_velocity', got {method!r}")
+        return _peak_time(time, qdot)
+    if method == "deceleration":
+        return _peak_time(time, -np.gradient(qdot, time))
+    raise ValueError(f"impact: method must be 'crossing', 'peak_velocity' or 'deceleration', "
+                     f"got {method!r}")
+
+
+def _peak_time(time: np.ndarray, y: np.ndarray) -> float:
+    i = int(np.argmax(y))
+    if 0 < i < len(y) - 1:
+        y0, y1, y2 = y[i - 1:i + 2]
+        curvature = y0 - 2 * y1 + y2
+        offset = 0.5 * (y0 - y2) / curvature if curvature < 0 else 0.0
+        return float(time[i] + offset * (time[i + 1] - time[i]))
+    return float(time[i])
 
 
 def window_means(time, signal, starts, ends) -> np.ndarray:
@@ -149,19 +161,44 @@ def smoothed_signals(rec: Recording, smoothing: Smoothing) -> tuple[np.ndarray, 
 
 def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T: float,
                      target: float | None = None, smoothing: Smoothing = Smoothing(),
-                     impact: str = "crossing") -> tuple[np.ndarray, np.ndarray, float]:
+                     impact: str = "deceleration",
+                     cut_at_impact: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
     """One demonstration trial -> ``(x (N+1, 2), u (N, c), impact_time)``.
 
     The impact (see :func:`detect_impact`; ``target`` is the crossing angle) is placed
     at ``T``: the window is ``[t_impact - T, t_impact]`` with ``N = round(T / dt)``
     steps.  ``T`` must be a whole number of control periods.
+
+    With ``cut_at_impact`` the raw trial is cut at the impact and smoothed again
+    before resampling: the ball's impact is a step in velocity, and a zero-phase filter
+    across it would report the mean of the velocities before and after as ``qdot(T)``.
+    The state at ``t_impact`` (at most one sample past the cut) is extrapolated
+    linearly from the last sample.
     """
     steps = _steps(dt, T)
     rec = recording.select(channels)
     q, qd, emg = smoothed_signals(rec, smoothing)
     t_impact = detect_impact(rec.time, q, qd, impact, target)
+    t = rec.time
+    if cut_at_impact:
+        keep = int(np.searchsorted(t, t_impact + 1e-9 / rec.sample_rate, side="right"))
+        head = Recording(t[:keep], rec.angle[:keep], rec.emg[:keep], rec.channels,
+                         rec.sample_rate, rec.kind, rec.start_label, rec.source, rec.metadata)
+        try:
+            q, qd, emg = smoothed_signals(head, smoothing)
+        except ValueError as err:
+            raise ValueError(f"{rec.source}: time: too few samples before the impact at "
+                             f"{t_impact:.4g} s ({err})") from None
+        gap = t_impact - t[keep - 1]
+        if gap > 0:
+            t = np.append(t[:keep], t_impact)
+            q = np.append(q, q[-1] + qd[-1] * gap)
+            qd = np.append(qd, qd[-1])
+            emg = np.vstack([emg, emg[-1:]])
+        else:
+            t = t[:keep]
     try:
-        x, u = resample_window(rec.time, q, qd, emg, t_impact - T, dt, steps, rec.source)
+        x, u = resample_window(t, q, qd, emg, t_impact - T, dt, steps, rec.source)
     except ValueError as err:
         raise ValueError(f"{err} (impact detected at {t_impact:.4g} s)") from None
     return x, u, t_impact
@@ -198,8 +235,8 @@ def average_trials(x_trials, u_trials, labels: Sequence[str]) -> tuple[np.ndarra
 
 def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Sequence[str],
                                    dt: float, T: float, target: float | None = None, *,
-                                   smoothing: Smoothing = Smoothing(), impact: str = "crossing",
-                                   return_labels: bool = False):
+                                   smoothing: Smoothing = Smoothing(), impact: str = "deceleration",
+                                   cut_at_impact: bool = True, return_labels: bool = False):
     """The ``K`` mean demonstrations ``eD`` from raw demonstration trials.
 
     Parameters
@@ -215,7 +252,9 @@ def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Se
     target : float, optional
         Target angle [rad], needed by ``impact="crossing"``.
     smoothing : Smoothing
-    impact : {"crossing", "peak_velocity"}
+    impact : {"crossing", "peak_velocity", "deceleration"}
+    cut_at_impact : bool
+        Smooth each trial only up to its impact (see :func:`preprocess_trial`).
     return_labels : bool
         Also return the start labels in the order of ``Demonstrations.x``.
 
@@ -232,7 +271,7 @@ def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Se
     for rec in recordings:
         if rec.kind != "demonstration":
             raise ValueError(f"{rec.source}: kind: expected a demonstration, got {rec.kind!r}")
-        x, u, _ = preprocess_trial(rec, channels, dt, T, target, smoothing, impact)
+        x, u, _ = preprocess_trial(rec, channels, dt, T, target, smoothing, impact, cut_at_impact)
         xs.append(x)
         us.append(u)
         labels.append(rec.start_label)

@@ -5,8 +5,9 @@ demonstrator: for each start position it solves the hitting OCP (eq. 17) under g
 weights with direct multiple shooting, and the plan is executed at the sensor rate
 (500 Hz, activations held over each control period, the OCP integrated with the same
 sub-steps so the plan and its execution agree).  A trial is: rest at the start angle
-(the holding activation keeps the wrist still), the movement of duration ``T``, and a
-relaxed follow-through.  Babbling drives both muscles with smooth random activations.
+(the holding activation keeps the wrist still), the movement of duration ``T``, the
+ball's impact (the paddle loses part of its velocity at once), and a relaxed
+follow-through.  Babbling drives both muscles with smooth random activations.
 A :class:`SensorModel` maps the two true activations to three "casually placed" EMG
 channels, and the angle gets measurement noise.  Files go through
 :func:`mfal.recordings.save_recording` and come back through the same loader.
@@ -86,6 +87,7 @@ class ExperimentSettings:
     start_jitter_deg: float = 0.5       # std of the start angle between trials
     rest: tuple = (0.15, 0.35)          # uniform range of the still period before moving
     follow_through: float = 0.15        # relaxed (zero activation) period after impact
+    ball_velocity_kept: float = 0.4     # share of the paddle's velocity kept at impact
     angle_noise_deg: float = 0.1        # std of the angle sensor
     babbling_samples: int = 15000
     babbling_bursts: int = 5
@@ -175,7 +177,11 @@ def simulate_demonstration_trials(settings: ExperimentSettings, sensor: SensorMo
             hold = holding_activation(plant, q0)
             a = np.vstack([np.tile(hold, (n_rest, 1)), np.repeat(plan.u, sub, axis=0),
                            np.zeros((n_follow + 1, 2))])
-            x = _execute(plant, [q0, 0.0], a, s.sample_rate)
+            before = _execute(plant, [q0, 0.0], a[:n_rest + s.horizon * sub + 1], s.sample_rate)
+            # The ball takes momentum at contact: an instantaneous loss of velocity at T.
+            contact = before[-1] * [1.0, s.ball_velocity_kept]
+            after = _execute(plant, contact, a[n_rest + s.horizon * sub:], s.sample_rate)
+            x = np.vstack([before, after[1:]])
             angle = x[:, 0] + np.deg2rad(s.angle_noise_deg) * rng.standard_normal(len(x))
             meta = {"trial": str(trial), "start_deg": f"{q0 * 180 / np.pi:.6g}",
                     "true_impact_time": repr(n_rest * h + s.duration), "simulated": "wrist"}
