@@ -49,8 +49,16 @@ class Smoothing:
     savgol_window: int = 11
 
 
-def smooth(signal, sample_rate: float, cutoff: float, order: int = 4) -> np.ndarray:
-    """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``)."""
+def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
+           edge: str = "quadratic") -> np.ndarray:
+    """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``).
+
+    Each end is padded over three periods of the cut-off, long enough for the filter's
+    start-up transient to die out before the data.  ``edge="quadratic"`` pads with a
+    quadratic fitted to the last cut-off period of samples, which keeps value, slope
+    and curvature: the velocity at a trial cut at the impact is the quantity of
+    interest.  ``edge="odd"`` pads with the point reflection (value and slope only).
+    """
     x = np.asarray(signal, dtype=float)
     nyquist = 0.5 * float(sample_rate)
     if not (0 < cutoff < nyquist):
@@ -58,10 +66,22 @@ def smooth(signal, sample_rate: float, cutoff: float, order: int = 4) -> np.ndar
     if int(order) != order or order < 1:
         raise ValueError(f"order: must be a positive integer, got {order}")
     sos = butter(int(order), cutoff, btype="low", output="sos", fs=float(sample_rate))
-    padlen = 3 * (2 * len(sos) + 1)
+    padlen = max(3 * (2 * len(sos) + 1), 3 * int(np.ceil(sample_rate / cutoff)))
     if x.shape[0] <= padlen:
         raise ValueError(f"signal: {x.shape[0]} samples, the filter needs more than {padlen}")
-    return sosfiltfilt(sos, x, axis=0)
+    if edge == "odd":
+        return sosfiltfilt(sos, x, axis=0, padlen=padlen)
+    if edge == "quadratic":
+        m = max(3, int(np.ceil(sample_rate / cutoff)))
+        k = np.arange(m)
+        flat = x.reshape(x.shape[0], -1)
+        head = np.polynomial.polynomial.polyfit(k, flat[:m], 2)
+        tail = np.polynomial.polynomial.polyfit(k, flat[-m:], 2)
+        before = np.polynomial.polynomial.polyval(np.arange(-padlen, 0), head).T
+        after = np.polynomial.polynomial.polyval(m + np.arange(padlen), tail).T
+        out = sosfiltfilt(sos, np.vstack([before, flat, after]), axis=0, padtype=None)
+        return out[padlen:-padlen].reshape(x.shape)
+    raise ValueError(f"edge: must be 'odd' or 'quadratic', got {edge!r}")
 
 
 def velocity(angle, sample_rate: float, method: str = "gradient",
@@ -118,18 +138,27 @@ def _peak_time(time: np.ndarray, y: np.ndarray) -> float:
 
 
 def window_means(time, signal, starts, ends) -> np.ndarray:
-    """Mean of the linearly interpolated ``signal`` (n, c) over each ``[starts[k], ends[k]]``."""
+    """Mean of the linearly interpolated ``signal`` (n, c) over each ``[starts[k], ends[k]]``.
+
+    Exact for the piecewise-linear interpolant: the integral up to a point between two
+    samples is the cumulative trapezoid plus the quadratic part of the last interval.
+    """
     time = np.asarray(time, dtype=float)
     signal = np.asarray(signal, dtype=float)
     starts, ends = np.asarray(starts, dtype=float), np.asarray(ends, dtype=float)
     if np.any(ends <= starts):
         raise ValueError("ends: every window must end after it starts")
-    # Cumulative trapezoid = integral of the linear interpolant at the samples; window
-    # edges between samples interpolate it linearly (error O(h^2) per edge).
+    if np.any(starts < time[0] - 1e-12) or np.any(ends > time[-1] + 1e-12):
+        raise ValueError("starts, ends: windows must lie within the sampled time")
     integral = cumulative_trapezoid(signal, time, axis=0, initial=0.0)
-    at = [np.column_stack([np.interp(e, time, integral[:, j]) for j in range(signal.shape[1])])
-          for e in (starts, ends)]
-    return (at[1] - at[0]) / (ends - starts)[:, None]
+    slope = np.diff(signal, axis=0) / np.diff(time)[:, None]
+
+    def integral_at(points):
+        i = np.clip(np.searchsorted(time, points, side="right") - 1, 0, time.size - 2)
+        tau = (points - time[i])[:, None]
+        return integral[i] + signal[i] * tau + 0.5 * slope[i] * tau ** 2
+
+    return (integral_at(ends) - integral_at(starts)) / (ends - starts)[:, None]
 
 
 def interval_means(time, signal, edges) -> np.ndarray:
