@@ -36,7 +36,8 @@ class Smoothing:
     ``sosfiltfilt`` runs the filter forward and backward, so the effective order is
     doubled and the phase is zero.  ``velocity`` is ``"gradient"`` (central
     differences of the smoothed angle) or ``"savgol"`` (Savitzky-Golay derivative,
-    window ``savgol_window`` samples, cubic).  The 50 Hz defaults suit a 500 Hz angle
+    window ``savgol_window`` samples, cubic).  ``edge`` is the padding of
+    :func:`smooth`.  The 50 Hz defaults suit a 500 Hz angle
     sensor and EMG envelopes feeding a 25-50 Hz controller: on the simulated experiment
     they recover the expert's plan to about 0.3 deg and 0.5 rad/s at impact (see
     ``benchmarks/results/recordings.md``); raw EMG must be rectified first.
@@ -47,14 +48,15 @@ class Smoothing:
     order: int = 4
     velocity: str = "gradient"
     savgol_window: int = 11
+    edge: str = "quadratic"
 
 
 def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
            edge: str = "quadratic") -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``).
 
-    Each end is padded over three periods of the cut-off, long enough for the filter's
-    start-up transient to die out before the data.  ``edge="quadratic"`` pads with a
+    Each end is padded over six periods of the cut-off, long enough for the filter's
+    start-up transient to die out (below 1e-8 of the signal's slope) before the data.  ``edge="quadratic"`` pads with a
     quadratic fitted to the last cut-off period of samples, which keeps value, slope
     and curvature: the velocity at a trial cut at the impact is the quantity of
     interest.  ``edge="odd"`` pads with the point reflection (value and slope only).
@@ -66,22 +68,30 @@ def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
     if int(order) != order or order < 1:
         raise ValueError(f"order: must be a positive integer, got {order}")
     sos = butter(int(order), cutoff, btype="low", output="sos", fs=float(sample_rate))
-    padlen = max(3 * (2 * len(sos) + 1), 3 * int(np.ceil(sample_rate / cutoff)))
-    if x.shape[0] <= padlen:
-        raise ValueError(f"signal: {x.shape[0]} samples, the filter needs more than {padlen}")
+    period = int(np.ceil(sample_rate / cutoff))
+    padlen = max(3 * (2 * len(sos) + 1), 6 * period)
+    needed = padlen if edge == "odd" else max(3 * (2 * len(sos) + 1), period)
+    if x.shape[0] <= needed:
+        raise ValueError(f"signal: {x.shape[0]} samples, the filter needs more than {needed}")
+    flat = x.reshape(x.shape[0], -1)
     if edge == "odd":
-        return sosfiltfilt(sos, x, axis=0, padlen=padlen)
-    if edge == "quadratic":
-        m = max(3, int(np.ceil(sample_rate / cutoff)))
+        before = 2 * flat[:1] - flat[padlen:0:-1]
+        after = 2 * flat[-1:] - flat[-2:-padlen - 2:-1]
+    elif edge == "quadratic":
+        m = max(3, period)
         k = np.arange(m)
-        flat = x.reshape(x.shape[0], -1)
         head = np.polynomial.polynomial.polyfit(k, flat[:m], 2)
         tail = np.polynomial.polynomial.polyfit(k, flat[-m:], 2)
         before = np.polynomial.polynomial.polyval(np.arange(-padlen, 0), head).T
         after = np.polynomial.polynomial.polyval(m + np.arange(padlen), tail).T
-        out = sosfiltfilt(sos, np.vstack([before, flat, after]), axis=0, padtype=None)
-        return out[padlen:-padlen].reshape(x.shape)
-    raise ValueError(f"edge: must be 'odd' or 'quadratic', got {edge!r}")
+    else:
+        raise ValueError(f"edge: must be 'odd' or 'quadratic', got {edge!r}")
+    padded = np.vstack([before, flat, after])
+    # Remove the line joining the padded ends: the filter then starts and ends at rest,
+    # and a ramp (which a zero-phase low-pass passes unchanged) needs no start-up.
+    line = np.linspace(padded[0], padded[-1], padded.shape[0])
+    out = sosfiltfilt(sos, padded - line, axis=0, padtype=None) + line
+    return out[padlen:-padlen].reshape(x.shape)
 
 
 def velocity(angle, sample_rate: float, method: str = "gradient",
@@ -181,9 +191,10 @@ def resample_window(time, angle, qdot, emg, start: float, dt: float,
 
 def smoothed_signals(rec: Recording, smoothing: Smoothing) -> tuple[np.ndarray, ...]:
     """Smoothed angle, its velocity and smoothed EMG of one trial: ``(q, qdot, emg)``."""
-    q = smooth(rec.angle, rec.sample_rate, smoothing.angle_cutoff, smoothing.order)
+    q = smooth(rec.angle, rec.sample_rate, smoothing.angle_cutoff, smoothing.order,
+               smoothing.edge)
     qd = velocity(q, rec.sample_rate, smoothing.velocity, smoothing.savgol_window)
-    emg = (smooth(rec.emg, rec.sample_rate, smoothing.emg_cutoff, smoothing.order)
+    emg = (smooth(rec.emg, rec.sample_rate, smoothing.emg_cutoff, smoothing.order, smoothing.edge)
            if rec.emg.shape[1] else rec.emg)
     return q, qd, emg
 
