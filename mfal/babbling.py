@@ -9,8 +9,8 @@ points is large, subsamples again and retries (:func:`subsample_with_validation`
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -19,12 +19,18 @@ from .demonstrations import Transitions
 from .preprocessing import Smoothing, smoothed_signals, window_means
 from .recordings import Recording
 
-__all__ = ["transitions_from_recordings", "scaled_points", "subsample_uniform",
-           "split_train_test", "SubsampleResult", "subsample_with_validation"]
+__all__ = [
+    "SubsampleResult",
+    "scaled_points",
+    "split_train_test",
+    "subsample_uniform",
+    "subsample_with_validation",
+    "transitions_from_recordings",
+]
 
 
 def transitions_from_recordings(recordings: Sequence[Recording], channels: Sequence[str],
-                                dt: float, *, smoothing: Smoothing = Smoothing(),
+                                dt: float, *, smoothing: Smoothing | None = None,
                                 stride: int = 1) -> Transitions:
     """Every transition ``(x(t), mean u over [t, t+dt], x(t+dt))`` of the babbling trials.
 
@@ -36,8 +42,9 @@ def transitions_from_recordings(recordings: Sequence[Recording], channels: Seque
         EMG channels forming ``u``.
     dt : float
         Control period [s]; need not be a whole number of samples.
-    smoothing : Smoothing
-        The same filters as for the demonstrations, so both data sets agree.
+    smoothing : Smoothing, optional
+        Use the same filters as for the demonstrations, so both data sets agree
+        (default ``Smoothing()``, as there).
     stride : int
         Samples between successive transition starts (1: one per sample).
     """
@@ -49,6 +56,7 @@ def transitions_from_recordings(recordings: Sequence[Recording], channels: Seque
         raise ValueError(f"stride: must be a positive integer, got {stride}")
     if not dt > 0:
         raise ValueError(f"dt: must be positive, got {dt}")
+    smoothing = Smoothing() if smoothing is None else smoothing
     xs, us, xns = [], [], []
     for rec in recordings:
         if rec.kind != "babbling":
@@ -90,9 +98,7 @@ def _grid_subsample(z: np.ndarray, n: int, rng: np.random.Generator,
                     bins: int | None) -> np.ndarray:
     if bins is None:
         # Coarsest grid with at least n occupied cells: one point per cell where possible.
-        for bins in range(2, 65):
-            if np.unique(_grid_cells(z, bins)).size >= n:
-                break
+        bins = next((b for b in range(2, 65) if np.unique(_grid_cells(z, b)).size >= n), 64)
     cell_id = _grid_cells(z, bins)
     # Round robin over cells in random order: rank each point within its (shuffled) cell.
     perm = rng.permutation(z.shape[0])
@@ -216,10 +222,10 @@ def subsample_with_validation(transitions: Transitions, n_train: int, n_test: in
             return SubsampleResult(train, test, score, attempt, True, scores,
                                    f"held-out error {score:.4g} <= {threshold:.4g} after "
                                    f"{attempt} retr{'y' if attempt == 1 else 'ies'}")
-    if best is None:
-        train, test, score = train, test, float("nan")
-    else:
+    if best is not None:
         train, test, score = best
+    else:
+        score = float("nan")
     return SubsampleResult(train, test, score, int(max_retries), False, scores,
                            f"no subsample reached held-out error <= {threshold:.4g} in "
                            f"{int(max_retries) + 1} attempts; returning the best "

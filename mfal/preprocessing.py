@@ -14,8 +14,8 @@ interpolated) EMG over its control interval, matching a zero-order-hold control.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
@@ -24,9 +24,20 @@ from scipy.signal import butter, savgol_filter, sosfiltfilt
 from .demonstrations import Demonstrations
 from .recordings import Recording
 
-__all__ = ["Smoothing", "smooth", "velocity", "detect_impact", "resample_window",
-           "interval_means", "window_means", "smoothed_signals", "preprocess_trial", "average_trials",
-           "demonstrations_from_recordings", "sorted_labels"]
+__all__ = [
+    "Smoothing",
+    "average_trials",
+    "demonstrations_from_recordings",
+    "detect_impact",
+    "interval_means",
+    "preprocess_trial",
+    "resample_window",
+    "smooth",
+    "smoothed_signals",
+    "sorted_labels",
+    "velocity",
+    "window_means",
+]
 
 
 @dataclass(frozen=True)
@@ -247,7 +258,7 @@ def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T
 def _steps(dt: float, T: float) -> int:
     if not (dt > 0 and T > 0):
         raise ValueError(f"dt, T: must be positive, got dt={dt}, T={T}")
-    steps = int(round(T / dt))
+    steps = round(T / dt)
     if steps < 1 or abs(steps * dt - T) > 1e-9 * max(T, 1.0):
         raise ValueError(f"T: {T} s is not a whole number of control periods dt={dt} s")
     return steps

@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["Recording", "load_recording", "save_recording", "load_recordings", "KINDS"]
+__all__ = ["KINDS", "Recording", "load_recording", "load_recordings", "save_recording"]
 
 KINDS = ("demonstration", "babbling")
 _RESERVED = ("sample_rate", "kind", "start_label", "angle_unit")
@@ -99,7 +99,7 @@ class Recording:
     n_samples = property(lambda self: self.time.size)
     duration = property(lambda self: float(self.time[-1] - self.time[0]))
 
-    def select(self, channels: Sequence[str] | None) -> "Recording":
+    def select(self, channels: Sequence[str] | None) -> Recording:
         """The same trial with only ``channels`` (in that order), or all when ``None``."""
         if channels is None:
             return self
@@ -265,8 +265,8 @@ def save_recording(recording: Recording, path) -> Path:
                  channels=np.array(recording.channels, dtype=str),
                  **{k: np.array(str(v)) for k, v in meta.items()})
     elif path.suffix == ".csv":
-        for key in meta:
-            if any(ch in str(key) + str(meta[key]) for ch in "\n\r") or "=" in str(key):
+        for key, value in meta.items():
+            if any(ch in str(key) + str(value) for ch in "\n\r") or "=" in str(key):
                 raise ValueError(f"metadata: key {key!r} or its value cannot be written to CSV")
         data = np.column_stack([recording.time, recording.angle, recording.emg])
         head = "".join(f"# {k}={v}\n" for k, v in meta.items())

@@ -27,8 +27,16 @@ from mfal.recordings import Recording, save_recording
 from models import wrist
 from ocp import OCP, hitting_basis, solve_dms
 
-__all__ = ["SensorModel", "ExperimentSettings", "holding_activation", "expert_plans",
-           "simulate_demonstration_trials", "simulate_babbling", "write_simulated_recordings"]
+__all__ = [
+    "ExperimentSettings",
+    "SensorModel",
+    "expert_plans",
+    "hitting_problem",
+    "holding_activation",
+    "simulate_babbling",
+    "simulate_demonstration_trials",
+    "write_simulated_recordings",
+]
 
 
 @dataclass(frozen=True)
@@ -96,14 +104,14 @@ class ExperimentSettings:
 
     @property
     def horizon(self) -> int:
-        n = int(round(self.duration / self.dt))
+        n = round(self.duration / self.dt)
         if n < 1 or abs(n * self.dt - self.duration) > 1e-9:
             raise ValueError(f"duration: {self.duration} s is not a whole number of dt={self.dt}")
         return n
 
     @property
     def substeps(self) -> int:
-        s = int(round(self.dt * self.sample_rate))
+        s = round(self.dt * self.sample_rate)
         if s < 1 or abs(s - self.dt * self.sample_rate) > 1e-9:
             raise ValueError(f"sample_rate: {self.sample_rate} Hz is not a whole multiple of "
                              f"1/dt = {1 / self.dt:g} Hz")
@@ -144,7 +152,9 @@ def _solve(problem: OCP, guess=None):
     return result
 
 
-def _problem(s: ExperimentSettings, plant, start_rad: float) -> OCP:
+def hitting_problem(s: ExperimentSettings, plant, start_rad: float) -> OCP:
+    """The expert's OCP from ``(start_rad, 0)``: eq. (17) under ``s.weights``, sub-stepped at
+    the sensor rate."""
     return OCP(plant, s.basis(), np.asarray(s.weights, float), [start_rad, 0.0], s.dt,
                s.horizon, substeps=s.substeps)
 
@@ -152,7 +162,7 @@ def _problem(s: ExperimentSettings, plant, start_rad: float) -> OCP:
 def expert_plans(settings: ExperimentSettings = ExperimentSettings()) -> Demonstrations:
     """Noise-free optimal plans from the nominal starts, at the control period (ground truth)."""
     plant = wrist()
-    results = [_solve(_problem(settings, plant, np.deg2rad(q))) for q in settings.starts_deg]
+    results = [_solve(hitting_problem(settings, plant, np.deg2rad(q))) for q in settings.starts_deg]
     return Demonstrations(np.stack([r.x for r in results]), np.stack([r.u for r in results]),
                           settings.dt)
 
@@ -168,12 +178,12 @@ def simulate_demonstration_trials(settings: ExperimentSettings, sensor: SensorMo
     h, sub = 1.0 / s.sample_rate, s.substeps
     recordings = []
     for q_nominal in s.starts_deg:
-        nominal = _solve(_problem(s, plant, np.deg2rad(q_nominal)))
+        nominal = _solve(hitting_problem(s, plant, np.deg2rad(q_nominal)))
         for trial in range(s.trials_per_start):
             q0 = np.deg2rad(q_nominal + s.start_jitter_deg * rng.standard_normal())
-            plan = _solve(_problem(s, plant, q0), nominal)
-            n_rest = int(round(rng.uniform(*s.rest) * s.sample_rate))
-            n_follow = int(round(s.follow_through * s.sample_rate))
+            plan = _solve(hitting_problem(s, plant, q0), nominal)
+            n_rest = round(rng.uniform(*s.rest) * s.sample_rate)
+            n_follow = round(s.follow_through * s.sample_rate)
             hold = holding_activation(plant, q0)
             a = np.vstack([np.tile(hold, (n_rest, 1)), np.repeat(plan.u, sub, axis=0),
                            np.zeros((n_follow + 1, 2))])
@@ -199,7 +209,7 @@ def simulate_babbling(settings: ExperimentSettings, sensor: SensorModel,
         raise ValueError("babbling_bursts: need at least one burst and one sample per burst")
     sizes = np.diff(np.linspace(0, s.babbling_samples, s.babbling_bursts + 1).round().astype(int))
     sos = butter(2, s.babbling_cutoff, fs=s.sample_rate, output="sos")
-    warmup = int(round(0.5 * s.sample_rate))  # settle from rest before recording starts
+    warmup = round(0.5 * s.sample_rate)  # settle from rest before recording starts
     recordings = []
     for b, n in enumerate(sizes):
         drive = sosfiltfilt(sos, rng.standard_normal((n + warmup, 2)), axis=0)

@@ -3,8 +3,13 @@
 import numpy as np
 import pytest
 
-from mfal.babbling import (scaled_points, split_train_test, subsample_uniform,
-                           subsample_with_validation, transitions_from_recordings)
+from mfal.babbling import (
+    scaled_points,
+    split_train_test,
+    subsample_uniform,
+    subsample_with_validation,
+    transitions_from_recordings,
+)
 from mfal.demonstrations import Transitions
 from mfal.recordings import Recording
 

@@ -3,9 +3,18 @@
 import numpy as np
 import pytest
 
-from mfal.preprocessing import (Smoothing, average_trials, demonstrations_from_recordings,
-                                detect_impact, interval_means, preprocess_trial, smooth,
-                                sorted_labels, velocity, window_means)
+from mfal.preprocessing import (
+    Smoothing,
+    average_trials,
+    demonstrations_from_recordings,
+    detect_impact,
+    interval_means,
+    preprocess_trial,
+    smooth,
+    sorted_labels,
+    velocity,
+    window_means,
+)
 from mfal.recordings import Recording
 
 RATE = 500.0
