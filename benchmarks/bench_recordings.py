@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
+from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent)]
@@ -161,6 +162,23 @@ def main() -> None:
             "|---|---|---|---|"]
     for name, (cells, most, cv) in cov.items():
         out.append(f"| {name} | {cells} | {most} | {cv:.2f} |")
+    eD = demonstrations_from_recordings(demos, CHANNELS, s.dt, s.duration, smoothing=smoothing)
+    z = np.hstack([tr.x, tr.u])
+    lo, span = z.min(axis=0), np.ptp(z, axis=0)
+    zd = np.hstack([eD.x[:, :-1].reshape(-1, 2), eD.u.reshape(-1, len(CHANNELS))])
+    tree = cKDTree((z - lo) / span)
+    to_demo, _ = tree.query((zd - lo) / span)
+    among, _ = tree.query((z - lo) / span, k=2)
+    inside = np.mean(np.all((zd >= lo) & (zd <= lo + span), axis=1))
+    out += ["", "## Do the babbling data cover the demonstrations?", "",
+            f"{inside:.0%} of the {len(zd)} demonstration state-actions lie inside the babbling "
+            f"data's box; nearest-neighbour distance (scaled space) from a demonstration point "
+            f"to the babbling data: median {np.median(to_demo):.3f}, max {to_demo.max():.3f}, "
+            f"against {np.median(among[:, 1]):.3f} between babbling points.  Demonstrations reach "
+            f"{zd[:, 1].max():.1f} rad/s (babbling: {z[:, 1].max():.1f}) and wind up to "
+            f"{np.rad2deg(zd[:, 0].min()):.0f} deg first (babbling: "
+            f"{np.rad2deg(z[:, 0].min()):.0f} deg).  Tune `ExperimentSettings.babbling_*` if "
+            f"the learner needs more support there."]
     text = "\n".join(out) + "\n"
     results = ROOT / "results"
     results.mkdir(exist_ok=True)
