@@ -162,3 +162,17 @@ def test_cut_at_impact_keeps_the_velocity_before_a_ball_impact():
     assert ti == pytest.approx(0.3, abs=1e-3)
     assert x_cut[-1, 1] == pytest.approx(2.0, abs=0.02)
     assert abs(x_blur[-1, 1] - 2.0) > 0.5      # the mean of before and after
+
+
+def test_quadratic_edges_pass_a_parabola_unchanged():
+    # |H|^2 of a Butterworth filter is flat to order 2n at 0 Hz, so a zero-phase pass keeps
+    # polynomials; quadratic padding keeps them up to the ends, odd reflection does not.
+    t = np.arange(200) / RATE
+    parabola = 0.1 + 2.0 * t - 30.0 * t ** 2
+    # (What remains is the filter's start-up transient, decayed over the 6-period pad.)
+    np.testing.assert_allclose(smooth(parabola, RATE, 50.0, edge="quadratic"), parabola,
+                               atol=1e-7)
+    odd = smooth(parabola, RATE, 50.0, edge="odd")
+    assert np.abs(odd - parabola)[-3:].max() > 1e-4
+    with pytest.raises(ValueError, match="edge"):
+        smooth(parabola, RATE, 50.0, edge="mirror")
