@@ -8,6 +8,7 @@ from studies.runner import run_study
 
 distributed = pytest.importorskip("distributed")
 
+METHODS = ["mb_correct", "mf_poly"]
 SETTINGS = {"solver": "dms", "mwal": {"max_iterations": 40, "tol": 1e-9, "ranges": [3.0, 2.0]}}
 
 
@@ -21,16 +22,16 @@ def _strip(summary):
 def test_dask_local_cluster_matches_local_run(tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        on_dask = run_study("lqr", trials=2, seed=7, out=tmp_path / "dask",
+        on_dask = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "dask",
                             scheduler=cluster.scheduler_address, settings=SETTINGS,
                             progress=False)
         # half the trials done locally, the rest resumed on the cluster
-        run_study("lqr", trials=1, seed=7, out=tmp_path / "mixed", jobs=1, settings=SETTINGS,
+        run_study("lqr", methods=METHODS, trials=1, seed=7, out=tmp_path / "mixed", jobs=1, settings=SETTINGS,
                   progress=False)
-        mixed = run_study("lqr", trials=2, seed=7, out=tmp_path / "mixed",
+        mixed = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "mixed",
                           scheduler=cluster.scheduler_address, settings=SETTINGS,
                           progress=False)
-    local = run_study("lqr", trials=2, seed=7, out=tmp_path / "local", jobs=1,
+    local = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "local", jobs=1,
                       settings=SETTINGS, progress=False)
     assert _strip(on_dask) == _strip(local) == _strip(mixed)
     assert len(list((tmp_path / "dask" / "trials").glob("*/*.json"))) == 4
