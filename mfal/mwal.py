@@ -6,7 +6,7 @@ that is optimal for ``w``, estimated by Monte Carlo on a model (Algorithm 1)
 or by LSPIf/LSTDf on data (Algorithm 3).
 
 Update rule (erratum 1 of the notes: the sign that converges).  With the
-range-normalised gradient ``g_i = clip((v_i - ve_i) / range_i, -1, 1)`` of
+range-normalised gradient ``g = d / max(1, |d|_inf)``, ``d_i = (v_i - ve_i) / range_i``, of
 ``J_MWAL = w . (v - ve)`` (eq. 6; by the envelope theorem ``v - ve`` is its
 gradient in ``w``),
 
@@ -153,7 +153,10 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
             hist["weight_error"].append(float(np.linalg.norm(w - truth)))
         if callback is not None:
             callback(k, w.copy(), v.copy())
-        g = np.clip((v - ve) / ranges, -1.0, 1.0)
+        # Scale the whole vector, not each entry: clipping entries to +-1 makes
+        # them equal when all are large, and the simplex-tangent part vanishes.
+        g = (v - ve) / ranges
+        g = g / max(1.0, float(np.max(np.abs(g))))
         if step_rule == "adaptive":
             # Normalisation makes the update blind to a common shift of the
             # exponents, so test signs of the simplex-tangent part of g: with a

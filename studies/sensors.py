@@ -1,0 +1,167 @@
+"""The sensor-placement study of Section IV-B (Table II, Fig. 4d), on simulated recordings.
+
+Each trial simulates the experiment (the wrist under the true weights, 500 Hz,
+3 hits from each of 5 starts, 15,000 babbling samples, three casually placed
+EMG channels: ``u1`` mostly the flexor, ``u2`` mostly the extensor, ``u3`` a
+mixture), writes it in the recording format, and loads it back through the
+loader.  Then, for each channel combination, the paper's pipeline runs:
+Butterworth smoothing, impact alignment and averaging (``K = 5`` demonstrations),
+babbling transitions subsampled to 900 training and 200 test points with
+TD-error cross-validation, model-free MWAL, and an ILQG plan on MACCEPA under
+the learnt weights (hit error, impact velocity, effort).
+"""
+
+from __future__ import annotations
+
+import functools
+import tempfile
+from itertools import combinations
+
+import numpy as np
+
+import models
+from mfal import feature_expectations
+from mfal.babbling import subsample_with_validation, transitions_from_recordings
+from mfal.model_based import get_solver
+from mfal.mwal import mwal
+from mfal.preprocessing import demonstrations_from_recordings
+from mfal.recordings import load_recordings
+from ocp import OCP, hitting_basis
+
+from .mf_setup import laplacian_oracle, td_score
+from .recordings_sim import ExperimentSettings, write_simulated_recordings
+from .runner import Study
+
+__all__ = ["STUDY", "SETTINGS", "COMBINATIONS"]
+
+CHANNELS = ("u1", "u2", "u3")
+COMBINATIONS = {"+".join(c): c for n in (1, 2, 3) for c in combinations(CHANNELS, n)}
+
+SETTINGS = {
+    "true_weights": list(ExperimentSettings().weights),
+    "target_deg": ExperimentSettings().target_deg,
+    "duration": ExperimentSettings().duration,
+    "dt": ExperimentSettings().dt,
+    "Z": ExperimentSettings().Z,
+    "eps": ExperimentSettings().eps,
+    "starts_deg": list(ExperimentSettings().starts_deg),
+    "n_train": 900,
+    "n_test": 200,
+    "cross_validation": {"threshold": 0.05, "max_retries": 5},
+    "model_free": {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
+                   "constant": True, "candidates": 7, "refine": 1},
+    "mwal": {"max_iterations": 150, "tol": 1e-6},
+    "solver": "ilqg",
+}
+
+PAPER = {"u1+u2": "0.49 ± 0.03, 0.01 ± 0.02, 0.50 ± 0.03",
+         "u2+u3": "0.49 ± 0.04, 0.01 ± 0.02, 0.50 ± 0.04",
+         "u1+u3": "0.49 ± 0.03, 0.01 ± 0.01, 0.51 ± 0.04",
+         "u1+u2+u3": "0.49 ± 0.02, 0.01 ± 0.02, 0.50 ± 0.03",
+         "u1": "0.59 ± 0.20, 0.15 ± 0.27, 0.26 ± 0.12",
+         "u2": "0.58 ± 0.25, 0.23 ± 0.30, 0.20 ± 0.12",
+         "u3": "0.51 ± 0.01, 0.02 ± 0.02, 0.47 ± 0.04"}
+
+
+def _basis(s: dict):
+    return hitting_basis(np.deg2rad(s["target_deg"]), s["Z"], s["eps"])
+
+
+@functools.lru_cache(maxsize=2)
+def _recordings(seed: int, settings_key: tuple):
+    """Simulate, write to files and load back through the loader (cached per trial)."""
+    s = dict(settings_key)
+    exp = ExperimentSettings(weights=tuple(s["true_weights"]), target_deg=s["target_deg"],
+                             duration=s["duration"], dt=s["dt"], Z=s["Z"], eps=s["eps"],
+                             starts_deg=tuple(s["starts_deg"]))
+    with tempfile.TemporaryDirectory(prefix="mfal-sensors-") as tmp:
+        write_simulated_recordings(tmp, seed, exp)
+        demos = load_recordings(tmp, kind="demonstration")
+        babbling = load_recordings(tmp, kind="babbling")
+    return demos, babbling
+
+
+def _key(s: dict) -> tuple:
+    keys = ("true_weights", "target_deg", "duration", "dt", "Z", "eps", "starts_deg")
+    return tuple((k, tuple(s[k]) if isinstance(s[k], list) else s[k]) for k in keys)
+
+
+def _method(channels: tuple):
+    def method(settings: dict, rng: np.random.Generator) -> dict:
+        seed = int(rng.integers(2**31))
+        demo_recs, babbling_recs = _recordings(seed, _key(settings))
+        basis, dt, T = _basis(settings), settings["dt"], settings["duration"]
+        demos = demonstrations_from_recordings(demo_recs, channels, dt, T,
+                                               np.deg2rad(settings["target_deg"]))
+        ve = feature_expectations(demos, basis)
+        data = transitions_from_recordings(babbling_recs, channels, dt)
+        opts = settings["model_free"]
+        cv = settings["cross_validation"]
+        sub = subsample_with_validation(
+            data, settings["n_train"], settings["n_test"],
+            td_score(basis, demos.start_states, demos.horizon, opts, rng,
+                     np.ones(basis.size) / basis.size),
+            cv["threshold"], cv["max_retries"], rng)
+        oracle = laplacian_oracle(sub.train, basis, demos.start_states, demos.horizon, opts,
+                                  rng, holdout=sub.test)
+        result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
+                      **settings["mwal"])
+        metrics = {"weights": result.weights, "iterations": result.iterations,
+                   "weight_error": float(np.linalg.norm(result.weights
+                                                        - settings["true_weights"])),
+                   "cv_retries": sub.retries, "cv_accepted": float(sub.accepted),
+                   "td_error": sub.score}
+        metrics.update(_maccepa(settings, result.weights))
+        return {"metrics": metrics, "curves": {"J_MWAL": result.history["J_MWAL"],
+                                               "weight_error": result.history["weight_error"]}}
+    method.__doc__ = f"Model-free MWAL from recordings with EMG channels {'+'.join(channels)}."
+    return method
+
+
+def _maccepa(settings: dict, weights) -> dict:
+    """Plan MACCEPA under ``weights`` (Fig. 4d); behaviour and true-weight cost."""
+    basis, solve = _basis(settings), get_solver(settings["solver"])
+    horizon = round(settings["duration"] / settings["dt"])
+    xis, q_end = [], []
+    for q in settings["starts_deg"]:
+        q0 = np.deg2rad(q)
+        r = solve(OCP(models.maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
+                      horizon))
+        xis.append(r.features)
+        q_end.append(np.rad2deg(r.x[-1, 0]))
+    xis = np.array(xis)
+    return {"hit_error_maccepa": float(np.mean(np.abs(np.array(q_end) - settings["target_deg"]))),
+            "impact_velocity_maccepa": float(np.mean(-xis[:, 1])),
+            "effort_maccepa": float(np.mean(xis[:, 2])),
+            "cost_maccepa": float(np.mean(xis @ np.asarray(settings["true_weights"])))}
+
+
+def table(summary: dict) -> str:
+    """Table II layout: learnt weights per channel combination, ours beside the paper's."""
+    methods = summary["methods"]
+    lines = [f"# Sensor-placement study (Table II), {summary['trials']} trials, "
+             f"seed {summary['seed']}, true weights {summary['true_weights']}", "",
+             "| EMG signals | w1 | w2 | w3 | paper (w1, w2, w3) | CV retries | "
+             "MACCEPA hit error [deg] | impact velocity [rad/s] | effort |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name in COMBINATIONS:
+        if name not in methods:
+            continue
+        e = methods[name]
+        w = [f"{m:.2f} ± {s:.2f}" for m, s in zip(e["weights"]["mean"], e["weights"]["std"])]
+        lines.append(f"| ({name.replace('+', ', ')}) | " + " | ".join(w) +
+                     f" | {PAPER[name]} | {e['cv_retries']['mean']:.1f} | "
+                     f"{e['hit_error_maccepa']['mean']:.2f} | "
+                     f"{e['impact_velocity_maccepa']['mean']:.2f} | "
+                     f"{e['effort_maccepa']['mean']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+STUDY = Study(
+    name="sensors",
+    settings=SETTINGS,
+    methods={name: _method(ch) for name, ch in COMBINATIONS.items()},
+    default_methods=tuple(COMBINATIONS),
+    table=table,
+    extra={"trials": 10},
+)
