@@ -32,7 +32,9 @@ from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.mwal import mwal
 from ocp import OCP, hitting_basis
 
+from .auxiliary import auxiliary_transitions
 from .figures import wrist_figures
+from .mf_setup import laplacian_oracle
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
@@ -48,7 +50,10 @@ SETTINGS = {
     "incorrect_damping_scale": 1.5,
     "solver": "ilqg",
     "mwal": {"max_iterations": 150, "tol": 1e-6},
-    "model_free": {"samples": 600},
+    # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each
+    "auxiliary": {"samples": 600, "state_box": [[-1.6, -30.0], [1.0, 30.0]]},
+    "model_free": {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
+                   "constant": True, "candidates": 11, "refine": 1},
 }
 
 PAPER = {"weight_error": {"mb_correct": "0.002", "mb_incorrect": "0.452",
@@ -144,6 +149,19 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
     return _model_based(settings, settings["incorrect_damping_scale"])
 
 
+def mf(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-free MWAL: graph-Laplacian LSPIf/LSTDf on auxiliary data (redrawn per trial)."""
+    demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
+    aux = settings["auxiliary"]
+    plant = models.wrist()
+    data = auxiliary_transitions(plant, settings["dt"], aux["samples"], rng,
+                                 state_box=aux["state_box"])
+    oracle = laplacian_oracle(data, basis_from(settings), demos.start_states,
+                              settings["horizon"], settings["model_free"], rng,
+                              control_box=plant.control_bounds)
+    return _learnt(settings, oracle)
+
+
 def exact(settings: dict, rng: np.random.Generator) -> dict:
     """Exact transfer: plan with the true weights."""
     metrics, plans = transfer_metrics(settings, settings["true_weights"])
@@ -189,8 +207,8 @@ def table(summary: dict) -> str:
 STUDY = Study(
     name="wrist",
     settings=SETTINGS,
-    methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect},
-    default_methods=("exact", "mb_correct", "mb_incorrect"),
+    methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf": mf},
+    default_methods=("exact", "mb_correct", "mb_incorrect", "mf"),
     table=table,
     figures=wrist_figures,
 )
