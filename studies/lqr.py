@@ -20,6 +20,7 @@ import numpy as np
 
 from mfal import feature_expectations
 from mfal.bases import GraphLaplacian, Polynomial
+from mfal.demonstrations import Transitions
 from mfal.model_free import ModelFreeOracle
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from mfal.mwal import mwal
@@ -33,21 +34,30 @@ from .runner import Study
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
 
 SETTINGS = {
-    "mass": 0.01,
+    # m = 0.02 (not 0.01): the Q function's velocity "walls" w1 qdot_T^2 scale as
+    # 1/m^2 against the control cost, and at 0.01 they swamp the graph basis (weights
+    # collapse to a vertex, error 1.13).  Still identifiable: dv*/dw1 = (-1.78, 7.11),
+    # MB-incorrect error 0.047.  See benchmarks/results/lqr_laplacian.md.
+    "mass": 0.02,
     "dt": 0.02,
     "horizon": 2,
     "true_weights": [0.8, 0.2],
     "starts": [[float(q), 0.0] for q in range(-3, 4)],
     "incorrect_input_scale": 0.8,
     "solver": "ilqg",
-    "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.0, 2.0]},
-    # auxiliary data: uniform in this box (covers the optimal paths for w on the
-    # MWAL path; at w* the state reaches qdot = -21 and |u| = 10)
-    "state_box": [[-3.5, -30.0], [3.5, 30.0]],
-    "control_box": [[-15.0], [15.0]],
+    # ranges ~ v*(w*) = (3.70, 0.59)
+    "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6]},
+    # auxiliary data: uniform in this box, 1.15 x the extent of the optimal paths at w*
+    # (|qdot| <= 5.8, |u| <= 5.8), keeping only transitions whose x_next stays in it
+    # (outside, LSTDf extrapolates Q: +28x state-feature error with the old box)
+    "state_box": [[-3.5, -6.7], [3.5, 6.7]],
+    "control_box": [[-6.7], [6.7]],
+    "keep_next_in_box": True,
     "poly_samples": 6,
-    "laplacian": {"reference": 125, "n_eigenvectors": 60, "k": 30, "kernel_width": 0.6,
-                  "constant": True, "candidates": 41, "refine": 1},
+    # graph scaled by a box 3x the sampling box: nodes beyond the data keep the fit
+    # away from the eigenvectors' boundary behaviour (measured: state error -1.04 -> -0.26)
+    "laplacian": {"reference": 125, "n_eigenvectors": 20, "k": 30, "kernel_width": 0.4,
+                  "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
 }
 
 # Table I of the paper, x 1e-3: (value error, weight error) per column.
@@ -138,14 +148,32 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
 
 
 def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
-    return auxiliary_transitions(point_mass(settings["mass"]), settings["dt"], samples, rng,
-                                 state_box=settings["state_box"],
-                                 control_box=settings["control_box"])
+    plant = point_mass(settings["mass"])
+    box = dict(state_box=settings["state_box"], control_box=settings["control_box"])
+    if not settings.get("keep_next_in_box", False):
+        return auxiliary_transitions(plant, settings["dt"], samples, rng, **box)
+    # babbling confined to the box: draw in batches, keep transitions ending inside it
+    lo, hi = (np.asarray(b, float) for b in settings["state_box"])
+    kept, count = [], 0
+    for _ in range(100):
+        batch = auxiliary_transitions(plant, settings["dt"], 4 * samples, rng, **box)
+        inside = np.flatnonzero(np.all((batch.x_next >= lo) & (batch.x_next <= hi), axis=1))
+        kept.append(batch.subset(inside))
+        count += inside.size
+        if count >= samples:
+            break
+    else:
+        raise ValueError("state_box: too few transitions end inside the box; widen it")
+    return Transitions(*(np.concatenate([getattr(t, k) for t in kept])[:samples]
+                         for k in ("x", "u", "x_next")), settings["dt"])
 
 
-def _z_box(settings: dict):
+def _z_box(settings: dict, factor: float = 1.0):
+    """Box of ``z = (x, u)``: the sampling box, scaled by ``factor`` about its centre."""
     (xlo, xhi), (ulo, uhi) = settings["state_box"], settings["control_box"]
-    return list(xlo) + list(ulo), list(xhi) + list(uhi)
+    lo, hi = np.array([*xlo, *ulo], float), np.array([*xhi, *uhi], float)
+    mid, half = (lo + hi) / 2, (hi - lo) / 2 * factor
+    return list(mid - half), list(mid + half)
 
 
 def mf_poly(settings: dict, rng: np.random.Generator) -> dict:
@@ -163,8 +191,8 @@ def _mf_laplacian(samples: int):
         data = _auxiliary(settings, samples, rng)
         opts = dict(settings["laplacian"])
         greedy = {k: opts.pop(k) for k in ("candidates", "refine")}
-        basis = GraphLaplacian(opts.pop("n_eigenvectors"), rng=rng, scale=_z_box(settings),
-                               **opts)
+        scale = _z_box(settings, opts.pop("scale_factor", 1.0))
+        basis = GraphLaplacian(opts.pop("n_eigenvectors"), rng=rng, scale=scale, **opts)
         oracle = ModelFreeOracle(data, quadratic_basis(), basis, demos.start_states,
                                  settings["horizon"], settings["control_box"], **greedy)
         return learn(settings, oracle)

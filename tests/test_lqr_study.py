@@ -1,0 +1,43 @@
+"""The LQR study (Table I) end to end through the runner: exact methods agree, the
+wrong model is visibly wrong, and the graph-Laplacian method's measured error level."""
+
+import numpy as np
+import pytest
+
+from studies.runner import run_study
+
+W_STAR = np.array([0.8, 0.2])
+
+
+@pytest.fixture(scope="module")
+def summary(tmp_path_factory):
+    # ILQG is not merged in every branch: DMS solves the same OCPs.
+    return run_study("lqr", methods=["mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300"],
+                     trials=2, seed=1, out=tmp_path_factory.mktemp("lqr"), jobs=1,
+                     settings={"solver": "dms"}, progress=False)
+
+
+def _weights(summary, method):
+    return np.array(summary["methods"][method]["weights"]["values"])
+
+
+def test_polynomial_model_free_equals_model_based_correct(summary):
+    mb, mf = _weights(summary, "mb_correct"), _weights(summary, "mf_poly")
+    np.testing.assert_allclose(mf, mb, atol=1e-4)
+    np.testing.assert_allclose(mb, np.broadcast_to(W_STAR, mb.shape), atol=1e-6)
+
+
+def test_incorrect_model_is_identifiably_wrong(summary):
+    # with m = 0.02 the weights stay identifiable: the 0.8 x b model errs by 0.047
+    err = np.array(summary["methods"]["mb_incorrect"]["weight_error"]["values"])
+    assert np.all(err > 0.02) and np.all(err < 0.1)
+
+
+def test_laplacian_weight_error_level(summary):
+    # Measured (seed 1, trials 0-1): 0.68, 0.28 (0.42 over 3 trials): far from the paper's
+    # 10e-3; the greedy step exploits fitting errors (benchmarks/results/lqr_laplacian.md).
+    # This bound guards the level reached with the study's settings (was 1.13, a vertex).
+    err = np.array(summary["methods"]["mf_laplacian_300"]["weight_error"]["values"])
+    assert np.all(np.isfinite(err))
+    assert err.mean() < 0.65
+    assert err.max() < 0.9
