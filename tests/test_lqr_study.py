@@ -34,9 +34,9 @@ def test_incorrect_model_is_identifiably_wrong(summary):
 
 
 def test_laplacian_weight_error_level(summary):
-    # Measured (seed 1, trials 0-1): 0.68, 0.28 (0.42 over 3 trials): far from the paper's
-    # 10e-3; the greedy step exploits fitting errors (benchmarks/results/lqr_laplacian.md).
-    # This bound guards the level reached with the study's settings (was 1.13, a vertex).
+    # Measured (seed 1, trials 0-1): 0.68, 0.28.  NOT the paper's 10e-3: over 10 trials
+    # 7 of 10 end at the vertex w = (1, 0) (error 0.283); the greedy step exploits
+    # fitting errors (benchmarks/results/lqr_laplacian.md).  A regression guard only.
     err = np.array(summary["methods"]["mf_laplacian_300"]["weight_error"]["values"])
     assert np.all(np.isfinite(err))
     assert err.mean() < 0.65
