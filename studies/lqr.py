@@ -1,8 +1,8 @@
 """The LQR study of Section III-C (Table I): point mass, cost (13), K = 7 demonstrations.
 
-Setting: ``x = (q, qdot)``, ``qdot' = u / m`` with ``m = 0.01 kg`` (the paper
+Setting: ``x = (q, qdot)``, ``qdot' = u / m`` with ``m = 0.02 kg`` (the paper
 leaves ``m`` unstated; with 1 kg the features barely depend on ``w``, see
-:func:`models.point_mass`), 50 Hz control, ``T = 0.04 s`` (2 steps), RK4,
+:func:`models.point_mass`; at 0.02 kg ``dv*/dw1 = (-1.78, 7.11)``), 50 Hz control, ``T = 0.04 s`` (2 steps), RK4,
 starts ``q0 in {-3, ..., 3}`` at rest.  The "incorrect model" multiplies ``b``
 by 0.8.  ``v*(w)`` of the truly optimal policy comes from the finite-horizon
 discrete Riccati recursion on the true plant, and the value error of a method
