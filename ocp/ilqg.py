@@ -1,0 +1,187 @@
+"""Iterative LQG (Todorov & Li 2005) with box-constrained controls (Tassa et al. 2014).
+
+The OCP ``min_u w . xi`` (eq. 3/4) is solved by repeated backward Riccati
+passes about a nominal trajectory and closed-loop forward rollouts.  Both passes
+are compiled CasADi Functions (:mod:`ocp.ilqg_build`); this module only runs
+the accept/regularise logic.
+
+Regularisation schedule (Levenberg-Marquardt on ``Q_uu``, Tassa, Erez & Todorov
+2012): ``mu`` starts at ``mu_init`` (0: plain Gauss-Newton, so an LQR is solved
+in one iteration).  On a failed backward pass (``Q_uu + mu I`` not positive
+definite at some node) or a failed line search, ``delta = max(delta * f, f)``
+and ``mu = max(mu * delta, mu_min)``; after an accepted step
+``delta = min(delta / f, 1 / f)`` and ``mu = max(mu * delta, mu_min)``, with
+``f = mu_factor``: once switched on, ``mu`` stays at least ``mu_min`` (singular
+``Q_uu``, e.g. co-contraction of two muscles, would fail every unregularised pass).  ``mu > mu_max`` ends the solve as a failure.
+
+Line search: ``alpha`` in ``line_search`` (1 down to 1e-3) on the true nonlinear
+closed-loop rollout; a step is accepted when the actual decrease is at least
+``accept_ratio`` times the expected decrease ``-(alpha dV1 + alpha^2 dV2)``.
+The solve converges when the expected decrease of a full step falls below
+``tol * max(1, |cost|)``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .ilqg_build import build_ilqg
+from .problem import OCP, OCPResult, initial_controls
+
+__all__ = ["solve_ilqg"]
+
+_DEFAULTS = dict(max_iterations=200, tol=1e-10, mu_init=0.0, mu_min=1e-6, mu_max=1e10,
+                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, line_search=tuple(10.0 ** np.linspace(0, -3, 11)))
+_BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
+               "compile", "cache_dir")
+
+
+class _Passes:
+    """The compiled passes, called on CasADi DM values (no numpy round trips in the loop)."""
+
+    def __init__(self, fns, w):
+        self.fns, self.w = fns, ca.DM(w)
+        self.N, self.nx, self.nu = fns.horizon, fns.nx, fns.nu
+
+    def forward(self, x0, Xb, Ub, K, k, alpha):
+        X, U, xi, cost = self.fns.forward.call([x0, Xb, Ub, K, k, alpha, self.w])
+        return X, U, xi, float(cost)
+
+    def backward(self, X, U, k_prev, mu):
+        K, k, status = self.fns.backward.call([X, U, k_prev, self.w, mu])
+        dV1, dV2, n_fail, finite = status.nonzeros()
+        return K, k, (dV1, dV2), int(n_fail), np.isfinite(finite + dV1 + dV2)
+
+
+def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess):
+    """Rollout of the initial guess: closed loop on a previous result's gains, else open loop."""
+    N, nx, nu = passes.N, passes.nx, passes.nu
+    zeros_K, zeros_k = ca.DM.zeros(nu, nx * N), ca.DM.zeros(nu, N)
+    x0 = ca.DM(problem.x0)
+    if isinstance(initial_guess, OCPResult) and initial_guess.K is not None:
+        K_prev = np.asarray(initial_guess.K, float)
+        x_prev = np.asarray(initial_guess.x, float)
+        if K_prev.shape != (N, nu, nx) or x_prev.shape != (N + 1, nx):
+            raise ValueError(f"initial_guess: K {K_prev.shape} / x {x_prev.shape} do not match "
+                             f"horizon {N}, nx {nx}, nu {nu}")
+        u_prev = initial_controls(problem, initial_guess)
+        K_flat = np.transpose(K_prev, (1, 0, 2)).reshape(nu, N * nx)
+        return passes.forward(x0, ca.DM(x_prev.T), ca.DM(u_prev.T), ca.DM(K_flat), zeros_k, 0.0)
+    u0 = initial_controls(problem, initial_guess)
+    return passes.forward(x0, ca.DM.zeros(nx, N + 1), ca.DM(u0.T), zeros_K, zeros_k, 0.0)
+
+
+def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
+    """Solve ``problem`` by box-constrained ILQG.
+
+    Parameters
+    ----------
+    problem : OCP
+    initial_guess : OCPResult or array (N, nu), optional
+        Warm start.  A result with gains ``K`` is rolled out in closed loop from
+        the new ``x0`` (``u = u_prev + K (x - x_prev)``, clamped); otherwise its
+        (or the array's) controls are rolled out open loop.  Default: the
+        midpoint of the control box.
+    **options
+        Solver: ``max_iterations`` (200), ``tol`` (1e-10, on the expected
+        decrease, relative to ``max(1, |cost|)``), ``mu_init`` (0), ``mu_min``
+        (1e-6), ``mu_max`` (1e10), ``mu_factor`` (1.6), ``accept_ratio``
+        (1e-4), ``line_search`` (step lengths, 1 to 1e-3).  Build (see
+        :func:`ocp.ilqg_build.build_ilqg`): ``hessian`` ("gauss-newton" or
+        "exact"), ``second_order`` (False), ``box_iterations`` (4),
+        ``box_line_search`` (6), ``expand`` (True), ``compile`` (False),
+        ``cache_dir``.
+
+    Returns
+    -------
+    OCPResult
+        With ``K`` (N, nu, nx) and ``k`` (N, nu) of the last backward pass
+        about the returned trajectory, and ``log``: one dict per iteration
+        (``iteration, cost, expected, actual, mu, alpha, accepted``).
+    """
+    unknown = sorted(set(options) - set(_DEFAULTS) - set(_BUILD_KEYS))
+    if unknown:
+        raise ValueError(f"options: unknown ILQG option(s) {', '.join(unknown)}")
+    opt = {**_DEFAULTS, **{k: v for k, v in options.items() if k in _DEFAULTS}}
+    for name in ("tol", "mu_min", "mu_max", "accept_ratio"):
+        if not (np.isfinite(opt[name]) and opt[name] >= 0):
+            raise ValueError(f"{name}: must be finite and non-negative, got {opt[name]}")
+    if not opt["mu_factor"] > 1:
+        raise ValueError(f"mu_factor: must exceed 1, got {opt['mu_factor']}")
+    alphas = np.asarray(opt["line_search"], float).ravel()
+    if alphas.size == 0 or not np.all((alphas > 0) & (alphas <= 1)):
+        raise ValueError("line_search: step lengths must lie in (0, 1]")
+    fns = build_ilqg(problem, **{k: options[k] for k in _BUILD_KEYS if k in options})
+    t_start = time.perf_counter()
+    passes = _Passes(fns, problem.weights)
+    N, nx, nu = passes.N, passes.nx, passes.nu
+    X, U, xi, cost = _initial_trajectory(problem, passes, initial_guess)
+    x0 = ca.DM(problem.x0)
+    log: list[dict] = []
+    mu, delta, f = float(opt["mu_init"]), 1.0, float(opt["mu_factor"])
+    k_prev = ca.DM.zeros(nu, N)
+    K = k = None
+    success, message, it = False, "maximum iterations reached", 0
+
+    def increase(mu, delta):
+        delta = max(delta * f, f)
+        return max(mu * delta, opt["mu_min"]), delta
+
+    if not (np.isfinite(cost) and np.all(np.isfinite(X.full()))):
+        message = ("initial rollout is not finite (NaN/inf): the plant diverges under the "
+                   "initial controls")
+    else:
+        while True:
+            K, k, dV, n_fail, finite = passes.backward(X, U, k_prev, mu)
+            if not finite:
+                message = "non-finite derivatives or gains (NaN/inf) about the nominal trajectory"
+                break
+            if n_fail:
+                mu, delta = increase(mu, delta)
+                log.append(dict(iteration=it, cost=cost, expected=np.nan, actual=np.nan, mu=mu,
+                                alpha=0.0, accepted=False, note=f"Q_uu not PD at {n_fail} nodes"))
+                if mu > opt["mu_max"]:
+                    message = (f"regularisation exceeded mu_max={opt['mu_max']:g}: Q_uu not "
+                               "positive definite")
+                    break
+                continue
+            if -(dV[0] + dV[1]) < opt["tol"] * max(1.0, abs(cost)):
+                success, message = True, "converged: expected decrease below tol"
+                break
+            if it >= opt["max_iterations"]:
+                break
+            it += 1
+            for alpha in alphas:
+                Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, float(alpha))
+                expected = -(alpha * dV[0] + alpha**2 * dV[1])
+                actual = cost - cn
+                accepted = bool(np.isfinite(cn) and expected > 0
+                                and actual >= opt["accept_ratio"] * expected)
+                if accepted:
+                    break
+            log.append(dict(iteration=it, cost=cn if accepted else cost, expected=expected,
+                            actual=actual, mu=mu, alpha=float(alpha), accepted=accepted))
+            if accepted:
+                X, U, xi, cost = Xn, Un, xin, cn
+                k_prev = (1 - alpha) * k  # box-QP warm start, relative to the new nominal
+                if alpha == alphas[0] or opt["mu_schedule"] == "tassa":
+                    delta = min(delta / f, 1 / f)
+                    mu = max(mu * delta, opt["mu_min"]) if mu > 0 else 0.0
+                else:  # a short step: the quadratic model overreaches, shrink the step
+                    mu = max(mu, opt["mu_min"]) / alpha ** opt["mu_power"]
+            else:
+                mu, delta = increase(mu, delta)
+                if mu > opt["mu_max"]:
+                    message = (f"line search failed and regularisation exceeded "
+                               f"mu_max={opt['mu_max']:g}")
+                    break
+    elapsed = time.perf_counter() - t_start
+    if K is not None:
+        K = np.transpose(K.full().reshape(nu, N, nx), (1, 0, 2))
+        k = k.full().T
+    return OCPResult(x=X.full().T, u=U.full().T, cost=float(cost), features=xi.full().ravel(),
+                     success=success, message=message, iterations=it, solve_time=elapsed,
+                     K=K, k=k, log=log, solver="ilqg")
