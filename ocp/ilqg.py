@@ -33,8 +33,8 @@ from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
 
-_DEFAULTS = dict(max_iterations=200, tol=1e-10, mu_init=0.0, mu_min=1e-6, mu_max=1e10,
-                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, line_search=tuple(10.0 ** np.linspace(0, -3, 11)))
+_DEFAULTS = dict(max_iterations=200, tol=1e-10, mu_init=0.0, mu_min=1e-4, mu_max=1e10,
+                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, line_search=tuple(10.0 ** np.linspace(0, -3, 8)), pick="best")
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir")
 
@@ -49,6 +49,10 @@ class _Passes:
     def forward(self, x0, Xb, Ub, K, k, alpha):
         X, U, xi, cost = self.fns.forward.call([x0, Xb, Ub, K, k, alpha, self.w])
         return X, U, xi, float(cost)
+
+    def line_search(self, x0, Xb, Ub, K, k, alphas):
+        costs = self.fns.line_search.call([x0, Xb, Ub, K, k, alphas, self.w])[0]
+        return np.array(costs.nonzeros())
 
     def backward(self, X, U, k_prev, mu):
         K, k, status = self.fns.backward.call([X, U, k_prev, self.w, mu])
@@ -114,7 +118,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
     alphas = np.asarray(opt["line_search"], float).ravel()
     if alphas.size == 0 or not np.all((alphas > 0) & (alphas <= 1)):
         raise ValueError("line_search: step lengths must lie in (0, 1]")
-    fns = build_ilqg(problem, **{k: options[k] for k in _BUILD_KEYS if k in options})
+    fns = build_ilqg(problem, n_alphas=alphas.size,
+                     **{k: options[k] for k in _BUILD_KEYS if k in options})
+    alpha_row = ca.DM(alphas).T
     t_start = time.perf_counter()
     passes = _Passes(fns, problem.weights)
     N, nx, nu = passes.N, passes.nx, passes.nu
@@ -154,16 +160,21 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
             if it >= opt["max_iterations"]:
                 break
             it += 1
-            for alpha in alphas:
-                Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, float(alpha))
-                expected = -(alpha * dV[0] + alpha**2 * dV[1])
-                actual = cost - cn
-                accepted = bool(np.isfinite(cn) and expected > 0
-                                and actual >= opt["accept_ratio"] * expected)
-                if accepted:
-                    break
-            log.append(dict(iteration=it, cost=cn if accepted else cost, expected=expected,
-                            actual=actual, mu=mu, alpha=float(alpha), accepted=accepted))
+            costs = passes.line_search(x0, X, U, K, k, alpha_row)
+            expected = -(alphas * dV[0] + alphas**2 * dV[1])
+            actual = cost - costs
+            ok = np.isfinite(costs) & (expected > 0) & (actual >= opt["accept_ratio"] * expected)
+            accepted = bool(ok.any())
+            if accepted:  # the longest acceptable step, or the best one
+                j = int(np.argmax(np.where(ok, actual, -np.inf))) if opt["pick"] == "best" \
+                    else int(np.argmax(ok))
+                alpha = float(alphas[j])
+                Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
+            else:
+                j, alpha, cn = len(alphas) - 1, float(alphas[-1]), np.nan
+            log.append(dict(iteration=it, cost=cn if accepted else cost,
+                            expected=float(expected[j]), actual=float(actual[j]), mu=mu,
+                            alpha=alpha, accepted=accepted))
             if accepted:
                 X, U, xi, cost = Xn, Un, xin, cn
                 k_prev = (1 - alpha) * k  # box-QP warm start, relative to the new nominal

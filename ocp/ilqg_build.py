@@ -45,6 +45,7 @@ class ILQGFunctions:
 
     backward: ca.Function
     forward: ca.Function
+    line_search: ca.Function
     nx: int
     nu: int
     horizon: int
@@ -269,6 +270,17 @@ def _build_forward(problem, opts) -> ca.Function:
     return fn.expand() if opts["expand"] else fn
 
 
+def _build_line_search(forward: ca.Function, n_alphas: int, opts) -> ca.Function:
+    """Costs of the closed-loop rollouts for ``n_alphas`` step lengths in one call."""
+    args = [ca.MX.sym(forward.name_in(i), forward.sparsity_in(i)) for i in range(forward.n_in())]
+    alphas = ca.MX.sym("alphas", 1, n_alphas)
+    many = forward.map(n_alphas)
+    *_, costs = many(*args[:5], alphas, args[6])
+    fn = ca.Function("ilqg_line_search", args[:5] + [alphas, args[6]], [costs],
+                     ["x0", "X_bar", "U_bar", "K", "k", "alphas", "w"], ["costs"])
+    return fn.expand() if opts["expand"] else fn
+
+
 def _compile(fn: ca.Function, cache_dir: str) -> ca.Function:
     """Compile ``fn`` to a shared library with gcc, cached on disk by a hash of its C code."""
     os.makedirs(cache_dir, exist_ok=True)
@@ -301,7 +313,8 @@ _CACHE: dict = {}
 
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool = False,
                box_iterations: int = 4, box_line_search: int = 6, expand: bool = True,
-               compile: bool = False, cache_dir: str | None = None) -> ILQGFunctions:
+               compile: bool = False, cache_dir: str | None = None,
+               n_alphas: int = 8) -> ILQGFunctions:
     """Build (or fetch from the in-process cache) the compiled ILQG passes of ``problem``.
 
     Parameters
@@ -319,6 +332,8 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool = F
         Flatten the passes to SX (faster evaluation).
     compile : bool
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
+    n_alphas : int
+        Number of step lengths the line-search function rolls out at once.
     """
     if hessian not in ("gauss-newton", "exact"):
         raise ValueError(f"hessian: expected 'gauss-newton' or 'exact', got {hessian!r}")
@@ -328,12 +343,13 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool = F
     opts = {"hessian": hessian, "second_order": bool(second_order),
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": bool(expand)}
-    key = (problem.structure, tuple(sorted(opts.items())), bool(compile))
+    key = (problem.structure, tuple(sorted(opts.items())), bool(compile), int(n_alphas))
     if key not in _CACHE:
         backward, forward = _build_backward(problem, opts), _build_forward(problem, opts)
+        search = _build_line_search(forward, n_alphas, opts)
         if compile:
             where = cache_dir or default_cache_dir()
-            backward, forward = _compile(backward, where), _compile(forward, where)
-        _CACHE[key] = ILQGFunctions(backward, forward, problem.plant.nx, problem.plant.nu,
-                                    problem.horizon)
+            backward, forward, search = (_compile(fn, where) for fn in (backward, forward, search))
+        _CACHE[key] = ILQGFunctions(backward, forward, search, problem.plant.nx,
+                                    problem.plant.nu, problem.horizon)
     return _CACHE[key]

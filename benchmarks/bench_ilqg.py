@@ -1,0 +1,199 @@
+"""ILQG speed and accuracy against peers, measured side by side in one process.
+
+Run from the repository root: ``python benchmarks/bench_ilqg.py [--quick]``.
+Prints tables and writes ``benchmarks/results/ilqg.md``.  Times are medians
+after a warm-up solve (compiled functions built and cached first).
+
+(a) wrist and MACCEPA hitting tasks (notes.md settings, 5 starts, N = 25):
+    ILQG vs DMS (IPOPT) cost and median solve time.
+(b) LQR nx = 4, nu = 2, N = 100: crocoddyl ``ActionModelLQR`` + ``SolverDDP``
+    vs the same problem as a Plant with Euler steps and a quadratic CostBasis.
+(c) time per ILQG iteration vs horizon and vs state size.
+(d) warm vs cold starts along a sequence of nearby weight vectors.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from models import maccepa, wrist  # noqa: E402
+from models.plant import Plant  # noqa: E402
+from ocp import OCP, CostBasis, hitting_basis, solve_dms, solve_ilqg  # noqa: E402
+
+QUICK = "--quick" in sys.argv
+REPEATS = 3 if QUICK else 7
+STARTS = np.deg2rad([-20.0, -10.0, 0.0, 10.0, 20.0])
+W_HIT = np.array([0.6, 0.02, 0.38])
+lines: list[str] = []
+
+
+def out(text: str = "") -> None:
+    print(text, flush=True)
+    lines.append(text)
+
+
+def median_time(solve, repeats=REPEATS):
+    solve()  # warm-up: builds and caches the compiled functions
+    times, result = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = solve()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), result
+
+
+def hitting_problem(plant, q0, weights=W_HIT):
+    x0 = [q0, 0.0] if plant.nx == 2 else [q0, 0.0, q0, 0.0, 0.0, 0.0]
+    return OCP(plant, hitting_basis(), weights, x0, 0.02, 25)
+
+
+def bench_hitting():
+    out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
+    out("| plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
+        "DMS [ms] | ILQG [ms] | speed-up |")
+    out("|---|---|---|---|---|---|---|---|---|---|")
+    ratios = {}
+    for plant in (wrist(), maccepa()):
+        ratios[plant.name] = []
+        for q0 in STARTS:
+            problem = hitting_problem(plant, q0)
+            t_dms, dms = median_time(lambda: solve_dms(problem))
+            t_ilqg, ilqg = median_time(lambda: solve_ilqg(problem))
+            ratios[plant.name].append(t_dms / t_ilqg)
+            out(f"| {plant.name} | {np.rad2deg(q0):.0f} | {dms.cost:.6f} | {ilqg.cost:.6f} | "
+                f"{(ilqg.cost - dms.cost) / abs(dms.cost):+.1e} | {dms.iterations} | "
+                f"{ilqg.iterations} | {t_dms * 1e3:.1f} | {t_ilqg * 1e3:.1f} | "
+                f"{t_dms / t_ilqg:.1f}x |")
+    for name, r in ratios.items():
+        out(f"\n{name}: median speed-up {statistics.median(r):.1f}x (target >= 20x)")
+
+
+def lqr_pair(nx=4, nu=2, horizon=100, dt=0.01, seed=0):
+    """One random LQR, as crocoddyl models and as a Plant + CostBasis with the same cost."""
+    rng = np.random.default_rng(seed)
+    A = np.eye(nx) + dt * rng.normal(size=(nx, nx))
+    B = dt * rng.normal(size=(nx, nu))
+    Q = np.diag(rng.uniform(0.5, 2.0, nx))
+    R = np.diag(rng.uniform(0.1, 1.0, nu))
+    QT = np.diag(rng.uniform(5.0, 10.0, nx))
+    x0 = rng.normal(size=nx)
+    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    # Euler step x + dt * xdot reproduces x_next = A x + B u exactly
+    plant = Plant(f"lqr{nx}", x, u, ca.mtimes(ca.DM((A - np.eye(nx)) / dt), x)
+                  + ca.mtimes(ca.DM(B / dt), u), (np.full(nu, -np.inf), np.full(nu, np.inf)))
+    # crocoddyl's stage cost 0.5 x'Qx + 0.5 u'Ru per step; features are rates (times dt)
+    basis = CostBasis(terminal={"terminal": lambda x: 0.5 * ca.bilin(ca.DM(QT), x, x)},
+                      running={"state": lambda x, u, xd: 0.5 * ca.bilin(ca.DM(Q), x, x) / dt,
+                               "control": lambda x, u, xd: 0.5 * ca.bilin(ca.DM(R), u, u) / dt},
+                      name="lqr")
+    problem = OCP(plant, basis, [1.0, 1.0, 1.0], x0, dt, horizon, integrator="euler")
+    return problem, (A, B, Q, R, QT, x0)
+
+
+def bench_crocoddyl():
+    import crocoddyl
+
+    out("\n## (b) LQR nx = 4, nu = 2, N = 100: ILQG vs crocoddyl SolverDDP\n")
+    problem, (A, B, Q, R, QT, x0) = lqr_pair()
+    nx, nu = A.shape[0], B.shape[1]
+    running, terminal = crocoddyl.ActionModelLQR(nx, nu), crocoddyl.ActionModelLQR(nx, nu)
+    for m, Qm in ((running, Q), (terminal, QT)):
+        m.A, m.B, m.f = A, B, np.zeros(nx)
+        m.Q, m.R, m.N, m.q, m.r = Qm, R, np.zeros((nx, nu)), np.zeros(nx), np.zeros(nu)
+    shooting = crocoddyl.ShootingProblem(x0, [running] * problem.horizon, terminal)
+    ddp = crocoddyl.SolverDDP(shooting)
+
+    def croc():
+        ddp.solve([], [], 100)
+        return ddp
+
+    t_c, _ = median_time(croc, REPEATS * 3)
+    t_i, res = median_time(lambda: solve_ilqg(problem), REPEATS * 3)
+    rel = abs(res.cost - ddp.cost) / abs(ddp.cost)
+    u_err = np.abs(res.u - np.array(ddp.us)).max()
+    out("| solver | cost | iterations | median solve [ms] |")
+    out("|---|---|---|---|")
+    out(f"| crocoddyl SolverDDP | {ddp.cost:.10f} | {ddp.iter} | {t_c * 1e3:.3f} |")
+    out(f"| ILQG (this project) | {res.cost:.10f} | {res.iterations} | {t_i * 1e3:.3f} |")
+    out(f"\nrelative cost difference {rel:.1e} (target 1e-6), max |u - u_croc| {u_err:.1e}; "
+        f"time ratio ILQG / crocoddyl = {t_i / t_c:.2f} (target <= 1.5, goal 1.0)")
+
+
+def time_per_iteration(problem, **options):
+    res = solve_ilqg(problem, **options)
+    t, res = median_time(lambda: solve_ilqg(problem, **options))
+    passes = len(res.log) + 1  # backward passes; each accepted iteration adds 2 rollouts
+    return t / max(res.iterations, 1), res, passes
+
+
+def bench_scaling():
+    out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting, q0 = -20 deg)\n")
+    out("| N | iterations | solve [ms] | per iteration [us] |")
+    out("|---|---|---|---|")
+    plant = wrist()
+    for N in (25, 50, 100, 200):
+        problem = OCP(plant, hitting_basis(), W_HIT, [STARTS[0], 0.0], 0.5 / N, N)
+        per_it, res, _ = time_per_iteration(problem, max_iterations=30)
+        out(f"| {N} | {res.iterations} | {per_it * res.iterations * 1e3:.1f} | "
+            f"{per_it * 1e6:.0f} |")
+    out("\n### vs state size (random LQR, nu = 2, N = 100, one iteration + convergence check)\n")
+    out("| nx | solve [ms] |")
+    out("|---|---|")
+    for nx in (2, 4, 8, 16, 32):
+        problem, _ = lqr_pair(nx=nx)
+        t, res = median_time(lambda: solve_ilqg(problem))
+        out(f"| {nx} | {t * 1e3:.3f} |")
+
+
+def bench_warm():
+    out("\n## (d) Warm vs cold starts along nearby weight vectors (wrist, q0 = 0)\n")
+    plant = wrist()
+    rng = np.random.default_rng(1)
+    weights = [W_HIT]
+    for _ in range(9):  # a random walk on the simplex, steps of about 1-2 %
+        w = np.abs(weights[-1] * np.exp(0.05 * rng.normal(size=3)))
+        weights.append(w / w.sum())
+    out("| k | weights | cold it | warm it | cold [ms] | warm [ms] | cost diff |")
+    out("|---|---|---|---|---|---|---|")
+    previous = solve_ilqg(hitting_problem(plant, 0.0, weights[0]))
+    cold_it, warm_it, cold_t, warm_t = [], [], [], []
+    for k, w in enumerate(weights[1:], 1):
+        problem = hitting_problem(plant, 0.0, w)
+        cold = solve_ilqg(problem)
+        warm = solve_ilqg(problem, initial_guess=previous)
+        cold_it.append(cold.iterations), warm_it.append(warm.iterations)
+        cold_t.append(cold.solve_time), warm_t.append(warm.solve_time)
+        out(f"| {k} | {np.round(w, 3).tolist()} | {cold.iterations} | {warm.iterations} | "
+            f"{cold.solve_time * 1e3:.1f} | {warm.solve_time * 1e3:.1f} | "
+            f"{(warm.cost - cold.cost) / abs(cold.cost):+.1e} |")
+        previous = warm
+    out(f"\nmedian iterations cold {statistics.median(cold_it)} / warm "
+        f"{statistics.median(warm_it)}; median time cold {statistics.median(cold_t) * 1e3:.1f} ms"
+        f" / warm {statistics.median(warm_t) * 1e3:.1f} ms")
+
+
+def main():
+    out("# ILQG benchmarks\n")
+    out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
+        f"with other jobs, timings noisy), Python {platform.python_version()}, "
+        f"CasADi {ca.__version__}. Medians of {REPEATS} solves after a warm-up.\n")
+    bench_hitting()
+    bench_crocoddyl()
+    bench_scaling()
+    bench_warm()
+    os.makedirs(os.path.join(os.path.dirname(__file__), "results"), exist_ok=True)
+    with open(os.path.join(os.path.dirname(__file__), "results", "ilqg.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

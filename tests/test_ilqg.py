@@ -1,0 +1,147 @@
+"""ILQG: Riccati exactness on LQR, agreement with DMS, bounds, regularisation, failures."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from models import maccepa, point_mass, wrist
+from models.plant import Plant
+from ocp import OCP, CostBasis, hitting_basis, quadratic_basis, solve_dms, solve_ilqg
+
+STARTS = np.deg2rad([-20.0, -10.0, 0.0, 10.0, 20.0])
+W_HIT = [0.6, 0.02, 0.38]
+
+
+def _riccati(problem):
+    """Finite-horizon discrete Riccati gains and value matrices, V_t(x) = x' P_t x."""
+    step = problem.step
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    jac = ca.Function("linearise", [x, u], [ca.jacobian(step(x, u), x), ca.jacobian(step(x, u), u)])
+    A, B = (np.asarray(m) for m in jac(np.zeros(2), np.zeros(1)))
+    w_state, w_control = problem.weights
+    P, R = w_state * np.eye(2), w_control * problem.dt * np.eye(1)
+    gains = []
+    for _ in range(problem.horizon):
+        K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = A.T @ P @ A + A.T @ P @ B @ K
+        gains.append(K)
+    return np.array(gains[::-1]), P, A, B
+
+
+@pytest.mark.parametrize("horizon,integrator", [(2, "rk4"), (2, "euler"), (60, "rk4")])
+def test_one_iteration_is_the_riccati_solution(horizon, integrator):
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, horizon,
+                  integrator=integrator)
+    result = solve_ilqg(problem)
+    K, P0, A, B = _riccati(problem)
+    assert result.success and result.iterations == 1
+    assert result.log[0]["alpha"] == 1.0 and result.log[0]["mu"] == 0.0
+    np.testing.assert_allclose(result.K, K, rtol=1e-10, atol=1e-10)
+    x = problem.x0.copy()
+    for t in range(horizon):  # the optimal closed loop u = K x, rolled out exactly
+        u = K[t] @ x
+        np.testing.assert_allclose(result.u[t], u, rtol=1e-10, atol=1e-10)
+        x = A @ x + B @ u
+    assert result.cost == pytest.approx(problem.x0 @ P0 @ problem.x0, rel=1e-10)
+    np.testing.assert_allclose(result.k, 0.0, atol=1e-10)  # nothing left to improve
+
+
+def test_point_mass_matches_dms():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.3, 0.7], [-2.0, 1.0], 0.02, 40)
+    ilqg, dms = solve_ilqg(problem), solve_dms(problem)
+    assert ilqg.success and dms.success
+    assert ilqg.cost == pytest.approx(dms.cost, rel=1e-8)
+    x, cost, xi = problem.evaluate(ilqg.u)  # the reported trajectory is the true rollout
+    np.testing.assert_allclose(ilqg.x, x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ilqg.features, xi, rtol=1e-10)
+
+
+def _hitting(plant, q0):
+    x0 = [q0, 0.0] if plant.nx == 2 else [q0, 0.0, q0, 0.0, 0.0, 0.0]
+    return OCP(plant, hitting_basis(), W_HIT, x0, 0.02, 25)
+
+
+# MACCEPA's servo dynamics need the second-order (full DDP) dynamics terms
+@pytest.mark.parametrize("make_plant,options", [(wrist, {}), (maccepa, {"second_order": True})],
+                         ids=["wrist", "maccepa"])
+def test_hitting_reaches_dms_cost_within_bounds(make_plant, options):
+    plant = make_plant()
+    lo, hi = plant.control_bounds
+    for q0 in STARTS:
+        problem = _hitting(plant, q0)
+        ilqg, dms = solve_ilqg(problem, **options), solve_dms(problem)
+        assert ilqg.success, (np.rad2deg(q0), ilqg.message)
+        assert ilqg.cost <= dms.cost + 1e-4 * abs(dms.cost), (np.rad2deg(q0), ilqg.cost, dms.cost)
+        assert np.all(ilqg.u >= lo) and np.all(ilqg.u <= hi)
+        assert ilqg.K.shape == (25, plant.nu, plant.nx) and ilqg.k.shape == (25, plant.nu)
+        x, cost, _ = problem.evaluate(ilqg.u)
+        assert cost == pytest.approx(ilqg.cost, rel=1e-12)
+
+
+def test_warm_start_cuts_iterations_and_stays_in_bounds():
+    plant = wrist()
+    base = solve_ilqg(_hitting(plant, STARTS[1]))
+    nearby = _hitting(plant, STARTS[1]).replace(weights=[0.58, 0.021, 0.399],
+                                                x0=[STARTS[1] + 0.01, 0.0])
+    cold = solve_ilqg(nearby)
+    warm = solve_ilqg(nearby, initial_guess=base)  # closed loop on base's gains from new x0
+    assert cold.success and warm.success
+    assert warm.iterations * 2 <= cold.iterations, (warm.iterations, cold.iterations)
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-4)
+    assert np.all((warm.u >= 0.0) & (warm.u <= 1.0))
+    from_array = solve_ilqg(nearby, initial_guess=base.u)
+    assert from_array.success and from_array.cost == pytest.approx(cold.cost, rel=1e-4)
+
+
+def test_non_convex_cost_converges_with_regularisation():
+    # a double well in u: Q_uu < 0 at the start u = 0, so LM regularisation must act
+    basis = CostBasis(terminal={"miss": lambda x: (x[0] - 1.0) ** 2},
+                      running={"well": lambda x, u, xd: (u[0] ** 2 - 1.0) ** 2})
+    problem = OCP(point_mass(1.0), basis, [5.0, 1.0], [0.0, 0.0], 0.05, 20)
+    result = solve_ilqg(problem)
+    assert result.success, result.message
+    assert max(entry["mu"] for entry in result.log) > 0.0
+    u, h = result.u.copy(), 1e-6
+    grad = np.empty(u.size)
+    for i in range(u.size):  # stationarity of the true cost by central differences
+        up, dn = u.copy().ravel(), u.copy().ravel()
+        up[i] += h
+        dn[i] -= h
+        grad[i] = (problem.evaluate(up.reshape(u.shape))[1]
+                   - problem.evaluate(dn.reshape(u.shape))[1]) / (2 * h)
+    assert np.abs(grad).max() < 1e-5
+    assert result.cost < problem.evaluate(np.zeros_like(u))[1] - 0.1
+
+
+def _blow_up_plant():
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    return Plant("blow_up", x, u, x**3 + u, (-1.0, 1.0))
+
+
+def test_diverging_rollout_fails_with_message():
+    basis = CostBasis(terminal={"x2": lambda x: x[0] ** 2},
+                      running={"u2": lambda x, u, xd: u[0] ** 2})
+    problem = OCP(_blow_up_plant(), basis, [1.0, 1.0], [5.0], 0.1, 30)
+    result = solve_ilqg(problem)
+    assert not result.success
+    assert "not finite" in result.message
+
+
+def test_nan_cost_fails_with_message():
+    basis = CostBasis(terminal={"root": lambda x: ca.sqrt(x[0])},
+                      running={"u2": lambda x, u, xd: u[0] ** 2})
+    problem = OCP(point_mass(1.0), basis, [1.0, 1.0], [-1.0, 0.0], 0.05, 10)
+    result = solve_ilqg(problem)
+    assert not result.success and "not finite" in result.message
+
+
+def test_bad_options_are_rejected():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 2)
+    with pytest.raises(ValueError, match="unknown ILQG option"):
+        solve_ilqg(problem, max_iter=3)
+    with pytest.raises(ValueError, match="hessian"):
+        solve_ilqg(problem, hessian="newton")
+    with pytest.raises(ValueError, match="line_search"):
+        solve_ilqg(problem, line_search=[1.0, 2.0])
+    with pytest.raises(ValueError, match="initial_guess"):
+        solve_ilqg(problem, initial_guess=np.zeros((3, 1)))
