@@ -58,23 +58,34 @@ def hitting_problem(plant, q0, weights=W_HIT):
 
 def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
+    out("ILQG options: wrist defaults; MACCEPA `second_order=True`. 'C' = the same passes "
+        "compiled with gcc (`compile=True`, on-disk cache; build time below).\n")
     out("| plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
-        "DMS [ms] | ILQG [ms] | speed-up |")
-    out("|---|---|---|---|---|---|---|---|---|---|")
+        "DMS [ms] | ILQG [ms] | ILQG C [ms] | speed-up | speed-up C |")
+    out("|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios = {}
-    for plant in (wrist(), maccepa()):
-        ratios[plant.name] = []
+    for plant, options in ((wrist(), {}), (maccepa(), {"second_order": True})):
+        ratios[plant.name] = ([], [])
+        t0 = time.perf_counter()
+        solve_ilqg(hitting_problem(plant, 0.0), compile=True, **options)
+        build = time.perf_counter() - t0
         for q0 in STARTS:
             problem = hitting_problem(plant, q0)
             t_dms, dms = median_time(lambda: solve_dms(problem))
-            t_ilqg, ilqg = median_time(lambda: solve_ilqg(problem))
-            ratios[plant.name].append(t_dms / t_ilqg)
+            t_ilqg, ilqg = median_time(lambda: solve_ilqg(problem, **options))
+            t_c, ilqg_c = median_time(lambda: solve_ilqg(problem, compile=True, **options))
+            assert ilqg_c.iterations == ilqg.iterations
+            ratios[plant.name][0].append(t_dms / t_ilqg)
+            ratios[plant.name][1].append(t_dms / t_c)
             out(f"| {plant.name} | {np.rad2deg(q0):.0f} | {dms.cost:.6f} | {ilqg.cost:.6f} | "
                 f"{(ilqg.cost - dms.cost) / abs(dms.cost):+.1e} | {dms.iterations} | "
-                f"{ilqg.iterations} | {t_dms * 1e3:.1f} | {t_ilqg * 1e3:.1f} | "
-                f"{t_dms / t_ilqg:.1f}x |")
-    for name, r in ratios.items():
-        out(f"\n{name}: median speed-up {statistics.median(r):.1f}x (target >= 20x)")
+                f"{ilqg.iterations} | {t_dms * 1e3:.1f} | {t_ilqg * 1e3:.1f} | {t_c * 1e3:.1f} | "
+                f"{t_dms / t_ilqg:.1f}x | {t_dms / t_c:.1f}x |")
+        ratios[plant.name] += (build,)
+    for name, (r, rc, build) in ratios.items():
+        out(f"\n{name}: median speed-up {statistics.median(r):.1f}x (SX virtual machine), "
+            f"{statistics.median(rc):.1f}x (compiled C; first build + gcc {build:.0f} s, "
+            "then cached on disk) -- target >= 20x")
 
 
 def lqr_pair(nx=4, nu=2, horizon=100, dt=0.01, seed=0):

@@ -29,12 +29,13 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_build import build_ilqg
+from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
 
 _DEFAULTS = dict(max_iterations=200, tol=1e-10, mu_init=0.0, mu_min=1e-4, mu_max=1e10,
-                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, line_search=tuple(10.0 ** np.linspace(0, -3, 8)), pick="best")
+                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, fused=True, line_search=tuple(10.0 ** np.linspace(0, -3, 8)), pick="best")
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir")
 
@@ -45,6 +46,7 @@ class _Passes:
     def __init__(self, fns, w):
         self.fns, self.w = fns, ca.DM(w)
         self.N, self.nx, self.nu = fns.horizon, fns.nx, fns.nu
+        self.x0 = None
 
     def forward(self, x0, Xb, Ub, K, k, alpha):
         X, U, xi, cost = self.fns.forward.call([x0, Xb, Ub, K, k, alpha, self.w])
@@ -76,6 +78,36 @@ def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess):
         return passes.forward(x0, ca.DM(x_prev.T), ca.DM(u_prev.T), ca.DM(K_flat), zeros_k, 0.0)
     u0 = initial_controls(problem, initial_guess)
     return passes.forward(x0, ca.DM.zeros(nx, N + 1), ca.DM(u0.T), zeros_K, zeros_k, 0.0)
+
+
+def _solve_fused(chunks, passes, X, U, xi, cost, opt):
+    """Run fused chunks of ILQG steps (:mod:`ocp.ilqg_fused`) until one reports done."""
+    N, nx, nu = passes.N, passes.nx, passes.nu
+    state = [X, U, ca.DM.zeros(nu, N), ca.DM.zeros(nu, nx * N), ca.DM.zeros(nu, N), xi,
+             cost, float(opt["mu_init"]), 1.0, 0.0, 0.0, 0.0]
+    params = ca.DM([opt["tol"], opt["mu_min"], opt["mu_max"], opt["mu_factor"],
+                    opt["accept_ratio"], opt["mu_power"], opt["max_iterations"],
+                    float(opt["pick"] == "best")])
+    fixed = [passes.w, ca.DM(passes.x0), params]
+    logs, M, done = [], 2, False
+    while not done:
+        *state, log = chunks[M].call(state + fixed)
+        logs.append(log)
+        done = bool(float(state[STATE.index("done")]))
+        M = min(2 * M, max(chunks))
+    rows = np.hstack([np.asarray(m) for m in logs])
+    log = []
+    for col in rows.T[rows[0] > 0]:
+        entry = dict(zip(LOG_ROWS[1:], col[1:].tolist()))
+        entry["iteration"], entry["accepted"] = int(entry["iteration"]), bool(entry["accepted"])
+        if entry.pop("n_fail"):
+            entry.update(expected=np.nan, actual=np.nan, note="Q_uu not PD")
+        log.append(entry)
+    get = dict(zip(STATE, state))
+    reason = int(float(get["reason"]))
+    message = REASONS[reason] + (f"={opt['mu_max']:g}" if reason == 3 else "")
+    return (get["X"], get["U"], get["xi"], float(get["cost"]), get["K"], get["k"], log,
+            int(float(get["it"])), reason == 1, message)
 
 
 def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
@@ -125,7 +157,7 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
     passes = _Passes(fns, problem.weights)
     N, nx, nu = passes.N, passes.nx, passes.nu
     X, U, xi, cost = _initial_trajectory(problem, passes, initial_guess)
-    x0 = ca.DM(problem.x0)
+    x0 = passes.x0 = ca.DM(problem.x0)
     log: list[dict] = []
     mu, delta, f = float(opt["mu_init"]), 1.0, float(opt["mu_factor"])
     k_prev = ca.DM.zeros(nu, N)
@@ -139,6 +171,10 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
     if not (np.isfinite(cost) and np.all(np.isfinite(X.full()))):
         message = ("initial rollout is not finite (NaN/inf): the plant diverges under the "
                    "initial controls")
+    elif opt["fused"]:
+        key = (id(fns), tuple(alphas))
+        X, U, xi, cost, K, k, log, it, success, message = _solve_fused(
+            build_chunks(fns, problem.basis.size, alphas, key), passes, X, U, xi, cost, opt)
     else:
         while True:
             K, k, dV, n_fail, finite = passes.backward(X, U, k_prev, mu)

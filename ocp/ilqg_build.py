@@ -244,7 +244,7 @@ def _build_backward(problem, opts) -> ca.Function:
     status = ca.vertcat(ca.sum2(dV), ca.sum2(fail), finite)
     fn = ca.Function("ilqg_backward", [X, U, k_prev, w, mu], [K, k[:, rev], status],
                      ["X", "U", "k_prev", "w", "mu"], ["K", "k", "status"])
-    return fn.expand() if opts["expand"] else fn
+    return _flatten(fn, opts)
 
 
 def _build_forward(problem, opts) -> ca.Function:
@@ -267,7 +267,7 @@ def _build_forward(problem, opts) -> ca.Function:
     xi = ca.vertcat(hf(X[:, N]), ca.sum2(run) * dt)
     fn = ca.Function("ilqg_forward", [x0, Xb, Ub, K, k, a, w], [X, Us, xi, ca.dot(w, xi)],
                      ["x0", "X_bar", "U_bar", "K", "k", "alpha", "w"], ["X", "U", "xi", "cost"])
-    return fn.expand() if opts["expand"] else fn
+    return _flatten(fn, opts)
 
 
 def _build_line_search(forward: ca.Function, n_alphas: int, opts) -> ca.Function:
@@ -278,7 +278,16 @@ def _build_line_search(forward: ca.Function, n_alphas: int, opts) -> ca.Function
     *_, costs = many(*args[:5], alphas, args[6])
     fn = ca.Function("ilqg_line_search", args[:5] + [alphas, args[6]], [costs],
                      ["x0", "X_bar", "U_bar", "K", "k", "alphas", "w"], ["costs"])
-    return fn.expand() if opts["expand"] else fn
+    return _flatten(fn, opts)
+
+
+def _flatten(fn: ca.Function, opts) -> ca.Function:
+    """Expand to one SX graph and merge common subexpressions (``casadi.cse``)."""
+    if not opts["expand"]:
+        return fn
+    fn = fn.expand()
+    ins = fn.sx_in()
+    return ca.Function(fn.name(), ins, ca.cse(fn.call(ins)), fn.name_in(), fn.name_out())
 
 
 def _compile(fn: ca.Function, cache_dir: str) -> ca.Function:
