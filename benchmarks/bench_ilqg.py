@@ -116,10 +116,9 @@ def bench_crocoddyl():
     out("\n## (b) LQR nx = 4, nu = 2, N = 100: ILQG vs crocoddyl SolverDDP\n")
     problem, (A, B, Q, R, QT, x0) = lqr_pair()
     nx, nu = A.shape[0], B.shape[1]
-    running, terminal = crocoddyl.ActionModelLQR(nx, nu), crocoddyl.ActionModelLQR(nx, nu)
-    for m, Qm in ((running, Q), (terminal, QT)):
-        m.A, m.B, m.f = A, B, np.zeros(nx)
-        m.Q, m.R, m.N, m.q, m.r = Qm, R, np.zeros((nx, nu)), np.zeros(nx), np.zeros(nu)
+    # x_next = A x + B u, cost 0.5 x'Qx + 0.5 u'Ru (+ x'N u + q'x + r'u, all zero here)
+    running, terminal = (crocoddyl.ActionModelLQR(A, B, Qm, R, np.zeros((nx, nu)), np.zeros(nx),
+                                                  np.zeros(nx), np.zeros(nu)) for Qm in (Q, QT))
     shooting = crocoddyl.ShootingProblem(x0, [running] * problem.horizon, terminal)
     ddp = crocoddyl.SolverDDP(shooting)
 

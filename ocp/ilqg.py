@@ -35,7 +35,7 @@ from .problem import OCP, OCPResult, initial_controls
 __all__ = ["solve_ilqg"]
 
 _DEFAULTS = dict(max_iterations=200, tol=1e-10, mu_init=0.0, mu_min=1e-4, mu_max=1e10,
-                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, fused=True, line_search=tuple(10.0 ** np.linspace(0, -3, 8)), pick="best")
+                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, fused=True, full_step_ratio=0.5, line_search=tuple(10.0 ** np.linspace(0, -3, 8)), pick="best")
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir")
 
@@ -87,7 +87,7 @@ def _solve_fused(chunks, passes, X, U, xi, cost, opt):
              cost, float(opt["mu_init"]), 1.0, 0.0, 0.0, 0.0]
     params = ca.DM([opt["tol"], opt["mu_min"], opt["mu_max"], opt["mu_factor"],
                     opt["accept_ratio"], opt["mu_power"], opt["max_iterations"],
-                    float(opt["pick"] == "best")])
+                    float(opt["pick"] == "best"), opt["full_step_ratio"]])
     fixed = [passes.w, ca.DM(passes.x0), params]
     logs, M, done = [], 2, False
     while not done:
@@ -196,21 +196,25 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
             if it >= opt["max_iterations"]:
                 break
             it += 1
-            costs = passes.line_search(x0, X, U, K, k, alpha_row)
-            expected = -(alphas * dV[0] + alphas**2 * dV[1])
-            actual = cost - costs
-            ok = np.isfinite(costs) & (expected > 0) & (actual >= opt["accept_ratio"] * expected)
-            accepted = bool(ok.any())
-            if accepted:  # the longest acceptable step, or the best one
-                j = int(np.argmax(np.where(ok, actual, -np.inf))) if opt["pick"] == "best" \
-                    else int(np.argmax(ok))
-                alpha = float(alphas[j])
-                Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
-            else:
-                j, alpha, cn = len(alphas) - 1, float(alphas[-1]), np.nan
-            log.append(dict(iteration=it, cost=cn if accepted else cost,
-                            expected=float(expected[j]), actual=float(actual[j]), mu=mu,
-                            alpha=alpha, accepted=accepted))
+            alpha = float(alphas[0])  # the full step first: accepted outright if its ratio is good
+            Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
+            expected, actual = -(alpha * dV[0] + alpha**2 * dV[1]), cost - cn
+            accepted = bool(np.isfinite(cn) and expected > 0
+                            and actual >= opt["full_step_ratio"] * expected)
+            if not accepted:  # parallel search over all step lengths, in one call
+                costs = passes.line_search(x0, X, U, K, k, alpha_row)
+                exp_all = -(alphas * dV[0] + alphas**2 * dV[1])
+                act_all = cost - costs
+                ok = (np.isfinite(costs) & (exp_all > 0)
+                      & (act_all >= opt["accept_ratio"] * exp_all))
+                accepted = bool(ok.any())
+                j = (int(np.argmax(np.where(ok, act_all, -np.inf))) if opt["pick"] == "best"
+                     else int(np.argmax(ok))) if accepted else len(alphas) - 1
+                alpha, expected, actual = float(alphas[j]), float(exp_all[j]), float(act_all[j])
+                if accepted:
+                    Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
+            log.append(dict(iteration=it, cost=cn if accepted else cost, expected=float(expected),
+                            actual=float(actual), mu=mu, alpha=alpha, accepted=accepted))
             if accepted:
                 X, U, xi, cost = Xn, Un, xin, cn
                 k_prev = (1 - alpha) * k  # box-QP warm start, relative to the new nominal

@@ -18,7 +18,7 @@ __all__ = ["build_chunks", "STATE", "LOG_ROWS", "PARAMS", "REASONS"]
 # state carried from step to step; params are fixed per solve
 STATE = ("X", "U", "k_prev", "K", "k", "xi", "cost", "mu", "delta", "done", "reason", "it")
 PARAMS = ("tol", "mu_min", "mu_max", "mu_factor", "accept_ratio", "mu_power", "max_iterations",
-          "pick_best")
+          "pick_best", "full_step_ratio")
 LOG_ROWS = ("active", "iteration", "cost", "expected", "actual", "mu", "alpha", "accepted",
             "n_fail")
 REASONS = {1: "converged: expected decrease below tol",
@@ -33,25 +33,17 @@ def _finite(v):
     return ca.fabs(v) < ca.inf  # false for NaN and +-inf
 
 
-def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
+def _search(fns, nw: int, alphas: ca.DM) -> ca.Function:
+    """Parallel line search: the best (or longest) acceptable step and its rollout."""
     N, nx, nu = fns.horizon, fns.nx, fns.nu
+    x0, X, U = ca.MX.sym("x0", nx), ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
+    K, k, w = ca.MX.sym("K", nu, nx * N), ca.MX.sym("k", nu, N), ca.MX.sym("w", nw)
+    dV1, dV2, cost, ratio, pick_best = (ca.MX.sym(n) for n in ("dV1", "dV2", "cost", "ratio",
+                                                               "pick_best"))
+    full = [ca.MX.sym(n, *shape) for n, shape in (("X1", (nx, N + 1)), ("U1", (nu, N)),
+                                                   ("xi1", (nw, 1)), ("c1", (1, 1)))]
     A = alphas.numel()
-    shapes = {"X": (nx, N + 1), "U": (nu, N), "k_prev": (nu, N), "K": (nu, nx * N),
-              "k": (nu, N), "xi": (nw, 1)}
-    s = {name: ca.MX.sym(name, *shapes.get(name, (1, 1))) for name in STATE}
-    w, x0, p = ca.MX.sym("w", nw), ca.MX.sym("x0", nx), ca.MX.sym("params", len(PARAMS))
-    tol, mu_min, mu_max, f, ratio, power, max_it, pick_best = ca.vertsplit(p)
-    mu, delta, cost = s["mu"], s["delta"], s["cost"]
-    active = 1 - s["done"]
-
-    K, k, status = fns.backward(s["X"], s["U"], s["k_prev"], w, mu)
-    dV1, dV2, n_fail = status[0], status[1], status[2]
-    finite = _finite(status[3] + dV1 + dV2)
-    bw_ok = ca.logic_and(finite, n_fail == 0)
-    converged = ca.logic_and(bw_ok, -(dV1 + dV2) < tol * ca.fmax(1, ca.fabs(cost)))
-    searching = active * bw_ok * (1 - converged) * (s["it"] < max_it)
-
-    costs = fns.line_search(x0, s["X"], s["U"], K, k, alphas.T, w)
+    costs = fns.line_search(x0, X, U, K, k, alphas.T, w)
     best_alpha, best_score, first_alpha = alphas[-1], -ca.inf, alphas[-1]
     best_expected = first_expected = -(alphas[-1] * dV1 + alphas[-1] ** 2 * dV2)
     best_actual = first_actual = cost - costs[A - 1]
@@ -68,11 +60,51 @@ def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
         first_alpha = ca.if_else(ok, a, first_alpha)
         first_expected = ca.if_else(ok, expected, first_expected)
         first_actual = ca.if_else(ok, actual, first_actual)
-    any_ok = best_score > -ca.inf
     alpha = ca.if_else(pick_best, best_alpha, first_alpha)
-    expected = ca.if_else(pick_best, best_expected, first_expected)
-    actual = ca.if_else(pick_best, best_actual, first_actual)
-    Xn, Un, xin, cn = fns.forward(x0, s["X"], s["U"], K, k, alpha, w)
+    Xn, Un, xin, cn = fns.forward(x0, X, U, K, k, alpha, w)
+    ins = [x0, X, U, K, k, w, dV1, dV2, cost, ratio, pick_best] + full
+    outs = [alpha, ca.if_else(pick_best, best_expected, first_expected),
+            ca.if_else(pick_best, best_actual, first_actual), best_score > -ca.inf,
+            Xn, Un, xin, cn]
+    return ca.Function("ilqg_search", ins, outs)
+
+
+def _take_full(search: ca.Function, alpha: float) -> ca.Function:
+    """Same signature as ``search``: accept the already computed full step."""
+    ins = [ca.MX.sym(search.name_in(i), search.sparsity_in(i)) for i in range(search.n_in())]
+    dV1, dV2, cost = ins[6], ins[7], ins[8]
+    X1, U1, xi1, c1 = ins[-4:]
+    expected = -(alpha * dV1 + alpha**2 * dV2)
+    return ca.Function("ilqg_full", ins, [alpha, expected, cost - c1, 1, X1, U1, xi1, c1])
+
+
+def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
+    N, nx, nu = fns.horizon, fns.nx, fns.nu
+    A = alphas.numel()
+    shapes = {"X": (nx, N + 1), "U": (nu, N), "k_prev": (nu, N), "K": (nu, nx * N),
+              "k": (nu, N), "xi": (nw, 1)}
+    s = {name: ca.MX.sym(name, *shapes.get(name, (1, 1))) for name in STATE}
+    w, x0, p = ca.MX.sym("w", nw), ca.MX.sym("x0", nx), ca.MX.sym("params", len(PARAMS))
+    tol, mu_min, mu_max, f, ratio, power, max_it, pick_best, full_ratio = ca.vertsplit(p)
+    mu, delta, cost = s["mu"], s["delta"], s["cost"]
+    active = 1 - s["done"]
+
+    K, k, status = fns.backward(s["X"], s["U"], s["k_prev"], w, mu)
+    dV1, dV2, n_fail = status[0], status[1], status[2]
+    finite = _finite(status[3] + dV1 + dV2)
+    bw_ok = ca.logic_and(finite, n_fail == 0)
+    converged = ca.logic_and(bw_ok, -(dV1 + dV2) < tol * ca.fmax(1, ca.fabs(cost)))
+    searching = active * bw_ok * (1 - converged) * (s["it"] < max_it)
+
+    # the full step first; the parallel search only when its ratio is poor (short-circuit)
+    X1, U1, xi1, c1 = fns.forward(x0, s["X"], s["U"], K, k, float(alphas[0]), w)
+    search = _search(fns, nw, alphas)
+    pick = ca.Function.if_else("ilqg_pick", _take_full(search, float(alphas[0])), search)
+    expected1 = -(float(alphas[0]) * dV1 + float(alphas[0]) ** 2 * dV2)
+    full_ok = ca.logic_and(ca.logic_and(_finite(c1), expected1 > 0),
+                           cost - c1 >= full_ratio * expected1)
+    alpha, expected, actual, any_ok, Xn, Un, xin, cn = pick(
+        full_ok, x0, s["X"], s["U"], K, k, w, dV1, dV2, cost, ratio, pick_best, X1, U1, xi1, c1)
     accepted = searching * any_ok
 
     new = dict(s)
@@ -97,8 +129,11 @@ def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
     new["done"] = ca.fmax(s["done"], stop)
     new["it"] = s["it"] + searching
     log = ca.vertcat(active, new["it"], new["cost"], expected, actual, mu, alpha, accepted, n_fail)
-    return ca.Function("ilqg_step", [s[n] for n in STATE] + [w, x0, p],
-                       [new[n] for n in STATE] + [log])
+    ins = [s[n] for n in STATE] + [w, x0, p]
+    live = ca.Function("ilqg_live", ins, [new[n] for n in STATE] + [log])
+    frozen = ca.Function("ilqg_frozen", ins, [s[n] for n in STATE] + [ca.DM.zeros(log.shape)])
+    skip = ca.Function.if_else("ilqg_if_active", live, frozen)  # done: skip all the work
+    return ca.Function("ilqg_step", ins, skip(active, *ins))
 
 
 def build_chunks(fns, nw: int, alphas, key) -> dict[int, ca.Function]:

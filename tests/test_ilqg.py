@@ -61,13 +61,17 @@ def _hitting(plant, q0):
     return OCP(plant, hitting_basis(), W_HIT, x0, 0.02, 25)
 
 
-# MACCEPA's servo dynamics need the second-order (full DDP) dynamics terms
-@pytest.mark.parametrize("make_plant,options", [(wrist, {}), (maccepa, {"second_order": True})],
-                         ids=["wrist", "maccepa"])
-def test_hitting_reaches_dms_cost_within_bounds(make_plant, options):
+# MACCEPA's servo dynamics need the second-order (full DDP) dynamics terms; its full
+# five-start check is slow on 2 cores, the fast suite runs the extreme and middle starts
+@pytest.mark.parametrize("make_plant,options,starts", [
+    (wrist, {}, STARTS),
+    (maccepa, {"second_order": True}, STARTS[[0, 2, 4]]),
+    pytest.param(maccepa, {"second_order": True}, STARTS, marks=pytest.mark.slow),
+], ids=["wrist", "maccepa", "maccepa-all-starts"])
+def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
     plant = make_plant()
     lo, hi = plant.control_bounds
-    for q0 in STARTS:
+    for q0 in starts:
         problem = _hitting(plant, q0)
         ilqg, dms = solve_ilqg(problem, **options), solve_dms(problem)
         assert ilqg.success, (np.rad2deg(q0), ilqg.message)
