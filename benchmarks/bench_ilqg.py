@@ -25,9 +25,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from models import maccepa, wrist  # noqa: E402
-from models.plant import Plant  # noqa: E402
-from ocp import OCP, CostBasis, hitting_basis, solve_dms, solve_ilqg  # noqa: E402
+from models import maccepa, wrist
+from models.plant import Plant
+from ocp import OCP, CostBasis, hitting_basis, solve_dms, solve_ilqg
 
 QUICK = "--quick" in sys.argv
 REPEATS = 3 if QUICK else 7
@@ -71,9 +71,9 @@ def bench_hitting():
         build = time.perf_counter() - t0
         for q0 in STARTS:
             problem = hitting_problem(plant, q0)
-            t_dms, dms = median_time(lambda: solve_dms(problem))
-            t_ilqg, ilqg = median_time(lambda: solve_ilqg(problem, **options))
-            t_c, ilqg_c = median_time(lambda: solve_ilqg(problem, compile=True, **options))
+            t_dms, dms = median_time(lambda p=problem: solve_dms(p))
+            t_ilqg, ilqg = median_time(lambda p=problem, o=options: solve_ilqg(p, **o))
+            t_c, ilqg_c = median_time(lambda p=problem, o=options: solve_ilqg(p, compile=True, **o))
             assert ilqg_c.iterations == ilqg.iterations
             ratios[plant.name][0].append(t_dms / t_ilqg)
             ratios[plant.name][1].append(t_dms / t_c)
@@ -160,7 +160,7 @@ def bench_scaling():
     out("|---|---|")
     for nx in (2, 4, 8, 16, 32):
         problem, _ = lqr_pair(nx=nx)
-        t, res = median_time(lambda: solve_ilqg(problem))
+        t, res = median_time(lambda p=problem: solve_ilqg(p))
         out(f"| {nx} | {t * 1e3:.3f} |")
 
 

@@ -1,24 +1,34 @@
 """Iterative LQG (Todorov & Li 2005) with box-constrained controls (Tassa et al. 2014).
 
 The OCP ``min_u w . xi`` (eq. 3/4) is solved by repeated backward Riccati
-passes about a nominal trajectory and closed-loop forward rollouts.  Both passes
-are compiled CasADi Functions (:mod:`ocp.ilqg_build`); this module only runs
-the accept/regularise logic.
+passes about a nominal trajectory and closed-loop forward rollouts
+``u = clamp(u_bar + alpha k + K (x - x_bar))``.  Both passes are compiled CasADi
+Functions (:mod:`ocp.ilqg_build`).  By default the accept/regularise logic below
+runs inside CasADi too (:mod:`ocp.ilqg_fused`); ``fused=False`` runs the same
+logic as a Python loop (the reference implementation).
 
-Regularisation schedule (Levenberg-Marquardt on ``Q_uu``, Tassa, Erez & Todorov
-2012): ``mu`` starts at ``mu_init`` (0: plain Gauss-Newton, so an LQR is solved
-in one iteration).  On a failed backward pass (``Q_uu + mu I`` not positive
-definite at some node) or a failed line search, ``delta = max(delta * f, f)``
-and ``mu = max(mu * delta, mu_min)``; after an accepted step
-``delta = min(delta / f, 1 / f)`` and ``mu = max(mu * delta, mu_min)``, with
-``f = mu_factor``: once switched on, ``mu`` stays at least ``mu_min`` (singular
-``Q_uu``, e.g. co-contraction of two muscles, would fail every unregularised pass).  ``mu > mu_max`` ends the solve as a failure.
+Line search: the full step ``alpha = 1`` is tried first and accepted when its
+actual decrease is at least ``full_step_ratio`` times the expected decrease
+``-(alpha dV1 + alpha^2 dV2)``.  Otherwise all step lengths in ``line_search``
+(1 down to 1e-3) are rolled out in one call, and of those whose actual decrease
+is at least ``accept_ratio`` times the expected one the best (``pick="best"``)
+or the longest (``pick="first"``) is taken.
 
-Line search: ``alpha`` in ``line_search`` (1 down to 1e-3) on the true nonlinear
-closed-loop rollout; a step is accepted when the actual decrease is at least
-``accept_ratio`` times the expected decrease ``-(alpha dV1 + alpha^2 dV2)``.
+Levenberg-Marquardt schedule on ``Q_uu + mu I`` (after Tassa, Erez & Todorov
+2012), with ``f = mu_factor``:
+- failed backward pass (not positive definite at some node) or no acceptable
+  step: ``delta = max(delta f, f)``, ``mu = max(mu delta, mu_min)``;
+- accepted full step: ``delta = min(delta / f, 1 / f)``,
+  ``mu = max(mu delta, mu_min)`` (0 stays 0: an LQR is solved in one step);
+- accepted short step ``alpha < 1``: the quadratic model overreaches, so
+  ``mu = max(mu, mu_min) / alpha ** mu_power`` (a trust-region-like shrink).
+``mu`` starts at ``mu_init`` (0) and, once switched on, stays at least
+``mu_min``: a singular ``Q_uu`` (two muscles' co-contraction costs nothing)
+would fail every unregularised pass.  ``mu > mu_max`` ends the solve as failed.
+
 The solve converges when the expected decrease of a full step falls below
-``tol * max(1, |cost|)``.
+``tol * max(1, |cost|)``.  Non-finite rollouts or gains end it with
+``success=False`` and a message.
 """
 
 from __future__ import annotations
@@ -29,13 +39,15 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_build import build_ilqg
-from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks
+from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, pack, unpack
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
 
-_DEFAULTS = dict(max_iterations=200, tol=1e-10, mu_init=0.0, mu_min=1e-4, mu_max=1e10,
-                 mu_factor=1.6, accept_ratio=1e-4, mu_schedule="adaptive", mu_power=1.0, fused=True, full_step_ratio=0.5, line_search=tuple(10.0 ** np.linspace(0, -3, 8)), pick="best")
+_DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4,
+             "mu_max": 1e10, "mu_factor": 1.6, "mu_power": 1.0, "accept_ratio": 1e-4,
+             "full_step_ratio": 0.5, "line_search": tuple(10.0 ** np.linspace(0, -3, 8)),
+             "pick": "best", "fused": True}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir")
 
@@ -83,18 +95,26 @@ def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess):
 def _solve_fused(chunks, passes, X, U, xi, cost, opt):
     """Run fused chunks of ILQG steps (:mod:`ocp.ilqg_fused`) until one reports done."""
     N, nx, nu = passes.N, passes.nx, passes.nu
-    state = [X, U, ca.DM.zeros(nu, N), ca.DM.zeros(nu, nx * N), ca.DM.zeros(nu, N), xi,
-             cost, float(opt["mu_init"]), 1.0, 0.0, 0.0, 0.0]
-    params = ca.DM([opt["tol"], opt["mu_min"], opt["mu_max"], opt["mu_factor"],
-                    opt["accept_ratio"], opt["mu_power"], opt["max_iterations"],
-                    float(opt["pick"] == "best"), opt["full_step_ratio"]])
-    fixed = [passes.w, ca.DM(passes.x0), params]
-    logs, M, done = [], 2, False
-    while not done:
-        *state, log = chunks[M].call(state + fixed)
+    shapes = layout(N, nx, nu, xi.numel())
+    state = {"X": X.full(), "U": U.full(), "xi": xi.full(), "cost": cost,
+             "mu": opt["mu_init"], "delta": 1.0}
+    state.update({n: np.zeros(shape) for n, shape in shapes if n not in state})
+    params = [opt["tol"], opt["mu_min"], opt["mu_max"], opt["mu_factor"], opt["accept_ratio"],
+              opt["mu_power"], opt["max_iterations"], float(opt["pick"] == "best"),
+              opt["full_step_ratio"]]
+    fixed = ca.DM(np.concatenate([np.asarray(passes.w).ravel(), np.asarray(passes.x0).ravel(),
+                                  params]))
+    z = ca.DM(pack(state, shapes))
+    done_at = sum(r * c for n, (r, c) in shapes[:STATE.index("done")])
+    logs, M = [], 2
+    while True:
+        z, log = chunks[M].call([z, fixed])
         logs.append(log)
-        done = bool(float(state[STATE.index("done")]))
+        z_np = z.full().ravel()
+        if z_np[done_at]:
+            break
         M = min(2 * M, max(chunks))
+    get = unpack(z_np, shapes)
     rows = np.hstack([np.asarray(m) for m in logs])
     log = []
     for col in rows.T[rows[0] > 0]:
@@ -103,11 +123,10 @@ def _solve_fused(chunks, passes, X, U, xi, cost, opt):
         if entry.pop("n_fail"):
             entry.update(expected=np.nan, actual=np.nan, note="Q_uu not PD")
         log.append(entry)
-    get = dict(zip(STATE, state))
-    reason = int(float(get["reason"]))
+    reason = int(get["reason"][0, 0])
     message = REASONS[reason] + (f"={opt['mu_max']:g}" if reason == 3 else "")
-    return (get["X"], get["U"], get["xi"], float(get["cost"]), get["K"], get["k"], log,
-            int(float(get["it"])), reason == 1, message)
+    return (get["X"], get["U"], get["xi"], float(get["cost"][0, 0]), get["K"], get["k"], log,
+            int(get["it"][0, 0]), reason == 1, message)
 
 
 def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
@@ -122,14 +141,16 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         (or the array's) controls are rolled out open loop.  Default: the
         midpoint of the control box.
     **options
-        Solver: ``max_iterations`` (200), ``tol`` (1e-10, on the expected
-        decrease, relative to ``max(1, |cost|)``), ``mu_init`` (0), ``mu_min``
-        (1e-6), ``mu_max`` (1e10), ``mu_factor`` (1.6), ``accept_ratio``
-        (1e-4), ``line_search`` (step lengths, 1 to 1e-3).  Build (see
-        :func:`ocp.ilqg_build.build_ilqg`): ``hessian`` ("gauss-newton" or
-        "exact"), ``second_order`` (False), ``box_iterations`` (4),
-        ``box_line_search`` (6), ``expand`` (True), ``compile`` (False),
-        ``cache_dir``.
+        Solver (module docstring): ``max_iterations`` (200), ``tol`` (1e-10),
+        ``mu_init`` (0), ``mu_min`` (1e-4), ``mu_max`` (1e10), ``mu_factor``
+        (1.6), ``mu_power`` (1), ``accept_ratio`` (1e-4), ``full_step_ratio``
+        (0.5), ``line_search`` (8 step lengths, 1 to 1e-3), ``pick`` ("best"),
+        ``fused`` (True).  Build (:func:`ocp.ilqg_build.build_ilqg`):
+        ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
+        MACCEPA hitting task needs True), ``box_iterations``,
+        ``box_line_search``, ``expand`` (True), ``compile`` (False: gcc, about
+        20-40 s once per problem structure, cached on disk, then 3-4x faster
+        solves; worth it from a few hundred solves, e.g. MWAL), ``cache_dir``.
 
     Returns
     -------
@@ -145,6 +166,8 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
     for name in ("tol", "mu_min", "mu_max", "accept_ratio"):
         if not (np.isfinite(opt[name]) and opt[name] >= 0):
             raise ValueError(f"{name}: must be finite and non-negative, got {opt[name]}")
+    if opt["pick"] not in ("best", "first"):
+        raise ValueError(f"pick: expected 'best' or 'first', got {opt['pick']!r}")
     if not opt["mu_factor"] > 1:
         raise ValueError(f"mu_factor: must exceed 1, got {opt['mu_factor']}")
     alphas = np.asarray(opt["line_search"], float).ravel()
@@ -183,8 +206,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
                 break
             if n_fail:
                 mu, delta = increase(mu, delta)
-                log.append(dict(iteration=it, cost=cost, expected=np.nan, actual=np.nan, mu=mu,
-                                alpha=0.0, accepted=False, note=f"Q_uu not PD at {n_fail} nodes"))
+                log.append({"iteration": it, "cost": cost, "expected": np.nan, "actual": np.nan,
+                            "mu": mu, "alpha": 0.0, "accepted": False,
+                            "note": f"Q_uu not PD at {n_fail} nodes"})
                 if mu > opt["mu_max"]:
                     message = (f"regularisation exceeded mu_max={opt['mu_max']:g}: Q_uu not "
                                "positive definite")
@@ -213,12 +237,13 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
                 alpha, expected, actual = float(alphas[j]), float(exp_all[j]), float(act_all[j])
                 if accepted:
                     Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
-            log.append(dict(iteration=it, cost=cn if accepted else cost, expected=float(expected),
-                            actual=float(actual), mu=mu, alpha=alpha, accepted=accepted))
+            log.append({"iteration": it, "cost": cn if accepted else cost,
+                        "expected": float(expected), "actual": float(actual), "mu": mu,
+                        "alpha": alpha, "accepted": accepted})
             if accepted:
                 X, U, xi, cost = Xn, Un, xin, cn
                 k_prev = (1 - alpha) * k  # box-QP warm start, relative to the new nominal
-                if alpha == alphas[0] or opt["mu_schedule"] == "tassa":
+                if alpha >= alphas[0]:
                     delta = min(delta / f, 1 / f)
                     mu = max(mu * delta, opt["mu_min"]) if mu > 0 else 0.0
                 else:  # a short step: the quadratic model overreaches, shrink the step
@@ -231,8 +256,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
                     break
     elapsed = time.perf_counter() - t_start
     if K is not None:
-        K = np.transpose(K.full().reshape(nu, N, nx), (1, 0, 2))
-        k = k.full().T
-    return OCPResult(x=X.full().T, u=U.full().T, cost=float(cost), features=xi.full().ravel(),
+        K = np.transpose(np.asarray(K).reshape(nu, N, nx), (1, 0, 2))
+        k = np.asarray(k).T
+    return OCPResult(x=np.asarray(X).T, u=np.asarray(U).T, cost=float(cost),
+                     features=np.asarray(xi).ravel(),
                      success=success, message=message, iterations=it, solve_time=elapsed,
                      K=K, k=k, log=log, solver="ilqg")

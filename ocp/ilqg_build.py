@@ -167,7 +167,7 @@ def _box_qp(H, g, Qux, lower, upper, start, sides, iterations, ls_steps):
     return d, -_masked_solve(H, Qux, free, nu), ok
 
 
-def _node_derivatives(step, basis, dt, hessian, second_order, x, u, w_run, Vx):
+def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, Vx):
     """Cost gradient/Hessian and dynamics Jacobians at one node (SX)."""
     nx, nu = x.numel(), u.numel()
     _, lf = basis.functions(nx, nu)
@@ -186,7 +186,9 @@ def _node_derivatives(step, basis, dt, hessian, second_order, x, u, w_run, Vx):
         Hy = ca.substitute(ca.hessian(cy, y)[0], y, ca.vertcat(x, u, xd))
         J = ca.vertcat(ca.SX.eye(nx + nu), (fz - ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nu))) / dt)
         czz = ca.mtimes([J.T, Hy, J])
-    if second_order:  # full DDP: the curvature of V_x' . F
+    if second_order == "rhs":  # curvature of one Euler step, V_x' F_zz ~ dt V_x' f_zz: cheap
+        czz = czz + dt * ca.hessian(ca.dot(Vx, rhs(x, u)), z)[0]
+    elif second_order:  # full DDP: the curvature of V_x' . F
         czz = czz + ca.hessian(ca.dot(Vx, F), z)[0]
     return c, cz, czz, fz
 
@@ -201,7 +203,7 @@ def _backward_node(problem, opts) -> ca.Function:
     w, mu = ca.SX.sym("w", basis.size), ca.SX.sym("mu")
     w_run = w[basis.n_terminal:]
     Vxx_s = 0.5 * (Vxx + Vxx.T)
-    _, cz, czz, fz = _node_derivatives(problem.step, basis, dt, opts["hessian"],
+    _, cz, czz, fz = _node_derivatives(problem.step, plant.dynamics, basis, dt, opts["hessian"],
                                        opts["second_order"], x, u, w_run, Vx)
     fx, fu = fz[:, :nx], fz[:, nx:]
     Qx = cz[:nx] + ca.mtimes(fx.T, Vx)
@@ -296,8 +298,8 @@ def _compile(fn: ca.Function, cache_dir: str) -> ca.Function:
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
         cg.add(fn)
-        src = cg.generate(tmp + os.sep)
-        code = open(src).read()
+        with open(cg.generate(tmp + os.sep)) as fh:
+            code = fh.read()
     digest = hashlib.sha256(code.encode()).hexdigest()[:16]
     lib = os.path.join(cache_dir, f"{fn.name()}_{digest}.so")
     if not os.path.exists(lib):
@@ -320,7 +322,7 @@ def default_cache_dir() -> str:
 _CACHE: dict = {}
 
 
-def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool = False,
+def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
                box_iterations: int = 4, box_line_search: int = 6, expand: bool = True,
                compile: bool = False, cache_dir: str | None = None,
                n_alphas: int = 8) -> ILQGFunctions:
@@ -349,7 +351,9 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool = F
     for name, v in (("box_iterations", box_iterations), ("box_line_search", box_line_search)):
         if int(v) != v or v < 1:
             raise ValueError(f"{name}: must be a positive integer, got {v}")
-    opts = {"hessian": hessian, "second_order": bool(second_order),
+    if second_order not in (False, True, "rhs"):
+        raise ValueError(f"second_order: expected False, True or 'rhs', got {second_order!r}")
+    opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": bool(expand)}
     key = (problem.structure, tuple(sorted(opts.items())), bool(compile), int(n_alphas))

@@ -12,8 +12,9 @@ after convergence leave the state unchanged.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["build_chunks", "STATE", "LOG_ROWS", "PARAMS", "REASONS"]
+__all__ = ["LOG_ROWS", "PARAMS", "REASONS", "STATE", "build_chunks", "layout", "pack", "unpack"]
 
 # state carried from step to step; params are fixed per solve
 STATE = ("X", "U", "k_prev", "K", "k", "xi", "cost", "mu", "delta", "done", "reason", "it")
@@ -80,7 +81,6 @@ def _take_full(search: ca.Function, alpha: float) -> ca.Function:
 
 def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
     N, nx, nu = fns.horizon, fns.nx, fns.nu
-    A = alphas.numel()
     shapes = {"X": (nx, N + 1), "U": (nu, N), "k_prev": (nu, N), "K": (nu, nx * N),
               "k": (nu, N), "xi": (nw, 1)}
     s = {name: ca.MX.sym(name, *shapes.get(name, (1, 1))) for name in STATE}
@@ -136,19 +136,51 @@ def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
     return ca.Function("ilqg_step", ins, skip(active, *ins))
 
 
+def layout(N: int, nx: int, nu: int, nw: int) -> list[tuple[str, tuple[int, int]]]:
+    """Shapes of the state entries, in :data:`STATE` order, packed column-major."""
+    shapes = {"X": (nx, N + 1), "U": (nu, N), "k_prev": (nu, N), "K": (nu, nx * N),
+              "k": (nu, N), "xi": (nw, 1)}
+    return [(name, shapes.get(name, (1, 1))) for name in STATE]
+
+
+def pack(state: dict, shapes) -> np.ndarray:
+    """One flat vector (column-major, as CasADi's ``vec``) from the state entries."""
+    return np.concatenate([np.reshape(np.asarray(state[n], float), shape).ravel(order="F")
+                           for n, shape in shapes])
+
+
+def unpack(z: np.ndarray, shapes) -> dict:
+    out, offset = {}, 0
+    for name, (r, c) in shapes:
+        out[name] = z[offset:offset + r * c].reshape((r, c), order="F")
+        offset += r * c
+    return out
+
+
 def build_chunks(fns, nw: int, alphas, key) -> dict[int, ca.Function]:
-    """Chunks of 2, 4, ..., 32 fused ILQG steps: ``(state, w, x0, params) -> (state, log)``."""
+    """Chunks of 2, 4, ..., 32 fused steps: ``(z, fixed) -> (z, log)``.
+
+    ``z`` is the packed state (:func:`pack`), ``fixed = (w, x0, params)``: one
+    input and one output each way keeps the Python call overhead minimal.
+    """
     if key in _CACHE:
         return _CACHE[key]
     step = _step(fns, nw, ca.DM(alphas))
-    n_state = len(STATE)
+    shapes = layout(fns.horizon, fns.nx, fns.nu, nw)
+    n_state, n_z = len(STATE), sum(r * c for _, (r, c) in shapes)
+    z = ca.MX.sym("z", n_z)
+    fixed = ca.MX.sym("fixed", nw + fns.nx + len(PARAMS))
+    pieces, offset = [], 0
+    for _, (r, c) in shapes:
+        pieces.append(ca.reshape(z[offset:offset + r * c], r, c))
+        offset += r * c
+    w, x0, p = fixed[:nw], fixed[nw:nw + fns.nx], fixed[nw + fns.nx:]
     chunks = {}
     for M in (2, 4, 8, 16, 32):
         acc = step.mapaccum(f"ilqg_chunk{M}", M, n_state, {})
-        ins = [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-        fixed = [ca.repmat(v, 1, M) for v in ins[n_state:]]
-        res = acc(*ins[:n_state], *fixed)
-        final = [r[:, -ins[i].shape[1]:] for i, r in enumerate(res[:n_state])]
-        chunks[M] = ca.Function(f"ilqg_chunk{M}", ins, final + [res[n_state]])
+        res = acc(*pieces, *(ca.repmat(v, 1, M) for v in (w, x0, p)))
+        final = [ca.vec(r[:, -c:]) for r, (_, (_, c)) in zip(res[:n_state], shapes)]
+        chunks[M] = ca.Function(f"ilqg_chunk{M}", [z, fixed], [ca.vertcat(*final), res[n_state]],
+                                ["z", "fixed"], ["z_next", "log"])
     _CACHE[key] = chunks
     return chunks

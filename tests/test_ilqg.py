@@ -51,7 +51,7 @@ def test_point_mass_matches_dms():
     ilqg, dms = solve_ilqg(problem), solve_dms(problem)
     assert ilqg.success and dms.success
     assert ilqg.cost == pytest.approx(dms.cost, rel=1e-8)
-    x, cost, xi = problem.evaluate(ilqg.u)  # the reported trajectory is the true rollout
+    x, _, xi = problem.evaluate(ilqg.u)  # the reported trajectory is the true rollout
     np.testing.assert_allclose(ilqg.x, x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ilqg.features, xi, rtol=1e-10)
 
@@ -78,7 +78,7 @@ def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
         assert ilqg.cost <= dms.cost + 1e-4 * abs(dms.cost), (np.rad2deg(q0), ilqg.cost, dms.cost)
         assert np.all(ilqg.u >= lo) and np.all(ilqg.u <= hi)
         assert ilqg.K.shape == (25, plant.nu, plant.nx) and ilqg.k.shape == (25, plant.nu)
-        x, cost, _ = problem.evaluate(ilqg.u)
+        cost = problem.evaluate(ilqg.u)[1]
         assert cost == pytest.approx(ilqg.cost, rel=1e-12)
 
 
