@@ -120,6 +120,7 @@ def bench_crocoddyl():
     running, terminal = (crocoddyl.ActionModelLQR(A, B, Qm, R, np.zeros((nx, nu)), np.zeros(nx),
                                                   np.zeros(nx), np.zeros(nu)) for Qm in (Q, QT))
     shooting = crocoddyl.ShootingProblem(x0, [running] * problem.horizon, terminal)
+    shooting.nthreads = 1  # single-threaded like ILQG; OpenMP threads thrash on 2 shared cores
     ddp = crocoddyl.SolverDDP(shooting)
 
     def croc():
@@ -127,15 +128,20 @@ def bench_crocoddyl():
         return ddp
 
     t_c, _ = median_time(croc, REPEATS * 3)
-    t_i, res = median_time(lambda: solve_ilqg(problem), REPEATS * 3)
-    rel = abs(res.cost - ddp.cost) / abs(ddp.cost)
-    u_err = np.abs(res.u - np.array(ddp.us)).max()
-    out("| solver | cost | iterations | median solve [ms] |")
-    out("|---|---|---|---|")
-    out(f"| crocoddyl SolverDDP | {ddp.cost:.10f} | {ddp.iter} | {t_c * 1e3:.3f} |")
-    out(f"| ILQG (this project) | {res.cost:.10f} | {res.iterations} | {t_i * 1e3:.3f} |")
-    out(f"\nrelative cost difference {rel:.1e} (target 1e-6), max |u - u_croc| {u_err:.1e}; "
-        f"time ratio ILQG / crocoddyl = {t_i / t_c:.2f} (target <= 1.5, goal 1.0)")
+    out("| solver | cost | iterations | median solve [ms] | ratio to crocoddyl |")
+    out("|---|---|---|---|---|")
+    out(f"| crocoddyl SolverDDP | {ddp.cost:.10f} | {ddp.iter} | {t_c * 1e3:.3f} | 1 |")
+    for label, options in (("ILQG fused, SX VM (default)", {}),
+                           ("ILQG fused, compiled C", {"compile": True}),
+                           ("ILQG Python loop, SX VM", {"fused": False}),
+                           ("ILQG Python loop, compiled C", {"fused": False, "compile": True})):
+        t_i, res = median_time(lambda o=options: solve_ilqg(problem, **o), REPEATS * 3)
+        rel = abs(res.cost - ddp.cost) / abs(ddp.cost)
+        u_err = np.abs(res.u - np.array(ddp.us)).max()
+        out(f"| {label} | {res.cost:.10f} | {res.iterations} | {t_i * 1e3:.3f} | "
+            f"{t_i / t_c:.2f} |")
+    out(f"\nlast row: relative cost difference {rel:.1e} (target 1e-6), max |u - u_croc| "
+        f"{u_err:.1e}. Time ratio target <= 1.5 (goal 1.0).")
 
 
 def time_per_iteration(problem, **options):
@@ -158,7 +164,7 @@ def bench_scaling():
     out("\n### vs state size (random LQR, nu = 2, N = 100, one iteration + convergence check)\n")
     out("| nx | solve [ms] |")
     out("|---|---|")
-    for nx in (2, 4, 8, 16, 32):
+    for nx in (2, 4, 8, 16):
         problem, _ = lqr_pair(nx=nx)
         t, res = median_time(lambda p=problem: solve_ilqg(p))
         out(f"| {nx} | {t * 1e3:.3f} |")

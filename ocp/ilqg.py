@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_build import build_ilqg
-from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, pack, unpack
+from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
@@ -50,6 +50,16 @@ _DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4
              "pick": "best", "fused": True}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir")
+
+
+_MIDPOINTS: dict = {}  # default initial controls as DM, per problem structure
+
+
+def _np(dm: ca.DM) -> np.ndarray:
+    """DM -> 2-D numpy array (the nonzeros route is the cheaper one for dense values)."""
+    if dm.nnz() != dm.numel():
+        return dm.full()
+    return np.array(dm.nonzeros()).reshape(dm.shape, order="F")
 
 
 class _Passes:
@@ -74,11 +84,10 @@ class _Passes:
         return K, k, (dV1, dV2), int(n_fail), np.isfinite(finite + dV1 + dV2)
 
 
-def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess):
+def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess, x0: ca.DM):
     """Rollout of the initial guess: closed loop on a previous result's gains, else open loop."""
     N, nx, nu = passes.N, passes.nx, passes.nu
     zeros_K, zeros_k = ca.DM.zeros(nu, nx * N), ca.DM.zeros(nu, N)
-    x0 = ca.DM(problem.x0)
     if isinstance(initial_guess, OCPResult) and initial_guess.K is not None:
         K_prev = np.asarray(initial_guess.K, float)
         x_prev = np.asarray(initial_guess.x, float)
@@ -88,29 +97,31 @@ def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess):
         u_prev = initial_controls(problem, initial_guess)
         K_flat = np.transpose(K_prev, (1, 0, 2)).reshape(nu, N * nx)
         return passes.forward(x0, ca.DM(x_prev.T), ca.DM(u_prev.T), ca.DM(K_flat), zeros_k, 0.0)
-    u0 = initial_controls(problem, initial_guess)
-    return passes.forward(x0, ca.DM.zeros(nx, N + 1), ca.DM(u0.T), zeros_K, zeros_k, 0.0)
+    if initial_guess is None:
+        if problem.structure not in _MIDPOINTS:
+            _MIDPOINTS[problem.structure] = ca.DM(initial_controls(problem).T)
+        u0 = _MIDPOINTS[problem.structure]
+    else:
+        u0 = ca.DM(initial_controls(problem, initial_guess).T)
+    return passes.forward(x0, ca.DM.zeros(nx, N + 1), u0, zeros_K, zeros_k, 0.0)
 
 
 def _solve_fused(chunks, passes, X, U, xi, cost, opt):
     """Run fused chunks of ILQG steps (:mod:`ocp.ilqg_fused`) until one reports done."""
     N, nx, nu = passes.N, passes.nx, passes.nu
     shapes = layout(N, nx, nu, xi.numel())
-    state = {"X": X.full(), "U": U.full(), "xi": xi.full(), "cost": cost,
-             "mu": opt["mu_init"], "delta": 1.0}
-    state.update({n: np.zeros(shape) for n, shape in shapes if n not in state})
+    init, chunks = chunks
     params = [opt["tol"], opt["mu_min"], opt["mu_max"], opt["mu_factor"], opt["accept_ratio"],
               opt["mu_power"], opt["max_iterations"], float(opt["pick"] == "best"),
               opt["full_step_ratio"]]
-    fixed = ca.DM(np.concatenate([np.asarray(passes.w).ravel(), np.asarray(passes.x0).ravel(),
-                                  params]))
-    z = ca.DM(pack(state, shapes))
+    fixed = ca.vertcat(passes.w, passes.x0, ca.DM(params))
+    z = init.call([X, U, xi, cost, float(opt["mu_init"])])[0]
     done_at = sum(r * c for n, (r, c) in shapes[:STATE.index("done")])
     logs, M = [], 2
     while True:
         z, log = chunks[M].call([z, fixed])
         logs.append(log)
-        z_np = z.full().ravel()
+        z_np = np.array(z.nonzeros())
         if z_np[done_at]:
             break
         M = min(2 * M, max(chunks))
@@ -159,6 +170,25 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         about the returned trajectory, and ``log``: one dict per iteration
         (``iteration, cost, expected, actual, mu, alpha, accepted``).
     """
+    try:
+        key = (problem.structure, tuple(sorted(
+            (k, tuple(np.ravel(v)) if np.ndim(v) else v) for k, v in options.items())))
+        hash(key)
+    except TypeError:  # unhashable option value: validate and build without the cache
+        key = None
+    if key not in _PREPARED:
+        prepared = _prepare(problem, options)
+        if key is None:
+            return _solve(problem, initial_guess, *prepared)
+        _PREPARED[key] = prepared
+    return _solve(problem, initial_guess, *_PREPARED[key])
+
+
+_PREPARED: dict = {}
+
+
+def _prepare(problem: OCP, options: dict):
+    """Validate options and fetch the compiled functions (cached per structure and options)."""
     unknown = sorted(set(options) - set(_DEFAULTS) - set(_BUILD_KEYS))
     if unknown:
         raise ValueError(f"options: unknown ILQG option(s) {', '.join(unknown)}")
@@ -175,12 +205,17 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         raise ValueError("line_search: step lengths must lie in (0, 1]")
     fns = build_ilqg(problem, n_alphas=alphas.size,
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
-    alpha_row = ca.DM(alphas).T
+    chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
+              if opt["fused"] else None)
+    return opt, alphas, ca.DM(alphas).T, fns, chunks
+
+
+def _solve(problem: OCP, initial_guess, opt, alphas, alpha_row, fns, chunks) -> OCPResult:
     t_start = time.perf_counter()
     passes = _Passes(fns, problem.weights)
     N, nx, nu = passes.N, passes.nx, passes.nu
-    X, U, xi, cost = _initial_trajectory(problem, passes, initial_guess)
     x0 = passes.x0 = ca.DM(problem.x0)
+    X, U, xi, cost = _initial_trajectory(problem, passes, initial_guess, x0)
     log: list[dict] = []
     mu, delta, f = float(opt["mu_init"]), 1.0, float(opt["mu_factor"])
     k_prev = ca.DM.zeros(nu, N)
@@ -191,13 +226,12 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         delta = max(delta * f, f)
         return max(mu * delta, opt["mu_min"]), delta
 
-    if not (np.isfinite(cost) and np.all(np.isfinite(X.full()))):
+    if not (np.isfinite(cost) and np.all(np.isfinite(X.nonzeros()))):
         message = ("initial rollout is not finite (NaN/inf): the plant diverges under the "
                    "initial controls")
     elif opt["fused"]:
-        key = (id(fns), tuple(alphas))
         X, U, xi, cost, K, k, log, it, success, message = _solve_fused(
-            build_chunks(fns, problem.basis.size, alphas, key), passes, X, U, xi, cost, opt)
+            chunks, passes, X, U, xi, cost, opt)
     else:
         while True:
             K, k, dV, n_fail, finite = passes.backward(X, U, k_prev, mu)
@@ -242,7 +276,7 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
                         "alpha": alpha, "accepted": accepted})
             if accepted:
                 X, U, xi, cost = Xn, Un, xin, cn
-                k_prev = (1 - alpha) * k  # box-QP warm start, relative to the new nominal
+                k_prev = k  # warm start of the projected-Newton box-QP
                 if alpha >= alphas[0]:
                     delta = min(delta / f, 1 / f)
                     mu = max(mu * delta, opt["mu_min"]) if mu > 0 else 0.0
@@ -256,9 +290,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
                     break
     elapsed = time.perf_counter() - t_start
     if K is not None:
-        K = np.transpose(np.asarray(K).reshape(nu, N, nx), (1, 0, 2))
-        k = np.asarray(k).T
-    return OCPResult(x=np.asarray(X).T, u=np.asarray(U).T, cost=float(cost),
-                     features=np.asarray(xi).ravel(),
+        K = np.transpose((_np(K) if isinstance(K, ca.DM) else K).reshape(nu, N, nx), (1, 0, 2))
+        k = (_np(k) if isinstance(k, ca.DM) else k).T
+    X, U, xi = (_np(v) if isinstance(v, ca.DM) else v for v in (X, U, xi))
+    return OCPResult(x=X.T, u=U.T, cost=float(cost), features=xi.ravel(),
                      success=success, message=message, iterations=it, solve_time=elapsed,
                      K=K, k=k, log=log, solver="ilqg")

@@ -334,8 +334,10 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
     hessian : {"gauss-newton", "exact"}
         Cost Hessian: of the features with the dynamics inside ``xdot``
         linearised (Gauss-Newton), or the exact Hessian of the step cost.
-    second_order : bool
-        Add the dynamics curvature ``V_x' F_zz`` (full DDP).
+    second_order : bool or "rhs"
+        Add the dynamics curvature ``V_x' F_zz`` (full DDP); ``"rhs"`` uses the
+        cheaper one-Euler-step estimate ``dt V_x' f_zz`` of the continuous
+        right-hand side.
     box_iterations, box_line_search : int
         Unrolled projected-Newton iterations and line-search halvings of the
         per-node box-QP (only for bounded controls).

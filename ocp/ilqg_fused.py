@@ -157,8 +157,9 @@ def unpack(z: np.ndarray, shapes) -> dict:
     return out
 
 
-def build_chunks(fns, nw: int, alphas, key) -> dict[int, ca.Function]:
-    """Chunks of 2, 4, ..., 32 fused steps: ``(z, fixed) -> (z, log)``.
+def build_chunks(fns, nw: int, alphas, key) -> tuple[ca.Function, dict[int, ca.Function]]:
+    """The packed initial state ``(X, U, xi, cost, mu0) -> z`` and chunks of 2, 4, ..., 32
+    fused steps ``(z, fixed) -> (z, log)``.
 
     ``z`` is the packed state (:func:`pack`), ``fixed = (w, x0, params)``: one
     input and one output each way keeps the Python call overhead minimal.
@@ -182,5 +183,11 @@ def build_chunks(fns, nw: int, alphas, key) -> dict[int, ca.Function]:
         final = [ca.vec(r[:, -c:]) for r, (_, (_, c)) in zip(res[:n_state], shapes)]
         chunks[M] = ca.Function(f"ilqg_chunk{M}", [z, fixed], [ca.vertcat(*final), res[n_state]],
                                 ["z", "fixed"], ["z_next", "log"])
-    _CACHE[key] = chunks
-    return chunks
+    dims = dict(shapes)
+    X, U, xi = (ca.MX.sym(n, *dims[n]) for n in ("X", "U", "xi"))
+    cost, mu0 = ca.MX.sym("cost"), ca.MX.sym("mu0")
+    start = {"X": X, "U": U, "xi": xi, "cost": cost, "mu": mu0, "delta": ca.MX(1)}
+    z0 = ca.vertcat(*[ca.vec(start.get(n, ca.MX.zeros(r, c))) for n, (r, c) in shapes])
+    init = ca.Function("ilqg_initial_state", [X, U, xi, cost, mu0], [z0])
+    _CACHE[key] = (init, chunks)
+    return _CACHE[key]
