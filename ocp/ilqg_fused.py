@@ -110,7 +110,7 @@ def _step(fns, nw: int, alphas: ca.DM) -> ca.Function:
     new = dict(s)
     for name, value in (("X", Xn), ("U", Un), ("xi", xin), ("cost", cn)):
         new[name] = ca.if_else(accepted, value, s[name])
-    new["k_prev"] = ca.if_else(accepted, (1 - alpha) * k, s["k_prev"])
+    new["k_prev"] = ca.if_else(accepted, k, s["k_prev"])  # projected-Newton warm start
     new["K"], new["k"] = ca.if_else(active, K, s["K"]), ca.if_else(active, k, s["k"])
     # Levenberg-Marquardt schedule (see ocp.ilqg): raise on failure, lower on full steps
     raise_ = active * ca.logic_or(1 - bw_ok, searching * (1 - any_ok))

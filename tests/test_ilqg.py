@@ -82,6 +82,17 @@ def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
         assert cost == pytest.approx(ilqg.cost, rel=1e-12)
 
 
+def test_python_loop_and_fused_chunks_agree():
+    problem = _hitting(wrist(), STARTS[0])
+    fused, loop = solve_ilqg(problem), solve_ilqg(problem, fused=False)
+    assert fused.success and loop.success
+    assert fused.iterations == loop.iterations
+    assert fused.cost == pytest.approx(loop.cost, rel=1e-12)
+    np.testing.assert_allclose(fused.K, loop.K, rtol=1e-8, atol=1e-10)
+    accepted = [entry["alpha"] for entry in fused.log if entry["accepted"]]
+    assert accepted == [entry["alpha"] for entry in loop.log if entry["accepted"]]
+
+
 def test_warm_start_cuts_iterations_and_stays_in_bounds():
     plant = wrist()
     base = solve_ilqg(_hitting(plant, STARTS[1]))
