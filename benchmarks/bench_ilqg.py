@@ -18,6 +18,7 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 
 import casadi as ca
@@ -66,8 +67,9 @@ def bench_hitting():
     ratios = {}
     for plant, options in ((wrist(), {}), (maccepa(), {"second_order": True})):
         ratios[plant.name] = ([], [])
-        t0 = time.perf_counter()
-        solve_ilqg(hitting_problem(plant, 0.0), compile=True, **options)
+        t0 = time.perf_counter()  # a fresh disk cache: the true gcc cost, paid once per structure
+        solve_ilqg(hitting_problem(plant, 0.0), compile=True, cache_dir=tempfile.mkdtemp(),
+                   **options)
         build = time.perf_counter() - t0
         for q0 in STARTS:
             problem = hitting_problem(plant, q0)
@@ -84,8 +86,8 @@ def bench_hitting():
         ratios[plant.name] += (build,)
     for name, (r, rc, build) in ratios.items():
         out(f"\n{name}: median speed-up {statistics.median(r):.1f}x (SX virtual machine), "
-            f"{statistics.median(rc):.1f}x (compiled C; first build + gcc {build:.0f} s, "
-            "then cached on disk) -- target >= 20x")
+            f"{statistics.median(rc):.1f}x (compiled C; build + gcc {build:.0f} s once per "
+            "structure, then cached on disk) -- target >= 20x")
 
 
 def lqr_pair(nx=4, nu=2, horizon=100, dt=0.01, seed=0):
