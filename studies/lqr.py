@@ -45,6 +45,9 @@ SETTINGS = {
     "starts": [[float(q), 0.0] for q in range(-3, 4)],
     "incorrect_input_scale": 0.8,
     "solver": "ilqg",
+    # ILQG stops when the expected decrease is below tol; warm-started on an LQ
+    # problem that leaves |du| ~ sqrt(tol): 1e-10 gave weight error 1.2e-5.
+    "solver_options": {"tol": 1e-18},
     # ranges ~ v*(w*) = (3.70, 0.59)
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6]},
     # auxiliary data: uniform in this box, 1.15 x the extent of the optimal paths at w*
@@ -104,7 +107,8 @@ def _demonstrations(settings_json: str):
     s = json.loads(settings_json)
     basis = quadratic_basis()
     demos = expert_demonstrations(point_mass(s["mass"]), basis, s["true_weights"], s["starts"],
-                                  s["dt"], s["horizon"], solver=s["solver"])
+                                  s["dt"], s["horizon"], solver=s["solver"],
+                                  **s.get("solver_options", {}))
     return demos, feature_expectations(demos, basis)
 
 
@@ -133,7 +137,8 @@ def _model_based(settings: dict, input_scale: float) -> dict:
     demos, _ = _demonstrations(json.dumps(settings, sort_keys=True))
     model = point_mass(settings["mass"], input_scale)
     oracle = ModelBasedOracle(model, quadratic_basis(), demos.start_states, settings["dt"],
-                              settings["horizon"], solver=settings["solver"])
+                              settings["horizon"], solver=settings["solver"],
+                              **settings.get("solver_options", {}))
     return learn(settings, oracle)
 
 
