@@ -47,7 +47,7 @@ SETTINGS = {
     "solver": "ilqg",
     # ILQG stops when the expected decrease is below tol; warm-started on an LQ
     # problem that leaves |du| ~ sqrt(tol): 1e-10 gave weight error 1.2e-5.
-    "solver_options": {"tol": 1e-18},
+    "solver_options": {"ilqg": {"tol": 1e-18}},
     # ranges ~ v*(w*) = (3.70, 0.59)
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6]},
     # auxiliary data: uniform in this box, 1.15 x the extent of the optimal paths at w*
@@ -108,7 +108,7 @@ def _demonstrations(settings_json: str):
     basis = quadratic_basis()
     demos = expert_demonstrations(point_mass(s["mass"]), basis, s["true_weights"], s["starts"],
                                   s["dt"], s["horizon"], solver=s["solver"],
-                                  **s.get("solver_options", {}))
+                                  **s.get("solver_options", {}).get(s["solver"], {}))
     return demos, feature_expectations(demos, basis)
 
 
@@ -138,7 +138,7 @@ def _model_based(settings: dict, input_scale: float) -> dict:
     model = point_mass(settings["mass"], input_scale)
     oracle = ModelBasedOracle(model, quadratic_basis(), demos.start_states, settings["dt"],
                               settings["horizon"], solver=settings["solver"],
-                              **settings.get("solver_options", {}))
+                              **settings.get("solver_options", {}).get(settings["solver"], {}))
     return learn(settings, oracle)
 
 
@@ -237,5 +237,6 @@ STUDY = Study(
     default_methods=("mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300",
                      "mf_laplacian_600", "mf_laplacian_900"),
     table=table,
+    seed_independent=("mb_correct", "mb_incorrect"),
     figures=lqr_figures,
 )

@@ -44,6 +44,9 @@ class Study:
     table: Callable[[dict], str] | None = None
     figures: Callable[[dict, Path], list] | None = None
     extra: dict = field(default_factory=dict)
+    # methods whose result does not depend on the seed (no random data): run once,
+    # and the summary says so instead of repeating identical trials
+    seed_independent: tuple[str, ...] = ()
 
 
 def get_study(name: str) -> Study:
@@ -178,7 +181,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     records: dict[str, list[dict]] = {m: [] for m in methods}
     todo = []
     for m in methods:
-        for t in range(int(trials)):
+        for t in range(1 if m in spec.seed_independent else int(trials)):
             path = out / "trials" / m / f"{t:04d}.json"
             if path.exists():
                 records[m].append(json.loads(path.read_text()))
@@ -215,6 +218,9 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if bar:
         bar.close()
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
+    for m in methods:
+        if m in spec.seed_independent:
+            summary["methods"][m]["seed_independent"] = True
     write_json(out / "summary.json", summary)
     write_outputs(spec, summary, out)
     return summary

@@ -210,5 +210,6 @@ STUDY = Study(
     methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf": mf},
     default_methods=("exact", "mb_correct", "mb_incorrect", "mf"),
     table=table,
+    seed_independent=("exact", "mb_correct", "mb_incorrect"),
     figures=wrist_figures,
 )

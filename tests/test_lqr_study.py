@@ -11,7 +11,7 @@ W_STAR = np.array([0.8, 0.2])
 
 @pytest.fixture(scope="module")
 def summary(tmp_path_factory):
-    # ILQG is not merged in every branch: DMS solves the same OCPs.
+    # DMS solves the same OCPs as ILQG (the study default); it keeps this test independent.
     return run_study("lqr", methods=["mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300"],
                      trials=2, seed=1, out=tmp_path_factory.mktemp("lqr"), jobs=1,
                      settings={"solver": "dms"}, progress=False)
@@ -23,7 +23,8 @@ def _weights(summary, method):
 
 def test_polynomial_model_free_equals_model_based_correct(summary):
     mb, mf = _weights(summary, "mb_correct"), _weights(summary, "mf_poly")
-    np.testing.assert_allclose(mf, mb, atol=1e-4)
+    assert len(mb) == 1, "mb_correct is seed-independent: one run stands for all trials"
+    np.testing.assert_allclose(mf, np.broadcast_to(mb, mf.shape), atol=1e-4)
     np.testing.assert_allclose(mb, np.broadcast_to(W_STAR, mb.shape), atol=1e-6)
 
 

@@ -80,20 +80,20 @@ def test_process_pool_matches_in_process(tmp_path):
 
 def test_killed_study_resumes_to_the_same_summary(tmp_path):
     """Kill a real `mfal study` process half-way, rerun it, compare with a clean run."""
-    cmd = [sys.executable, "-m", "studies.cli", "study", "lqr", "--methods", "mb_correct",
-           "--trials", "8", "--seed", "5", "--jobs", "1", "--quiet"]
+    cmd = [sys.executable, "-m", "studies.cli", "study", "lqr", "--methods", "mf_laplacian_300",
+           "--trials", "3", "--seed", "5", "--jobs", "1", "--quiet"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(cmd + ["--out", str(tmp_path / "k")], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    trials = tmp_path / "k" / "trials" / "mb_correct"
+    trials = tmp_path / "k" / "trials" / "mf_laplacian_300"
     deadline = time.time() + 120
-    while time.time() < deadline and len(list(trials.glob("*.json"))) < 3:
+    while time.time() < deadline and len(list(trials.glob("*.json"))) < 1:
         assert proc.poll() is None, "the study process died on its own"
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done = {p.name: p.stat().st_mtime_ns for p in trials.glob("*.json")}
-    assert 3 <= len(done) < 8, "the run should have been killed half-way"
+    assert 1 <= len(done) < 3, "the run should have been killed half-way"
     assert not (tmp_path / "k" / "summary.json").exists()
     subprocess.run(cmd + ["--out", str(tmp_path / "k")], cwd=ROOT, env=env, check=True,
                    stdout=subprocess.DEVNULL)
@@ -104,4 +104,4 @@ def test_killed_study_resumes_to_the_same_summary(tmp_path):
     resumed = json.loads((tmp_path / "k" / "summary.json").read_text())
     clean = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert _strip_time(resumed) == _strip_time(clean)
-    assert np.isclose(clean["methods"]["mb_correct"]["weight_error"]["mean"], 0, atol=1e-3)
+    assert len(clean["methods"]["mf_laplacian_300"]["weight_error"]["values"]) == 3
