@@ -49,7 +49,7 @@ SETTINGS = {
     "n_test": 200,
     "cross_validation": {"threshold": 0.05, "max_retries": 5},
     "model_free": {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
-                   "constant": True, "candidates": 7, "refine": 1},
+                   "constant": True, "candidates": 5, "refine": 0},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     "solver": "ilqg",
 }
