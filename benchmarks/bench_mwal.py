@@ -1,0 +1,97 @@
+"""One MWAL run on the wrist: model-free against model-based, side by side (issue 6).
+
+Measures the wall time of complete MWAL runs (learning only, no transfer plans)
+for the model-based oracle (ILQG + rollouts on the wrist, warm-started) and the
+model-free oracle (graph-Laplacian LSPIf/LSTDf on M auxiliary transitions),
+interleaved in one process, and how the model-free cost grows with M and with
+the horizon.  Medians over repeats; writes benchmarks/results/mwal.md.
+
+    python benchmarks/bench_mwal.py [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import models
+from mfal.model_based import ModelBasedOracle
+from mfal.mwal import mwal
+from studies import wrist
+from studies.auxiliary import auxiliary_transitions
+from studies.mf_setup import laplacian_oracle
+
+OUT = Path(__file__).parent / "results" / "mwal.md"
+
+
+def _mb_run(settings):
+    demos, ve = wrist.demonstrations(json.dumps(settings, sort_keys=True))
+    basis = wrist.basis_from(settings)
+    t0 = time.perf_counter()
+    oracle = ModelBasedOracle(models.wrist(), basis, demos.start_states, settings["dt"],
+                              settings["horizon"], solver=settings["solver"])
+    res = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
+               **settings["mwal"])
+    return time.perf_counter() - t0, res
+
+
+def _mf_run(settings, samples, seed):
+    demos, ve = wrist.demonstrations(json.dumps(settings, sort_keys=True))
+    basis = wrist.basis_from(settings)
+    rng = np.random.default_rng(seed)
+    plant = models.wrist()
+    data = auxiliary_transitions(plant, settings["dt"], samples, rng,
+                                 state_box=settings["auxiliary"]["state_box"])
+    t0 = time.perf_counter()
+    oracle = laplacian_oracle(data, basis, demos.start_states, settings["horizon"],
+                              settings["model_free"], rng, control_box=plant.control_bounds)
+    res = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
+               **settings["mwal"])
+    return time.perf_counter() - t0, res
+
+
+def main(repeats: int = 3) -> str:
+    s = dict(wrist.SETTINGS)
+    rows, mb_t, mf_t = [], [], []
+    wrist.demonstrations(json.dumps(s, sort_keys=True))      # build and warm up once
+    _mb_run(s)
+    for r in range(repeats):                                  # interleaved peers
+        t, res_mb = _mb_run(s)
+        mb_t.append(t)
+        t, res_mf = _mf_run(s, s["auxiliary"]["samples"], r)
+        mf_t.append(t)
+    rows.append(f"| model-based (ILQG + rollouts) | {np.median(mb_t):.2f} | {res_mb.iterations} | "
+                f"{np.median(mb_t) / res_mb.iterations * 1e3:.1f} | 1.00 |")
+    rows.append(f"| model-free (M = {s['auxiliary']['samples']}) | {np.median(mf_t):.2f} | "
+                f"{res_mf.iterations} | {np.median(mf_t) / res_mf.iterations * 1e3:.1f} | "
+                f"{np.median(mf_t) / np.median(mb_t):.2f} |")
+    growth = []
+    for M in (300, 600, 1200, 2400):
+        t, res = _mf_run(s, M, 0)
+        growth.append(f"| M = {M} | N = {s['horizon']} | {t:.2f} | {t / res.iterations * 1e3:.1f} |")
+    for dt, N in ((0.05, 10), (0.025, 20), (0.02, 25), (0.0125, 40)):
+        sN = {**s, "dt": dt, "horizon": N}
+        t, res = _mf_run(sN, s["auxiliary"]["samples"], 0)
+        growth.append(f"| M = {s['auxiliary']['samples']} | N = {N} | {t:.2f} | "
+                      f"{t / res.iterations * 1e3:.1f} |")
+    text = "\n".join([
+        "# One MWAL run on the wrist: model-free vs model-based", "",
+        f"Machine: 2 cores, shared and noisy. Medians of {repeats} interleaved runs. "
+        "Learning only (oracle construction + MWAL), demonstrations prepared once.", "",
+        "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",
+        "|---|---|---|---|---|", *rows, "",
+        "## Model-free cost against M and the horizon (one run each)", "",
+        "| samples | horizon | run [s] | per iteration [ms] |", "|---|---|---|---|", *growth, ""])
+    OUT.parent.mkdir(exist_ok=True)
+    OUT.write_text(text)
+    return text
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser()
+    p.add_argument("--repeats", type=int, default=3)
+    print(main(p.parse_args().repeats))
