@@ -24,6 +24,7 @@ import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 __all__ = ["ValueBasis", "Polynomial", "GraphLaplacian", "QuadraticInU"]
 
@@ -248,11 +249,14 @@ class GraphLaplacian(ValueBasis):
         Needed when ``reference`` is a number.
     constant : bool
         Prepend a column of ones.
+    dense : bool, optional
+        Weights from a dense distance matrix (fast for small ``L``; default for
+        ``L <= 3000``) or from kd-tree neighbour queries.
     """
 
     def __init__(self, n_eigenvectors: int, k: int = 10, kernel_width: float = 0.5, *,
                  reference, scale, rng: np.random.Generator | None = None,
-                 constant: bool = False):
+                 constant: bool = False, dense: bool | None = None):
         lo, hi = _check_scale(scale, None)
         super().__init__(lo.size, (lo, hi))
         if np.ndim(reference) == 0:
@@ -276,8 +280,9 @@ class GraphLaplacian(ValueBasis):
         self.tree = cKDTree(self.nodes)
         d, _ = self.tree.query(self.nodes, self.k + 1)
         self.radius = d[:, self.k]  # k-th nearest other node (index 0 is the node itself)
-        W = self._weights(self.nodes)
-        W = W.maximum(W.T).tocsr()  # exact symmetry despite rounding ties
+        self.dense = L <= 3000 if dense is None else bool(dense)
+        W = scipy.sparse.csr_matrix(self._weights(self.nodes))
+        W = W.maximum(W.T).tocsr()  # exact symmetry despite rounding
         self.degree = np.asarray(W.sum(axis=1)).ravel()
         if np.any(self.degree <= 0):
             raise ValueError("GraphLaplacian: a node has zero degree; increase kernel_width")
@@ -306,7 +311,22 @@ class GraphLaplacian(ValueBasis):
         return (f"GraphLaplacian(n_eigenvectors={self.n_eigenvectors}, k={self.k}, "
                 f"kernel_width={self.kernel_width}, L={len(self.nodes)}, constant={self.constant})")
 
-    def _weights(self, zs: np.ndarray) -> scipy.sparse.csr_matrix:
+    def _weights(self, zs: np.ndarray):
+        """Weights (P, L) of scaled points to the nodes; dense for small graphs."""
+        return self._weights_dense(zs) if self.dense else self._weights_sparse(zs)
+
+    def _weights_dense(self, zs: np.ndarray) -> np.ndarray:
+        """:meth:`_weights_sparse`'s rule on a dense (P, L) distance matrix (small ``L``)."""
+        D2 = cdist(zs, self.nodes, "sqeuclidean")
+        R2 = np.maximum(np.partition(D2, self.k, axis=1)[:, self.k, None], self.radius[None] ** 2)
+        rows, cols = np.nonzero(D2 <= R2)
+        W = np.zeros_like(D2)
+        two_s2 = 2.0 * self.kernel_width**2
+        W[rows, cols] = np.maximum(np.exp(-D2[rows, cols] / two_s2)
+                                   - np.exp(-R2[rows, cols] / two_s2), 0.0)
+        return W
+
+    def _weights_sparse(self, zs: np.ndarray) -> scipy.sparse.csr_matrix:
         """Sparse (P, L) weights of scaled points to the nodes by the graph's edge rule.
 
         ``w_j(z) = exp(-d^2 / 2 s^2) - exp(-R^2 / 2 s^2)`` for ``d <= R = max(r_z, r_j)``,
@@ -333,14 +353,15 @@ class GraphLaplacian(ValueBasis):
         w = np.maximum(np.exp(-dist**2 / two_s2) - np.exp(-R**2 / two_s2), 0.0)
         return scipy.sparse.csr_matrix((w, (rows, cols)), shape=(P, L))
 
-    def _features(self, zs: np.ndarray, chunk: int = 50_000) -> np.ndarray:
+    def _features(self, zs: np.ndarray, chunk: int = 8192) -> np.ndarray:
         out = np.empty((zs.shape[0], self.size))
+        scaled_v = self.eigenvectors / np.sqrt(self.degree)[:, None] / self.mu[None]
+        c = int(self.constant)
+        out[:, :c] = 1.0
         for s in range(0, zs.shape[0], chunk):
             Wz = self._weights(zs[s:s + chunk])
             dz = np.asarray(Wz.sum(axis=1)).ravel()
-            scaled_v = self.eigenvectors / np.sqrt(self.degree)[:, None] / self.mu[None]
             with np.errstate(divide="ignore"):
                 inv = np.where(dz > 0, 1.0 / np.sqrt(dz), 0.0)  # far points: weights underflow
-            phi = (Wz @ scaled_v) * inv[:, None]
-            out[s:s + chunk] = np.hstack([np.ones((phi.shape[0], 1)), phi]) if self.constant else phi
+            out[s:s + chunk, c:] = (Wz @ scaled_v) * inv[:, None]
         return out

@@ -11,13 +11,13 @@ from mfal.bases import GraphLaplacian, Polynomial
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), L=st.integers(20, 150), nz=st.integers(1, 4),
        k=st.integers(2, 15), width=st.floats(0.05, 2.0), n=st.integers(1, 15),
-       constant=st.booleans())
-def test_nystrom_reproduces_eigenvectors_at_nodes(seed, L, nz, k, width, n, constant):
+       constant=st.booleans(), dense=st.booleans())
+def test_nystrom_reproduces_eigenvectors_at_nodes(seed, L, nz, k, width, n, constant, dense):
     rng = np.random.default_rng(seed)
     lo, hi = -rng.uniform(0.5, 3, nz), rng.uniform(0.5, 3, nz)
     try:
         basis = GraphLaplacian(n, k=k, kernel_width=width, reference=L, rng=rng,
-                               scale=(lo, hi), constant=constant)
+                               scale=(lo, hi), constant=constant, dense=dense)
     except ValueError as err:  # an eigenvalue too small to divide by: refused, not wrong
         assume("below 1e-05" not in str(err))
         raise
@@ -103,3 +103,12 @@ def test_bad_inputs_raise_clear_errors():
         GraphLaplacian(3, k=3, reference=10, scale=([0], [1]))
     with pytest.raises(ValueError, match="reference: expected 2 columns"):
         GraphLaplacian(3, k=3, reference=np.zeros((10, 3)), scale=([0, 0], [1, 1]))
+
+
+def test_dense_and_kdtree_weights_agree():
+    rng = np.random.default_rng(4)
+    kw = dict(n_eigenvectors=10, k=7, kernel_width=0.3, reference=rng.uniform(-1, 1, (80, 3)),
+              scale=(-np.ones(3), np.ones(3)))
+    dense, tree = GraphLaplacian(**kw, dense=True), GraphLaplacian(**kw, dense=False)
+    z = rng.uniform(-1.2, 1.2, (500, 3))
+    np.testing.assert_allclose(dense(z[:, :2], z[:, 2:]), tree(z[:, :2], z[:, 2:]), atol=1e-12)

@@ -1,0 +1,87 @@
+"""Cost of one model-free oracle call (LSPIf + LSTDf), LQR and wrist; medians of repeats.
+
+Run from the repository root: ``python benchmarks/bench_model_free.py``.
+Writes ``benchmarks/results/model_free.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+sys.path[:0] = [str(ROOT.parent), str(ROOT), str(ROOT.parent / "tests")]
+
+from lqr_reference import DT as LQR_DT, HORIZON as LQR_N, MASS, START_STATES  # noqa: E402
+import wrist_case  # noqa: E402
+
+from mfal.bases import GraphLaplacian, Polynomial  # noqa: E402
+from mfal.model_free import ModelFreeOracle  # noqa: E402
+from models import point_mass  # noqa: E402
+from ocp import quadratic_basis  # noqa: E402
+from studies.auxiliary import auxiliary_transitions  # noqa: E402
+
+REPEATS = 7
+
+
+def timed(fn, repeats=REPEATS):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def lqr_oracle(kind: str, samples: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    data = auxiliary_transitions(point_mass(mass=MASS), LQR_DT, samples, rng,
+                                 state_box=([-3.5, -4], [3.5, 4]), control_box=([-6], [6]))
+    box = ([-3.5, -4, -6], [3.5, 4, 6])
+    if kind == "poly":
+        return ModelFreeOracle(data, quadratic_basis(), Polynomial.paper_lqr(scale=box),
+                               START_STATES, LQR_N, (-np.inf, np.inf))
+    basis = GraphLaplacian(60, 30, 0.6, reference=125, rng=rng, scale=box, constant=True)
+    return ModelFreeOracle(data, quadratic_basis(), basis, START_STATES, LQR_N, ([-6], [6]),
+                           candidates=41, refine=1)
+
+
+def row(label, build, w):
+    t0 = time.perf_counter()
+    orc = build()
+    setup = time.perf_counter() - t0
+    call = timed(lambda: orc(w))
+    return f"| {label} | {setup * 1e3:.1f} | {call * 1e3:.2f} |"
+
+
+def main() -> None:
+    lines = ["# Model-free oracle cost (`benchmarks/bench_model_free.py`)", "",
+             f"One oracle call = LSPIf under `w` + LSTDf of its greedy policy for every feature. "
+             f"Median of {REPEATS} calls after construction (construction = basis at samples, "
+             "Cholesky of A, candidate features at the next/start states). 2-core machine, "
+             "shared with other jobs.", "",
+             "| case | setup [ms] | call [ms] |", "|---|---|---|"]
+    w_lqr = np.array([0.8, 0.2])
+    lines.append(row("LQR, paper polynomial, M=6, N=2", lambda: lqr_oracle("poly", 6), w_lqr))
+    for M in (300, 600, 900):
+        lines.append(row(f"LQR, Laplacian 61 feats, M={M}, N=2, 41 cand. + 1 refine",
+                         lambda M=M: lqr_oracle("lap", M), w_lqr))
+    ws = wrist_case.W_STAR
+    for refine in (0, 2):
+        lines.append(row(f"wrist, Laplacian 31 feats, M=600, N=25, 11x11 cand., refine={refine}",
+                         lambda r=refine: wrist_case.oracle(600, refine=r), ws))
+    lines += ["", "## Growth (wrist, Laplacian 31 features, 11x11 candidates, refine=0)", "",
+              "| M | N | setup [ms] | call [ms] |", "|---|---|---|---|"]
+    for M, N in ((300, 25), (600, 25), (1200, 25), (2400, 25), (600, 10), (600, 50), (600, 100)):
+        orc_time = row("", lambda M=M, N=N: wrist_case.oracle(M, horizon=N, refine=0), ws)
+        lines.append(f"| {M} | {N} " + orc_time[3:])
+    out = ROOT / "results" / "model_free.md"
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

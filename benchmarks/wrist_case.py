@@ -1,0 +1,72 @@
+"""The wrist hitting task of the study (task scaling of studies/wrist.py) for model-free benchmarks.
+
+Expert: DMS on the true wrist under ``w* = (0.5, 0.03, 0.47)``, ``eps = 0.1``,
+``Z = 0.01``, ``dt = 0.02``, 25 steps, starts -20..20 deg at rest.  Ground truth
+for the oracle (simulation only) comes from rolling its greedy policy out on the
+true wrist, and from DMS optima.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from mfal.bases import GraphLaplacian
+from mfal.model_free import ModelFreeOracle
+from models import wrist
+from ocp import OCP, hitting_basis, solve_dms
+from studies.auxiliary import auxiliary_transitions
+
+W_STAR = np.array([0.5, 0.03, 0.47])
+RANGES = np.array([0.5, 30.0, 1.0])       # per-feature range for normalised errors
+DT, HORIZON = 0.02, 25
+STARTS = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
+STATE_BOX = ([-0.6, -10.0], [1.0, 35.0])
+U_BOX = ([0.0, 0.0], [1.0, 1.0])
+BASIS = hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
+PLANT = wrist()
+
+
+@functools.lru_cache(maxsize=32)
+def optimal_values(weights: tuple = tuple(W_STAR), dt: float = DT, horizon: int = HORIZON):
+    """Mean feature vector of the DMS optima on the true wrist (the ``v*`` of Table I)."""
+    xi = [solve_dms(OCP(PLANT, BASIS, np.array(weights), x0, dt, horizon)).features
+          for x0 in STARTS]
+    return np.mean(xi, axis=0)
+
+
+def expert_trajectories(weights=W_STAR, dt: float = DT, horizon: int = HORIZON):
+    res = [solve_dms(OCP(PLANT, BASIS, np.asarray(weights), x0, dt, horizon)) for x0 in STARTS]
+    return np.stack([r.x for r in res]), np.stack([r.u for r in res])
+
+
+def transitions(samples: int, rng, state_box=STATE_BOX, dt: float = DT):
+    return auxiliary_transitions(PLANT, dt, samples, rng, state_box=state_box, control_box=U_BOX)
+
+
+def laplacian(rng, n_eigenvectors=30, k=10, kernel_width=0.5, reference=125,
+              state_box=STATE_BOX, constant=True):
+    scale = (np.r_[state_box[0], U_BOX[0]], np.r_[state_box[1], U_BOX[1]])
+    return GraphLaplacian(n_eigenvectors, k, kernel_width, reference=reference, rng=rng,
+                          scale=scale, constant=constant)
+
+
+def oracle(samples=600, seed=0, horizon=HORIZON, dt=DT, basis_options=None, **options):
+    rng = np.random.default_rng(seed)
+    data = transitions(samples, rng, dt=dt)
+    basis = laplacian(rng, **(basis_options or {}))
+    return ModelFreeOracle(data, BASIS, basis, STARTS, horizon, U_BOX, **options)
+
+
+def rollout_values(orc: ModelFreeOracle, dt: float = DT) -> np.ndarray:
+    """Monte Carlo (deterministic) value of the oracle's last greedy policy on the true wrist."""
+    step = PLANT.discretize(dt).map(len(STARTS))
+    x = STARTS.copy()
+    xs, us = [x], []
+    for t in range(orc.horizon):
+        u = orc.action(t, x)
+        x = np.asarray(step(x.T, u.T)).T
+        xs.append(x)
+        us.append(u)
+    return BASIS.evaluate(np.stack(xs, 1), np.stack(us, 1), dt).mean(axis=0)
