@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+from scipy.spatial import cKDTree
 
 from .bases import ValueBasis, _check_rows
 
@@ -102,10 +103,18 @@ class GreedyStep:
         Rounds of local pattern search around the best candidate (step halves each round).
     closed_form : bool, optional
         Default: whenever ``basis.quadratic_in_u``.
+    support : array (S, nx + nu), optional
+        Sample points ``(x_i, u_i)``.  With ``support_radius``, a candidate is
+        admissible only within that scaled distance of a sample, so the argmin
+        cannot exploit the basis's extrapolation; a state with no admissible
+        candidate takes the one nearest the data.
+    support_radius : float, optional
+        In the basis's scaled units (the box maps to ``[-1, 1]``).
     """
 
     def __init__(self, basis: ValueBasis, states, lower, upper, *, candidates=11,
-                 refine: int = 2, closed_form: bool | None = None):
+                 refine: int = 2, closed_form: bool | None = None, support=None,
+                 support_radius: float | None = None):
         self.basis, self.states = basis, np.asarray(states, float)
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.nu = self.lower.size
@@ -128,6 +137,18 @@ class GreedyStep:
         xs = np.repeat(self.states, C, axis=0)
         us = np.tile(self.candidates, (P, 1))
         self.candidate_features = basis(xs, us).reshape(P, C, basis.size)
+        self.inadmissible = None
+        if support_radius is not None:
+            if support is None:
+                raise ValueError("support: sample points are needed with support_radius")
+            if not (np.isfinite(support_radius) and support_radius > 0):
+                raise ValueError(f"support_radius: must be positive, got {support_radius}")
+            tree = cKDTree(basis.scaled(_check_rows("support", support, basis.n_inputs)))
+            dist = tree.query(basis.scaled(np.hstack([xs, us])))[0].reshape(P, C)
+            far = dist > support_radius
+            nearest = np.argmin(dist, axis=1)
+            far[np.arange(P), nearest] = False  # never leave a state without a candidate
+            self.inadmissible = np.where(far, np.inf, 0.0)
         offsets = np.array(list(np.ndindex(*(3,) * self.nu))) - 1
         self.offsets = offsets[np.any(offsets != 0, axis=1)]
 
@@ -138,6 +159,8 @@ class GreedyStep:
             u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
             return u, self.basis(self.states, u), q
         Q = self.candidate_features @ theta                       # (P, C)
+        if self.inadmissible is not None:
+            Q = Q + self.inadmissible
         best = np.argmin(Q, axis=1)
         rows = np.arange(len(best))
         u, q = self.candidates[best], Q[rows, best]
@@ -190,12 +213,13 @@ class LSPIf:
     ridge : float, optional
         Added to ``A``'s diagonal, relative to its mean diagonal entry
         (``ridge * trace(A) / size``).  Default: ``basis.default_ridge``.
-    candidates, refine : see :class:`GreedyStep`.
+    candidates, refine, support_radius : see :class:`GreedyStep` (candidate search only;
+        the support is the samples' ``(x, u)``).
     """
 
     def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
                  control_bounds, *, ridge: float | None = None, candidates=11,
-                 refine: int = 2):
+                 refine: int = 2, support_radius: float | None = None):
         x, u = _check_rows("x", x), _check_rows("u", u)
         x_next = _check_rows("x_next", x_next, x.shape[1])
         if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
@@ -215,6 +239,8 @@ class LSPIf:
         self.x, self.u, self.x_next, self.start_states = x, u, x_next, start_states
         self.lower, self.upper = lo, hi
         self.greedy_options = {"candidates": candidates, "refine": refine}
+        if support_radius is not None and not basis.quadratic_in_u:
+            self.greedy_options.update(support=np.hstack([x, u]), support_radius=support_radius)
         self.Phi = basis(x, u)
         if self.Phi.shape != (x.shape[0], basis.size):
             raise ValueError(f"basis: returned shape {self.Phi.shape}, expected "

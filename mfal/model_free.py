@@ -54,15 +54,16 @@ class ModelFreeOracle:
         Box of the greedy step.
     ridge : float, optional
         Relative ridge on ``A`` (see :class:`mfal.lspi.LSPIf`); default ``value_basis.default_ridge``.
-    candidates, refine
-        Greedy step options for bases not quadratic in ``u``.
+    candidates, refine, support_radius
+        Greedy step options for bases not quadratic in ``u`` (:class:`mfal.lspi.GreedyStep`).
     holdout : Transitions, optional
         Held-out transitions; each call then reports their relative TD error.
     """
 
     def __init__(self, transitions: Transitions, cost_basis: CostBasis, value_basis: ValueBasis,
                  start_states, horizon: int, control_bounds, *, ridge: float | None = None,
-                 candidates=11, refine: int = 2, holdout: Transitions | None = None):
+                 candidates=11, refine: int = 2, support_radius: float | None = None,
+                 holdout: Transitions | None = None):
         if not isinstance(transitions, Transitions):
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):
@@ -76,7 +77,7 @@ class ModelFreeOracle:
         self.running_costs, self.terminal_costs = self._costs(transitions)
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
                           start_states, horizon, control_bounds, ridge=ridge,
-                          candidates=candidates, refine=refine)
+                          candidates=candidates, refine=refine, support_radius=support_radius)
         self.holdout = None
         if holdout is not None:
             if not isinstance(holdout, Transitions) or holdout.dt != transitions.dt:

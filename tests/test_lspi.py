@@ -77,3 +77,19 @@ def test_lspi_errors():
         lspi.optimise(np.zeros(29), np.zeros(30))
     with pytest.raises(ValueError, match="finite control bounds"):
         GreedyStep(Polynomial(1, 1, degree=3), np.zeros((2, 1)), -np.inf, np.inf)
+
+
+def test_support_radius_keeps_greedy_actions_near_the_data():
+    rng = np.random.default_rng(5)
+    basis = Polynomial(1, 1, degree=3)                       # cubic in u: candidate search
+    data = np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-1, 0, 200)])  # u <= 0 only
+    states = rng.uniform(-1, 1, (50, 1))
+    theta = np.zeros(basis.size)
+    theta[[i for i, e in enumerate(basis.exponents) if tuple(e) == (0, 1)]] = -1.0  # wants u = 1
+    free = GreedyStep(basis, states, -1.0, 1.0, candidates=21, refine=0)
+    held = GreedyStep(basis, states, -1.0, 1.0, candidates=21, refine=0, support=data,
+                      support_radius=0.15)
+    assert np.all(free(theta)[0] == 1.0)
+    assert np.all(held(theta)[0] <= 0.15 + 1e-12)
+    with pytest.raises(ValueError, match="support"):
+        GreedyStep(basis, states, -1.0, 1.0, support_radius=0.1)
