@@ -290,9 +290,14 @@ class GraphLaplacian(ValueBasis):
         S = scipy.sparse.diags(inv_sqrt) @ W @ scipy.sparse.diags(inv_sqrt)
         n = int(n_eigenvectors)
         if L <= 2000:
-            mu, V = scipy.linalg.eigh(S.toarray(), subset_by_index=(L - n, L - 1))
+            # full spectrum: LAPACK's subset driver can drop vectors of a degenerate
+            # eigenvalue (disconnected graphs give several mu = 1)
+            mu, V = scipy.linalg.eigh(S.toarray())
+            mu, V = mu[L - n:], V[:, L - n:]
         else:
             mu, V = scipy.sparse.linalg.eigsh(S, k=n, which="LA")
+        if V.shape != (L, n):
+            raise ValueError(f"GraphLaplacian: eigensolver returned {V.shape[1]} of {n} vectors")
         order = np.argsort(-mu)
         mu, V = mu[order], V[:, order]
         if np.any(np.abs(mu) < MIN_NYSTROM_EIGENVALUE):
@@ -363,5 +368,5 @@ class GraphLaplacian(ValueBasis):
             dz = np.asarray(Wz.sum(axis=1)).ravel()
             with np.errstate(divide="ignore"):
                 inv = np.where(dz > 0, 1.0 / np.sqrt(dz), 0.0)  # far points: weights underflow
-            out[s:s + chunk, c:] = (Wz @ scaled_v) * inv[:, None]
+            out[s:s + chunk, c:] = np.asarray(Wz @ scaled_v).reshape(-1, scaled_v.shape[1]) * inv[:, None]
         return out

@@ -116,7 +116,8 @@ class GreedyStep:
                  refine: int = 2, closed_form: bool | None = None, support=None,
                  support_radius: float | None = None):
         self.basis, self.states = basis, np.asarray(states, float)
-        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.lower = np.atleast_1d(np.asarray(lower, float))
+        self.upper = np.atleast_1d(np.asarray(upper, float))
         self.nu = self.lower.size
         self.closed_form = basis.quadratic_in_u if closed_form is None else bool(closed_form)
         if self.closed_form:

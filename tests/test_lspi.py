@@ -86,10 +86,11 @@ def test_support_radius_keeps_greedy_actions_near_the_data():
     states = rng.uniform(-1, 1, (50, 1))
     theta = np.zeros(basis.size)
     theta[[i for i, e in enumerate(basis.exponents) if tuple(e) == (0, 1)]] = -1.0  # wants u = 1
-    free = GreedyStep(basis, states, -1.0, 1.0, candidates=21, refine=0)
-    held = GreedyStep(basis, states, -1.0, 1.0, candidates=21, refine=0, support=data,
+    lo, hi = np.array([-1.0]), np.array([1.0])
+    free = GreedyStep(basis, states, lo, hi, candidates=21, refine=0)
+    held = GreedyStep(basis, states, lo, hi, candidates=21, refine=0, support=data,
                       support_radius=0.15)
     assert np.all(free(theta)[0] == 1.0)
     assert np.all(held(theta)[0] <= 0.15 + 1e-12)
     with pytest.raises(ValueError, match="support"):
-        GreedyStep(basis, states, -1.0, 1.0, support_radius=0.1)
+        GreedyStep(basis, states, lo, hi, support_radius=0.1)
