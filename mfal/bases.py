@@ -26,7 +26,7 @@ import scipy.sparse.linalg
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-__all__ = ["ValueBasis", "Polynomial", "GraphLaplacian", "QuadraticInU"]
+__all__ = ["ValueBasis", "Polynomial", "GraphLaplacian", "Stacked", "QuadraticInU"]
 
 MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
 
@@ -370,3 +370,36 @@ class GraphLaplacian(ValueBasis):
                 inv = np.where(dz > 0, 1.0 / np.sqrt(dz), 0.0)  # far points: weights underflow
             out[s:s + chunk, c:] = np.asarray(Wz @ scaled_v).reshape(-1, scaled_v.shape[1]) * inv[:, None]
         return out
+
+
+class Stacked(ValueBasis):
+    """Columns of several bases side by side, e.g. a graph Laplacian plus low-order monomials.
+
+    Laplacian eigenvectors are flat at the edge of the sampled region (their
+    normal derivative vanishes there), so a trend such as ``-w2 qdot(T)`` is
+    under-represented near the edge; a few global monomials carry it.
+    """
+
+    def __init__(self, *bases: ValueBasis):
+        if len(bases) < 1:
+            raise ValueError("Stacked: needs at least one basis")
+        n = {b.n_inputs for b in bases}
+        if len(n) != 1:
+            raise ValueError(f"Stacked: bases take different input sizes {sorted(n)}")
+        self.bases = tuple(bases)
+        self.n_inputs = n.pop()
+        self.lower, self.upper = bases[0].lower, bases[0].upper
+        self.size = sum(b.size for b in bases)
+        self.quadratic_in_u = all(b.quadratic_in_u for b in bases)
+        self.default_ridge = max(b.default_ridge for b in bases)
+
+    def __repr__(self) -> str:
+        return "Stacked(" + ", ".join(map(repr, self.bases)) + ")"
+
+    def __call__(self, x, u) -> np.ndarray:
+        return np.hstack([b(x, u) for b in self.bases])
+
+    def u_quadratic_form(self, x) -> QuadraticInU:
+        forms = [b.u_quadratic_form(x) for b in self.bases]
+        return QuadraticInU(*(np.concatenate([getattr(f, a) for f in forms], axis=1)
+                              for a in ("H", "g", "c")))

@@ -216,11 +216,18 @@ class LSPIf:
         (``ridge * trace(A) / size``).  Default: ``basis.default_ridge``.
     candidates, refine, support_radius : see :class:`GreedyStep` (candidate search only;
         the support is the samples' ``(x, u)``).
+    cross_fit : bool
+        Double estimation (van Hasselt 2010) against the optimism of the greedy
+        backup: the samples are split in two folds with their own ``theta^f_t``;
+        a fold's backup takes the action its own fit selects but values it with the
+        other fold's fit, so selection and evaluation errors are independent.
+        The policy is greedy in the folds' mean ``theta_t``.
     """
 
     def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
                  control_bounds, *, ridge: float | None = None, candidates=11,
-                 refine: int = 2, support_radius: float | None = None):
+                 refine: int = 2, support_radius: float | None = None,
+                 cross_fit: bool = False):
         x, u = _check_rows("x", x), _check_rows("u", u)
         x_next = _check_rows("x_next", x_next, x.shape[1])
         if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
@@ -246,22 +253,37 @@ class LSPIf:
         if self.Phi.shape != (x.shape[0], basis.size):
             raise ValueError(f"basis: returned shape {self.Phi.shape}, expected "
                              f"({x.shape[0]}, {basis.size})")
-        A = self.Phi.T @ self.Phi
-        self.ridge = float(ridge) * np.trace(A) / basis.size
-        A[np.diag_indices_from(A)] += self.ridge
-        self.condition_number = float(np.linalg.cond(A))
-        try:
-            self.factor = scipy.linalg.cho_factor(A)
-        except np.linalg.LinAlgError:
-            raise ValueError(f"A = sum phi phi^T is singular ({x.shape[0]} samples, {basis.size} "
-                             f"features, ridge {ridge}): add samples or increase ridge") from None
+        M = x.shape[0]
+        self.fold = np.arange(M) % 2 if cross_fit else np.zeros(M, int)
+        self.factors, self.fold_rows, conds = [], [], []
+        for f in range(int(self.fold.max()) + 1):
+            rows = np.flatnonzero(self.fold == f)
+            Pf = self.Phi[rows]
+            A = Pf.T @ Pf
+            A[np.diag_indices_from(A)] += float(ridge) * np.trace(A) / basis.size
+            conds.append(np.linalg.cond(A))
+            try:
+                self.factors.append(scipy.linalg.cho_factor(A))
+            except np.linalg.LinAlgError:
+                raise ValueError(f"A = sum phi phi^T is singular ({rows.size} samples, "
+                                 f"{basis.size} features, ridge {ridge}): add samples or "
+                                 f"increase ridge") from None
+            self.fold_rows.append(rows)
+        self.cross_fit = bool(cross_fit)
+        self.ridge = float(ridge)
+        self.condition_number = float(max(conds))
+        self.factor = self.factors[0]
         self.greedy_next = GreedyStep(basis, x_next, lo, hi, **self.greedy_options)
         self.greedy_start = GreedyStep(basis, start_states, lo, hi, **self.greedy_options)
         self._holdout: dict = {}
 
-    def solve(self, targets) -> np.ndarray:
-        """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets."""
-        return scipy.linalg.cho_solve(self.factor, self.Phi.T @ targets)
+    def solve(self, targets, fold: int = 0) -> np.ndarray:
+        """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.
+
+        ``targets`` has one row per sample of ``fold`` (all samples without cross-fitting).
+        """
+        rows = self.fold_rows[fold]
+        return scipy.linalg.cho_solve(self.factors[fold], self.Phi[rows].T @ targets)
 
     def optimise(self, running_cost, terminal_cost) -> GreedyPolicy:
         """LSPIf: the greedy policy for costs ``j_m`` (M,) and ``h(xbar_m)`` (M,)."""
@@ -271,21 +293,33 @@ class LSPIf:
         if j.shape != (M,) or h.shape != (M,):
             raise ValueError(f"costs: expected ({M},) running and terminal costs, got {j.shape}, "
                              f"{h.shape}")
-        theta = np.empty((N, self.basis.size))
+        F = len(self.factors)
+        other = [F - 1 - f for f in range(F)]  # with one fold, its own fit
+        th = np.empty((F, N, self.basis.size))
         acts = np.empty((N - 1, M, self.lower.size))
         feats = np.empty((N - 1, M, self.basis.size))
-        target = j + h
-        theta[N - 1] = self.solve(target)
-        sq_res, sq_tgt = np.sum((self.Phi @ theta[N - 1] - target) ** 2), np.sum(target**2)
-        for t in range(N - 2, -1, -1):
-            acts[t], feats[t], v_next = self.greedy_next(theta[t + 1])
-            target = j + v_next
-            theta[t] = self.solve(target)
-            sq_res += np.sum((self.Phi @ theta[t] - target) ** 2)
+        sq_res = sq_tgt = 0.0
+
+        def fit(t, target):
+            nonlocal sq_res, sq_tgt
+            for f, rows in enumerate(self.fold_rows):
+                th[f, t] = self.solve(target[rows], f)
+                sq_res += np.sum((self.Phi[rows] @ th[f, t] - target[rows]) ** 2)
             sq_tgt += np.sum(target**2)
+
+        fit(N - 1, j + h)
+        for t in range(N - 2, -1, -1):
+            v_next = np.empty(M)
+            for f, rows in enumerate(self.fold_rows):
+                a, phi, _ = self.greedy_next(th[f, t + 1])
+                acts[t][rows], feats[t][rows] = a[rows], phi[rows]
+                v_next[rows] = phi[rows] @ th[other[f], t + 1]
+            fit(t, j + v_next)
+        theta = th.mean(axis=0)
         u0, phi0, v0 = self.greedy_start(theta[0])
-        fit = float(np.sqrt(sq_res / max(sq_tgt, 1e-300)))
-        return GreedyPolicy(theta, acts, feats, u0, phi0, v0, {"fit_residual": fit})
+        fit_res = float(np.sqrt(sq_res / max(sq_tgt, 1e-300)))
+        return GreedyPolicy(theta, acts, feats, u0, phi0, v0,
+                            {"fit_residual": fit_res, "fold_theta": th})
 
     def evaluate(self, policy: GreedyPolicy, running_costs, terminal_costs):
         """LSTDf of a fixed policy for every column of the costs (M, F).
@@ -302,10 +336,15 @@ class LSPIf:
         if R.ndim != 2 or R.shape[0] != M or Hc.shape != R.shape:
             raise ValueError(f"costs: expected matching (M={M}, F) running and terminal arrays, "
                              f"got {R.shape}, {Hc.shape}")
-        theta = np.empty((N, self.basis.size, R.shape[1]))
-        theta[N - 1] = self.solve(R + Hc)
+        F = len(self.factors)
+        theta = np.empty((F, N, self.basis.size, R.shape[1]))
+        for f, rows in enumerate(self.fold_rows):
+            theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f)
         for t in range(N - 2, -1, -1):
-            theta[t] = self.solve(R + policy.next_features[t] @ theta[t + 1])
+            for f, rows in enumerate(self.fold_rows):
+                theta[f, t] = self.solve(R[rows] + policy.next_features[t][rows]
+                                         @ theta[F - 1 - f, t + 1], f)
+        theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
 
     def fixed_policy(self, policy_fn) -> GreedyPolicy:

@@ -112,3 +112,22 @@ def test_dense_and_kdtree_weights_agree():
     dense, tree = GraphLaplacian(**kw, dense=True), GraphLaplacian(**kw, dense=False)
     z = rng.uniform(-1.2, 1.2, (500, 3))
     np.testing.assert_allclose(dense(z[:, :2], z[:, 2:]), tree(z[:, :2], z[:, 2:]), atol=1e-12)
+
+
+def test_stacked_basis_concatenates_columns_and_quadratic_forms():
+    from mfal.bases import Stacked
+    rng = np.random.default_rng(6)
+    box = ([-1, -1, 0, 0], [1, 1, 1, 1])
+    a, b = Polynomial(2, 2, degree=1, scale=box), Polynomial(2, 2, degree=2, scale=box)
+    both = Stacked(a, b)
+    x, u = rng.uniform(-1, 1, (20, 2)), rng.uniform(0, 1, (20, 2))
+    np.testing.assert_array_equal(both(x, u), np.hstack([a(x, u), b(x, u)]))
+    assert both.size == a.size + b.size and both.quadratic_in_u
+    theta = rng.normal(size=both.size)
+    H, g, c = both.u_quadratic_form(x).coefficients(theta)
+    q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+    np.testing.assert_allclose(q, both(x, u) @ theta, atol=1e-12)
+    lap = GraphLaplacian(5, k=5, reference=30, rng=rng, scale=box)
+    assert not Stacked(lap, a).quadratic_in_u
+    with pytest.raises(ValueError, match="different input sizes"):
+        Stacked(a, Polynomial.paper_lqr())

@@ -89,3 +89,10 @@ def test_holdout_td_error_is_zero_for_exact_basis():
     exact((0.8, 0.2))
     assert exact.last.diagnostics["td_error"] < 1e-9
     assert 1 < exact.last.diagnostics["condition_number"] < 1e8
+
+
+def test_cross_fitted_polynomial_is_still_exact():
+    # two folds of 6 samples each represent Q exactly: double estimation changes nothing
+    oracle = poly_oracle(seed=4, samples=12, cross_fit=True)
+    np.testing.assert_allclose(oracle((0.7, 0.3)), riccati_values(np.array([0.7, 0.3])),
+                               rtol=1e-6)

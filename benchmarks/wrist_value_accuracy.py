@@ -1,0 +1,102 @@
+"""Issue 6 diagnostic: the model-free oracle's v(w) on the wrist against ground truth.
+
+For each estimator setting and each of ``DRAWS`` draws of the auxiliary data (and
+of the graph's reference samples), build the oracle from M = 600 transitions and
+compare, range-normalised (ranges 0.5, 30, 1) and averaged over the 3 features:
+
+- ``err``: the oracle's ``v(w*)`` against ``v*``, the features of the DMS optima on
+  the true wrist (what MWAL needs; Table I's ``||v - v*||``);
+- ``mc``: the oracle's greedy policy rolled out on the true wrist against ``v*``
+  (how good the policy is; ground truth available in simulation only);
+- ``td``: held-out relative TD error on 150 further transitions (the paper's
+  cross-validation), and the mean error of the draws whose TD error is at most
+  the median (the "resample when the TD error is large" remedy).
+
+Run from the repository root: ``python benchmarks/wrist_value_accuracy.py [draws]``.
+Writes ``benchmarks/results/wrist_value_accuracy.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+sys.path[:0] = [str(ROOT.parent), str(ROOT)]
+
+import wrist_case as wc  # noqa: E402
+
+from mfal.model_free import ModelFreeOracle  # noqa: E402
+
+DRAWS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+NAIVE = dict(n_eigenvectors=30, k=10, kernel_width=0.5, constant=True)
+WIDE = dict(n_eigenvectors=60, k=30, kernel_width=0.6, constant=True)
+TIGHT_BOX = ([-0.5, -6.0], [0.8, 32.0])
+
+SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
+    ("naive: 30 eigvecs, k=10, width 0.5, const", NAIVE, {}, 0.02, 25, wc.STATE_BOX),
+    ("naive without constant column", {**NAIVE, "constant": False}, {}, 0.02, 25, wc.STATE_BOX),
+    ("60 eigvecs, k=30, width 0.6", WIDE, {}, 0.02, 25, wc.STATE_BOX),
+    ("  + ridge 1e-3", WIDE, {"ridge": 1e-3}, 0.02, 25, wc.STATE_BOX),
+    ("  + 21x21 candidates", WIDE, {"candidates": 21}, 0.02, 25, wc.STATE_BOX),
+    ("  + refine 1 round", WIDE, {"refine": 1}, 0.02, 25, wc.STATE_BOX),
+    ("  + support radius 0.3", WIDE, {"support_radius": 0.3}, 0.02, 25, wc.STATE_BOX),
+    ("  + cross-fit (double estimation)", WIDE, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
+    ("  + tight sampling box", WIDE, {}, 0.02, 25, TIGHT_BOX),
+    ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10, wc.STATE_BOX),
+    ("  + dt 0.05, 10 backups, cross-fit", WIDE, {"cross_fit": True}, 0.05, 10, wc.STATE_BOX),
+]
+
+
+def draw(seed, basis_opts, oracle_opts, dt, horizon, box, weights=wc.W_STAR):
+    rng = np.random.default_rng(seed)
+    data = wc.transitions(600, rng, state_box=box, dt=dt)
+    held = wc.transitions(150, rng, state_box=box, dt=dt)
+    basis = wc.laplacian(rng, state_box=box, **basis_opts)
+    opts = {"refine": 0, **oracle_opts}
+    orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX, holdout=held,
+                          **opts)
+    t = time.perf_counter()
+    v = orc(weights)
+    call = time.perf_counter() - t
+    return v, wc.rollout_values(orc, dt), orc.last.diagnostics["td_error"], call
+
+
+def normalised(a, b):
+    return float(np.mean(np.abs(a - b) / wc.RANGES))
+
+
+def main() -> None:
+    vstar = wc.optimal_values()
+    lines = ["# Wrist: accuracy of the model-free value oracle (issue 6)", "",
+             f"M = 600 uniform transitions in the state box x [0, 1]^2, L = 125 uniform "
+             f"reference samples, 11x11 candidate actions, no refinement unless stated; "
+             f"{DRAWS} draws per row (seeds 0..{DRAWS - 1}). "
+             f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02). "
+             "Errors are |.|/range with ranges (0.5, 30, 1), averaged over the 3 features; "
+             "target <= 0.05.", "",
+             "| setting | err v(w*) vs v* (mean +- sd) | per feature | greedy policy MC vs v* "
+             "| held-out TD | err, draws with TD <= median | corr(TD, err) | call [ms] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for label, bopt, oopt, dt, N, box in SETTINGS:
+        rows = [draw(s, bopt, oopt, dt, N, box) for s in range(DRAWS)]
+        err = np.array([normalised(r[0], vstar) for r in rows])
+        per = np.mean([np.abs(r[0] - vstar) / wc.RANGES for r in rows], axis=0)
+        mc = np.array([normalised(r[1], vstar) for r in rows])
+        td = np.array([r[2] for r in rows])
+        low = err[td <= np.median(td)]
+        corr = float(np.corrcoef(td, err)[0, 1])
+        line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.round(per, 3).tolist()} "
+                f"| {mc.mean():.3f} | {td.mean():.3f} | {low.mean():.3f} | {corr:+.2f} "
+                f"| {np.median([r[3] for r in rows]) * 1e3:.0f} |")
+        lines.append(line)
+        print(line, flush=True)
+    out = ROOT / "results" / "wrist_value_accuracy.md"
+    out.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
