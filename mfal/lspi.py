@@ -198,6 +198,12 @@ class GreedyPolicy:
     info: dict = field(default_factory=dict)
 
 
+def _value_bounds(running, terminal, steps: int):
+    """Range of a value with ``steps`` running costs to go, from the samples' costs."""
+    return (steps * running.min(axis=0) + terminal.min(axis=0),
+            steps * running.max(axis=0) + terminal.max(axis=0))
+
+
 class LSPIf:
     """Finite-horizon LSPI/LSTD on a fixed sample set (Algorithm 2).
 
@@ -222,12 +228,17 @@ class LSPIf:
         a fold's backup takes the action its own fit selects but values it with the
         other fold's fit, so selection and evaluation errors are independent.
         The policy is greedy in the folds' mean ``theta_t``.
+    clip_values : bool
+        Clip each bootstrapped value ``V_{t+1}(xbar_m)`` to what ``n`` remaining
+        steps can cost on the data: ``[n min j + min h, n max j + max h]`` (per cost
+        column in LSTDf).  A least-squares backup is not a contraction: without
+        the clip, values can grow geometrically over the backups.
     """
 
     def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
                  control_bounds, *, ridge: float | None = None, candidates=11,
                  refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False):
+                 cross_fit: bool = False, clip_values: bool = False):
         x, u = _check_rows("x", x), _check_rows("u", u)
         x_next = _check_rows("x_next", x_next, x.shape[1])
         if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
@@ -269,7 +280,7 @@ class LSPIf:
                                  f"{basis.size} features, ridge {ridge}): add samples or "
                                  f"increase ridge") from None
             self.fold_rows.append(rows)
-        self.cross_fit = bool(cross_fit)
+        self.cross_fit, self.clip_values = bool(cross_fit), bool(clip_values)
         self.ridge = float(ridge)
         self.condition_number = float(max(conds))
         self.factor = self.factors[0]
@@ -314,6 +325,8 @@ class LSPIf:
                 a, phi, _ = self.greedy_next(th[f, t + 1])
                 acts[t][rows], feats[t][rows] = a[rows], phi[rows]
                 v_next[rows] = phi[rows] @ th[other[f], t + 1]
+            if self.clip_values:
+                v_next = np.clip(v_next, *_value_bounds(j, h, N - t - 1))
             fit(t, j + v_next)
         theta = th.mean(axis=0)
         u0, phi0, v0 = self.greedy_start(theta[0])
@@ -342,8 +355,10 @@ class LSPIf:
             theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f)
         for t in range(N - 2, -1, -1):
             for f, rows in enumerate(self.fold_rows):
-                theta[f, t] = self.solve(R[rows] + policy.next_features[t][rows]
-                                         @ theta[F - 1 - f, t + 1], f)
+                v_next = policy.next_features[t][rows] @ theta[F - 1 - f, t + 1]
+                if self.clip_values:
+                    v_next = np.clip(v_next, *_value_bounds(R, Hc, N - t - 1))
+                theta[f, t] = self.solve(R[rows] + v_next, f)
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
 

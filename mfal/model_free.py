@@ -58,6 +58,8 @@ class ModelFreeOracle:
         Greedy step options for bases not quadratic in ``u`` (:class:`mfal.lspi.GreedyStep`).
     cross_fit : bool
         Two-fold double estimation of the backups (:class:`mfal.lspi.LSPIf`).
+    clip_values : bool
+        Clip bootstrapped values to the fitted range on the samples (:class:`mfal.lspi.LSPIf`).
     holdout : Transitions, optional
         Held-out transitions; each call then reports their relative TD error.
     """
@@ -65,7 +67,7 @@ class ModelFreeOracle:
     def __init__(self, transitions: Transitions, cost_basis: CostBasis, value_basis: ValueBasis,
                  start_states, horizon: int, control_bounds, *, ridge: float | None = None,
                  candidates=11, refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False, holdout: Transitions | None = None):
+                 cross_fit: bool = False, clip_values: bool = False, holdout: Transitions | None = None):
         if not isinstance(transitions, Transitions):
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):
@@ -80,7 +82,7 @@ class ModelFreeOracle:
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
                           start_states, horizon, control_bounds, ridge=ridge,
                           candidates=candidates, refine=refine, support_radius=support_radius,
-                          cross_fit=cross_fit)
+                          cross_fit=cross_fit, clip_values=clip_values)
         self.holdout = None
         if holdout is not None:
             if not isinstance(holdout, Transitions) or holdout.dt != transitions.dt:

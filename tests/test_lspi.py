@@ -94,3 +94,21 @@ def test_support_radius_keeps_greedy_actions_near_the_data():
     assert np.all(held(theta)[0] <= 0.15 + 1e-12)
     with pytest.raises(ValueError, match="support"):
         GreedyStep(basis, states, lo, hi, support_radius=0.1)
+
+
+def test_clipped_values_leave_an_exact_fit_unchanged_and_bound_values():
+    # with data covering the visited region the true values lie inside the cost bounds, so
+    # clipping changes nothing for an exact basis; with 6 samples they need not (heuristic)
+    import lqr_reference as lqr
+    from test_model_free_lqr import poly_oracle
+    w = np.array([0.8, 0.2])
+    np.testing.assert_allclose(poly_oracle(samples=200, clip_values=True)(w),
+                               lqr.riccati_values(w), rtol=1e-6)
+    assert not np.allclose(poly_oracle(clip_values=True)(w), lqr.riccati_values(w), rtol=1e-3)
+    lspi = _problem(clip_values=True)
+    rng = np.random.default_rng(0)
+    j, h = rng.uniform(0, 1, 30), rng.uniform(0, 1, 30)
+    policy = lspi.optimise(j, h)
+    vals, _ = lspi.evaluate(policy, j[:, None], h[:, None])
+    assert np.all(policy.start_values <= 3 * j.max() + h.max() + 1e-9)
+    assert vals.shape == (1, 1)
