@@ -96,19 +96,24 @@ def test_support_radius_keeps_greedy_actions_near_the_data():
         GreedyStep(basis, states, lo, hi, support_radius=0.1)
 
 
-def test_clipped_values_leave_an_exact_fit_unchanged_and_bound_values():
-    # with data covering the visited region the true values lie inside the cost bounds, so
-    # clipping changes nothing for an exact basis; with 6 samples they need not (heuristic)
-    import lqr_reference as lqr
-    from test_model_free_lqr import poly_oracle
-    w = np.array([0.8, 0.2])
-    np.testing.assert_allclose(poly_oracle(samples=200, clip_values=True)(w),
-                               lqr.riccati_values(w), rtol=1e-6)
-    assert not np.allclose(poly_oracle(clip_values=True)(w), lqr.riccati_values(w), rtol=1e-3)
-    lspi = _problem(clip_values=True)
+def test_clipped_backups_follow_the_data_cost_bounds():
+    # the clipped LSPIf equals a hand-written recursion that clips each greedy value to
+    # [n min j + min h, n max j + max h] with n steps to go after the next state
     rng = np.random.default_rng(0)
-    j, h = rng.uniform(0, 1, 30), rng.uniform(0, 1, 30)
+    x, u = rng.uniform(-1, 1, (40, 1)), rng.uniform(-1, 1, (40, 1))
+    basis = Polynomial(1, 1, degree=3)
+    lspi = LSPIf(basis, x, u, 1.1 * x + 0.5 * u, np.array([[0.5]]), 4, (-1, 1),
+                 clip_values=True, candidates=21, refine=0)
+    j, h = 0.1 * u[:, 0] ** 2, -3.0 * (1.1 * x + 0.5 * u)[:, 0] ** 2
     policy = lspi.optimise(j, h)
-    vals, _ = lspi.evaluate(policy, j[:, None], h[:, None])
-    assert np.all(policy.start_values <= 3 * j.max() + h.max() + 1e-9)
-    assert vals.shape == (1, 1)
+    Phi, A = basis(x, u), basis(x, u).T @ basis(x, u)
+    theta = np.linalg.solve(A, Phi.T @ (j + h))
+    clipped = 0
+    for t in (2, 1, 0):
+        v = lspi.greedy_next(theta)[2]
+        n = 4 - t - 1
+        lo, hi = n * j.min() + h.min(), n * j.max() + h.max()
+        clipped += np.count_nonzero((v < lo) | (v > hi))
+        theta = np.linalg.solve(A, Phi.T @ (j + np.clip(v, lo, hi)))
+        np.testing.assert_allclose(policy.theta[t], theta, rtol=1e-8, atol=1e-10)
+    assert clipped > 0  # the case exercises the clip
