@@ -34,6 +34,7 @@ from mfal.model_free import ModelFreeOracle  # noqa: E402
 DRAWS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 NAIVE = dict(n_eigenvectors=30, k=10, kernel_width=0.5, constant=True)
 WIDE = dict(n_eigenvectors=60, k=30, kernel_width=0.6, constant=True)
+CLIP_CF = {"clip_values": True, "cross_fit": True}
 TIGHT_BOX = ([-0.5, -6.0], [0.8, 32.0])
 
 SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
@@ -45,9 +46,11 @@ SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("  + refine 1 round", WIDE, {"refine": 1}, 0.02, 25, wc.STATE_BOX),
     ("  + support radius 0.3", WIDE, {"support_radius": 0.3}, 0.02, 25, wc.STATE_BOX),
     ("  + cross-fit (double estimation)", WIDE, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
+    ("  + clip values to data cost bounds", WIDE, {"clip_values": True}, 0.02, 25, wc.STATE_BOX),
+    ("  + clip + cross-fit", WIDE, CLIP_CF, 0.02, 25, wc.STATE_BOX),
     ("  + tight sampling box", WIDE, {}, 0.02, 25, TIGHT_BOX),
     ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10, wc.STATE_BOX),
-    ("  + dt 0.05, 10 backups, cross-fit", WIDE, {"cross_fit": True}, 0.05, 10, wc.STATE_BOX),
+    ("  + dt 0.05, 10 backups, clip + cross-fit", WIDE, CLIP_CF, 0.05, 10, wc.STATE_BOX),
 ]
 
 
@@ -78,9 +81,10 @@ def main() -> None:
              f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02). "
              "Errors are |.|/range with ranges (0.5, 30, 1), averaged over the 3 features; "
              "target <= 0.05.", "",
-             "| setting | err v(w*) vs v* (mean +- sd) | per feature | greedy policy MC vs v* "
-             "| held-out TD | err, draws with TD <= median | corr(TD, err) | call [ms] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| setting | err v(w*) vs v*: mean +- sd | median | per feature (mean) "
+             "| greedy policy MC vs v* | held-out TD | err, draws with TD <= median "
+             "| corr(TD, err) | call [ms] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for label, bopt, oopt, dt, N, box in SETTINGS:
         rows = [draw(s, bopt, oopt, dt, N, box) for s in range(DRAWS)]
         err = np.array([normalised(r[0], vstar) for r in rows])
@@ -89,7 +93,8 @@ def main() -> None:
         td = np.array([r[2] for r in rows])
         low = err[td <= np.median(td)]
         corr = float(np.corrcoef(td, err)[0, 1])
-        line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.round(per, 3).tolist()} "
+        line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
+                f"| {np.round(per, 3).tolist()} "
                 f"| {mc.mean():.3f} | {td.mean():.3f} | {low.mean():.3f} | {corr:+.2f} "
                 f"| {np.median([r[3] for r in rows]) * 1e3:.0f} |")
         lines.append(line)
