@@ -65,6 +65,7 @@ class ValueBasis:
     n_inputs: int
     quadratic_in_u: bool = False
     default_ridge: float = 1e-8  # relative ridge LSPIf uses unless told otherwise
+    default_clip_values: bool = False  # LSPIf's clip_values unless told otherwise
 
     def __init__(self, n_inputs: int, scale):
         self.n_inputs = int(n_inputs)
@@ -312,6 +313,11 @@ class GraphLaplacian(ValueBasis):
         self.size = n + int(self.constant)
         self.weights_matrix = W
 
+    # Least-squares backups with this basis can grow geometrically over 25 steps
+    # (wrist: 1 draw in 10 off by 10-40x); clipping to the data's cost bounds removes
+    # that (benchmarks/results/wrist_value_accuracy.md).
+    default_clip_values = True
+
     def __repr__(self) -> str:
         return (f"GraphLaplacian(n_eigenvectors={self.n_eigenvectors}, k={self.k}, "
                 f"kernel_width={self.kernel_width}, L={len(self.nodes)}, constant={self.constant})")
@@ -392,6 +398,7 @@ class Stacked(ValueBasis):
         self.size = sum(b.size for b in bases)
         self.quadratic_in_u = all(b.quadratic_in_u for b in bases)
         self.default_ridge = max(b.default_ridge for b in bases)
+        self.default_clip_values = any(b.default_clip_values for b in bases)
 
     def __repr__(self) -> str:
         return "Stacked(" + ", ".join(map(repr, self.bases)) + ")"

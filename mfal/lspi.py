@@ -228,7 +228,8 @@ class LSPIf:
         a fold's backup takes the action its own fit selects but values it with the
         other fold's fit, so selection and evaluation errors are independent.
         The policy is greedy in the folds' mean ``theta_t``.
-    clip_values : bool
+    clip_values : bool, optional
+        Default ``basis.default_clip_values`` (on for the graph Laplacian).
         Clip each bootstrapped value ``V_{t+1}(xbar_m)`` to what ``n`` remaining
         steps can cost on the data: ``[n min j + min h, n max j + max h]`` (per cost
         column in LSTDf).  A least-squares backup is not a contraction: without
@@ -238,7 +239,7 @@ class LSPIf:
     def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
                  control_bounds, *, ridge: float | None = None, candidates=11,
                  refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False, clip_values: bool = False):
+                 cross_fit: bool = False, clip_values: bool | None = None):
         x, u = _check_rows("x", x), _check_rows("u", u)
         x_next = _check_rows("x_next", x_next, x.shape[1])
         if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
@@ -280,7 +281,8 @@ class LSPIf:
                                  f"{basis.size} features, ridge {ridge}): add samples or "
                                  f"increase ridge") from None
             self.fold_rows.append(rows)
-        self.cross_fit, self.clip_values = bool(cross_fit), bool(clip_values)
+        self.cross_fit = bool(cross_fit)
+        self.clip_values = bool(basis.default_clip_values if clip_values is None else clip_values)
         self.ridge = float(ridge)
         self.condition_number = float(max(conds))
         self.factor = self.factors[0]

@@ -58,8 +58,9 @@ class ModelFreeOracle:
         Greedy step options for bases not quadratic in ``u`` (:class:`mfal.lspi.GreedyStep`).
     cross_fit : bool
         Two-fold double estimation of the backups (:class:`mfal.lspi.LSPIf`).
-    clip_values : bool
-        Clip bootstrapped values to the fitted range on the samples (:class:`mfal.lspi.LSPIf`).
+    clip_values : bool, optional
+        Clip bootstrapped values to the data's cost bounds (:class:`mfal.lspi.LSPIf`);
+        default ``value_basis.default_clip_values`` (on for the graph Laplacian).
     holdout : Transitions, optional
         Held-out transitions; each call then reports their relative TD error.
     """
@@ -67,7 +68,7 @@ class ModelFreeOracle:
     def __init__(self, transitions: Transitions, cost_basis: CostBasis, value_basis: ValueBasis,
                  start_states, horizon: int, control_bounds, *, ridge: float | None = None,
                  candidates=11, refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False, clip_values: bool = False, holdout: Transitions | None = None):
+                 cross_fit: bool = False, clip_values: bool | None = None, holdout: Transitions | None = None):
         if not isinstance(transitions, Transitions):
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):

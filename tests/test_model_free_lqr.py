@@ -24,14 +24,14 @@ def poly_oracle(seed=0, samples=6, **kw):
                            (-np.inf, np.inf), **kw)
 
 
-def laplacian_oracle(seed=0, samples=900):
+def laplacian_oracle(seed=0, samples=900, **options):
     rng = np.random.default_rng(seed)
     data = auxiliary_transitions(point_mass(mass=MASS), DT, samples, rng,
                                  state_box=STATE_BOX, control_box=U_BOX)
     basis = GraphLaplacian(60, k=30, kernel_width=0.6, reference=125, rng=rng, scale=Z_BOX,
                            constant=True)
     return ModelFreeOracle(data, quadratic_basis(), basis, START_STATES, HORIZON, U_BOX,
-                           candidates=41, refine=1)
+                           candidates=41, refine=1, **options)
 
 
 @pytest.mark.parametrize("w", [(0.8, 0.2), (0.5, 0.5), (0.3, 0.7), (0.95, 0.05)])
@@ -62,8 +62,9 @@ def test_polynomial_lstd_matches_monte_carlo_of_greedy_policy():
 def test_laplacian_lstd_of_fixed_policy_matches_monte_carlo(seed):
     # LSTDf of the Riccati policy from 900 samples with 61 graph features, against
     # its exact rollouts; over 6 seeds the error is 0.18 +- 0.35 (state, value 3.95)
-    # and -0.02 +- 0.015 (control, value 0.10): no bias, ~9% scatter.
-    oracle = laplacian_oracle(seed)
+    # and -0.02 +- 0.015 (control, value 0.10): no bias, ~9% scatter.  Plain LSTDf: the
+    # clipping safeguard (on by default for this basis) moves the control value by up to 35%.
+    oracle = laplacian_oracle(seed, clip_values=False)
     gains = riccati_gains(np.array([0.8, 0.2]))
     policy = oracle.lspi.fixed_policy(lambda t, x: -x @ gains[t].T)
     values, _ = oracle.lspi.evaluate(policy, oracle.running_costs, oracle.terminal_costs)
