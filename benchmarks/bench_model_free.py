@@ -73,6 +73,11 @@ def main() -> None:
     for refine in (0, 2):
         lines.append(row(f"wrist, Laplacian 31 feats, M=600, N=25, 11x11 cand., refine={refine}",
                          lambda r=refine: wrist_case.oracle(600, refine=r), ws))
+    wide = dict(n_eigenvectors=60, k=30, kernel_width=0.6)
+    for label, opts in (("", {}), (", cross-fit", {"cross_fit": True})):
+        lines.append(row(f"wrist, Laplacian 61 feats (k=30, width 0.6), M=600, N=25, refine=0"
+                         f"{label}", lambda o=opts: wrist_case.oracle(600, refine=0,
+                                                                      basis_options=wide, **o), ws))
     lines += ["", "## Growth (wrist, Laplacian 31 features, 11x11 candidates, refine=0)", "",
               "| M | N | setup [ms] | call [ms] |", "|---|---|---|---|"]
     for M, N in ((300, 25), (600, 25), (1200, 25), (2400, 25), (600, 10), (600, 50), (600, 100)):

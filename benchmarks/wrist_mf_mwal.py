@@ -1,0 +1,67 @@
+"""Issue 6: MF-MWAL on the wrist with the model-free oracle (weight error, time per run).
+
+Expert feature expectations ``ve`` are those of the DMS optima under ``w*`` from
+the 5 starts (the demonstrations).  Each trial draws new auxiliary data (M = 600)
+and reference samples, then runs :func:`mfal.mwal.mwal` (adaptive step rule,
+ranges (0.5, 30, 1)) from uniform weights.  Needs ``mfal.mwal`` (the lead's MWAL loop).
+
+Run from the repository root: ``python benchmarks/wrist_mf_mwal.py [trials]``.
+Writes ``benchmarks/results/wrist_mf_mwal.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+sys.path[:0] = [str(ROOT.parent), str(ROOT)]
+
+import wrist_case as wc  # noqa: E402
+from wrist_value_accuracy import CLIP_CF, WIDE  # noqa: E402
+
+from mfal.model_free import ModelFreeOracle  # noqa: E402
+from mfal.mwal import mwal  # noqa: E402
+
+TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 10
+SETTINGS = [("60 eigvecs, k=30, width 0.6", WIDE, {}),
+            ("  + clip + cross-fit", WIDE, CLIP_CF)]
+
+
+def trial(seed, basis_opts, oracle_opts, ve):
+    rng = np.random.default_rng(seed)
+    data = wc.transitions(600, rng)
+    basis = wc.laplacian(rng, **basis_opts)
+    t = time.perf_counter()
+    orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, wc.HORIZON, wc.U_BOX,
+                          **{"refine": 0, **oracle_opts})
+    res = mwal(orc, ve, ranges=wc.RANGES, max_iterations=150, tol=1e-6, true_weights=wc.W_STAR)
+    return res.weights, float(np.linalg.norm(res.weights - wc.W_STAR)), \
+        time.perf_counter() - t, res.iterations
+
+
+def main() -> None:
+    ve = wc.optimal_values()
+    lines = ["# Wrist: MF-MWAL weight error (issue 6)", "",
+             f"{TRIALS} trials (seeds 0..{TRIALS - 1}), M = 600, L = 125, 11x11 candidates, "
+             f"MWAL adaptive rule, <= 150 iterations, ranges (0.5, 30, 1); w* = "
+             f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
+             "Time = oracle construction + whole MWAL run.", "",
+             "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
+             "| iterations (median) |", "|---|---|---|---|---|---|"]
+    for label, bopt, oopt in SETTINGS:
+        rows = [trial(s, bopt, oopt, ve) for s in range(TRIALS)]
+        err = np.array([r[1] for r in rows])
+        line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
+                f"| {np.round(np.mean([r[0] for r in rows], axis=0), 3).tolist()} "
+                f"| {np.median([r[2] for r in rows]):.1f} | {np.median([r[3] for r in rows]):.0f} |")
+        lines.append(line)
+        print(line, flush=True)
+    (ROOT / "results" / "wrist_mf_mwal.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
