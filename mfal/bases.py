@@ -17,7 +17,7 @@ rescaled to ``[-1, 1]`` per dimension of ``z = (x, u)`` by a box ``scale = (lo, 
 from __future__ import annotations
 
 import itertools
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -26,7 +26,7 @@ import scipy.sparse.linalg
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-__all__ = ["ValueBasis", "Polynomial", "GraphLaplacian", "Stacked", "QuadraticInU"]
+__all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasis"]
 
 MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
 
@@ -162,7 +162,7 @@ class Polynomial(ValueBasis):
         self.quadratic_in_u = bool(np.all(self.exponents[:, nx:].sum(axis=1) <= 2))
 
     @classmethod
-    def paper_lqr(cls, scale=None) -> "Polynomial":
+    def paper_lqr(cls, scale=None) -> Polynomial:
         """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``, scalar ``u``."""
         return cls(2, 1, monomials=[(2, 0, 0), (0, 2, 0), (0, 0, 2), (1, 1, 0), (1, 0, 1),
                                     (0, 1, 1)], scale=scale)

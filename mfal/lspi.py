@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from .bases import ValueBasis, _check_rows
 
-__all__ = ["LSPIf", "GreedyPolicy", "GreedyStep", "box_qp_argmin", "candidate_grid"]
+__all__ = ["GreedyPolicy", "GreedyStep", "LSPIf", "box_qp_argmin", "candidate_grid"]
 
 
 def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mfal.bases import Polynomial
-from mfal.lspi import LSPIf, GreedyStep, box_qp_argmin, candidate_grid
+from mfal.lspi import GreedyStep, LSPIf, box_qp_argmin, candidate_grid
 
 
 def test_box_qp_matches_dense_grid_including_indefinite():

@@ -2,8 +2,15 @@
 
 import numpy as np
 import pytest
-from lqr_reference import (DT, HORIZON, MASS, START_STATES, riccati_gains, riccati_values,
-                           rollout_features)
+from lqr_reference import (
+    DT,
+    HORIZON,
+    MASS,
+    START_STATES,
+    riccati_gains,
+    riccati_values,
+    rollout_features,
+)
 
 from mfal.bases import GraphLaplacian, Polynomial
 from mfal.model_free import ModelFreeOracle
