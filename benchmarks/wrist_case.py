@@ -22,7 +22,9 @@ W_STAR = np.array([0.5, 0.03, 0.47])
 RANGES = np.array([0.5, 30.0, 1.0])       # per-feature range for normalised errors
 DT, HORIZON = 0.02, 25
 STARTS = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
-STATE_BOX = ([-0.6, -10.0], [1.0, 35.0])
+# covers the demonstrations (q in [-1.38, 0.46] rad: the expert winds back to -79 deg before
+# the hit; qdot in [-4.7, 27] rad/s) with a margin
+STATE_BOX = ([-1.6, -8.0], [0.9, 32.0])
 U_BOX = ([0.0, 0.0], [1.0, 1.0])
 BASIS = hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
 PLANT = wrist()

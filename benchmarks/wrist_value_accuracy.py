@@ -34,23 +34,26 @@ from mfal.model_free import ModelFreeOracle  # noqa: E402
 DRAWS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 NAIVE = dict(n_eigenvectors=30, k=10, kernel_width=0.5, constant=True)
 WIDE = dict(n_eigenvectors=60, k=30, kernel_width=0.6, constant=True)
-CLIP_CF = {"clip_values": True, "cross_fit": True}
-TIGHT_BOX = ([-0.5, -6.0], [0.8, 32.0])
+
+NO_WINDUP_BOX = ([-0.6, -10.0], [1.0, 35.0])  # misses the expert's wind-up below -0.6 rad
+BIG = dict(n_eigenvectors=100, k=30, kernel_width=0.6, constant=True, reference=300)
 
 SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
-    ("naive: 30 eigvecs, k=10, width 0.5, const", NAIVE, {}, 0.02, 25, wc.STATE_BOX),
-    ("naive without constant column", {**NAIVE, "constant": False}, {}, 0.02, 25, wc.STATE_BOX),
-    ("60 eigvecs, k=30, width 0.6", WIDE, {}, 0.02, 25, wc.STATE_BOX),
+    ("naive: 30 eigvecs, k=10, width 0.5, const, no clip", NAIVE, {"clip_values": False},
+     0.02, 25, wc.STATE_BOX),
+    ("naive without constant column, no clip", {**NAIVE, "constant": False},
+     {"clip_values": False}, 0.02, 25, wc.STATE_BOX),
+    ("60 eigvecs, k=30, width 0.6, no clip", WIDE, {"clip_values": False}, 0.02, 25,
+     wc.STATE_BOX),
+    ("60 eigvecs, k=30, width 0.6 (clip: default)", WIDE, {}, 0.02, 25, wc.STATE_BOX),
     ("  + ridge 1e-3", WIDE, {"ridge": 1e-3}, 0.02, 25, wc.STATE_BOX),
     ("  + 21x21 candidates", WIDE, {"candidates": 21}, 0.02, 25, wc.STATE_BOX),
-    ("  + refine 1 round", WIDE, {"refine": 1}, 0.02, 25, wc.STATE_BOX),
     ("  + support radius 0.3", WIDE, {"support_radius": 0.3}, 0.02, 25, wc.STATE_BOX),
     ("  + cross-fit (double estimation)", WIDE, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
-    ("  + clip values to data cost bounds", WIDE, {"clip_values": True}, 0.02, 25, wc.STATE_BOX),
-    ("  + clip + cross-fit", WIDE, CLIP_CF, 0.02, 25, wc.STATE_BOX),
-    ("  + tight sampling box", WIDE, {}, 0.02, 25, TIGHT_BOX),
+    ("  + box missing the wind-up (q >= -0.6)", WIDE, {}, 0.02, 25, NO_WINDUP_BOX),
     ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10, wc.STATE_BOX),
-    ("  + dt 0.05, 10 backups, clip + cross-fit", WIDE, CLIP_CF, 0.05, 10, wc.STATE_BOX),
+    ("  + dt 0.05, 10 backups, cross-fit", WIDE, {"cross_fit": True}, 0.05, 10, wc.STATE_BOX),
+    ("L = 300, 100 eigvecs, k=30, width 0.6", BIG, {}, 0.02, 25, wc.STATE_BOX),
 ]
 
 
@@ -75,7 +78,8 @@ def normalised(a, b):
 def main() -> None:
     vstar = wc.optimal_values()
     lines = ["# Wrist: accuracy of the model-free value oracle (issue 6)", "",
-             f"M = 600 uniform transitions in the state box x [0, 1]^2, L = 125 uniform "
+             f"M = 600 uniform transitions in the state box {wc.STATE_BOX} x [0, 1]^2 unless "
+             f"stated, L = 125 uniform "
              f"reference samples, 11x11 candidate actions, no refinement unless stated; "
              f"{DRAWS} draws per row (seeds 0..{DRAWS - 1}). "
              f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02). "
