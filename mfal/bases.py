@@ -17,15 +17,16 @@ rescaled to ``[-1, 1]`` per dimension of ``z = (x, u)`` by a box ``scale = (lo, 
 from __future__ import annotations
 
 import itertools
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
-__all__ = ["ValueBasis", "Polynomial", "GraphLaplacian", "QuadraticInU"]
+__all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasis"]
 
 MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
 
@@ -64,6 +65,7 @@ class ValueBasis:
     n_inputs: int
     quadratic_in_u: bool = False
     default_ridge: float = 1e-8  # relative ridge LSPIf uses unless told otherwise
+    default_clip_values: bool = False  # LSPIf's clip_values unless told otherwise
 
     def __init__(self, n_inputs: int, scale):
         self.n_inputs = int(n_inputs)
@@ -160,7 +162,7 @@ class Polynomial(ValueBasis):
         self.quadratic_in_u = bool(np.all(self.exponents[:, nx:].sum(axis=1) <= 2))
 
     @classmethod
-    def paper_lqr(cls, scale=None) -> "Polynomial":
+    def paper_lqr(cls, scale=None) -> Polynomial:
         """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``, scalar ``u``."""
         return cls(2, 1, monomials=[(2, 0, 0), (0, 2, 0), (0, 0, 2), (1, 1, 0), (1, 0, 1),
                                     (0, 1, 1)], scale=scale)
@@ -248,11 +250,14 @@ class GraphLaplacian(ValueBasis):
         Needed when ``reference`` is a number.
     constant : bool
         Prepend a column of ones.
+    dense : bool, optional
+        Weights from a dense distance matrix (fast for small ``L``; default for
+        ``L <= 3000``) or from kd-tree neighbour queries.
     """
 
     def __init__(self, n_eigenvectors: int, k: int = 10, kernel_width: float = 0.5, *,
                  reference, scale, rng: np.random.Generator | None = None,
-                 constant: bool = False):
+                 constant: bool = False, dense: bool | None = None):
         lo, hi = _check_scale(scale, None)
         super().__init__(lo.size, (lo, hi))
         if np.ndim(reference) == 0:
@@ -276,8 +281,9 @@ class GraphLaplacian(ValueBasis):
         self.tree = cKDTree(self.nodes)
         d, _ = self.tree.query(self.nodes, self.k + 1)
         self.radius = d[:, self.k]  # k-th nearest other node (index 0 is the node itself)
-        W = self._weights(self.nodes)
-        W = W.maximum(W.T).tocsr()  # exact symmetry despite rounding ties
+        self.dense = L <= 3000 if dense is None else bool(dense)
+        W = scipy.sparse.csr_matrix(self._weights(self.nodes))
+        W = W.maximum(W.T).tocsr()  # exact symmetry despite rounding
         self.degree = np.asarray(W.sum(axis=1)).ravel()
         if np.any(self.degree <= 0):
             raise ValueError("GraphLaplacian: a node has zero degree; increase kernel_width")
@@ -285,9 +291,14 @@ class GraphLaplacian(ValueBasis):
         S = scipy.sparse.diags(inv_sqrt) @ W @ scipy.sparse.diags(inv_sqrt)
         n = int(n_eigenvectors)
         if L <= 2000:
-            mu, V = scipy.linalg.eigh(S.toarray(), subset_by_index=(L - n, L - 1))
+            # full spectrum: LAPACK's subset driver can drop vectors of a degenerate
+            # eigenvalue (disconnected graphs give several mu = 1)
+            mu, V = scipy.linalg.eigh(S.toarray())
+            mu, V = mu[L - n:], V[:, L - n:]
         else:
             mu, V = scipy.sparse.linalg.eigsh(S, k=n, which="LA")
+        if V.shape != (L, n):
+            raise ValueError(f"GraphLaplacian: eigensolver returned {V.shape[1]} of {n} vectors")
         order = np.argsort(-mu)
         mu, V = mu[order], V[:, order]
         if np.any(np.abs(mu) < MIN_NYSTROM_EIGENVALUE):
@@ -302,11 +313,31 @@ class GraphLaplacian(ValueBasis):
         self.size = n + int(self.constant)
         self.weights_matrix = W
 
+    # Least-squares backups with this basis can grow geometrically over 25 steps
+    # (wrist: 1 draw in 10 off by 10-40x); clipping to the data's cost bounds removes
+    # that (benchmarks/results/wrist_value_accuracy.md).
+    default_clip_values = True
+
     def __repr__(self) -> str:
         return (f"GraphLaplacian(n_eigenvectors={self.n_eigenvectors}, k={self.k}, "
                 f"kernel_width={self.kernel_width}, L={len(self.nodes)}, constant={self.constant})")
 
-    def _weights(self, zs: np.ndarray) -> scipy.sparse.csr_matrix:
+    def _weights(self, zs: np.ndarray):
+        """Weights (P, L) of scaled points to the nodes; dense for small graphs."""
+        return self._weights_dense(zs) if self.dense else self._weights_sparse(zs)
+
+    def _weights_dense(self, zs: np.ndarray) -> np.ndarray:
+        """:meth:`_weights_sparse`'s rule on a dense (P, L) distance matrix (small ``L``)."""
+        D2 = cdist(zs, self.nodes, "sqeuclidean")
+        R2 = np.maximum(np.partition(D2, self.k, axis=1)[:, self.k, None], self.radius[None] ** 2)
+        rows, cols = np.nonzero(D2 <= R2)
+        W = np.zeros_like(D2)
+        two_s2 = 2.0 * self.kernel_width**2
+        W[rows, cols] = np.maximum(np.exp(-D2[rows, cols] / two_s2)
+                                   - np.exp(-R2[rows, cols] / two_s2), 0.0)
+        return W
+
+    def _weights_sparse(self, zs: np.ndarray) -> scipy.sparse.csr_matrix:
         """Sparse (P, L) weights of scaled points to the nodes by the graph's edge rule.
 
         ``w_j(z) = exp(-d^2 / 2 s^2) - exp(-R^2 / 2 s^2)`` for ``d <= R = max(r_z, r_j)``,
@@ -333,14 +364,49 @@ class GraphLaplacian(ValueBasis):
         w = np.maximum(np.exp(-dist**2 / two_s2) - np.exp(-R**2 / two_s2), 0.0)
         return scipy.sparse.csr_matrix((w, (rows, cols)), shape=(P, L))
 
-    def _features(self, zs: np.ndarray, chunk: int = 50_000) -> np.ndarray:
+    def _features(self, zs: np.ndarray, chunk: int = 8192) -> np.ndarray:
         out = np.empty((zs.shape[0], self.size))
+        scaled_v = self.eigenvectors / np.sqrt(self.degree)[:, None] / self.mu[None]
+        c = int(self.constant)
+        out[:, :c] = 1.0
         for s in range(0, zs.shape[0], chunk):
             Wz = self._weights(zs[s:s + chunk])
             dz = np.asarray(Wz.sum(axis=1)).ravel()
-            scaled_v = self.eigenvectors / np.sqrt(self.degree)[:, None] / self.mu[None]
             with np.errstate(divide="ignore"):
                 inv = np.where(dz > 0, 1.0 / np.sqrt(dz), 0.0)  # far points: weights underflow
-            phi = (Wz @ scaled_v) * inv[:, None]
-            out[s:s + chunk] = np.hstack([np.ones((phi.shape[0], 1)), phi]) if self.constant else phi
+            out[s:s + chunk, c:] = np.asarray(Wz @ scaled_v).reshape(-1, scaled_v.shape[1]) * inv[:, None]
         return out
+
+
+class Stacked(ValueBasis):
+    """Columns of several bases side by side, e.g. a graph Laplacian plus low-order monomials.
+
+    Laplacian eigenvectors are flat at the edge of the sampled region (their
+    normal derivative vanishes there), so a trend such as ``-w2 qdot(T)`` is
+    under-represented near the edge; a few global monomials carry it.
+    """
+
+    def __init__(self, *bases: ValueBasis):
+        if len(bases) < 1:
+            raise ValueError("Stacked: needs at least one basis")
+        n = {b.n_inputs for b in bases}
+        if len(n) != 1:
+            raise ValueError(f"Stacked: bases take different input sizes {sorted(n)}")
+        self.bases = tuple(bases)
+        self.n_inputs = n.pop()
+        self.lower, self.upper = bases[0].lower, bases[0].upper
+        self.size = sum(b.size for b in bases)
+        self.quadratic_in_u = all(b.quadratic_in_u for b in bases)
+        self.default_ridge = max(b.default_ridge for b in bases)
+        self.default_clip_values = any(b.default_clip_values for b in bases)
+
+    def __repr__(self) -> str:
+        return "Stacked(" + ", ".join(map(repr, self.bases)) + ")"
+
+    def __call__(self, x, u) -> np.ndarray:
+        return np.hstack([b(x, u) for b in self.bases])
+
+    def u_quadratic_form(self, x) -> QuadraticInU:
+        forms = [b.u_quadratic_form(x) for b in self.bases]
+        return QuadraticInU(*(np.concatenate([getattr(f, a) for f in forms], axis=1)
+                              for a in ("H", "g", "c")))

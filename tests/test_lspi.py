@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mfal.bases import Polynomial
-from mfal.lspi import LSPIf, GreedyStep, box_qp_argmin, candidate_grid
+from mfal.lspi import GreedyStep, LSPIf, box_qp_argmin, candidate_grid
 
 
 def test_box_qp_matches_dense_grid_including_indefinite():
@@ -77,3 +77,43 @@ def test_lspi_errors():
         lspi.optimise(np.zeros(29), np.zeros(30))
     with pytest.raises(ValueError, match="finite control bounds"):
         GreedyStep(Polynomial(1, 1, degree=3), np.zeros((2, 1)), -np.inf, np.inf)
+
+
+def test_support_radius_keeps_greedy_actions_near_the_data():
+    rng = np.random.default_rng(5)
+    basis = Polynomial(1, 1, degree=3)                       # cubic in u: candidate search
+    data = np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-1, 0, 200)])  # u <= 0 only
+    states = rng.uniform(-1, 1, (50, 1))
+    theta = np.zeros(basis.size)
+    theta[[i for i, e in enumerate(basis.exponents) if tuple(e) == (0, 1)]] = -1.0  # wants u = 1
+    lo, hi = np.array([-1.0]), np.array([1.0])
+    free = GreedyStep(basis, states, lo, hi, candidates=21, refine=0)
+    held = GreedyStep(basis, states, lo, hi, candidates=21, refine=0, support=data,
+                      support_radius=0.15)
+    assert np.all(free(theta)[0] == 1.0)
+    assert np.all(held(theta)[0] <= 0.15 + 1e-12)
+    with pytest.raises(ValueError, match="support"):
+        GreedyStep(basis, states, lo, hi, support_radius=0.1)
+
+
+def test_clipped_backups_follow_the_data_cost_bounds():
+    # the clipped LSPIf equals a hand-written recursion that clips each greedy value to
+    # [n min j + min h, n max j + max h] with n steps to go after the next state
+    rng = np.random.default_rng(0)
+    x, u = rng.uniform(-1, 1, (40, 1)), rng.uniform(-1, 1, (40, 1))
+    basis = Polynomial(1, 1, degree=3)
+    lspi = LSPIf(basis, x, u, 1.1 * x + 0.5 * u, np.array([[0.5]]), 4, (-1, 1),
+                 clip_values=True, candidates=21, refine=0)
+    j, h = 0.1 * u[:, 0] ** 2, -3.0 * (1.1 * x + 0.5 * u)[:, 0] ** 2
+    policy = lspi.optimise(j, h)
+    Phi, A = basis(x, u), basis(x, u).T @ basis(x, u)
+    theta = np.linalg.solve(A, Phi.T @ (j + h))
+    clipped = 0
+    for t in (2, 1, 0):
+        v = lspi.greedy_next(theta)[2]
+        n = 4 - t - 1
+        lo, hi = n * j.min() + h.min(), n * j.max() + h.max()
+        clipped += np.count_nonzero((v < lo) | (v > hi))
+        theta = np.linalg.solve(A, Phi.T @ (j + np.clip(v, lo, hi)))
+        np.testing.assert_allclose(policy.theta[t], theta, rtol=1e-8, atol=1e-10)
+    assert clipped > 0  # the case exercises the clip
