@@ -13,7 +13,7 @@ from .runner import get_study, run_study
 __all__ = ["reproduce", "REPRODUCTION"]
 
 # study -> trials (full, quick); a study whose module is absent is skipped with a note.
-REPRODUCTION = {"lqr": (50, 3), "wrist": (50, 3), "sensors": (10, 2)}
+REPRODUCTION = {"lqr": (50, 3), "wrist": (50, 3), "sensors": (10, 1)}
 
 
 def _solution_figures(out: Path) -> list[Path]:
