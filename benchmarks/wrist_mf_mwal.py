@@ -21,22 +21,23 @@ ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 
 import wrist_case as wc  # noqa: E402
-from wrist_value_accuracy import CLIP_CF, WIDE  # noqa: E402
+from wrist_value_accuracy import WIDE  # noqa: E402
 
 from mfal.model_free import ModelFreeOracle  # noqa: E402
 from mfal.mwal import mwal  # noqa: E402
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 10
-SETTINGS = [("60 eigvecs, k=30, width 0.6", WIDE, {}),
-            ("  + clip + cross-fit", WIDE, CLIP_CF)]
+SETTINGS = [("60 eigvecs, k=30, width 0.6 (clip: default)", WIDE, {}, wc.DT, wc.HORIZON),
+            ("  + cross-fit", WIDE, {"cross_fit": True}, wc.DT, wc.HORIZON),
+            ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10)]
 
 
-def trial(seed, basis_opts, oracle_opts, ve):
+def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
     rng = np.random.default_rng(seed)
-    data = wc.transitions(600, rng)
+    data = wc.transitions(600, rng, dt=dt)
     basis = wc.laplacian(rng, **basis_opts)
     t = time.perf_counter()
-    orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, wc.HORIZON, wc.U_BOX,
+    orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX,
                           **{"refine": 0, **oracle_opts})
     res = mwal(orc, ve, ranges=wc.RANGES, max_iterations=150, tol=1e-6, true_weights=wc.W_STAR)
     return res.weights, float(np.linalg.norm(res.weights - wc.W_STAR)), \
@@ -47,13 +48,13 @@ def main() -> None:
     ve = wc.optimal_values()
     lines = ["# Wrist: MF-MWAL weight error (issue 6)", "",
              f"{TRIALS} trials (seeds 0..{TRIALS - 1}), M = 600, L = 125, 11x11 candidates, "
-             f"MWAL adaptive rule, <= 150 iterations, ranges (0.5, 30, 1); w* = "
+             f"state box {wc.STATE_BOX}, MWAL adaptive rule, <= 150 iterations, ranges (0.5, 30, 1); w* = "
              f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
              "Time = oracle construction + whole MWAL run.", "",
              "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
              "| iterations (median) |", "|---|---|---|---|---|---|"]
-    for label, bopt, oopt in SETTINGS:
-        rows = [trial(s, bopt, oopt, ve) for s in range(TRIALS)]
+    for label, bopt, oopt, dt, horizon in SETTINGS:
+        rows = [trial(s, bopt, oopt, dt, horizon, ve) for s in range(TRIALS)]
         err = np.array([r[1] for r in rows])
         line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
                 f"| {np.round(np.mean([r[0] for r in rows], axis=0), 3).tolist()} "
