@@ -1,0 +1,165 @@
+"""The greedy step of LSPIf (Algorithm 2, step 5; eq. 10): ``argmin_u phi(x, u)^T theta``.
+
+Closed form for a basis quadratic in ``u`` (an exact box QP per state); otherwise
+a vectorised search over precomputed candidate features with local refinement,
+optionally kept on the support of the data so that it cannot exploit the basis's
+extrapolation.  This is the hot loop of the model-free learner.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .bases import ValueBasis, _check_rows
+
+__all__ = ["GreedyStep", "box_qp_argmin", "candidate_grid"]
+
+def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
+    """Full grid of ``points_per_dim`` values per control dimension: (n^nu, nu)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ValueError("control_bounds: a candidate search needs finite control bounds")
+    if int(points_per_dim) != points_per_dim or points_per_dim < 2:
+        raise ValueError(f"candidates: points per dimension must be an integer >= 2, "
+                         f"got {points_per_dim}")
+    axes = [np.linspace(a, b, int(points_per_dim)) for a, b in zip(lower, upper)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lower.size)
+
+
+def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ``argmin_u u^T H u + g^T u + c`` over a box, per row, for small ``nu``.
+
+    Every face of the box (each coordinate free, at ``lo`` or at ``hi``) is tried:
+    the stationary point of the free coordinates is a candidate when their
+    Hessian block is positive definite and the point lies in the box.  The
+    global minimum of a quadratic over a box lies at such a point even when
+    ``H`` is indefinite.  Raises ``ValueError`` when unbounded below.
+    """
+    P, nu = g.shape
+    lower, upper = np.broadcast_to(lower, (nu,)), np.broadcast_to(upper, (nu,))
+    best_u, best_q = np.full((P, nu), np.nan), np.full(P, np.inf)
+    scale = np.maximum(np.abs(H).reshape(P, -1).max(axis=1), 1e-300)
+    for faces in np.ndindex(*(3,) * nu):  # 0 free, 1 at lower, 2 at upper
+        faces = np.array(faces)
+        fixed_val = np.where(faces == 1, lower, upper)
+        fixed = faces != 0
+        if np.any(~np.isfinite(fixed_val[fixed])):
+            continue
+        u = np.broadcast_to(np.where(fixed, fixed_val, 0.0), (P, nu)).copy()
+        ok = np.ones(P, bool)
+        free = np.flatnonzero(~fixed)
+        if free.size:
+            Hff = H[:, free][:, :, free]
+            rhs = -(g[:, free] + 2.0 * np.einsum("pij,pj->pi", H[:, free][:, :, fixed],
+                                                 u[:, fixed]))
+            ok = np.linalg.eigvalsh(Hff)[:, 0] > 1e-12 * scale
+            sol = np.zeros((P, free.size))
+            if ok.any():
+                sol[ok] = np.linalg.solve(2.0 * Hff[ok], rhs[ok][..., None])[..., 0]
+            tol = 1e-12 * (1.0 + np.abs(sol))
+            ok &= np.all((sol >= lower[free] - tol) & (sol <= upper[free] + tol), axis=1)
+            u[:, free] = np.clip(sol, lower[free], upper[free])
+        q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+        better = ok & (q < best_q)
+        best_u[better], best_q[better] = u[better], q[better]
+    if not np.all(np.isfinite(best_q)):
+        raise ValueError("greedy step: phi(x, u)^T theta is unbounded below in u (Hessian in u "
+                         "not positive definite and unbounded controls); bound the controls")
+    return best_u, best_q
+
+
+class GreedyStep:
+    """``argmin_u phi(x, u)^T theta`` over the control box at a fixed set of states.
+
+    What depends only on the states is computed here once: the quadratic form in
+    ``u`` for a basis quadratic in ``u``, else the features of every candidate.
+
+    Parameters
+    ----------
+    basis : ValueBasis
+    states : array (P, nx)
+    lower, upper : arrays (nu,)
+        Control box (may be infinite only with the closed form).
+    candidates : int or array (C, nu)
+        Grid points per control dimension, or an explicit candidate set.
+    refine : int
+        Rounds of local pattern search around the best candidate (step halves each round).
+    closed_form : bool, optional
+        Default: whenever ``basis.quadratic_in_u``.
+    support : array (S, nx + nu), optional
+        Sample points ``(x_i, u_i)``.  With ``support_radius``, a candidate is
+        admissible only within that scaled distance of a sample, so the argmin
+        cannot exploit the basis's extrapolation; a state with no admissible
+        candidate takes the one nearest the data.
+    support_radius : float, optional
+        In the basis's scaled units (the box maps to ``[-1, 1]``).
+    """
+
+    def __init__(self, basis: ValueBasis, states, lower, upper, *, candidates=11,
+                 refine: int = 2, closed_form: bool | None = None, support=None,
+                 support_radius: float | None = None):
+        self.basis, self.states = basis, np.asarray(states, float)
+        self.lower = np.atleast_1d(np.asarray(lower, float))
+        self.upper = np.atleast_1d(np.asarray(upper, float))
+        self.nu = self.lower.size
+        self.closed_form = basis.quadratic_in_u if closed_form is None else bool(closed_form)
+        if self.closed_form:
+            self.form = basis.u_quadratic_form(self.states)
+            return
+        if np.ndim(candidates) == 0:
+            self.candidates = candidate_grid(self.lower, self.upper, candidates)
+            self.step = (self.upper - self.lower) / (int(candidates) - 1)
+        else:
+            self.candidates = _check_rows("candidates", candidates, self.nu)
+            if np.any(self.candidates < self.lower) or np.any(self.candidates > self.upper):
+                raise ValueError("candidates: every candidate action must lie in the control box")
+            self.step = (self.upper - self.lower) / max(round(len(self.candidates) ** (1 / self.nu)) - 1, 1)
+        if int(refine) != refine or refine < 0:
+            raise ValueError(f"refine: must be a non-negative integer, got {refine}")
+        self.refine = int(refine)
+        P, C = len(self.states), len(self.candidates)
+        xs = np.repeat(self.states, C, axis=0)
+        us = np.tile(self.candidates, (P, 1))
+        self.candidate_features = basis(xs, us).reshape(P, C, basis.size)
+        self.inadmissible = None
+        if support_radius is not None:
+            if support is None:
+                raise ValueError("support: sample points are needed with support_radius")
+            if not (np.isfinite(support_radius) and support_radius > 0):
+                raise ValueError(f"support_radius: must be positive, got {support_radius}")
+            tree = cKDTree(basis.scaled(_check_rows("support", support, basis.n_inputs)))
+            dist = tree.query(basis.scaled(np.hstack([xs, us])))[0].reshape(P, C)
+            far = dist > support_radius
+            nearest = np.argmin(dist, axis=1)
+            far[np.arange(P), nearest] = False  # never leave a state without a candidate
+            self.inadmissible = np.where(far, np.inf, 0.0)
+        offsets = np.array(list(np.ndindex(*(3,) * self.nu))) - 1
+        self.offsets = offsets[np.any(offsets != 0, axis=1)]
+
+    def __call__(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Greedy actions (P, nu), their features (P, size) and values (P,)."""
+        theta = np.asarray(theta, float)
+        if self.closed_form:
+            u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
+            return u, self.basis(self.states, u), q
+        Q = self.candidate_features @ theta                       # (P, C)
+        if self.inadmissible is not None:
+            Q = Q + self.inadmissible
+        best = np.argmin(Q, axis=1)
+        rows = np.arange(len(best))
+        u, q = self.candidates[best], Q[rows, best]
+        phi = self.candidate_features[rows, best]
+        h = self.step / 2.0
+        P, T = len(u), len(self.offsets)
+        for _ in range(self.refine):
+            trial = np.clip(u[:, None, :] + self.offsets[None] * h, self.lower, self.upper)
+            tphi = self.basis(np.repeat(self.states, T, axis=0),
+                              trial.reshape(-1, self.nu)).reshape(P, T, -1)
+            tq = tphi @ theta
+            j = np.argmin(tq, axis=1)
+            better = tq[rows, j] < q
+            u[better], q[better] = trial[rows, j][better], tq[rows, j][better]
+            phi[better] = tphi[rows, j][better]
+            h = h / 2.0
+        return u, phi, q

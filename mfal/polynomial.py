@@ -1,0 +1,120 @@
+"""Polynomial value basis over ``z = (x, u)`` (the paper's LQR basis, Section III-C).
+
+Monomials of the inputs rescaled to ``[-1, 1]``.  A basis at most quadratic in
+``u`` exposes its quadratic form, so the greedy step is an exact box QP.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+
+from .bases import QuadraticInU, ValueBasis, _check_rows
+
+__all__ = ["Polynomial"]
+
+class Polynomial(ValueBasis):
+    """Monomials of the scaled inputs ``z = (x, u)`` in ``[-1, 1]``.
+
+    Parameters
+    ----------
+    nx, nu : int
+        State and control dimensions (``z`` has ``nx + nu`` entries, state first).
+    monomials : sequence of exponent tuples, optional
+        One tuple of ``nx + nu`` non-negative integers per feature.
+    degree : int, optional
+        Instead of ``monomials``: every monomial of total degree ``0..degree``
+        (constant included), with at most ``max_u_degree`` in the controls.
+    max_u_degree : int, optional
+        With ``degree``; ``2`` keeps the basis quadratic in ``u`` (closed-form greedy step).
+    scale : (lo, hi)
+        Per-dimension box mapped to ``[-1, 1]``.  A box symmetric about 0 keeps
+        monomials proportional to the raw ones (needed for the paper's exact LQR basis).
+    """
+
+    # No ridge: with as many samples in general position as monomials the fit is
+    # exact (the paper's LQR case), and any ridge would bias it.
+    default_ridge = 0.0
+
+    def __init__(self, nx: int, nu: int, *, monomials: Sequence[Sequence[int]] | None = None,
+                 degree: int | None = None, max_u_degree: int | None = None, scale=None):
+        nx, nu = int(nx), int(nu)
+        if nx < 1 or nu < 1:
+            raise ValueError(f"nx, nu: must be positive, got {nx}, {nu}")
+        if (monomials is None) == (degree is None):
+            raise ValueError("Polynomial: give exactly one of monomials or degree")
+        if monomials is None:
+            if int(degree) != degree or degree < 1:
+                raise ValueError(f"degree: must be a positive integer, got {degree}")
+            cap = int(degree) if max_u_degree is None else int(max_u_degree)
+            monomials = [e for d in range(int(degree) + 1)
+                         for e in _exponents(nx + nu, d) if sum(e[nx:]) <= cap]
+        exps = np.asarray(monomials)
+        if exps.ndim != 2 or exps.shape[1] != nx + nu or exps.shape[0] == 0:
+            raise ValueError(f"monomials: expected tuples of {nx + nu} exponents, got shape "
+                             f"{exps.shape}")
+        if not np.issubdtype(exps.dtype, np.integer) or np.any(exps < 0):
+            raise ValueError("monomials: exponents must be non-negative integers")
+        if len({tuple(e) for e in exps}) != len(exps):
+            raise ValueError("monomials: duplicate monomials make A singular")
+        super().__init__(nx + nu, scale if scale is not None else (-np.ones(nx + nu),
+                                                                 np.ones(nx + nu)))
+        self.nx, self.nu = nx, nu
+        self.exponents = exps.astype(int)
+        self.size = len(exps)
+        self.quadratic_in_u = bool(np.all(self.exponents[:, nx:].sum(axis=1) <= 2))
+
+    @classmethod
+    def paper_lqr(cls, scale=None) -> Polynomial:
+        """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``, scalar ``u``."""
+        return cls(2, 1, monomials=[(2, 0, 0), (0, 2, 0), (0, 0, 2), (1, 1, 0), (1, 0, 1),
+                                    (0, 1, 1)], scale=scale)
+
+    def __repr__(self) -> str:
+        return f"Polynomial(size={self.size}, nx={self.nx}, nu={self.nu})"
+
+    def _features(self, zs: np.ndarray) -> np.ndarray:
+        return np.prod(zs[:, None, :] ** self.exponents[None], axis=2)
+
+    def u_quadratic_form(self, x) -> QuadraticInU:
+        """Per-state coefficients of every feature as a quadratic in raw ``u``.
+
+        With ``s = a * u + b`` the scaled controls, a monomial's control part is
+        1, ``s_i``, ``s_i^2`` or ``s_i s_j``; expanding in ``u`` gives ``H, g, c``.
+        """
+        if not self.quadratic_in_u:
+            raise ValueError("u_quadratic_form: basis has monomials of degree > 2 in u")
+        nx, nu = self.nx, self.nu
+        x = _check_rows("x", x, nx)
+        xs = 2.0 * (x - self.lower[:nx]) / (self.upper[:nx] - self.lower[:nx]) - 1.0
+        xpart = np.prod(xs[:, None, :] ** self.exponents[None, :, :nx], axis=2)  # (P, F)
+        a = 2.0 / (self.upper[nx:] - self.lower[nx:])
+        b = -1.0 - a * self.lower[nx:]
+        F = self.size
+        Hs, gs, cs = np.zeros((F, nu, nu)), np.zeros((F, nu)), np.zeros(F)
+        for f, e in enumerate(self.exponents[:, nx:]):  # control part in scaled s
+            idx = [i for i in range(nu) for _ in range(e[i])]
+            if not idx:
+                cs[f] = 1.0
+            elif len(idx) == 1:
+                gs[f, idx[0]] = 1.0
+            else:
+                i, j = idx
+                Hs[f, i, j] += 0.5
+                Hs[f, j, i] += 0.5
+        # s^T Hs s + gs.s + cs with s = a u + b, in u
+        Hu = Hs * a[None, :, None] * a[None, None, :]
+        gu = (2.0 * np.einsum("fij,j->fi", Hs, b) + gs) * a[None, :]
+        cu = np.einsum("i,fij,j->f", b, Hs, b) + gs @ b + cs
+        return QuadraticInU(xpart[:, :, None, None] * Hu[None], xpart[:, :, None] * gu[None],
+                            xpart * cu[None])
+
+
+def _exponents(n: int, d: int):
+    for combo in itertools.combinations_with_replacement(range(n), d):
+        e = [0] * n
+        for i in combo:
+            e[i] += 1
+        yield tuple(e)
