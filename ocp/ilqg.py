@@ -3,9 +3,11 @@
 The OCP ``min_u w . xi`` (eq. 3/4) is solved by repeated backward Riccati
 passes about a nominal trajectory and closed-loop forward rollouts
 ``u = clamp(u_bar + alpha k + K (x - x_bar))``.  Both passes are compiled CasADi
-Functions (:mod:`ocp.ilqg_build`).  By default the accept/regularise logic below
-runs inside CasADi too (:mod:`ocp.ilqg_fused`); ``fused=False`` runs the same
-logic as a Python loop (the reference implementation).
+Functions (:mod:`ocp.ilqg_build`), evaluated on numpy arrays bound to CasADi
+``FunctionBuffer``s (:mod:`ocp.ilqg_loop`: about 5 us per call, no conversions);
+the accept/regularise logic below is a Python loop.  ``fused=True`` runs the same
+logic inside CasADi (:mod:`ocp.ilqg_fused`), in chunks of several iterations;
+the MX virtual machine makes that slower than the buffered loop.
 
 Line search: the full step ``alpha = 1`` is tried first and accepted when its
 actual decrease is at least ``full_step_ratio`` times the expected decrease
@@ -40,6 +42,7 @@ import numpy as np
 
 from .ilqg_build import build_ilqg
 from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
+from .ilqg_loop import Workspace, run_loop, workspace
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
@@ -47,47 +50,18 @@ __all__ = ["solve_ilqg"]
 _DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4,
              "mu_max": 1e10, "mu_factor": 1.6, "mu_power": 1.0, "accept_ratio": 1e-4,
              "full_step_ratio": 0.5, "line_search": tuple(10.0 ** np.linspace(0, -3, 8)),
-             "pick": "best", "fused": True}
+             "pick": "best", "fused": False}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir")
 
 
-_MIDPOINTS: dict = {}  # default initial controls as DM, per problem structure
+_MIDPOINTS: dict = {}  # default initial controls (flat), per problem structure
 
 
-def _np(dm: ca.DM) -> np.ndarray:
-    """DM -> 2-D numpy array (the nonzeros route is the cheaper one for dense values)."""
-    if dm.nnz() != dm.numel():
-        return dm.full()
-    return np.array(dm.nonzeros()).reshape(dm.shape, order="F")
-
-
-class _Passes:
-    """The compiled passes, called on CasADi DM values (no numpy round trips in the loop)."""
-
-    def __init__(self, fns, w):
-        self.fns, self.w = fns, ca.DM(w)
-        self.N, self.nx, self.nu = fns.horizon, fns.nx, fns.nu
-        self.x0 = None
-
-    def forward(self, x0, Xb, Ub, K, k, alpha):
-        X, U, xi, cost = self.fns.forward.call([x0, Xb, Ub, K, k, alpha, self.w])
-        return X, U, xi, float(cost)
-
-    def line_search(self, x0, Xb, Ub, K, k, alphas):
-        costs = self.fns.line_search.call([x0, Xb, Ub, K, k, alphas, self.w])[0]
-        return np.array(costs.nonzeros())
-
-    def backward(self, X, U, k_prev, mu):
-        K, k, status = self.fns.backward.call([X, U, k_prev, self.w, mu])
-        dV1, dV2, n_fail, finite = status.nonzeros()
-        return K, k, (dV1, dV2), int(n_fail), np.isfinite(finite + dV1 + dV2)
-
-
-def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess, x0: ca.DM):
-    """Rollout of the initial guess: closed loop on a previous result's gains, else open loop."""
-    N, nx, nu = passes.N, passes.nx, passes.nu
-    zeros_K, zeros_k = ca.DM.zeros(nu, nx * N), ca.DM.zeros(nu, N)
+def _initial_trajectory(problem: OCP, ws: Workspace, initial_guess) -> None:
+    """Roll out the initial guess into ``ws``: closed loop on a previous result's gains,
+    else open loop."""
+    N, nx, nu = ws.N, ws.nx, ws.nu
     if isinstance(initial_guess, OCPResult) and initial_guess.K is not None:
         K_prev = np.asarray(initial_guess.K, float)
         x_prev = np.asarray(initial_guess.x, float)
@@ -95,27 +69,29 @@ def _initial_trajectory(problem: OCP, passes: _Passes, initial_guess, x0: ca.DM)
             raise ValueError(f"initial_guess: K {K_prev.shape} / x {x_prev.shape} do not match "
                              f"horizon {N}, nx {nx}, nu {nu}")
         u_prev = initial_controls(problem, initial_guess)
-        K_flat = np.transpose(K_prev, (1, 0, 2)).reshape(nu, N * nx)
-        return passes.forward(x0, ca.DM(x_prev.T), ca.DM(u_prev.T), ca.DM(K_flat), zeros_k, 0.0)
+        # column-major (nu, N*nx) with block t = K[t]: flat index i + nu*(j + nx*t)
+        ws.rollout(x_prev.ravel(), u_prev.ravel(), np.transpose(K_prev, (0, 2, 1)).ravel())
+        return
     if initial_guess is None:
         if problem.structure not in _MIDPOINTS:
-            _MIDPOINTS[problem.structure] = ca.DM(initial_controls(problem).T)
+            _MIDPOINTS[problem.structure] = initial_controls(problem).ravel()
         u0 = _MIDPOINTS[problem.structure]
     else:
-        u0 = ca.DM(initial_controls(problem, initial_guess).T)
-    return passes.forward(x0, ca.DM.zeros(nx, N + 1), u0, zeros_K, zeros_k, 0.0)
+        u0 = initial_controls(problem, initial_guess).ravel()
+    ws.rollout(0.0, u0, 0.0)
 
 
-def _solve_fused(chunks, passes, X, U, xi, cost, opt):
+def _solve_fused(chunks, ws: Workspace, opt):
     """Run fused chunks of ILQG steps (:mod:`ocp.ilqg_fused`) until one reports done."""
-    N, nx, nu = passes.N, passes.nx, passes.nu
-    shapes = layout(N, nx, nu, xi.numel())
+    N, nx, nu = ws.N, ws.nx, ws.nu
+    shapes = layout(N, nx, nu, ws.nw)
     init, chunks = chunks
     params = [opt["tol"], opt["mu_min"], opt["mu_max"], opt["mu_factor"], opt["accept_ratio"],
               opt["mu_power"], opt["max_iterations"], float(opt["pick"] == "best"),
               opt["full_step_ratio"]]
-    fixed = ca.vertcat(passes.w, passes.x0, ca.DM(params))
-    z = init.call([X, U, xi, cost, float(opt["mu_init"])])[0]
+    fixed = ca.DM(np.concatenate([ws.w, ws.x0, params]))
+    X, U = ca.DM(ws.X.reshape((nx, N + 1), order="F")), ca.DM(ws.U.reshape((nu, N), order="F"))
+    z = init.call([X, U, ca.DM(ws.xi), float(ws.cost[0]), float(opt["mu_init"])])[0]
     done_at = sum(r * c for n, (r, c) in shapes[:STATE.index("done")])
     logs, M = [], 2
     while True:
@@ -136,8 +112,10 @@ def _solve_fused(chunks, passes, X, U, xi, cost, opt):
         log.append(entry)
     reason = int(get["reason"][0, 0])
     message = REASONS[reason] + (f"={opt['mu_max']:g}" if reason == 3 else "")
-    return (get["X"], get["U"], get["xi"], float(get["cost"][0, 0]), get["K"], get["k"], log,
-            int(get["it"][0, 0]), reason == 1, message)
+    for name in ("X", "U", "xi", "K", "k"):
+        np.copyto(getattr(ws, name), get[name].ravel(order="F"))
+    ws.cost[0] = get["cost"][0, 0]
+    return log, int(get["it"][0, 0]), reason == 1, message
 
 
 def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
@@ -156,7 +134,7 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         ``mu_init`` (0), ``mu_min`` (1e-4), ``mu_max`` (1e10), ``mu_factor``
         (1.6), ``mu_power`` (1), ``accept_ratio`` (1e-4), ``full_step_ratio``
         (0.5), ``line_search`` (8 step lengths, 1 to 1e-3), ``pick`` ("best"),
-        ``fused`` (True).  Build (:func:`ocp.ilqg_build.build_ilqg`):
+        ``fused`` (False).  Build (:func:`ocp.ilqg_build.build_ilqg`):
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
         MACCEPA hitting task needs True), ``box_iterations``,
         ``box_line_search``, ``expand`` (True), ``compile`` (False: gcc, about
@@ -207,92 +185,29 @@ def _prepare(problem: OCP, options: dict):
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
     chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
               if opt["fused"] else None)
-    return opt, alphas, ca.DM(alphas).T, fns, chunks
+    return opt, alphas, fns, chunks
 
 
-def _solve(problem: OCP, initial_guess, opt, alphas, alpha_row, fns, chunks) -> OCPResult:
+def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks) -> OCPResult:
     t_start = time.perf_counter()
-    passes = _Passes(fns, problem.weights)
-    N, nx, nu = passes.N, passes.nx, passes.nu
-    x0 = passes.x0 = ca.DM(problem.x0)
-    X, U, xi, cost = _initial_trajectory(problem, passes, initial_guess, x0)
-    log: list[dict] = []
-    mu, delta, f = float(opt["mu_init"]), 1.0, float(opt["mu_factor"])
-    k_prev = ca.DM.zeros(nu, N)
+    ws = workspace(fns, problem.basis.size, alphas.size)
+    N, nx, nu = ws.N, ws.nx, ws.nu
+    ws.x0[:], ws.w[:] = problem.x0, problem.weights
+    _initial_trajectory(problem, ws, initial_guess)
     K = k = None
-    success, message, it = False, "maximum iterations reached", 0
-
-    def increase(mu, delta):
-        delta = max(delta * f, f)
-        return max(mu * delta, opt["mu_min"]), delta
-
-    if not (np.isfinite(cost) and np.all(np.isfinite(X.nonzeros()))):
+    if not (np.isfinite(ws.cost[0]) and np.all(np.isfinite(ws.X))):
+        log, it, success = [], 0, False
         message = ("initial rollout is not finite (NaN/inf): the plant diverges under the "
                    "initial controls")
     elif opt["fused"]:
-        X, U, xi, cost, K, k, log, it, success, message = _solve_fused(
-            chunks, passes, X, U, xi, cost, opt)
+        log, it, success, message = _solve_fused(chunks, ws, opt)
     else:
-        while True:
-            K, k, dV, n_fail, finite = passes.backward(X, U, k_prev, mu)
-            if not finite:
-                message = "non-finite derivatives or gains (NaN/inf) about the nominal trajectory"
-                break
-            if n_fail:
-                mu, delta = increase(mu, delta)
-                log.append({"iteration": it, "cost": cost, "expected": np.nan, "actual": np.nan,
-                            "mu": mu, "alpha": 0.0, "accepted": False,
-                            "note": f"Q_uu not PD at {n_fail} nodes"})
-                if mu > opt["mu_max"]:
-                    message = (f"regularisation exceeded mu_max={opt['mu_max']:g}: Q_uu not "
-                               "positive definite")
-                    break
-                continue
-            if -(dV[0] + dV[1]) < opt["tol"] * max(1.0, abs(cost)):
-                success, message = True, "converged: expected decrease below tol"
-                break
-            if it >= opt["max_iterations"]:
-                break
-            it += 1
-            alpha = float(alphas[0])  # the full step first: accepted outright if its ratio is good
-            Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
-            expected, actual = -(alpha * dV[0] + alpha**2 * dV[1]), cost - cn
-            accepted = bool(np.isfinite(cn) and expected > 0
-                            and actual >= opt["full_step_ratio"] * expected)
-            if not accepted:  # parallel search over all step lengths, in one call
-                costs = passes.line_search(x0, X, U, K, k, alpha_row)
-                exp_all = -(alphas * dV[0] + alphas**2 * dV[1])
-                act_all = cost - costs
-                ok = (np.isfinite(costs) & (exp_all > 0)
-                      & (act_all >= opt["accept_ratio"] * exp_all))
-                accepted = bool(ok.any())
-                j = (int(np.argmax(np.where(ok, act_all, -np.inf))) if opt["pick"] == "best"
-                     else int(np.argmax(ok))) if accepted else len(alphas) - 1
-                alpha, expected, actual = float(alphas[j]), float(exp_all[j]), float(act_all[j])
-                if accepted:
-                    Xn, Un, xin, cn = passes.forward(x0, X, U, K, k, alpha)
-            log.append({"iteration": it, "cost": cn if accepted else cost,
-                        "expected": float(expected), "actual": float(actual), "mu": mu,
-                        "alpha": alpha, "accepted": accepted})
-            if accepted:
-                X, U, xi, cost = Xn, Un, xin, cn
-                k_prev = k  # warm start of the projected-Newton box-QP
-                if alpha >= alphas[0]:
-                    delta = min(delta / f, 1 / f)
-                    mu = max(mu * delta, opt["mu_min"]) if mu > 0 else 0.0
-                else:  # a short step: the quadratic model overreaches, shrink the step
-                    mu = max(mu, opt["mu_min"]) / alpha ** opt["mu_power"]
-            else:
-                mu, delta = increase(mu, delta)
-                if mu > opt["mu_max"]:
-                    message = (f"line search failed and regularisation exceeded "
-                               f"mu_max={opt['mu_max']:g}")
-                    break
+        log, it, success, message = run_loop(ws, opt, alphas)
+    if np.isfinite(ws.cost[0]) and np.all(np.isfinite(ws.X)):  # gains of the last pass
+        K = ws.K.reshape((N, nx, nu)).transpose(0, 2, 1).copy()
+        k = ws.k.reshape((N, nu)).copy()
+    x, u = ws.X.reshape((N + 1, nx)).copy(), ws.U.reshape((N, nu)).copy()
     elapsed = time.perf_counter() - t_start
-    if K is not None:
-        K = np.transpose((_np(K) if isinstance(K, ca.DM) else K).reshape(nu, N, nx), (1, 0, 2))
-        k = (_np(k) if isinstance(k, ca.DM) else k).T
-    X, U, xi = (_np(v) if isinstance(v, ca.DM) else v for v in (X, U, xi))
-    return OCPResult(x=X.T, u=U.T, cost=float(cost), features=xi.ravel(),
+    return OCPResult(x=x, u=u, cost=float(ws.cost[0]), features=ws.xi.copy(),
                      success=success, message=message, iterations=it, solve_time=elapsed,
                      K=K, k=k, log=log, solver="ilqg")

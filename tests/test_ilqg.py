@@ -84,7 +84,7 @@ def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
 
 def test_python_loop_and_fused_chunks_agree():
     problem = _hitting(wrist(), STARTS[0])
-    fused, loop = solve_ilqg(problem), solve_ilqg(problem, fused=False)
+    fused, loop = solve_ilqg(problem, fused=True), solve_ilqg(problem)
     assert fused.success and loop.success
     assert fused.iterations == loop.iterations
     assert fused.cost == pytest.approx(loop.cost, rel=1e-12)

@@ -1,0 +1,163 @@
+"""The ILQG iteration loop (Todorov & Li 2005) on numpy buffers bound to the compiled passes.
+
+Each compiled pass of :mod:`ocp.ilqg_build` is evaluated through a CasADi
+``FunctionBuffer``: its inputs and outputs are numpy arrays bound once, so a
+call costs about 5 us instead of the 20 us of ``Function.call`` plus 30-70 us
+per numpy <-> ``DM`` conversion.  The loop body (line search, Levenberg-
+Marquardt schedule, stopping test) is the one documented in :mod:`ocp.ilqg`.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+__all__ = ["Workspace", "workspace", "run_loop"]
+
+
+class _Bound:
+    """One compiled Function with numpy arrays bound to all its inputs and outputs."""
+
+    def __init__(self, fn, inputs: list, outputs: list):
+        self.buffer, self.evaluate = fn.buffer()
+        self.keep = inputs + outputs  # the buffer holds raw pointers: keep the arrays alive
+        for i, a in enumerate(inputs):
+            assert a.size == fn.nnz_in(i) and a.flags.c_contiguous
+            self.buffer.set_arg(i, a)
+        for i, a in enumerate(outputs):
+            assert a.size == fn.nnz_out(i) and a.flags.c_contiguous
+            self.buffer.set_res(i, a)
+
+    def __call__(self):
+        self.evaluate()
+
+
+class Workspace:
+    """Preallocated arrays (flat, column-major like CasADi) and the bound passes.
+
+    ``X, U, xi, cost`` hold the nominal trajectory, ``Xc, Uc, xic, costc`` the
+    candidate rollout; ``K, k`` the gains of the last backward pass.
+    """
+
+    def __init__(self, fns, nw: int, n_alphas: int):
+        N, nx, nu = fns.horizon, fns.nx, fns.nu
+        self.N, self.nx, self.nu, self.nw = N, nx, nu, nw
+        z = np.zeros
+        self.x0, self.w, self.mu, self.alpha = z(nx), z(nw), z(1), z(1)
+        self.X, self.U, self.xi, self.cost = z(nx * (N + 1)), z(nu * N), z(nw), z(1)
+        self.Xc, self.Uc, self.xic, self.costc = z(nx * (N + 1)), z(nu * N), z(nw), z(1)
+        self.K, self.k, self.k_prev, self.status = z(nu * nx * N), z(nu * N), z(nu * N), z(4)
+        self.alphas, self.costs = z(n_alphas), z(n_alphas)
+        self.forward = _Bound(fns.forward, [self.x0, self.X, self.U, self.K, self.k, self.alpha,
+                                            self.w], [self.Xc, self.Uc, self.xic, self.costc])
+        self.backward = _Bound(fns.backward, [self.X, self.U, self.k_prev, self.w, self.mu],
+                               [self.K, self.k, self.status])
+        self.line_search = _Bound(fns.line_search, [self.x0, self.X, self.U, self.K, self.k,
+                                                    self.alphas, self.w], [self.costs])
+
+    def accept(self):
+        """The candidate becomes the nominal trajectory."""
+        np.copyto(self.X, self.Xc)
+        np.copyto(self.U, self.Uc)
+        np.copyto(self.xi, self.xic)
+        self.cost[0] = self.costc[0]
+
+    def rollout(self, X_bar, U_bar, K_flat, alpha=0.0):
+        """Closed-loop rollout from ``x0`` about (X_bar, U_bar) with gains K; made nominal."""
+        np.copyto(self.X, X_bar)
+        np.copyto(self.U, U_bar)
+        np.copyto(self.K, K_flat)
+        self.k[:] = 0.0
+        self.alpha[0] = alpha
+        self.forward()
+        self.accept()
+
+
+_LOCAL = threading.local()  # a FunctionBuffer is not re-entrant: one workspace per thread
+
+
+def workspace(fns, nw: int, n_alphas: int) -> Workspace:
+    """The workspace of ``fns`` for the calling thread (built once)."""
+    cache = _LOCAL.__dict__.setdefault("workspaces", {})
+    key = (id(fns), nw, n_alphas)
+    if key not in cache:
+        cache[key] = (fns, Workspace(fns, nw, n_alphas))  # holding fns pins its id
+    return cache[key][1]
+
+
+def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
+    """ILQG iterations from the nominal trajectory in ``ws``.
+
+    Returns ``(log, iterations, success, message)``; the final
+    trajectory is left in ``ws.X, ws.U, ws.xi, ws.cost`` and the gains of the
+    last backward pass in ``ws.K, ws.k``.
+    """
+    log: list[dict] = []
+    mu, delta, f = float(opt["mu_init"]), 1.0, float(opt["mu_factor"])
+    mu_min, mu_max, tol = opt["mu_min"], opt["mu_max"], opt["tol"]
+    full_ratio, ratio, max_it = opt["full_step_ratio"], opt["accept_ratio"], opt["max_iterations"]
+    pick_best, power = opt["pick"] == "best", opt["mu_power"]
+    a_full = float(alphas[0])
+    ws.alphas[:] = alphas
+    ws.k_prev[:] = 0.0
+    cost = float(ws.cost[0])
+    it, status = 0, ws.status
+    while True:
+        ws.mu[0] = mu
+        ws.backward()
+        dV1, dV2, n_fail, finite = status
+        if not np.isfinite(finite + dV1 + dV2):
+            return log, it, False, ("non-finite derivatives or gains (NaN/inf) about the "
+                                    "nominal trajectory")
+        if n_fail:
+            delta = max(delta * f, f)
+            mu = max(mu * delta, mu_min)
+            log.append({"iteration": it, "cost": cost, "expected": np.nan, "actual": np.nan,
+                        "mu": mu, "alpha": 0.0, "accepted": False,
+                        "note": f"Q_uu not PD at {int(n_fail)} nodes"})
+            if mu > mu_max:
+                return log, it, False, (f"regularisation exceeded mu_max={mu_max:g}: Q_uu not "
+                                        "positive definite")
+            continue
+        if -(dV1 + dV2) < tol * max(1.0, abs(cost)):
+            return log, it, True, "converged: expected decrease below tol"
+        if it >= max_it:
+            return log, it, False, "maximum iterations reached"
+        it += 1
+        alpha = a_full  # the full step first: accepted outright if its ratio is good
+        ws.alpha[0] = alpha
+        ws.forward()
+        cn = float(ws.costc[0])
+        expected, actual = -(alpha * dV1 + alpha**2 * dV2), cost - cn
+        accepted = bool(np.isfinite(cn) and expected > 0 and actual >= full_ratio * expected)
+        if not accepted:  # parallel search over all step lengths, in one call
+            ws.line_search()
+            exp_all = -(alphas * dV1 + alphas**2 * dV2)
+            act_all = cost - ws.costs
+            ok = np.isfinite(ws.costs) & (exp_all > 0) & (act_all >= ratio * exp_all)
+            accepted = bool(ok.any())
+            j = (int(np.argmax(np.where(ok, act_all, -np.inf))) if pick_best
+                 else int(np.argmax(ok))) if accepted else len(alphas) - 1
+            alpha, expected, actual = float(alphas[j]), float(exp_all[j]), float(act_all[j])
+            if accepted:
+                ws.alpha[0] = alpha
+                ws.forward()
+                cn = float(ws.costc[0])
+        log.append({"iteration": it, "cost": cn if accepted else cost, "expected": expected,
+                    "actual": actual, "mu": mu, "alpha": alpha, "accepted": accepted})
+        if accepted:
+            ws.accept()
+            cost = cn
+            np.copyto(ws.k_prev, ws.k)  # warm start of the projected-Newton box-QP
+            if alpha >= a_full:
+                delta = min(delta / f, 1 / f)
+                mu = max(mu * delta, mu_min) if mu > 0 else 0.0
+            else:  # a short step: the quadratic model overreaches, shrink the step
+                mu = max(mu, mu_min) / alpha**power
+        else:
+            delta = max(delta * f, f)
+            mu = max(mu * delta, mu_min)
+            if mu > mu_max:
+                return log, it, False, (f"line search failed and regularisation exceeded "
+                                        f"mu_max={mu_max:g}")
