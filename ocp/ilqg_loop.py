@@ -9,6 +9,7 @@ Marquardt schedule, stopping test) is the one documented in :mod:`ocp.ilqg`.
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -106,8 +107,8 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
     while True:
         ws.mu[0] = mu
         ws.backward()
-        dV1, dV2, n_fail, finite = status
-        if not np.isfinite(finite + dV1 + dV2):
+        dV1, dV2, n_fail, finite = status.tolist()  # Python floats: cheap scalar arithmetic
+        if not math.isfinite(finite + dV1 + dV2):
             return log, it, False, ("non-finite derivatives or gains (NaN/inf) about the "
                                     "nominal trajectory")
         if n_fail:
@@ -128,9 +129,9 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
         alpha = a_full  # the full step first: accepted outright if its ratio is good
         ws.alpha[0] = alpha
         ws.forward()
-        cn = float(ws.costc[0])
+        cn = ws.costc.item()
         expected, actual = -(alpha * dV1 + alpha**2 * dV2), cost - cn
-        accepted = bool(np.isfinite(cn) and expected > 0 and actual >= full_ratio * expected)
+        accepted = math.isfinite(cn) and expected > 0 and actual >= full_ratio * expected
         if not accepted:  # parallel search over all step lengths, in one call
             ws.line_search()
             exp_all = -(alphas * dV1 + alphas**2 * dV2)
@@ -143,7 +144,7 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
             if accepted:
                 ws.alpha[0] = alpha
                 ws.forward()
-                cn = float(ws.costc[0])
+                cn = ws.costc.item()
         log.append({"iteration": it, "cost": cn if accepted else cost, "expected": expected,
                     "actual": actual, "mu": mu, "alpha": alpha, "accepted": accepted})
         if accepted:
