@@ -26,7 +26,10 @@ Levenberg-Marquardt schedule on ``Q_uu + mu I`` (after Tassa, Erez & Todorov
   ``mu = max(mu, mu_min) / alpha ** mu_power`` (a trust-region-like shrink).
 ``mu`` starts at ``mu_init`` (0) and, once switched on, stays at least
 ``mu_min``: a singular ``Q_uu`` (two muscles' co-contraction costs nothing)
-would fail every unregularised pass.  ``mu > mu_max`` ends the solve as failed.
+would fail every unregularised pass.  A node where ``Q_uu + mu I`` is still not
+positive definite is shifted alone (``node_shift``, a Gershgorin bound), so
+the pass does not fail; with ``node_shift=False`` it fails and raises ``mu``
+(on MACCEPA a third of the passes failed that way).  ``mu > mu_max`` ends the solve as failed.
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``.  Non-finite rollouts or gains end it with
@@ -52,7 +55,7 @@ _DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4
              "full_step_ratio": 0.5, "line_search": tuple(10.0 ** np.linspace(0, -3, 8)),
              "pick": "best", "fused": False}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
-               "compile", "cache_dir")
+               "compile", "cache_dir", "node_shift")
 
 
 _MIDPOINTS: dict = {}  # default initial controls (flat), per problem structure
@@ -137,9 +140,10 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         ``fused`` (False).  Build (:func:`ocp.ilqg_build.build_ilqg`):
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
         MACCEPA hitting task needs True), ``box_iterations``,
-        ``box_line_search``, ``expand`` (True), ``compile`` (False: gcc, about
-        20-40 s once per problem structure, cached on disk, then 3-4x faster
-        solves; worth it from a few hundred solves, e.g. MWAL), ``cache_dir``.
+        ``box_line_search``, ``expand`` (True), ``node_shift`` (True),
+        ``compile`` (False: gcc, about 20-70 s once per problem structure,
+        cached on disk, then 3-6x faster solves; worth it from a few hundred
+        solves, e.g. MWAL), ``cache_dir``.
 
     Returns
     -------

@@ -6,7 +6,9 @@ structure (plant, basis, dt, horizon, integrator) and option set:
 * ``backward(X, U, k_prev, w, mu) -> (K, k, status)``: derivatives of the
   dynamics and of the weighted cost at every node (exact first derivatives,
   Gauss-Newton or exact cost Hessians, optional second-order dynamics terms),
-  the Riccati recursion and, at every node, a projected-Newton box-QP for the
+  the Riccati recursion (a node whose ``Q_uu + mu I`` is not positive definite
+  is shifted alone, by a Gershgorin bound, unless ``node_shift=False``) and, at
+  every node, a box-QP for the
   controls (Tassa et al. 2014, Algorithm 1), unrolled for a fixed number of
   iterations so that it compiles.  ``status = (dV1, dV2, n_fail, finite)``: the
   expected-decrease terms, the number of nodes where ``Q_uu + mu I`` is not
@@ -213,6 +215,15 @@ def _backward_node(problem, opts) -> ca.Function:
     Qux = czz[nx:, :nx] + ca.mtimes([fu.T, Vxx_s, fx])
     Quu = 0.5 * (Quu + Quu.T)
     H = Quu + mu * ca.SX.eye(nu)  # Levenberg-Marquardt on the control Hessian
+    if opts["node_shift"]:
+        # where Q_uu + mu I is not positive definite, shift that node alone by a Gershgorin
+        # bound (then it is), instead of failing the whole pass and raising mu everywhere
+        _, pd = _chol(H, nu)
+        radius = [H[i, i] - sum(ca.fabs(H[i, j]) for j in range(nu) if j != i)
+                  for i in range(nu)]
+        scale = 1.0 + sum(ca.fabs(H[i, i]) for i in range(nu))
+        shift = ca.fmax(0.0, 1e-6 * scale - ca.mmin(ca.vertcat(*radius)))
+        H = ca.if_else(pd, H, H + shift * ca.SX.eye(nu))
     if any(lo or hi for lo, hi in sides):
         k, K, ok = _box_qp(H, Qu, Qux, ca.DM(lo) - u, ca.DM(hi) - u, k_prev, sides,
                            opts["box_iterations"], opts["box_line_search"])
@@ -325,7 +336,7 @@ _CACHE: dict = {}
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
                box_iterations: int = 4, box_line_search: int = 6, expand: bool = True,
                compile: bool = False, cache_dir: str | None = None,
-               n_alphas: int = 8) -> ILQGFunctions:
+               n_alphas: int = 8, node_shift: bool = True) -> ILQGFunctions:
     """Build (or fetch from the in-process cache) the compiled ILQG passes of ``problem``.
 
     Parameters
@@ -347,6 +358,9 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
     n_alphas : int
         Number of step lengths the line-search function rolls out at once.
+    node_shift : bool
+        Where ``Q_uu + mu I`` is not positive definite, add a Gershgorin shift
+        at that node only (no failed backward passes).
     """
     if hessian not in ("gauss-newton", "exact"):
         raise ValueError(f"hessian: expected 'gauss-newton' or 'exact', got {hessian!r}")
@@ -357,7 +371,7 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         raise ValueError(f"second_order: expected False, True or 'rhs', got {second_order!r}")
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
-            "expand": bool(expand)}
+            "expand": bool(expand), "node_shift": bool(node_shift)}
     key = (problem.structure, tuple(sorted(opts.items())), bool(compile), int(n_alphas))
     if key not in _CACHE:
         backward, forward = _build_backward(problem, opts), _build_forward(problem, opts)

@@ -61,13 +61,15 @@ def _hitting(plant, q0):
     return OCP(plant, hitting_basis(), W_HIT, x0, 0.02, 25)
 
 
-# MACCEPA's servo dynamics need the second-order (full DDP) dynamics terms; its full
-# five-start check is slow on 2 cores, the fast suite runs the extreme and middle starts
+# MACCEPA's servo dynamics need the second-order (full DDP) dynamics terms; the five-start
+# checks are slow on 2 cores (IPOPT dominates), the fast suite runs the extreme starts of
+# the wrist and the middle start of MACCEPA
 @pytest.mark.parametrize("make_plant,options,starts", [
-    (wrist, {}, STARTS),
-    (maccepa, {"second_order": True}, STARTS[[0, 2, 4]]),
+    (wrist, {}, STARTS[[0, 4]]),
+    (maccepa, {"second_order": True}, STARTS[[2]]),
+    pytest.param(wrist, {}, STARTS, marks=pytest.mark.slow),
     pytest.param(maccepa, {"second_order": True}, STARTS, marks=pytest.mark.slow),
-], ids=["wrist", "maccepa", "maccepa-all-starts"])
+], ids=["wrist", "maccepa", "wrist-all-starts", "maccepa-all-starts"])
 def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
     plant = make_plant()
     lo, hi = plant.control_bounds
@@ -126,6 +128,27 @@ def test_non_convex_cost_converges_with_regularisation():
                    - problem.evaluate(dn.reshape(u.shape))[1]) / (2 * h)
     assert np.abs(grad).max() < 1e-5
     assert result.cost < problem.evaluate(np.zeros_like(u))[1] - 0.1
+
+
+def test_node_shift_avoids_failed_passes_on_the_double_well():
+    basis = CostBasis(terminal={"miss": lambda x: (x[0] - 1.0) ** 2},
+                      running={"well": lambda x, u, xd: (u[0] ** 2 - 1.0) ** 2})
+    problem = OCP(point_mass(1.0), basis, [5.0, 1.0], [0.0, 0.0], 0.05, 20)
+    shifted, failing = solve_ilqg(problem), solve_ilqg(problem, node_shift=False)
+    assert shifted.success and failing.success
+    assert not any("note" in entry for entry in shifted.log)  # no pass rejected
+    assert any("not PD" in entry.get("note", "") for entry in failing.log)
+    assert shifted.cost < problem.evaluate(np.zeros((20, 1)))[1] - 0.1
+
+
+def test_results_do_not_alias_the_reused_buffers():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.3, 0.7], [-2.0, 1.0], 0.02, 40)
+    first = solve_ilqg(problem)
+    x, u, K, xi = first.x.copy(), first.u.copy(), first.K.copy(), first.features.copy()
+    second = solve_ilqg(problem.replace(weights=[0.9, 0.1], x0=[1.0, 0.0]))
+    assert np.abs(second.u - u).max() > 1e-3  # a different solution came out of the buffers
+    for before, after in ((x, first.x), (u, first.u), (K, first.K), (xi, first.features)):
+        np.testing.assert_array_equal(before, after)
 
 
 def _blow_up_plant():
