@@ -10,6 +10,7 @@ after a warm-up solve (compiled functions built and cached first).
     vs the same problem as a Plant with Euler steps and a quadratic CostBasis.
 (c) time per ILQG iteration vs horizon and vs state size.
 (d) warm vs cold starts along a sequence of nearby weight vectors.
+(e) ablation: the node-wise shift of non-PD ``Q_uu`` on MACCEPA.
 """
 
 from __future__ import annotations
@@ -59,8 +60,9 @@ def hitting_problem(plant, q0, weights=W_HIT):
 
 def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
-    out("ILQG options: wrist defaults; MACCEPA `second_order=True`. 'C' = the same passes "
-        "compiled with gcc (`compile=True`, on-disk cache; build time below).\n")
+    out("ILQG options: wrist defaults; MACCEPA `second_order=True` (defaults: buffered Python "
+        "loop, `node_shift=True`). 'C' = the same passes compiled with gcc (`compile=True`, "
+        "on-disk cache; build time below).\n")
     out("| plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
         "DMS [ms] | ILQG [ms] | ILQG C [ms] | speed-up | speed-up C |")
     out("|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -133,10 +135,10 @@ def bench_crocoddyl():
     out("| solver | cost | iterations | median solve [ms] | ratio to crocoddyl |")
     out("|---|---|---|---|---|")
     out(f"| crocoddyl SolverDDP | {ddp.cost:.10f} | {ddp.iter} | {t_c * 1e3:.3f} | 1 |")
-    for label, options in (("ILQG fused, SX VM (default)", {}),
-                           ("ILQG fused, compiled C", {"compile": True}),
-                           ("ILQG Python loop, SX VM", {"fused": False}),
-                           ("ILQG Python loop, compiled C", {"fused": False, "compile": True})):
+    for label, options in (("ILQG fused chunks, SX VM", {"fused": True}),
+                           ("ILQG fused chunks, compiled C", {"fused": True, "compile": True}),
+                           ("ILQG buffered loop, SX VM (default)", {}),
+                           ("ILQG buffered loop, compiled C", {"compile": True})):
         t_i, res = median_time(lambda o=options: solve_ilqg(problem, **o), REPEATS * 3)
         rel = abs(res.cost - ddp.cost) / abs(ddp.cost)
         u_err = np.abs(res.u - np.array(ddp.us)).max()
@@ -199,6 +201,25 @@ def bench_warm():
         f" / warm {statistics.median(warm_t) * 1e3:.1f} ms")
 
 
+def bench_ablation():
+    out("\n## (e) Ablation on MACCEPA (compiled C, 5 starts): node-wise shift vs failing passes\n")
+    out("| q0 [deg] | it (shift) | it (no shift) | failed passes (no shift) | "
+        "[ms] shift | [ms] no shift |")
+    out("|---|---|---|---|---|---|")
+    base = {"second_order": True, "compile": True}
+    times = ([], [])
+    for q0 in STARTS:
+        problem = hitting_problem(maccepa(), q0)
+        t_on, on = median_time(lambda p=problem: solve_ilqg(p, **base))
+        t_off, off = median_time(lambda p=problem: solve_ilqg(p, node_shift=False, **base))
+        times[0].append(t_on), times[1].append(t_off)
+        failed = sum("note" in entry for entry in off.log)
+        out(f"| {np.rad2deg(q0):.0f} | {on.iterations} | {off.iterations} | {failed} | "
+            f"{t_on * 1e3:.1f} | {t_off * 1e3:.1f} |")
+    out(f"\nmedian time with shift {statistics.median(times[0]) * 1e3:.1f} ms, without "
+        f"{statistics.median(times[1]) * 1e3:.1f} ms")
+
+
 def main():
     out("# ILQG benchmarks\n")
     out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
@@ -208,6 +229,7 @@ def main():
     bench_crocoddyl()
     bench_scaling()
     bench_warm()
+    bench_ablation()
     os.makedirs(os.path.join(os.path.dirname(__file__), "results"), exist_ok=True)
     with open(os.path.join(os.path.dirname(__file__), "results", "ilqg.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")

@@ -39,6 +39,9 @@ import numpy as np
 __all__ = ["ILQGFunctions", "build_ilqg"]
 
 _PD_MIN = 1e-12  # smallest Cholesky pivot accepted as positive definite
+# gcc -O1: on the MACCEPA backward pass (1.9 MB of C) 26 s against 40 s for -O2, and the
+# same run time (37 us per call both)
+_OPTIMISE = "-O1"
 
 
 @dataclass(frozen=True)
@@ -318,7 +321,7 @@ def _compile(fn: ca.Function, cache_dir: str) -> ca.Function:
         with open(c_file, "w") as fh:
             fh.write(code)
         tmp_lib = f"{lib}.{os.getpid()}.tmp"
-        subprocess.run(["gcc", "-O2", "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
+        subprocess.run(["gcc", _OPTIMISE, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
                        check=True, capture_output=True)
         os.replace(tmp_lib, lib)  # atomic: concurrent processes never see half a library
     return ca.external(fn.name(), lib)
