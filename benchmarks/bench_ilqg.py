@@ -60,14 +60,14 @@ def hitting_problem(plant, q0, weights=W_HIT):
 
 def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
-    out("ILQG options: wrist defaults; MACCEPA `second_order=True` (defaults: buffered Python "
+    out("ILQG options: wrist defaults; MACCEPA `second_order="rhs"` (defaults: buffered Python "
         "loop, `node_shift=True`). 'C' = the same passes compiled with gcc (`compile=True`, "
         "on-disk cache; build time below).\n")
     out("| plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
         "DMS [ms] | ILQG [ms] | ILQG C [ms] | speed-up | speed-up C |")
     out("|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios = {}
-    for plant, options in ((wrist(), {}), (maccepa(), {"second_order": True})):
+    for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
         ratios[plant.name] = ([], [])
         t0 = time.perf_counter()  # a fresh disk cache: the true gcc cost, paid once per structure
         solve_ilqg(hitting_problem(plant, 0.0), compile=True, cache_dir=tempfile.mkdtemp(),
@@ -206,7 +206,7 @@ def bench_ablation():
     out("| q0 [deg] | it (shift) | it (no shift) | failed passes (no shift) | "
         "[ms] shift | [ms] no shift |")
     out("|---|---|---|---|---|---|")
-    base = {"second_order": True, "compile": True}
+    base = {"second_order": "rhs", "compile": True}
     times = ([], [])
     for q0 in STARTS:
         problem = hitting_problem(maccepa(), q0)

@@ -139,10 +139,10 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         (0.5), ``line_search`` (8 step lengths, 1 to 1e-3), ``pick`` ("best"),
         ``fused`` (False).  Build (:func:`ocp.ilqg_build.build_ilqg`):
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
-        MACCEPA hitting task needs True), ``box_iterations``,
-        ``box_line_search``, ``expand`` (True), ``node_shift`` (True),
-        ``compile`` (False: gcc, about 20-70 s once per problem structure,
-        cached on disk, then 3-6x faster solves; worth it from a few hundred
+        MACCEPA hitting task needs True or "rhs", "rhs" is faster), ``box_iterations``,
+        ``box_line_search``, ``expand`` (not ``compile``), ``node_shift`` (True),
+        ``compile`` (False: gcc, a few seconds once per problem structure,
+        cached on disk, then 3-6x faster solves; worth it from about a hundred
         solves, e.g. MWAL), ``cache_dir``.
 
     Returns

@@ -19,9 +19,12 @@ structure (plant, basis, dt, horizon, integrator) and option set:
 
 Weights, ``x0``, the nominal trajectory and the regularisation ``mu`` are
 inputs, so one build serves every weight vector (MWAL never recompiles).
-Functions are built with ``mapaccum`` over one node and expanded to a flat SX
-graph; optionally they are compiled to C with gcc and cached on disk, keyed by
-a hash of the generated code.
+Functions are built with ``mapaccum`` over one node.  For CasADi's SX virtual
+machine they are expanded to a flat SX graph; when compiled to C with gcc
+(cached on disk, keyed by a hash of the generated code) they are not: the C
+code then loops over one node function instead of unrolling the horizon,
+which cuts gcc's time 10-15x (MACCEPA: 4 s instead of 45-70 s) at the same
+run time.
 """
 
 from __future__ import annotations
@@ -337,7 +340,7 @@ _CACHE: dict = {}
 
 
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
-               box_iterations: int = 4, box_line_search: int = 6, expand: bool = True,
+               box_iterations: int = 4, box_line_search: int = 6, expand: bool | None = None,
                compile: bool = False, cache_dir: str | None = None,
                n_alphas: int = 8, node_shift: bool = True) -> ILQGFunctions:
     """Build (or fetch from the in-process cache) the compiled ILQG passes of ``problem``.
@@ -355,8 +358,10 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
     box_iterations, box_line_search : int
         Unrolled projected-Newton iterations and line-search halvings of the
         per-node box-QP (only for bounded controls).
-    expand : bool
-        Flatten the passes to SX (faster evaluation).
+    expand : bool, optional
+        Flatten the passes to SX: faster in the SX virtual machine.  Default:
+        True unless ``compile`` (the C code of the unflattened passes loops
+        over the nodes, compiles 10-15x faster and runs as fast).
     compile : bool
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
     n_alphas : int
@@ -374,7 +379,8 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         raise ValueError(f"second_order: expected False, True or 'rhs', got {second_order!r}")
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
-            "expand": bool(expand), "node_shift": bool(node_shift)}
+            "expand": (not compile) if expand is None else bool(expand),
+            "node_shift": bool(node_shift)}
     key = (problem.structure, tuple(sorted(opts.items())), bool(compile), int(n_alphas))
     if key not in _CACHE:
         backward, forward = _build_backward(problem, opts), _build_forward(problem, opts)

@@ -61,14 +61,15 @@ def _hitting(plant, q0):
     return OCP(plant, hitting_basis(), W_HIT, x0, 0.02, 25)
 
 
-# MACCEPA's servo dynamics need the second-order (full DDP) dynamics terms; the five-start
+# MACCEPA's servo dynamics need second-order dynamics terms (the cheap one-Euler-step 'rhs'
+# estimate suffices and converges in fewer iterations than full DDP); the five-start
 # checks are slow on 2 cores (IPOPT dominates), the fast suite runs the extreme starts of
 # the wrist and the middle start of MACCEPA
 @pytest.mark.parametrize("make_plant,options,starts", [
     (wrist, {}, STARTS[[0, 4]]),
-    (maccepa, {"second_order": True}, STARTS[[2]]),
+    (maccepa, {"second_order": "rhs"}, STARTS[[2]]),
     pytest.param(wrist, {}, STARTS, marks=pytest.mark.slow),
-    pytest.param(maccepa, {"second_order": True}, STARTS, marks=pytest.mark.slow),
+    pytest.param(maccepa, {"second_order": "rhs"}, STARTS, marks=pytest.mark.slow),
 ], ids=["wrist", "maccepa", "wrist-all-starts", "maccepa-all-starts"])
 def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
     plant = make_plant()
