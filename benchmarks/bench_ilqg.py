@@ -60,7 +60,7 @@ def hitting_problem(plant, q0, weights=W_HIT):
 
 def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
-    out("ILQG options: wrist defaults; MACCEPA `second_order="rhs"` (defaults: buffered Python "
+    out("ILQG options: wrist defaults; MACCEPA `second_order='rhs'` (defaults: buffered Python "
         "loop, `node_shift=True`). 'C' = the same passes compiled with gcc (`compile=True`, "
         "on-disk cache; build time below).\n")
     out("| plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
@@ -78,12 +78,14 @@ def bench_hitting():
             t_dms, dms = median_time(lambda p=problem: solve_dms(p))
             t_ilqg, ilqg = median_time(lambda p=problem, o=options: solve_ilqg(p, **o))
             t_c, ilqg_c = median_time(lambda p=problem, o=options: solve_ilqg(p, compile=True, **o))
-            assert ilqg_c.iterations == ilqg.iterations
+            # the C code rounds differently from the SX VM: iteration counts may differ slightly
+            its = (f"{ilqg.iterations}" if ilqg_c.iterations == ilqg.iterations
+                   else f"{ilqg.iterations} (C {ilqg_c.iterations})")
             ratios[plant.name][0].append(t_dms / t_ilqg)
             ratios[plant.name][1].append(t_dms / t_c)
             out(f"| {plant.name} | {np.rad2deg(q0):.0f} | {dms.cost:.6f} | {ilqg.cost:.6f} | "
                 f"{(ilqg.cost - dms.cost) / abs(dms.cost):+.1e} | {dms.iterations} | "
-                f"{ilqg.iterations} | {t_dms * 1e3:.1f} | {t_ilqg * 1e3:.1f} | {t_c * 1e3:.1f} | "
+                f"{its} | {t_dms * 1e3:.1f} | {t_ilqg * 1e3:.1f} | {t_c * 1e3:.1f} | "
                 f"{t_dms / t_ilqg:.1f}x | {t_dms / t_c:.1f}x |")
         ratios[plant.name] += (build,)
     for name, (r, rc, build) in ratios.items():
