@@ -99,7 +99,8 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
     mu_min, mu_max, tol = opt["mu_min"], opt["mu_max"], opt["tol"]
     full_ratio, ratio, max_it = opt["full_step_ratio"], opt["accept_ratio"], opt["max_iterations"]
     pick_best, power = opt["pick"] == "best", opt["mu_power"]
-    a_full = float(alphas[0])
+    alpha_list = [float(a) for a in alphas]
+    a_full = alpha_list[0]
     ws.alphas[:] = alphas
     ws.k_prev[:] = 0.0
     cost = float(ws.cost[0])
@@ -134,13 +135,19 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
         accepted = math.isfinite(cn) and expected > 0 and actual >= full_ratio * expected
         if not accepted:  # parallel search over all step lengths, in one call
             ws.line_search()
-            exp_all = -(alphas * dV1 + alphas**2 * dV2)
-            act_all = cost - ws.costs
-            ok = np.isfinite(ws.costs) & (exp_all > 0) & (act_all >= ratio * exp_all)
-            accepted = bool(ok.any())
-            j = (int(np.argmax(np.where(ok, act_all, -np.inf))) if pick_best
-                 else int(np.argmax(ok))) if accepted else len(alphas) - 1
-            alpha, expected, actual = float(alphas[j]), float(exp_all[j]), float(act_all[j])
+            # plain Python over the few step lengths: numpy calls on 8 numbers cost more
+            choice, best = None, -math.inf
+            for a, c in zip(alpha_list, ws.costs.tolist()):
+                e, d = -(a * dV1 + a * a * dV2), cost - c
+                if math.isfinite(c) and e > 0 and d >= ratio * e and d > best:
+                    choice, best = (a, e, d), d  # strict '>': the first of equal decreases
+                    if not pick_best:
+                        break
+            accepted = choice is not None
+            if not accepted:
+                a = alpha_list[-1]
+                choice = (a, -(a * dV1 + a * a * dV2), cost - ws.costs[-1].item())
+            alpha, expected, actual = choice
             if accepted:
                 ws.alpha[0] = alpha
                 ws.forward()
