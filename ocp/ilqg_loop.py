@@ -123,6 +123,15 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
                                         "positive definite")
             continue
         if -(dV1 + dV2) < tol * max(1.0, abs(cost)):
+            # The step is computed already: take it unless it raises the cost.  On an
+            # LQ problem it is exact, and a warm start near the optimum would otherwise
+            # stop |du| ~ sqrt(tol) short of it (MWAL's weight error 1e-5 on LQR).
+            if -(dV1 + dV2) > 0:
+                ws.alpha[0] = a_full
+                ws.forward()
+                if ws.costc.item() <= cost:
+                    ws.accept()
+                    np.copyto(ws.k_prev, ws.k)
             return log, it, True, "converged: expected decrease below tol"
         if it >= max_it:
             return log, it, False, "maximum iterations reached"

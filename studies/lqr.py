@@ -45,9 +45,7 @@ SETTINGS = {
     "starts": [[float(q), 0.0] for q in range(-3, 4)],
     "incorrect_input_scale": 0.8,
     "solver": "ilqg",
-    # ILQG stops when the expected decrease is below tol; warm-started on an LQ
-    # problem that leaves |du| ~ sqrt(tol): 1e-10 gave weight error 1.2e-5.
-    "solver_options": {"ilqg": {"tol": 1e-18}},
+    "solver_options": {},
     # ranges ~ v*(w*) = (3.70, 0.59)
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6]},
     # auxiliary data: uniform in this box, 1.15 x the extent of the optimal paths at w*
