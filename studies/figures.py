@@ -87,19 +87,19 @@ def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
     paper = {"value_error": [45.27, 19.61, 18.84], "weight_error": [10.29, 4.47, 3.62]}
     for ax, key in zip(axes, ("value_error", "weight_error")):
-        mean = [1e3 * entries[M][key]["mean"] for M in Ms]
-        std = [1e3 * entries[M][key]["std"] for M in Ms]
-        ax.errorbar(Ms, mean, yerr=std, marker="o", capsize=4, label="this toolkit")
+        mean = np.array([1e3 * entries[M][key]["mean"] for M in Ms])
+        std = np.array([1e3 * entries[M][key]["std"] for M in Ms])
+        lower = np.minimum(std, 0.9 * mean)           # log axis: keep bars positive
+        ax.errorbar(Ms, mean, yerr=[lower, std], marker="o", capsize=4, label="this toolkit")
         ax.plot([300, 600, 900], paper[key], "s--", color="0.5", label="paper")
-        for ref, style in (("mb_correct", ":"), ("mf_poly", "-.")):
-            if ref in summary["methods"]:
-                ax.axhline(max(1e3 * summary["methods"][ref][key]["mean"], 1e-9), ls=style,
-                           color="k", lw=0.8, label=ref)
+        refs = [f"{ref} {1e3 * summary['methods'][ref][key]['mean']:.1e}"
+                for ref in ("mb_correct", "mf_poly") if ref in summary["methods"]]
+        ax.plot([], [], " ", label="; ".join(refs))
         ax.set_xlabel("auxiliary samples M")
         ax.set_ylabel(f"{key.replace('_', ' ')} x 1e-3")
-        ax.set_yscale("symlog", linthresh=1e-2)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
     fig.suptitle("LQR study: graph-Laplacian error against sample size (Table I)")
     fig.tight_layout()
     path = Path(out) / "lqr_error_vs_samples.png"
