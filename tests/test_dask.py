@@ -34,4 +34,5 @@ def test_dask_local_cluster_matches_local_run(tmp_path):
     local = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "local", jobs=1,
                       settings=SETTINGS, progress=False)
     assert _strip(on_dask) == _strip(local) == _strip(mixed)
-    assert len(list((tmp_path / "dask" / "trials").glob("*/*.json"))) == 4
+    # mb_correct is seed-independent (one run), mf_poly runs per trial
+    assert len(list((tmp_path / "dask" / "trials").glob("*/*.json"))) == 1 + 2
