@@ -23,17 +23,9 @@ from mfal.model_free import ModelFreeOracle  # noqa: E402
 from models import point_mass  # noqa: E402
 from ocp import quadratic_basis  # noqa: E402
 from studies.auxiliary import auxiliary_transitions  # noqa: E402
+from timing import timed  # noqa: E402  (benchmarks/timing.py)
 
 REPEATS = 7
-
-
-def timed(fn, repeats=REPEATS):
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
 
 
 def lqr_oracle(kind: str, samples: int, seed: int = 0):

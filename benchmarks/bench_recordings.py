@@ -41,18 +41,10 @@ from studies.recordings_sim import (
     hitting_problem,
     write_simulated_recordings,
 )
+from timing import timed  # noqa: E402  (benchmarks/timing.py)
 
 REPEATS = 7
 CHANNELS = ["u1", "u2", "u3"]
-
-
-def timed(fn, repeats=REPEATS):
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
 
 
 def bare_filtering(recs, smoothing: Smoothing):
