@@ -19,7 +19,6 @@ REPRODUCTION = {"lqr": (50, 3), "wrist": (50, 3), "sensors": (10, 1)}
 def _solution_figures(out: Path) -> list[Path]:
     import models
     import ocp
-    from mfal.model_based import get_solver
 
     basis, w = ocp.hitting_basis(), [0.6, 0.02, 0.38]
     figs = []
@@ -27,7 +26,7 @@ def _solution_figures(out: Path) -> list[Path]:
                             ("maccepa", models.maccepa(),
                              [np.deg2rad(-20), 0, np.deg2rad(-20), 0, 0, 0])):
         problem = ocp.OCP(plant, basis, w, x0, 0.02, 25)
-        result = get_solver("ilqg" if hasattr(ocp, "solve_ilqg") else "dms")(problem)
+        result = ocp.solve_ilqg(problem)
         figs.append(plot_solution(problem, result, out / f"solve_{name}.png",
                                   title=f"{name}: hitting task, w = {w}, q0 = -20 deg"))
     return figs
