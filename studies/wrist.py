@@ -50,10 +50,13 @@ SETTINGS = {
     "incorrect_damping_scale": 1.5,
     "solver": "ilqg",
     "mwal": {"max_iterations": 150, "tol": 1e-6},
-    # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each
-    "auxiliary": {"samples": 600, "state_box": [[-1.6, -30.0], [1.0, 30.0]]},
-    "model_free": {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
-                   "constant": True, "candidates": 11, "refine": 1},
+    # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each;
+    # it covers the expert's wind-up to q = -1.38 rad and the hit at 27 rad/s
+    "auxiliary": {"samples": 600, "state_box": [[-1.6, -10.0], [1.0, 35.0]]},
+    # the best measured setting (benchmarks/results/wrist_value_accuracy.md); a
+    # refinement round costs 10x per call for no accuracy
+    "model_free": {"n_eigenvectors": 60, "k": 30, "kernel_width": 0.6, "reference": 125,
+                   "constant": True, "candidates": 11, "refine": 0},
 }
 
 PAPER = {"weight_error": {"mb_correct": "0.002", "mb_incorrect": "0.452",
