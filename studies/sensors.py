@@ -52,6 +52,7 @@ SETTINGS = {
                    "constant": True, "candidates": 5, "refine": 0},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     "solver": "ilqg",
+    "maccepa_solver_options": {"ilqg": {"second_order": "rhs"}},
 }
 
 PAPER = {"u1+u2": "0.49 ± 0.03, 0.01 ± 0.02, 0.50 ± 0.03",
@@ -126,7 +127,7 @@ def _maccepa(settings: dict, weights) -> dict:
     for q in settings["starts_deg"]:
         q0 = np.deg2rad(q)
         r = solve(OCP(models.maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
-                      horizon))
+                      horizon), **settings["maccepa_solver_options"].get(settings["solver"], {}))
         xis.append(r.features)
         q_end.append(np.rad2deg(r.x[-1, 0]))
     xis = np.array(xis)

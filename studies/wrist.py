@@ -49,6 +49,9 @@ SETTINGS = {
     "true_weights": [0.5, 0.03, 0.47],
     "incorrect_damping_scale": 1.5,
     "solver": "ilqg",
+    # MACCEPA's servo dynamics need ILQG's second-order terms: without them its plans
+    # hit 200 iterations (same cost as DMS, but unconverged); with them 23-45
+    "maccepa_solver_options": {"ilqg": {"second_order": "rhs"}},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each;
     # it covers the expert's wind-up to q = -1.38 rad and the hit at 27 rad/s
@@ -102,11 +105,13 @@ def transfer_metrics(settings: dict, weights) -> tuple[dict, dict]:
     w_true = np.asarray(settings["true_weights"])
     target = settings["target_deg"]
     metrics, plans = {}, {}
-    for name, plant, starts in (("human", models.wrist(), wrist_starts(settings)),
-                                ("maccepa", models.maccepa(), maccepa_starts(settings))):
+    maccepa_opts = settings.get("maccepa_solver_options", {}).get(settings["solver"], {})
+    for name, plant, starts, opts in (
+            ("human", models.wrist(), wrist_starts(settings), {}),
+            ("maccepa", models.maccepa(), maccepa_starts(settings), maccepa_opts)):
         xis, qs, ok = [], [], True
         for x0 in starts:
-            r = solve(OCP(plant, basis, weights, x0, settings["dt"], settings["horizon"]))
+            r = solve(OCP(plant, basis, weights, x0, settings["dt"], settings["horizon"]), **opts)
             ok &= r.success
             xis.append(r.features)
             qs.append(np.rad2deg(r.x[:, 0]))
