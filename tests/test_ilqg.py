@@ -184,3 +184,18 @@ def test_bad_options_are_rejected():
         solve_ilqg(problem, line_search=[1.0, 2.0])
     with pytest.raises(ValueError, match="initial_guess"):
         solve_ilqg(problem, initial_guess=np.zeros((3, 1)))
+
+
+def test_warm_start_on_lq_problem_lands_on_the_optimum():
+    """A warm start whose expected decrease is already below tol still takes the exact step.
+
+    Before the fix the solver stopped |du| ~ sqrt(tol) short, which MWAL saw as a 1e-5
+    weight error on the LQR case.
+    """
+    first = OCP(point_mass(0.02), quadratic_basis(), [0.8, 0.2], [3.0, 0.0], 0.02, 2)
+    warm = solve_ilqg(first)
+    nearby = first.replace(weights=[0.8 + 1e-6, 0.2 - 1e-6])
+    result = solve_ilqg(nearby, initial_guess=warm)
+    exact = solve_dms(nearby)
+    assert result.success
+    np.testing.assert_allclose(result.u, exact.u, rtol=0, atol=1e-9)
