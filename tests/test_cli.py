@@ -1,0 +1,28 @@
+"""The `mfal` command: solve with a plot, clear errors, study wiring."""
+
+import pytest
+
+from studies.cli import main
+
+
+def test_solve_prints_summary_and_draws_plot(tmp_path, capsys):
+    plot = tmp_path / "wrist.png"
+    assert main(["solve", "wrist", "--solver", "dms", "--q0", "-10", "--plot", str(plot)]) == 0
+    out = capsys.readouterr().out
+    assert "Solve_Succeeded" in out and "accuracy" in out and "q(T) = 29.8" in out
+    assert plot.stat().st_size > 10_000
+
+
+def test_solve_maccepa_with_ilqg_converges(capsys):
+    assert main(["solve", "maccepa", "--q0", "0"]) == 0
+    assert "success=True" in capsys.readouterr().out
+
+
+def test_solve_rejects_wrong_number_of_weights(capsys):
+    assert main(["solve", "wrist", "--weights", "0.5", "0.5"]) == 2
+    assert "weights: basis 'hitting' has 3 features" in capsys.readouterr().err
+
+
+def test_unknown_plant_is_an_argparse_error():
+    with pytest.raises(SystemExit):
+        main(["solve", "robot"])
