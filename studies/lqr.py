@@ -24,11 +24,11 @@ from mfal.demonstrations import Transitions
 from mfal.model_free import ModelFreeOracle
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from mfal.mwal import mwal
-from models import point_mass
 from ocp import quadratic_basis
 
 from .auxiliary import auxiliary_transitions
 from .figures import lqr_figures
+from .plants import point_mass
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]

@@ -19,7 +19,6 @@ from itertools import combinations
 
 import numpy as np
 
-import models
 from mfal import feature_expectations
 from mfal.babbling import subsample_with_validation, transitions_from_recordings
 from mfal.model_based import get_solver
@@ -29,6 +28,7 @@ from mfal.recordings import load_recordings
 from ocp import OCP, hitting_basis
 
 from .mf_setup import laplacian_oracle, td_score
+from .plants import maccepa
 from .recordings_sim import ExperimentSettings, write_simulated_recordings
 from .runner import Study
 
@@ -126,7 +126,7 @@ def _maccepa(settings: dict, weights) -> dict:
     xis, q_end = [], []
     for q in settings["starts_deg"]:
         q0 = np.deg2rad(q)
-        r = solve(OCP(models.maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
+        r = solve(OCP(maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
                       horizon), **settings["maccepa_solver_options"].get(settings["solver"], {}))
         xis.append(r.features)
         q_end.append(np.rad2deg(r.x[-1, 0]))

@@ -26,7 +26,6 @@ import json
 
 import numpy as np
 
-import models
 from mfal import feature_expectations
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.mwal import mwal
@@ -35,6 +34,7 @@ from ocp import OCP, hitting_basis
 from .auxiliary import auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import laplacian_oracle
+from .plants import maccepa, wrist
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
@@ -89,7 +89,7 @@ def demonstrations(settings_json: str):
     """The expert's demonstrations and feature expectations (cached per process)."""
     s = json.loads(settings_json)
     basis = basis_from(s)
-    demos = expert_demonstrations(models.wrist(), basis, s["true_weights"], wrist_starts(s),
+    demos = expert_demonstrations(wrist(), basis, s["true_weights"], wrist_starts(s),
                                   s["dt"], s["horizon"], solver=s["solver"])
     return demos, feature_expectations(demos, basis)
 
@@ -107,8 +107,8 @@ def transfer_metrics(settings: dict, weights) -> tuple[dict, dict]:
     metrics, plans = {}, {}
     maccepa_opts = settings.get("maccepa_solver_options", {}).get(settings["solver"], {})
     for name, plant, starts, opts in (
-            ("human", models.wrist(), wrist_starts(settings), {}),
-            ("maccepa", models.maccepa(), maccepa_starts(settings), maccepa_opts)):
+            ("human", wrist(), wrist_starts(settings), {}),
+            ("maccepa", maccepa(), maccepa_starts(settings), maccepa_opts)):
         xis, qs, ok = [], [], True
         for x0 in starts:
             r = solve(OCP(plant, basis, weights, x0, settings["dt"], settings["horizon"]), **opts)
@@ -141,7 +141,7 @@ def _learnt(settings: dict, oracle, extra: dict | None = None) -> dict:
 
 def _model_based(settings: dict, damping_scale: float) -> dict:
     demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
-    oracle = ModelBasedOracle(models.wrist(damping_scale=damping_scale), basis_from(settings),
+    oracle = ModelBasedOracle(wrist(damping_scale), basis_from(settings),
                               demos.start_states, settings["dt"], settings["horizon"],
                               solver=settings["solver"])
     return _learnt(settings, oracle, {"solver_failures": oracle.failures})
@@ -161,7 +161,7 @@ def mf(settings: dict, rng: np.random.Generator) -> dict:
     """Model-free MWAL: graph-Laplacian LSPIf/LSTDf on auxiliary data (redrawn per trial)."""
     demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
     aux = settings["auxiliary"]
-    plant = models.wrist()
+    plant = wrist()
     data = auxiliary_transitions(plant, settings["dt"], aux["samples"], rng,
                                  state_box=aux["state_box"])
     oracle = laplacian_oracle(data, basis_from(settings), demos.start_states,
