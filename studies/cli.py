@@ -40,9 +40,9 @@ def cmd_solve(args) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    # MACCEPA's servo dynamics need ILQG's second-order terms to converge (23-45
-    # iterations instead of 200 unconverged)
-    options = {"second_order": "rhs"} if args.plant == "maccepa" and args.solver == "ilqg" else {}
+    from .plants import MACCEPA_ILQG_OPTIONS
+
+    options = MACCEPA_ILQG_OPTIONS if args.plant == "maccepa" and args.solver == "ilqg" else {}
     result = get_solver(args.solver)(problem, **options)
     names = problem.basis.names
     print(f"{problem.plant.name} / {result.solver}: {result.message} "

@@ -12,7 +12,13 @@ import functools
 import models
 from models.plant import Plant
 
-__all__ = ["wrist", "maccepa", "point_mass"]
+__all__ = ["wrist", "maccepa", "point_mass", "MACCEPA_ILQG_OPTIONS"]
+
+# ILQG options for MACCEPA plans.  Its servo dynamics need the second-order terms of
+# the dynamics: without them the hitting task stops unconverged at 200 iterations,
+# with them it converges in 23-92.  The wrist is the other way round (with them it
+# stops at 200, without in 57-92), so this is per plant, not an ILQG default.
+MACCEPA_ILQG_OPTIONS = {"second_order": "rhs"}
 
 
 @functools.lru_cache(maxsize=None)

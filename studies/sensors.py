@@ -28,7 +28,7 @@ from mfal.recordings import load_recordings
 from ocp import OCP, hitting_basis
 
 from .mf_setup import laplacian_oracle, td_score
-from .plants import maccepa
+from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, write_simulated_recordings
 from .runner import Study
 
@@ -52,7 +52,7 @@ SETTINGS = {
                    "constant": True, "candidates": 5, "refine": 0},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     "solver": "ilqg",
-    "maccepa_solver_options": {"ilqg": {"second_order": "rhs"}},
+    "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
 }
 
 PAPER = {"u1+u2": "0.49 ± 0.03, 0.01 ± 0.02, 0.50 ± 0.03",

@@ -34,7 +34,7 @@ from ocp import OCP, hitting_basis
 from .auxiliary import auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import laplacian_oracle
-from .plants import maccepa, wrist
+from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
@@ -49,9 +49,7 @@ SETTINGS = {
     "true_weights": [0.5, 0.03, 0.47],
     "incorrect_damping_scale": 1.5,
     "solver": "ilqg",
-    # MACCEPA's servo dynamics need ILQG's second-order terms: without them its plans
-    # hit 200 iterations (same cost as DMS, but unconverged); with them 23-45
-    "maccepa_solver_options": {"ilqg": {"second_order": "rhs"}},
+    "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each;
     # it covers the expert's wind-up to q = -1.38 rad and the hit at 27 rad/s
