@@ -7,6 +7,8 @@ the greedy step) is read off the transitions themselves.
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from mfal.bases import GraphLaplacian
@@ -16,7 +18,9 @@ from ocp.features import CostBasis
 
 __all__ = ["data_box", "laplacian_oracle", "td_score"]
 
-GREEDY_KEYS = ("candidates", "refine", "ridge", "support_radius")
+# keyword options of the oracle itself; every other option configures the basis
+ORACLE_KEYS = tuple(name for name, p in inspect.signature(ModelFreeOracle).parameters.items()
+                    if p.kind is p.KEYWORD_ONLY and name != "holdout")
 
 
 def data_box(transitions: Transitions, margin: float = 0.05):
@@ -33,20 +37,17 @@ def laplacian_oracle(transitions: Transitions, cost_basis: CostBasis, start_stat
     """A graph-Laplacian :class:`ModelFreeOracle` configured by ``options``.
 
     ``options`` holds the basis parameters (``n_eigenvectors``, ``k``,
-    ``kernel_width``, ``reference``, ``constant``) and the oracle's (``candidates``,
-    ``refine``, ``ridge``, ...).  Reference samples are drawn in the data's box.
+    ``kernel_width``, ``reference``, ``constant``) and the oracle's keyword options
+    (``candidates``, ``refine``, ``ridge``, ``clip_values``, ...).  Reference samples are drawn in the data's box.
     """
     opts = dict(options)
-    oracle_kw = {k: opts.pop(k) for k in list(opts) if k in GREEDY_KEYS}
-    extra = opts.pop("oracle", {})
+    oracle_kw = {k: opts.pop(k) for k in list(opts) if k in ORACLE_KEYS}
     lo, hi = data_box(transitions)
     basis = GraphLaplacian(opts.pop("n_eigenvectors"), rng=rng, scale=(lo, hi), **opts)
-    if control_box is None:
-        nx = transitions.nx
+    if control_box is None:  # the recorded controls' range
         control_box = (transitions.u.min(axis=0), transitions.u.max(axis=0))
-        control_box = (np.maximum(control_box[0], lo[nx:]), np.minimum(control_box[1], hi[nx:]))
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
-                           holdout=holdout, **oracle_kw, **extra)
+                           holdout=holdout, **oracle_kw)
 
 
 def td_score(cost_basis: CostBasis, start_states, horizon: int, options: dict,
