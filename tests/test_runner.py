@@ -8,7 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from studies.runner import Study, run_study, trial_seed, STUDIES
