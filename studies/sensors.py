@@ -27,7 +27,7 @@ from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import load_recordings
 from ocp import OCP, hitting_basis
 
-from .mf_setup import laplacian_oracle, td_score
+from .mf_setup import TDScore
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, write_simulated_recordings
 from .runner import Study
@@ -98,13 +98,11 @@ def _method(channels: tuple):
         data = transitions_from_recordings(babbling_recs, channels, dt)
         opts = settings["model_free"]
         cv = settings["cross_validation"]
-        sub = subsample_with_validation(
-            data, settings["n_train"], settings["n_test"],
-            td_score(basis, demos.start_states, demos.horizon, opts, rng,
-                     np.ones(basis.size) / basis.size),
-            cv["threshold"], cv["max_retries"], rng)
-        oracle = laplacian_oracle(sub.train, basis, demos.start_states, demos.horizon, opts,
-                                  rng, holdout=sub.test)
+        score = TDScore(basis, demos.start_states, demos.horizon, opts, rng,
+                        np.ones(basis.size) / basis.size)
+        sub = subsample_with_validation(data, settings["n_train"], settings["n_test"], score,
+                                        cv["threshold"], cv["max_retries"], rng)
+        oracle = score.oracle_for(sub.train, sub.test)
         result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                       **settings["mwal"])
         metrics = {"weights": result.weights, "iterations": result.iterations,
