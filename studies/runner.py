@@ -222,17 +222,23 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         if m in spec.seed_independent:
             summary["methods"][m]["seed_independent"] = True
     write_json(out / "summary.json", summary)
-    write_outputs(spec, summary, out)
+    write_outputs(spec, summary, out, records)
     return summary
 
 
-def write_outputs(spec: Study, summary: dict, out: Path) -> list[Path]:
-    """``table.md``, the learning curves and the study's figures (listed in ``figures.json``)."""
+def write_outputs(spec: Study, summary: dict, out: Path,
+                  records: dict[str, list[dict]] | None = None) -> list[Path]:
+    """``table.md``, the learning curves and the study's figures (listed in ``figures.json``).
+
+    ``records`` are the trial records per method (default: read from ``out/trials``).
+    """
     from .report import plot_learning_curves
 
     if spec.table:
         (out / "table.md").write_text(spec.table(summary))
-    curves = {m: [r["curves"] for r in recs] for m, recs in load_trials(out).items()
+    records = load_trials(out) if records is None else records
+    curves = {m: [r["curves"] for r in sorted(recs, key=lambda r: r["trial"])]
+              for m, recs in records.items()
               if m in summary["methods"] and any(r["curves"].get("J_MWAL") for r in recs)}
     figures = []
     if curves:
