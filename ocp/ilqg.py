@@ -141,9 +141,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
         MACCEPA hitting task needs True or "rhs", "rhs" is faster), ``box_iterations``,
         ``box_line_search``, ``expand`` (not ``compile``), ``node_shift`` (True),
-        ``compile`` (False: gcc, a few seconds once per problem structure,
-        cached on disk, then 3-6x faster solves; worth it from about a hundred
-        solves, e.g. MWAL), ``cache_dir``.
+        ``compile`` (default: True when ``gcc`` is on the PATH; C code
+        cached on disk, 3-6x faster solves, a cold build no slower than the
+        SX one; False: CasADi's SX virtual machine), ``cache_dir``.
 
     Returns
     -------

@@ -32,8 +32,10 @@ from __future__ import annotations
 import hashlib
 import itertools
 import os
+import shutil
 import subprocess
 import tempfile
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -341,7 +343,7 @@ _CACHE: dict = {}
 
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
                box_iterations: int = 4, box_line_search: int = 6, expand: bool | None = None,
-               compile: bool = False, cache_dir: str | None = None,
+               compile: bool | None = None, cache_dir: str | None = None,
                n_alphas: int = 8, node_shift: bool = True) -> ILQGFunctions:
     """Build (or fetch from the in-process cache) the compiled ILQG passes of ``problem``.
 
@@ -362,8 +364,12 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         Flatten the passes to SX: faster in the SX virtual machine.  Default:
         True unless ``compile`` (the C code of the unflattened passes loops
         over the nodes, compiles 10-15x faster and runs as fast).
-    compile : bool
+    compile : bool, optional
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
+        Default: when ``gcc`` is on the PATH (a cold build then takes 1.2-2.4 s
+        against 0.2-2.7 s for the flattened SX graph, a cached one 0.04-0.11 s,
+        and solves run 3-6x faster); if that automatic compile fails, the SX
+        passes are used with a warning.
     n_alphas : int
         Number of step lengths the line-search function rolls out at once.
     node_shift : bool
@@ -377,17 +383,23 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
             raise ValueError(f"{name}: must be a positive integer, got {v}")
     if second_order not in (False, True, "rhs"):
         raise ValueError(f"second_order: expected False, True or 'rhs', got {second_order!r}")
+    automatic = compile is None
+    compile = shutil.which("gcc") is not None if automatic else bool(compile)
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": (not compile) if expand is None else bool(expand),
             "node_shift": bool(node_shift)}
-    key = (problem.structure, tuple(sorted(opts.items())), bool(compile), int(n_alphas))
+    key = (problem.structure, tuple(sorted(opts.items())), compile, int(n_alphas), cache_dir)
     if key not in _CACHE:
-        backward, forward = _build_backward(problem, opts), _build_forward(problem, opts)
-        search = _build_line_search(forward, n_alphas, opts)
-        if compile:
-            where = cache_dir or default_cache_dir()
-            backward, forward, search = (_compile(fn, where) for fn in (backward, forward, search))
-        _CACHE[key] = ILQGFunctions(backward, forward, search, problem.plant.nx,
-                                    problem.plant.nu, problem.horizon)
+        fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
+        fns.append(_build_line_search(fns[1], n_alphas, opts))
+        try:
+            fns = [_compile(fn, cache_dir or default_cache_dir()) for fn in fns] if compile \
+                else fns
+        except (OSError, subprocess.CalledProcessError) as error:
+            if not automatic:
+                raise
+            warnings.warn(f"compile: gcc failed ({error}); using the SX virtual machine")
+            fns = [_flatten(fn, {"expand": expand is None or expand}) for fn in fns]
+        _CACHE[key] = ILQGFunctions(*fns, problem.plant.nx, problem.plant.nu, problem.horizon)
     return _CACHE[key]

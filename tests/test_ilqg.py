@@ -199,3 +199,33 @@ def test_warm_start_on_lq_problem_lands_on_the_optimum():
     exact = solve_dms(nearby)
     assert result.success
     np.testing.assert_allclose(result.u, exact.u, rtol=0, atol=1e-9)
+
+
+def test_compiled_by_default_when_gcc_exists_else_sx(monkeypatch):
+    import shutil
+
+    import ocp.ilqg_build as build
+
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, 7)
+    compiled = solve_ilqg(problem)
+    sx = solve_ilqg(problem, compile=False)
+    if shutil.which("gcc"):
+        assert build.build_ilqg(problem).backward.class_name() == "External"
+    assert build.build_ilqg(problem, compile=False).backward.class_name() == "SXFunction"
+    np.testing.assert_allclose(compiled.u, sx.u, rtol=1e-10, atol=1e-12)
+
+    def broken_gcc(fn, cache_dir):
+        raise OSError("no gcc here")
+
+    # an automatic compile that fails falls back to the SX passes with a warning;
+    # an explicit compile=True reports the failure
+    monkeypatch.setattr(build, "_compile", broken_gcc)
+    monkeypatch.setattr(build.shutil, "which", lambda name: "/usr/bin/gcc")
+    other = problem.replace(horizon=9)
+    with pytest.warns(UserWarning, match="gcc failed"):
+        fns = build.build_ilqg(other)
+    assert fns.backward.class_name() == "SXFunction"
+    with pytest.raises(OSError, match="no gcc"):
+        build.build_ilqg(other, box_iterations=3, compile=True)
+    result = solve_ilqg(other)
+    assert result.success and result.iterations == 1
