@@ -4,13 +4,15 @@ Run from the repository root: ``python benchmarks/bench_ilqg.py [--quick]``.
 Prints tables and writes ``benchmarks/results/ilqg.md``.  Times are medians
 after a warm-up solve (compiled functions built and cached first).
 
-(a) wrist and MACCEPA hitting tasks (notes.md settings, 5 starts, N = 25):
-    ILQG vs DMS (IPOPT) cost and median solve time.
+(a) wrist and MACCEPA hitting tasks (5 starts, N = 25; the task scaling of
+    studies/wrist.py and that of notes.md): ILQG vs DMS (IPOPT) cost and median
+    solve time.
 (b) LQR nx = 4, nu = 2, N = 100: crocoddyl ``ActionModelLQR`` + ``SolverDDP``
     vs the same problem as a Plant with Euler steps and a quadratic CostBasis.
 (c) time per ILQG iteration vs horizon and vs state size.
 (d) warm vs cold starts along a sequence of nearby weight vectors.
 (e) ablation: the node-wise shift of non-PD ``Q_uu`` on MACCEPA.
+(f) build time of the passes: SX flattening vs gcc (cold and cached on disk).
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ QUICK = "--quick" in sys.argv
 REPEATS = 3 if QUICK else 7
 STARTS = np.deg2rad([-20.0, -10.0, 0.0, 10.0, 20.0])
 W_HIT = np.array([0.6, 0.02, 0.38])
+# (basis, weights): studies/wrist.py's scaling (eps 0.1, Z 0.01) and notes.md's (eps 0.01, Z 0.005)
+TASKS = {"study": (hitting_basis(np.deg2rad(30.0), 0.01, 0.1), np.array([0.5, 0.03, 0.47])),
+         "notes": (hitting_basis(), W_HIT)}
 lines: list[str] = []
 
 
@@ -53,45 +58,50 @@ def median_time(solve, repeats=REPEATS):
     return statistics.median(times), result
 
 
-def hitting_problem(plant, q0, weights=W_HIT):
+def hitting_problem(plant, q0, weights=W_HIT, basis=None):
     x0 = [q0, 0.0] if plant.nx == 2 else [q0, 0.0, q0, 0.0, 0.0, 0.0]
-    return OCP(plant, hitting_basis(), weights, x0, 0.02, 25)
+    return OCP(plant, basis or hitting_basis(), weights, x0, 0.02, 25)
 
 
 def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
-    out("ILQG options: wrist defaults; MACCEPA `second_order='rhs'` (defaults: buffered Python "
-        "loop, `node_shift=True`). 'C' = the same passes compiled with gcc (`compile=True`, "
-        "on-disk cache; build time below).\n")
-    out("| plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
-        "DMS [ms] | ILQG [ms] | ILQG C [ms] | speed-up | speed-up C |")
-    out("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out("ILQG options: wrist defaults; MACCEPA `second_order='rhs'`. Default = the passes "
+        "compiled with gcc (on-disk cache; build time below); 'SX' = `compile=False`, "
+        "CasADi's SX virtual machine. Task scaling 'study' = studies/wrist.py (eps 0.1, "
+        "Z 0.01, w = (0.5, 0.03, 0.47)); 'notes' = notes.md (eps 0.01, Z 0.005, "
+        "w = (0.6, 0.02, 0.38)).\n")
+    out("| task | plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
+        "DMS [ms] | ILQG [ms] | ILQG SX [ms] | speed-up | speed-up SX |")
+    out("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios = {}
-    for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
-        ratios[plant.name] = ([], [])
-        t0 = time.perf_counter()  # a fresh disk cache: the true gcc cost, paid once per structure
-        solve_ilqg(hitting_problem(plant, 0.0), compile=True, cache_dir=tempfile.mkdtemp(),
-                   **options)
-        build = time.perf_counter() - t0
-        for q0 in STARTS:
-            problem = hitting_problem(plant, q0)
-            t_dms, dms = median_time(lambda p=problem: solve_dms(p))
-            t_ilqg, ilqg = median_time(lambda p=problem, o=options: solve_ilqg(p, **o))
-            t_c, ilqg_c = median_time(lambda p=problem, o=options: solve_ilqg(p, compile=True, **o))
-            # the C code rounds differently from the SX VM: iteration counts may differ slightly
-            its = (f"{ilqg.iterations}" if ilqg_c.iterations == ilqg.iterations
-                   else f"{ilqg.iterations} (C {ilqg_c.iterations})")
-            ratios[plant.name][0].append(t_dms / t_ilqg)
-            ratios[plant.name][1].append(t_dms / t_c)
-            out(f"| {plant.name} | {np.rad2deg(q0):.0f} | {dms.cost:.6f} | {ilqg.cost:.6f} | "
-                f"{(ilqg.cost - dms.cost) / abs(dms.cost):+.1e} | {dms.iterations} | "
-                f"{its} | {t_dms * 1e3:.1f} | {t_ilqg * 1e3:.1f} | {t_c * 1e3:.1f} | "
-                f"{t_dms / t_ilqg:.1f}x | {t_dms / t_c:.1f}x |")
-        ratios[plant.name] += (build,)
-    for name, (r, rc, build) in ratios.items():
-        out(f"\n{name}: median speed-up {statistics.median(r):.1f}x (SX virtual machine), "
-            f"{statistics.median(rc):.1f}x (compiled C; build + gcc {build:.0f} s once per "
-            "structure, then cached on disk) -- target >= 20x")
+    for task, (basis, weights) in TASKS.items():
+        for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
+            name = f"{task} {plant.name}"
+            ratios[name] = ([], [])
+            t0 = time.perf_counter()  # a fresh disk cache: the true gcc cost, once per structure
+            solve_ilqg(hitting_problem(plant, 0.0, weights, basis), cache_dir=tempfile.mkdtemp(),
+                       **options)
+            build = time.perf_counter() - t0
+            for q0 in STARTS:
+                problem = hitting_problem(plant, q0, weights, basis)
+                t_dms, dms = median_time(lambda p=problem: solve_dms(p))
+                t_c, ilqg = median_time(lambda p=problem, o=options: solve_ilqg(p, **o))
+                t_sx, ilqg_sx = median_time(lambda p=problem, o=options:
+                                            solve_ilqg(p, compile=False, **o))
+                # C rounds differently from the SX VM: iteration counts may differ slightly
+                its = (f"{ilqg.iterations}" if ilqg_sx.iterations == ilqg.iterations
+                       else f"{ilqg.iterations} (SX {ilqg_sx.iterations})")
+                ratios[name][0].append(t_dms / t_c)
+                ratios[name][1].append(t_dms / t_sx)
+                out(f"| {task} | {plant.name} | {np.rad2deg(q0):.0f} | {dms.cost:.6f} | "
+                    f"{ilqg.cost:.6f} | {(ilqg.cost - dms.cost) / abs(dms.cost):+.1e} | "
+                    f"{dms.iterations} | {its} | {t_dms * 1e3:.1f} | {t_c * 1e3:.1f} | "
+                    f"{t_sx * 1e3:.1f} | {t_dms / t_c:.1f}x | {t_dms / t_sx:.1f}x |")
+            ratios[name] += (build,)
+    for name, (rc, r, build) in ratios.items():
+        out(f"\n{name}: median speed-up {statistics.median(rc):.1f}x (default, compiled C; "
+            f"cold build incl. gcc {build:.1f} s once per structure, then cached on disk), "
+            f"{statistics.median(r):.1f}x (SX virtual machine) -- target >= 20x")
 
 
 def lqr_pair(nx=4, nu=2, horizon=100, dt=0.01, seed=0):
@@ -137,10 +147,10 @@ def bench_crocoddyl():
     out("| solver | cost | iterations | median solve [ms] | ratio to crocoddyl |")
     out("|---|---|---|---|---|")
     out(f"| crocoddyl SolverDDP | {ddp.cost:.10f} | {ddp.iter} | {t_c * 1e3:.3f} | 1 |")
-    for label, options in (("ILQG fused chunks, SX VM", {"fused": True}),
-                           ("ILQG fused chunks, compiled C", {"fused": True, "compile": True}),
-                           ("ILQG buffered loop, SX VM (default)", {}),
-                           ("ILQG buffered loop, compiled C", {"compile": True})):
+    for label, options in (("ILQG fused chunks, SX VM", {"fused": True, "compile": False}),
+                           ("ILQG fused chunks, compiled C", {"fused": True}),
+                           ("ILQG buffered loop, SX VM", {"compile": False}),
+                           ("ILQG buffered loop, compiled C (default)", {})):
         t_i, res = median_time(lambda o=options: solve_ilqg(problem, **o), REPEATS * 3)
         rel = abs(res.cost - ddp.cost) / abs(ddp.cost)
         u_err = np.abs(res.u - np.array(ddp.us)).max()
@@ -158,7 +168,8 @@ def time_per_iteration(problem, **options):
 
 
 def bench_scaling():
-    out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting, q0 = -20 deg)\n")
+    out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting, q0 = -20 deg, default "
+        "compiled C)\n")
     out("| N | iterations | solve [ms] | per iteration [us] |")
     out("|---|---|---|---|")
     plant = wrist()
@@ -177,7 +188,7 @@ def bench_scaling():
 
 
 def bench_warm():
-    out("\n## (d) Warm vs cold starts along nearby weight vectors (wrist, q0 = 0)\n")
+    out("\n## (d) Warm vs cold starts along nearby weight vectors (wrist, q0 = 0, compiled C)\n")
     plant = wrist()
     rng = np.random.default_rng(1)
     weights = [W_HIT]
@@ -208,7 +219,7 @@ def bench_ablation():
     out("| q0 [deg] | it (shift) | it (no shift) | failed passes (no shift) | "
         "[ms] shift | [ms] no shift |")
     out("|---|---|---|---|---|---|")
-    base = {"second_order": "rhs", "compile": True}
+    base = {"second_order": "rhs"}
     times = ([], [])
     for q0 in STARTS:
         problem = hitting_problem(maccepa(), q0)
@@ -222,6 +233,28 @@ def bench_ablation():
         f"{statistics.median(times[1]) * 1e3:.1f} ms")
 
 
+def bench_build():
+    from ocp import ilqg_build
+
+    out("\n## (f) Build time per problem structure (once per process; the default compiles)\n")
+    out("| problem | SX flattened (`compile=False`) [s] | C, cold disk cache [s] | "
+        "C, cached on disk [s] |")
+    out("|---|---|---|---|")
+    basis, weights = TASKS["study"]
+    cases = (("wrist hitting", hitting_problem(wrist(), 0.0, weights, basis), {}),
+             ("MACCEPA hitting, rhs", hitting_problem(maccepa(), 0.0, weights, basis),
+              {"second_order": "rhs"}),
+             ("LQR nx 4, N 100", lqr_pair()[0], {}))
+    for label, problem, options in cases:
+        where, times = tempfile.mkdtemp(), []
+        for kw in ({"compile": False}, {"cache_dir": where}, {"cache_dir": where}):
+            ilqg_build._CACHE.clear()  # the in-process cache would hide the build
+            t0 = time.perf_counter()
+            ilqg_build.build_ilqg(problem, **options, **kw)
+            times.append(time.perf_counter() - t0)
+        out(f"| {label} | {times[0]:.2f} | {times[1]:.2f} | {times[2]:.2f} |")
+
+
 def main():
     out("# ILQG benchmarks\n")
     out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
@@ -232,6 +265,7 @@ def main():
     bench_scaling()
     bench_warm()
     bench_ablation()
+    bench_build()
     os.makedirs(os.path.join(os.path.dirname(__file__), "results"), exist_ok=True)
     with open(os.path.join(os.path.dirname(__file__), "results", "ilqg.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
