@@ -31,8 +31,18 @@ positive definite is shifted alone (``node_shift``, a Gershgorin bound), so
 the pass does not fail; with ``node_shift=False`` it fails and raises ``mu``
 (on MACCEPA a third of the passes failed that way).  ``mu > mu_max`` ends the solve as failed.
 
+Measured on the hitting tasks (both task scalings, 5 starts, wrist and MACCEPA),
+none of these cut the iteration count: Tassa's schedule (any accepted step
+lowers ``mu``, floor 0 or ``mu_min``), a trust-region ratio rule, Levenberg-
+Marquardt on ``mu`` alone without line search (2-3x more passes), ``mu_power``
+0 / 0.5 / 2, ``mu_min`` 3e-5 to 3e-4, ``pick="first"``, sequential Armijo
+backtracking, second-order terms on the wrist.  Some of them land in worse local
+minima (1-5 % cost).  The count comes from the eps-absolute features, which are
+linear outside their band: the model holds only near the current active sets.
+
 The solve converges when the expected decrease of a full step falls below
-``tol * max(1, |cost|)``.  Non-finite rollouts or gains end it with
+``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations
+fewer) and 1e-7 already misses DMS by 2e-4 on MACCEPA.  Non-finite rollouts or gains end it with
 ``success=False`` and a message.
 """
 
