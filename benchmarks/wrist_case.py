@@ -14,6 +14,7 @@ import numpy as np
 
 from mfal.bases import GraphLaplacian
 from mfal.model_free import ModelFreeOracle
+from mfal.product_basis import GaussianGrid, QuadraticInControls
 from models import wrist
 from ocp import OCP, hitting_basis, solve_dms
 from studies.auxiliary import auxiliary_transitions
@@ -52,6 +53,14 @@ def laplacian(rng, n_eigenvectors=30, k=10, kernel_width=0.5, reference=125,
     scale = (np.r_[state_box[0], U_BOX[0]], np.r_[state_box[1], U_BOX[1]])
     return GraphLaplacian(n_eigenvectors, k, kernel_width, reference=reference, rng=rng,
                           scale=scale, constant=constant)
+
+
+def quadratic_grid(points=6, width=1.0, state_box=STATE_BOX, unpenalised=None):
+    """Gaussian grid over the state box (x) (1, u, u u^T); ``unpenalised=()`` ridges every column."""
+    basis = QuadraticInControls(GaussianGrid(state_box, points, width), 2, control_scale=U_BOX)
+    if unpenalised is not None:
+        basis.unpenalised = tuple(unpenalised)
+    return basis
 
 
 def oracle(samples=600, seed=0, horizon=HORIZON, dt=DT, basis_options=None, **options):

@@ -5,7 +5,8 @@ the 5 starts (the demonstrations).  Each trial draws new auxiliary data (M = 600
 and reference samples, then runs :func:`mfal.mwal.mwal` (adaptive step rule,
 ranges (0.5, 30, 1)) from uniform weights.  Needs ``mfal.mwal`` (the lead's MWAL loop).
 
-Run from the repository root: ``python benchmarks/wrist_mf_mwal.py [trials]``.
+Run from the repository root: ``python benchmarks/wrist_mf_mwal.py [trials] [label filter]``
+(with a filter it only prints).
 Writes ``benchmarks/results/wrist_mf_mwal.md``.
 """
 
@@ -21,21 +22,28 @@ ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 
 import wrist_case as wc  # noqa: E402
-from wrist_value_accuracy import WIDE  # noqa: E402
+from wrist_value_accuracy import GRID, WIDE  # noqa: E402
 
 from mfal.model_free import ModelFreeOracle  # noqa: E402
 from mfal.mwal import mwal  # noqa: E402
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 10
-SETTINGS = [("60 eigvecs, k=30, width 0.6 (clip: default)", WIDE, {}, wc.DT, wc.HORIZON),
+SETTINGS = [("graph Laplacian: 60 eigvecs, k=30, width 0.6 (clip: default)", WIDE, {}, wc.DT,
+             wc.HORIZON),
             ("  + cross-fit", WIDE, {"cross_fit": True}, wc.DT, wc.HORIZON),
-            ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10)]
+            ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10),
+            ("grid 6x6 (x) quadratic in u, ridge 2e-2 on the bumps only", GRID, {}, wc.DT,
+             wc.HORIZON)]
+ONLY = sys.argv[2] if len(sys.argv) > 2 else ""  # run only the settings whose label has this
 
 
 def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
     rng = np.random.default_rng(seed)
     data = wc.transitions(600, rng, dt=dt)
-    basis = wc.laplacian(rng, **basis_opts)
+    if basis_opts.get("basis") == "grid":
+        basis = wc.quadratic_grid(**{k: v for k, v in basis_opts.items() if k != "basis"})
+    else:
+        basis = wc.laplacian(rng, **basis_opts)
     t = time.perf_counter()
     orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX,
                           **{"refine": 0, **oracle_opts})
@@ -54,6 +62,8 @@ def main() -> None:
              "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
              "| iterations (median) |", "|---|---|---|---|---|---|"]
     for label, bopt, oopt, dt, horizon in SETTINGS:
+        if ONLY not in label:
+            continue
         rows = [trial(s, bopt, oopt, dt, horizon, ve) for s in range(TRIALS)]
         err = np.array([r[1] for r in rows])
         line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
@@ -61,7 +71,8 @@ def main() -> None:
                 f"| {np.median([r[2] for r in rows]):.1f} | {np.median([r[3] for r in rows]):.0f} |")
         lines.append(line)
         print(line, flush=True)
-    (ROOT / "results" / "wrist_mf_mwal.md").write_text("\n".join(lines) + "\n")
+    if not ONLY:  # a partial run only prints
+        (ROOT / "results" / "wrist_mf_mwal.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -37,6 +37,8 @@ WIDE = dict(n_eigenvectors=60, k=30, kernel_width=0.6, constant=True)
 
 NO_WINDUP_BOX = ([-0.6, -10.0], [1.0, 35.0])  # misses the expert's wind-up below -0.6 rad
 BIG = dict(n_eigenvectors=100, k=30, kernel_width=0.6, constant=True, reference=300)
+# QuadraticInControls over a Gaussian grid of states (wc.quadratic_grid), closed-form greedy step
+GRID = dict(basis="grid", points=6, width=1.0)
 
 SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("naive: 30 eigvecs, k=10, width 0.5, const, no clip", NAIVE, {"clip_values": False},
@@ -54,6 +56,17 @@ SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10, wc.STATE_BOX),
     ("  + dt 0.05, 10 backups, cross-fit", WIDE, {"cross_fit": True}, 0.05, 10, wc.STATE_BOX),
     ("L = 300, 100 eigvecs, k=30, width 0.6", BIG, {}, 0.02, 25, wc.STATE_BOX),
+    ("grid 6x6 (x) quadratic in u, ridge 2e-2 on the bumps only (default)", GRID, {}, 0.02, 25,
+     wc.STATE_BOX),
+    ("  + ridge on every column", GRID, {"unpenalised": ()}, 0.02, 25, wc.STATE_BOX),
+    ("  + ridge 1e-2", GRID, {"ridge": 1e-2}, 0.02, 25, wc.STATE_BOX),
+    ("  + ridge 5e-2", GRID, {"ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
+    ("  + grid 5x5", {**GRID, "points": 5}, {}, 0.02, 25, wc.STATE_BOX),
+    ("  + grid 7x7", {**GRID, "points": 7}, {}, 0.02, 25, wc.STATE_BOX),
+    ("  + bump width 0.8", {**GRID, "width": 0.8}, {}, 0.02, 25, wc.STATE_BOX),
+    ("  + no clip", GRID, {"clip_values": False}, 0.02, 25, wc.STATE_BOX),
+    ("  + cross-fit", GRID, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
+    ("  + dt 0.05, 10 backups", GRID, {}, 0.05, 10, wc.STATE_BOX),
 ]
 
 
@@ -61,8 +74,12 @@ def draw(seed, basis_opts, oracle_opts, dt, horizon, box, weights=wc.W_STAR):
     rng = np.random.default_rng(seed)
     data = wc.transitions(600, rng, state_box=box, dt=dt)
     held = wc.transitions(150, rng, state_box=box, dt=dt)
-    basis = wc.laplacian(rng, state_box=box, **basis_opts)
     opts = {"refine": 0, **oracle_opts}
+    if basis_opts.get("basis") == "grid":
+        basis = wc.quadratic_grid(state_box=box, unpenalised=opts.pop("unpenalised", None),
+                                  **{k: v for k, v in basis_opts.items() if k != "basis"})
+    else:
+        basis = wc.laplacian(rng, state_box=box, **basis_opts)
     orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX, holdout=held,
                           **opts)
     t = time.perf_counter()

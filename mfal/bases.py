@@ -63,6 +63,7 @@ class ValueBasis:
     quadratic_in_u: bool = False
     default_ridge: float = 1e-8  # relative ridge LSPIf uses unless told otherwise
     default_clip_values: bool = False  # LSPIf's clip_values unless told otherwise
+    unpenalised: tuple = ()  # columns LSPIf's ridge leaves alone (a low-order trend)
 
     def __init__(self, n_inputs: int, scale):
         self.n_inputs = int(n_inputs)
@@ -291,6 +292,8 @@ class Stacked(ValueBasis):
         self.quadratic_in_u = all(b.quadratic_in_u for b in bases)
         self.default_ridge = max(b.default_ridge for b in bases)
         self.default_clip_values = any(b.default_clip_values for b in bases)
+        offsets = np.cumsum([0] + [b.size for b in bases])
+        self.unpenalised = tuple(int(o + c) for o, b in zip(offsets, bases) for c in b.unpenalised)
 
     def __repr__(self) -> str:
         return "Stacked(" + ", ".join(map(repr, self.bases)) + ")"

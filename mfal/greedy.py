@@ -53,10 +53,7 @@ def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
             Hff = H[:, free][:, :, free]
             rhs = -(g[:, free] + 2.0 * np.einsum("pij,pj->pi", H[:, free][:, :, fixed],
                                                  u[:, fixed]))
-            ok = np.linalg.eigvalsh(Hff)[:, 0] > 1e-12 * scale
-            sol = np.zeros((P, free.size))
-            if ok.any():
-                sol[ok] = np.linalg.solve(2.0 * Hff[ok], rhs[ok][..., None])[..., 0]
+            ok, sol = _stationary_point(Hff, rhs, scale)
             tol = 1e-12 * (1.0 + np.abs(sol))
             ok &= np.all((sol >= lower[free] - tol) & (sol <= upper[free] + tol), axis=1)
             u[:, free] = np.clip(sol, lower[free], upper[free])
@@ -67,6 +64,31 @@ def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("greedy step: phi(x, u)^T theta is unbounded below in u (Hessian in u "
                          "not positive definite and unbounded controls); bound the controls")
     return best_u, best_q
+
+
+def _stationary_point(Hff, rhs, scale) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``2 Hff u = rhs`` per row where ``Hff`` is positive definite: (ok, u).
+
+    One and two free coordinates (every face for ``nu <= 2``) in closed form: a
+    batched LAPACK call costs more than the arithmetic for thousands of 2 x 2 systems.
+    """
+    P, n = rhs.shape
+    if n == 1:
+        h = Hff[:, 0, 0]
+        ok = h > 1e-12 * scale
+        return ok, np.where(ok, rhs[:, 0] / np.where(ok, 2.0 * h, 1.0), 0.0)[:, None]
+    if n == 2:
+        a, b, d = Hff[:, 0, 0], 0.5 * (Hff[:, 0, 1] + Hff[:, 1, 0]), Hff[:, 1, 1]
+        det = a * d - b * b
+        ok = (a > 1e-12 * scale) & (det > 1e-24 * scale**2)
+        inv = np.where(ok, 0.5 / np.where(ok, det, 1.0), 0.0)
+        return ok, np.stack([(d * rhs[:, 0] - b * rhs[:, 1]) * inv,
+                             (a * rhs[:, 1] - b * rhs[:, 0]) * inv], axis=1)
+    ok = np.linalg.eigvalsh(Hff)[:, 0] > 1e-12 * scale
+    sol = np.zeros((P, n))
+    if ok.any():
+        sol[ok] = np.linalg.solve(2.0 * Hff[ok], rhs[ok][..., None])[..., 0]
+    return ok, sol
 
 
 class GreedyStep:
@@ -142,7 +164,8 @@ class GreedyStep:
         theta = np.asarray(theta, float)
         if self.closed_form:
             u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
-            return u, self.basis(self.states, u), q
+            features = getattr(self.form, "features", None)  # a form may know phi(x, u)
+            return u, (features(u) if features else self.basis(self.states, u)), q
         Q = self.candidate_features @ theta                       # (P, C)
         if self.inadmissible is not None:
             Q = Q + self.inadmissible

@@ -69,7 +69,9 @@ class LSPIf:
     control_bounds : (lo, hi)
     ridge : float, optional
         Added to ``A``'s diagonal, relative to its mean diagonal entry
-        (``ridge * trace(A) / size``).  Default: ``basis.default_ridge``.
+        (``ridge * trace(A) / size``), except on the basis's ``unpenalised``
+        columns (a low-order trend that the ridge should not shrink towards
+        zero).  Default: ``basis.default_ridge``.
     candidates, refine, support_radius : see :class:`GreedyStep` (candidate search only;
         the support is the samples' ``(x, u)``).
     cross_fit : bool
@@ -116,13 +118,15 @@ class LSPIf:
             raise ValueError(f"basis: returned shape {self.Phi.shape}, expected "
                              f"({x.shape[0]}, {basis.size})")
         M = x.shape[0]
+        penalty = np.full(basis.size, float(ridge))
+        penalty[list(getattr(basis, "unpenalised", ()))] = 0.0
         self.fold = np.arange(M) % 2 if cross_fit else np.zeros(M, int)
         self.factors, self.fold_rows, conds = [], [], []
         for f in range(int(self.fold.max()) + 1):
             rows = np.flatnonzero(self.fold == f)
             Pf = self.Phi[rows]
             A = Pf.T @ Pf
-            A[np.diag_indices_from(A)] += float(ridge) * np.trace(A) / basis.size
+            A[np.diag_indices_from(A)] += penalty * np.trace(A) / basis.size
             conds.append(np.linalg.cond(A))
             try:
                 self.factors.append(scipy.linalg.cho_factor(A))

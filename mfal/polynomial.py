@@ -41,8 +41,8 @@ class Polynomial(ValueBasis):
     def __init__(self, nx: int, nu: int, *, monomials: Sequence[Sequence[int]] | None = None,
                  degree: int | None = None, max_u_degree: int | None = None, scale=None):
         nx, nu = int(nx), int(nu)
-        if nx < 1 or nu < 1:
-            raise ValueError(f"nx, nu: must be positive, got {nx}, {nu}")
+        if nx < 1 or nu < 0:  # nu = 0: a state basis, e.g. inside QuadraticInControls
+            raise ValueError(f"nx, nu: need nx >= 1 and nu >= 0, got {nx}, {nu}")
         if (monomials is None) == (degree is None):
             raise ValueError("Polynomial: give exactly one of monomials or degree")
         if monomials is None:

@@ -14,9 +14,10 @@ import numpy as np
 from mfal.bases import GraphLaplacian
 from mfal.demonstrations import Transitions
 from mfal.model_free import ModelFreeOracle
+from mfal.product_basis import GaussianGrid, QuadraticInControls
 from ocp.features import CostBasis
 
-__all__ = ["TDScore", "data_box", "laplacian_oracle"]
+__all__ = ["BASES", "TDScore", "data_box", "laplacian_oracle", "model_free_oracle"]
 
 # keyword options of the oracle itself; every other option configures the basis
 ORACLE_KEYS = tuple(name for name, p in inspect.signature(ModelFreeOracle).parameters.items()
@@ -31,23 +32,60 @@ def data_box(transitions: Transitions, margin: float = 0.05):
     return lo - pad, hi + pad
 
 
-def laplacian_oracle(transitions: Transitions, cost_basis: CostBasis, start_states,
-                     horizon: int, options: dict, rng: np.random.Generator,
-                     holdout: Transitions | None = None, control_box=None) -> ModelFreeOracle:
-    """A graph-Laplacian :class:`ModelFreeOracle` configured by ``options``.
+def _laplacian(transitions: Transitions, options: dict, rng: np.random.Generator):
+    lo, hi = data_box(transitions)
+    return GraphLaplacian(options.pop("n_eigenvectors"), rng=rng, scale=(lo, hi), **options)
 
-    ``options`` holds the basis parameters (``n_eigenvectors``, ``k``,
-    ``kernel_width``, ``reference``, ``constant``) and the oracle's keyword options
-    (``candidates``, ``refine``, ``ridge``, ``clip_values``, ...).  Reference samples are drawn in the data's box.
+
+def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Generator):
+    lo, hi = data_box(transitions)
+    nx = transitions.nx
+    state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6),
+                         options.pop("width", 1.0), linear=options.pop("linear", True))
+    if options:
+        raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
+                         f"quadratic_grid basis")
+    return QuadraticInControls(state, transitions.nu, control_scale=(lo[nx:], hi[nx:]))
+
+
+# basis name -> builder(transitions, basis options, rng); the box comes from the data
+BASES = {"laplacian": _laplacian, "quadratic_grid": _quadratic_grid}
+
+
+def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_states,
+                      horizon: int, options: dict, rng: np.random.Generator,
+                      holdout: Transitions | None = None, control_box=None) -> ModelFreeOracle:
+    """A :class:`ModelFreeOracle` whose value basis and options come from ``options``.
+
+    ``options["basis"]`` names the value basis (default ``"laplacian"``):
+
+    - ``"laplacian"``: :class:`mfal.bases.GraphLaplacian` over ``(x, u)``
+      (``n_eigenvectors``, ``k``, ``kernel_width``, ``reference``, ``constant``);
+    - ``"quadratic_grid"``: :class:`mfal.product_basis.QuadraticInControls` over a
+      :class:`mfal.product_basis.GaussianGrid` of states (``points``, ``width``,
+      ``linear``), with a closed-form greedy step.
+
+    The remaining keys are the oracle's keyword options (``candidates``, ``refine``,
+    ``ridge``, ``clip_values``, ...).  Boxes are read off the data.
     """
     opts = dict(options)
+    name = opts.pop("basis", "laplacian")
+    if name not in BASES:
+        raise ValueError(f"basis: unknown value basis {name!r}; expected one of {sorted(BASES)}")
     oracle_kw = {k: opts.pop(k) for k in list(opts) if k in ORACLE_KEYS}
-    lo, hi = data_box(transitions)
-    basis = GraphLaplacian(opts.pop("n_eigenvectors"), rng=rng, scale=(lo, hi), **opts)
+    basis = BASES[name](transitions, opts, rng)
     if control_box is None:  # the recorded controls' range
         control_box = (transitions.u.min(axis=0), transitions.u.max(axis=0))
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
                            holdout=holdout, **oracle_kw)
+
+
+def laplacian_oracle(transitions: Transitions, cost_basis: CostBasis, start_states,
+                     horizon: int, options: dict, rng: np.random.Generator,
+                     holdout: Transitions | None = None, control_box=None) -> ModelFreeOracle:
+    """:func:`model_free_oracle` with the graph-Laplacian basis (the paper's)."""
+    return model_free_oracle(transitions, cost_basis, start_states, horizon,
+                             {**options, "basis": "laplacian"}, rng, holdout, control_box)
 
 
 class TDScore:
@@ -66,7 +104,7 @@ class TDScore:
         self.best: tuple[float, Transitions, ModelFreeOracle] | None = None
 
     def __call__(self, train: Transitions, test: Transitions) -> float:
-        oracle = laplacian_oracle(train, *self.args, holdout=test)
+        oracle = model_free_oracle(train, *self.args, holdout=test)
         oracle(self.weights)
         score = float(oracle.last.diagnostics["td_error"])
         if np.isfinite(score) and (self.best is None or score < self.best[0]):
@@ -80,4 +118,4 @@ class TDScore:
         """
         if self.best is not None and self.best[1] is train:
             return self.best[2]
-        return laplacian_oracle(train, *self.args, holdout=test)
+        return model_free_oracle(train, *self.args, holdout=test)

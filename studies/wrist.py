@@ -5,7 +5,11 @@ the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
 
 - ``mb_correct``: model-based, the true wrist;
 - ``mb_incorrect``: model-based, damping ``B'(u) = 1.5 B(u)``;
-- ``mf``: model-free, graph-Laplacian LSPIf/LSTDf on 600 auxiliary transitions;
+- ``mf``: model-free LSPIf/LSTDf on 600 auxiliary transitions, with a basis
+  quadratic in the controls over a Gaussian grid of states
+  (:class:`mfal.product_basis.QuadraticInControls`);
+- ``mf_laplacian``: the same with the paper's graph-Laplacian basis over ``(x, u)``
+  (not run by default: it is less accurate and slower, see the README);
 - ``exact``: no learning, the true weights (the "exact transfer" column).
 
 Each learnt ``w`` then drives an ILQG plan on the true wrist (does it predict
@@ -33,7 +37,7 @@ from ocp import OCP, hitting_basis
 
 from .auxiliary import auxiliary_transitions
 from .figures import wrist_figures
-from .mf_setup import laplacian_oracle
+from .mf_setup import model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
 from .runner import Study
 
@@ -54,10 +58,13 @@ SETTINGS = {
     # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each;
     # it covers the expert's wind-up to q = -1.38 rad and the hit at 27 rad/s
     "auxiliary": {"samples": 600, "state_box": [[-1.6, -10.0], [1.0, 35.0]]},
-    # the best measured setting (benchmarks/results/wrist_value_accuracy.md); a
-    # refinement round costs 10x per call for no accuracy
-    "model_free": {"n_eigenvectors": 60, "k": 30, "kernel_width": 0.6, "reference": 125,
-                   "constant": True, "candidates": 11, "refine": 0},
+    # the best measured settings (benchmarks/results/wrist_value_accuracy.md): a 6 x 6
+    # state grid times (1, u, u u^T), the ridge on the bumps only, closed-form greedy step
+    "model_free": {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2},
+    # the paper's basis; a refinement round costs 10x per call for no accuracy
+    "model_free_laplacian": {"basis": "laplacian", "n_eigenvectors": 60, "k": 30,
+                             "kernel_width": 0.6, "reference": 125, "constant": True,
+                             "candidates": 11, "refine": 0},
 }
 
 PAPER = {"weight_error": {"mb_correct": "0.002", "mb_incorrect": "0.452",
@@ -155,17 +162,26 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
     return _model_based(settings, settings["incorrect_damping_scale"])
 
 
-def mf(settings: dict, rng: np.random.Generator) -> dict:
-    """Model-free MWAL: graph-Laplacian LSPIf/LSTDf on auxiliary data (redrawn per trial)."""
+def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict:
     demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
     aux = settings["auxiliary"]
     plant = wrist()
     data = auxiliary_transitions(plant, settings["dt"], aux["samples"], rng,
                                  state_box=aux["state_box"])
-    oracle = laplacian_oracle(data, basis_from(settings), demos.start_states,
-                              settings["horizon"], settings["model_free"], rng,
-                              control_box=plant.control_bounds)
+    oracle = model_free_oracle(data, basis_from(settings), demos.start_states,
+                               settings["horizon"], options, rng,
+                               control_box=plant.control_bounds)
     return _learnt(settings, oracle)
+
+
+def mf(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-free MWAL, basis quadratic in u over a state grid (auxiliary data redrawn per trial)."""
+    return _model_free(settings, rng, settings["model_free"])
+
+
+def mf_laplacian(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-free MWAL with the paper's graph-Laplacian basis (data and nodes redrawn per trial)."""
+    return _model_free(settings, rng, settings["model_free_laplacian"])
 
 
 def exact(settings: dict, rng: np.random.Generator) -> dict:
@@ -185,7 +201,8 @@ def _fmt(entry: dict, key: str, digits: int = 3) -> str:
 def table(summary: dict) -> str:
     """Fig. 3(a)'s table, ours beside the paper's, plus behaviour on both plants."""
     methods = summary["methods"]
-    order = [m for m in ("exact", "mb_correct", "mb_incorrect", "mf") if m in methods]
+    order = [m for m in ("exact", "mb_correct", "mb_incorrect", "mf", "mf_laplacian")
+             if m in methods]
     order += [m for m in methods if m not in order]
     head = "| | " + " | ".join(order) + " |"
     rule = "|---|" + "---|" * len(order)
@@ -213,7 +230,8 @@ def table(summary: dict) -> str:
 STUDY = Study(
     name="wrist",
     settings=SETTINGS,
-    methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf": mf},
+    methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf": mf,
+             "mf_laplacian": mf_laplacian},
     default_methods=("exact", "mb_correct", "mb_incorrect", "mf"),
     table=table,
     seed_independent=("exact", "mb_correct", "mb_incorrect"),

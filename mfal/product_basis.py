@@ -1,0 +1,190 @@
+"""Action-value bases quadratic in the controls: ``phi(x, u) = psi(x) (x) m(u)``.
+
+A state basis ``psi(x)`` (S columns) times the monomials of ``u`` up to degree 2,
+``m(u) = (1, u_i, u_i u_j)``: for ``nu = 2`` that is ``(1, u1, u2, u1^2, u1 u2,
+u2^2)``, ``S * 6`` columns.  Every action value ``phi(x, u)^T theta`` is then a
+quadratic in ``u`` whose coefficients are arbitrary functions of the state, so
+the greedy step (paper eq. 10) is an exact box QP per state
+(:func:`mfal.greedy.box_qp_argmin`) instead of a search over candidates.
+
+Why this helps on the wrist (``benchmarks/results/wrist_value_accuracy.md``): a
+generic basis over the 4-D state-action space fits ``Q`` to a few per cent of its
+range, and the ``u``-dependent part that decides the argmin is smaller than that,
+so the greedy step follows fit noise.  Here the 2-D state gets the resolution
+(600 samples are dense in 2-D), and the ``u``-dependence has an explicit,
+low-order form.  Nothing about the dynamics is assumed beyond smoothness in
+``u``; the basis is built from the data's box alone.
+
+State bases: :class:`GaussianGrid` (constant, linear terms and Gaussian bumps on
+a regular grid), or any :class:`mfal.bases.ValueBasis` over the state alone (e.g.
+a :class:`mfal.bases.GraphLaplacian` on reference states).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from .bases import QuadraticInU, ValueBasis, _check_rows, _check_scale
+
+__all__ = ["GaussianGrid", "QuadraticInControls"]
+
+
+class GaussianGrid(ValueBasis):
+    """State features: ``1``, the scaled state ``s`` and Gaussian bumps on a grid.
+
+    The box ``scale`` maps to ``s in [-1, 1]``; ``points`` centres per dimension
+    span it, each bump ``exp(-|(s - c) / h|^2 / 2)`` with ``h = width * spacing``.
+    The linear terms carry trends beyond the box, where the bumps vanish (next
+    states of random actions often leave the sampled box).
+
+    Parameters
+    ----------
+    scale : (lo, hi)
+        Per-dimension box of the state.
+    points : int or sequence of int
+        Grid points per dimension (>= 2).
+    width : float
+        Bump width relative to the grid spacing.
+    linear : bool
+        Include the scaled state itself (after the constant).
+    """
+
+    def __init__(self, scale, points=6, width: float = 1.0, *, linear: bool = True):
+        lo, hi = _check_scale(scale, None)
+        super().__init__(lo.size, (lo, hi))
+        pts = np.broadcast_to(np.asarray(points), (self.n_inputs,))
+        if np.any(pts != np.round(pts)) or np.any(pts < 2):
+            raise ValueError(f"points: need integers >= 2 per dimension, got {points}")
+        if not (np.isfinite(width) and width > 0):
+            raise ValueError(f"width: must be positive and finite, got {width}")
+        axes = [np.linspace(-1.0, 1.0, int(p)) for p in pts]
+        self.centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, self.n_inputs)
+        self.bandwidth = float(width) * 2.0 / (pts.astype(float) - 1.0)
+        self.points, self.width, self.linear = tuple(int(p) for p in pts), float(width), bool(linear)
+        self.size = 1 + self.n_inputs * self.linear + len(self.centres)
+        self.unpenalised = tuple(range(1 + self.n_inputs * self.linear))  # the trend
+
+    def __repr__(self) -> str:
+        return f"GaussianGrid(points={self.points}, width={self.width}, linear={self.linear})"
+
+    def _features(self, zs: np.ndarray) -> np.ndarray:
+        d2 = np.sum(((zs[:, None, :] - self.centres[None]) / self.bandwidth) ** 2, axis=2)
+        parts = [np.ones((zs.shape[0], 1))] + ([zs] if self.linear else []) + [np.exp(-0.5 * d2)]
+        return np.hstack(parts)
+
+
+def _control_monomials(nu: int) -> list[tuple[int, ...]]:
+    """Index tuples of ``m(u)``: ``()``, ``(i,)``, ``(i, j)`` with ``i <= j``."""
+    return [()] + [(i,) for i in range(nu)] + list(itertools.combinations_with_replacement(range(nu), 2))
+
+
+class QuadraticInControls(ValueBasis):
+    """``phi(x, u) = psi(x) (x) (1, u_i, u_i u_j)``, exactly quadratic in raw ``u``.
+
+    Parameters
+    ----------
+    state_basis : ValueBasis
+        ``psi`` over the state alone (``n_inputs = nx``), e.g. :class:`GaussianGrid`.
+    nu : int
+        Number of controls.
+    control_scale : (lo, hi), optional
+        Box of the controls, mapped to ``[0, 1]`` inside ``m(u)``; default ``[0, 1]``
+        (raw ``u``).  The ridge acts on these coordinates: on the wrist, ``[0, 1]``
+        gave half the value error of ``[-1, 1]`` (0.06 against 0.14).
+
+    Columns are ordered state-major: column ``s * len(m) + c`` is ``psi_s m_c``.
+    """
+
+    quadratic_in_u = True
+    default_ridge = 2e-2       # see benchmarks/results/wrist_value_accuracy.md
+    default_clip_values = True
+
+    def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None):
+        if not isinstance(state_basis, ValueBasis):
+            raise ValueError(f"state_basis: expected a ValueBasis, got {type(state_basis).__name__}")
+        if int(nu) != nu or nu < 1:
+            raise ValueError(f"nu: must be a positive integer, got {nu}")
+        nu = int(nu)
+        ulo, uhi = _check_scale(control_scale if control_scale is not None
+                                else (np.zeros(nu), np.ones(nu)), nu)
+        self.state_basis, self.nx, self.nu = state_basis, state_basis.n_inputs, nu
+        super().__init__(self.nx + nu, (np.r_[state_basis.lower, ulo], np.r_[state_basis.upper, uhi]))
+        self.monomials = _control_monomials(nu)
+        C = len(self.monomials)
+        self.size = state_basis.size * C
+        # the state basis' trend times every control monomial: a global quadratic-in-u
+        # model the ridge must not shrink (it biased the wrist's values towards 0)
+        self.unpenalised = tuple(s * C + c for s in state_basis.unpenalised for c in range(C))
+
+    def __repr__(self) -> str:
+        return f"QuadraticInControls({self.state_basis!r}, nu={self.nu})"
+
+    def _control_features(self, s: np.ndarray) -> np.ndarray:
+        return np.stack([np.prod(s[:, list(m)], axis=1) if m else np.ones(len(s))
+                         for m in self.monomials], axis=1)
+
+    def _features(self, zs: np.ndarray) -> np.ndarray:
+        # the state part of zs is scaled by the state basis' own box (same lo, hi)
+        psi = self.state_basis._features(zs[:, :self.nx])
+        m = self._control_features(0.5 * (zs[:, self.nx:] + 1.0))  # controls in [0, 1]
+        return (psi[:, :, None] * m[:, None, :]).reshape(len(zs), -1)
+
+    def u_quadratic_form(self, x) -> QuadraticInU:
+        """The quadratic form in raw ``u`` of every feature at states ``x`` (P, nx).
+
+        Returned in factored form (``psi(x)`` and the monomials' coefficients), so
+        ``coefficients(theta)`` costs one (P, S) x (S, C) product instead of
+        contracting the full (P, size, nu, nu) tensor.
+        """
+        x = _check_rows("x", x, self.nx)
+        psi = self.state_basis._features(self.state_basis.scaled(x))  # (P, S)
+        a = 1.0 / (self.upper[self.nx:] - self.lower[self.nx:])
+        b = -a * self.lower[self.nx:]                          # s = a u + b in [0, 1]
+        C = len(self.monomials)
+        Hs, gs, cs = np.zeros((C, self.nu, self.nu)), np.zeros((C, self.nu)), np.zeros(C)
+        for c, m in enumerate(self.monomials):
+            if not m:
+                cs[c] = 1.0
+            elif len(m) == 1:
+                gs[c, m[0]] = 1.0
+            else:
+                Hs[c, m[0], m[1]] += 0.5
+                Hs[c, m[1], m[0]] += 0.5
+        Hu = Hs * a[None, :, None] * a[None, None, :]
+        gu = (2.0 * np.einsum("cij,j->ci", Hs, b) + gs) * a[None, :]
+        cu = np.einsum("i,cij,j->c", b, Hs, b) + gs @ b + cs
+        return _ProductForm(self, psi, Hu, gu, cu)
+
+
+class _ProductForm(QuadraticInU):
+    """:class:`QuadraticInU` of ``psi(x) (x) m(u)``, kept factored (see ``u_quadratic_form``)."""
+
+    def __init__(self, basis: QuadraticInControls, psi, Hu, gu, cu):
+        self.basis, self.psi, self.Hu, self.gu, self.cu = basis, psi, Hu, gu, cu
+
+    def _expand(self, part: np.ndarray) -> np.ndarray:
+        P, S = self.psi.shape
+        flat = part.reshape(len(part), -1)                          # (C, rest)
+        return (self.psi[:, :, None, None] * flat[None, None]).reshape(
+            P, S * part.shape[0], *part.shape[1:])
+
+    # the full tensors, for code that stacks forms (mfal.bases.Stacked)
+    H = property(lambda self: self._expand(self.Hu))
+    g = property(lambda self: self._expand(self.gu))
+    c = property(lambda self: self._expand(self.cu[:, None])[..., 0])
+
+    def coefficients(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        theta = np.asarray(theta, float)
+        T = self.psi @ theta.reshape(self.psi.shape[1], -1)       # (P, C) per monomial
+        nu = self.gu.shape[1]
+        return ((T @ self.Hu.reshape(len(self.Hu), -1)).reshape(-1, nu, nu), T @ self.gu,
+                T @ self.cu)
+
+    def features(self, u) -> np.ndarray:
+        """``phi(x, u)`` (P, size) at these states for controls ``u`` (P, nu)."""
+        b = self.basis
+        s = (np.asarray(u, float) - b.lower[b.nx:]) / (b.upper[b.nx:] - b.lower[b.nx:])
+        m = b._control_features(s)
+        return (self.psi[:, :, None] * m[:, None, :]).reshape(len(m), -1)

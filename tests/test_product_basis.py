@@ -1,0 +1,144 @@
+"""Bases quadratic in the controls: structure, closed-form greedy step, LSTDf vs Monte Carlo."""
+
+import numpy as np
+import pytest
+from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
+
+from mfal.bases import GraphLaplacian, Polynomial
+from mfal.lspi import GreedyStep, candidate_grid
+from mfal.model_free import ModelFreeOracle
+from mfal.product_basis import GaussianGrid, QuadraticInControls
+from models import point_mass
+from ocp import quadratic_basis
+from studies.auxiliary import auxiliary_transitions
+
+BOX = ([-1.0, -5.0], [2.0, 5.0])
+UBOX = ([0.0, -1.0], [1.0, 3.0])
+
+
+def _basis(points=4, width=1.0, linear=True):
+    return QuadraticInControls(GaussianGrid(BOX, points, width, linear=linear), 2,
+                               control_scale=UBOX)
+
+
+def test_features_are_the_product_of_state_features_and_control_monomials():
+    rng = np.random.default_rng(0)
+    x, u = rng.uniform(*BOX, (50, 2)), rng.uniform(*UBOX, (50, 2))
+    basis = _basis()
+    assert basis.size == (1 + 2 + 16) * 6 and basis.quadratic_in_u
+    psi = basis.state_basis(x, np.zeros((50, 0)))
+    s = (u - np.array(UBOX[0])) / (np.array(UBOX[1]) - np.array(UBOX[0]))
+    m = np.stack([np.ones(50), s[:, 0], s[:, 1], s[:, 0] ** 2, s[:, 0] * s[:, 1], s[:, 1] ** 2], 1)
+    np.testing.assert_allclose(basis(x, u), np.einsum("ps,pc->psc", psi, m).reshape(50, -1),
+                               rtol=1e-13, atol=1e-13)
+    # state part: constant, scaled state, then bumps peaking at the grid centres
+    xs = 2 * (x - np.array(BOX[0])) / (np.array(BOX[1]) - np.array(BOX[0])) - 1
+    np.testing.assert_allclose(psi[:, :3], np.c_[np.ones(50), xs], rtol=1e-13)
+    corner = np.array([BOX[0]])
+    assert basis.state_basis(corner, np.zeros((1, 0)))[0, 3] == pytest.approx(1.0)
+
+
+def test_quadratic_form_reproduces_the_features_at_any_control():
+    rng = np.random.default_rng(1)
+    basis = _basis(points=3)
+    x = rng.uniform(*BOX, (20, 2))
+    form = basis.u_quadratic_form(x)
+    theta = rng.normal(size=basis.size)
+    H, g, c = form.coefficients(theta)
+    for _ in range(5):
+        u = rng.uniform(*UBOX, (20, 2))
+        q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+        np.testing.assert_allclose(q, basis(x, u) @ theta, rtol=1e-10, atol=1e-10)
+
+
+def test_closed_form_greedy_step_beats_a_fine_grid():
+    rng = np.random.default_rng(2)
+    basis = _basis(points=3)
+    x = rng.uniform(*BOX, (100, 2))
+    theta = rng.normal(size=basis.size)
+    u, phi, q = GreedyStep(basis, x, np.array(UBOX[0]), np.array(UBOX[1]))(theta)
+    assert np.all((u >= np.array(UBOX[0])) & (u <= np.array(UBOX[1])))
+    np.testing.assert_allclose(phi @ theta, q, rtol=1e-10, atol=1e-10)
+    grid = candidate_grid(UBOX[0], UBOX[1], 101)
+    qg = np.array([(basis(np.repeat(xi[None], len(grid), 0), grid) @ theta).min() for xi in x])
+    assert np.all(q <= qg + 1e-10) and np.max(qg - q) < 1e-2
+
+
+def test_any_state_basis_can_be_used():
+    rng = np.random.default_rng(3)
+    lap = GraphLaplacian(8, k=6, kernel_width=0.5, reference=40, rng=rng, scale=BOX)
+    basis = QuadraticInControls(lap, 2, control_scale=UBOX)
+    x, u = rng.uniform(*BOX, (10, 2)), rng.uniform(*UBOX, (10, 2))
+    assert basis(x, u).shape == (10, 48)
+    H, g, c = basis.u_quadratic_form(x).coefficients(np.ones(48))
+    assert H.shape == (10, 2, 2) and g.shape == (10, 2) and c.shape == (10,)
+
+
+def test_bad_input_names_the_field():
+    with pytest.raises(ValueError, match="points"):
+        GaussianGrid(BOX, 1)
+    with pytest.raises(ValueError, match="width"):
+        GaussianGrid(BOX, 3, width=0.0)
+    with pytest.raises(ValueError, match="scale"):
+        GaussianGrid(([0, 1], [0, 2]), 3)
+    with pytest.raises(ValueError, match="state_basis"):
+        QuadraticInControls("grid", 2)
+    with pytest.raises(ValueError, match="nu"):
+        QuadraticInControls(GaussianGrid(BOX, 3), 0)
+    with pytest.raises(ValueError, match="basis inputs"):
+        _basis()(np.zeros((3, 2)), np.zeros((3, 1)))
+
+
+def test_exact_on_lqr_with_a_quadratic_state_basis():
+    """psi = (1, q, qdot, q^2, q qdot, qdot^2) (x) (1, u, u^2) holds the LQR's Q exactly."""
+    box = ([-3.5, -4.0], [3.5, 4.0])
+    data = auxiliary_transitions(point_mass(mass=MASS), DT, 40, np.random.default_rng(4),
+                                 state_box=box, control_box=([-6.0], [6.0]))
+    basis = QuadraticInControls(Polynomial(2, 0, degree=2, scale=box), 1,
+                                control_scale=([-6.0], [6.0]))
+    oracle = ModelFreeOracle(data, quadratic_basis(), basis, START_STATES, HORIZON,
+                             (-np.inf, np.inf), ridge=0.0, clip_values=False)
+    for w in ((0.8, 0.2), (0.3, 0.7)):
+        np.testing.assert_allclose(oracle(np.array(w)), riccati_values(np.array(w)), rtol=1e-8)
+
+
+def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
+    """On the wrist, the greedy policy of the default setting is close to optimal and its
+    LSTDf estimate is close to its own Monte Carlo value (range-normalised)."""
+    from ocp import hitting_basis
+    from models import wrist
+
+    plant, basis = wrist(), hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
+    starts = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
+    rng = np.random.default_rng(0)
+    data = auxiliary_transitions(plant, 0.02, 600, rng, state_box=([-1.6, -10.0], [1.0, 35.0]))
+    vb = QuadraticInControls(GaussianGrid(([-1.6, -10.0], [1.0, 35.0]), 6), 2,
+                             control_scale=plant.control_bounds)
+    oracle = ModelFreeOracle(data, basis, vb, starts, 25, plant.control_bounds)
+    w = np.array([0.5, 0.03, 0.47])
+    v = oracle(w)
+    step = plant.discretize(0.02).map(5)
+    xs, us, x = [starts], [], starts
+    for t in range(25):
+        u = oracle.action(t, x)
+        x = np.asarray(step(x.T, u.T)).T
+        xs.append(x)
+        us.append(u)
+    mc = basis.evaluate(np.stack(xs, 1), np.stack(us, 1), 0.02).mean(axis=0)
+    err = np.abs(v - mc) / basis.scales
+    assert np.mean(err) < 0.15, (v, mc)
+    hit = np.rad2deg(xs[-1][:, 0])
+    assert np.all(np.abs(hit - 30.0) < 10.0) and np.all(xs[-1][:, 1] > 15.0), xs[-1]
+
+
+def test_factored_form_equals_the_full_tensors():
+    rng = np.random.default_rng(5)
+    basis = _basis(points=3)
+    x, u = rng.uniform(*BOX, (15, 2)), rng.uniform(*UBOX, (15, 2))
+    form = basis.u_quadratic_form(x)
+    theta = rng.normal(size=basis.size)
+    H, g, c = form.coefficients(theta)
+    np.testing.assert_allclose(H, np.einsum("pfij,f->pij", form.H, theta), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(g, np.einsum("pfi,f->pi", form.g, theta), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(c, form.c @ theta, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(form.features(u), basis(x, u), rtol=1e-13, atol=1e-13)
