@@ -65,7 +65,7 @@ _DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4
              "full_step_ratio": 0.5, "line_search": tuple(10.0 ** np.linspace(0, -3, 8)),
              "pick": "best", "fused": False}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
-               "compile", "cache_dir", "node_shift")
+               "compile", "cache_dir", "node_shift", "abs_curvature")
 
 
 _MIDPOINTS: dict = {}  # default initial controls (flat), per problem structure
@@ -195,7 +195,9 @@ def _prepare(problem: OCP, options: dict):
     alphas = np.asarray(opt["line_search"], float).ravel()
     if alphas.size == 0 or not np.all((alphas > 0) & (alphas <= 1)):
         raise ValueError("line_search: step lengths must lie in (0, 1]")
-    fns = build_ilqg(problem, n_alphas=alphas.size,
+    # the buffered loop tries the full step alone, then searches the others
+    n_search = alphas.size if opt["fused"] or alphas.size == 1 else alphas.size - 1
+    fns = build_ilqg(problem, n_alphas=n_search,
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
     chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
               if opt["fused"] else None)
@@ -204,7 +206,7 @@ def _prepare(problem: OCP, options: dict):
 
 def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks) -> OCPResult:
     t_start = time.perf_counter()
-    ws = workspace(fns, problem.basis.size, alphas.size)
+    ws = workspace(fns, problem.basis.size, fns.line_search.size2_in(5))
     N, nx, nu = ws.N, ws.nx, ws.nu
     ws.x0[:], ws.w[:] = problem.x0, problem.weights
     _initial_trajectory(problem, ws, initial_guess)

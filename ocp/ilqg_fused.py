@@ -44,7 +44,7 @@ def _search(fns, nw: int, alphas: ca.DM) -> ca.Function:
     full = [ca.MX.sym(n, *shape) for n, shape in (("X1", (nx, N + 1)), ("U1", (nu, N)),
                                                    ("xi1", (nw, 1)), ("c1", (1, 1)))]
     A = alphas.numel()
-    costs = fns.line_search(x0, X, U, K, k, alphas.T, w)
+    costs = fns.line_search(x0, X, U, K, k, alphas.T, w)[-1]  # costs only
     best_alpha, best_score, first_alpha = alphas[-1], -ca.inf, alphas[-1]
     best_expected = first_expected = -(alphas[-1] * dV1 + alphas[-1] ** 2 * dV2)
     best_actual = first_actual = cost - costs[A - 1]

@@ -50,12 +50,16 @@ class Workspace:
         self.Xc, self.Uc, self.xic, self.costc = z(nx * (N + 1)), z(nu * N), z(nw), z(1)
         self.K, self.k, self.k_prev, self.status = z(nu * nx * N), z(nu * N), z(nu * N), z(4)
         self.alphas, self.costs = z(n_alphas), z(n_alphas)
+        # the line search's rollouts side by side: row j = step length j (column-major blocks)
+        self.Xs, self.Us = z((n_alphas, nx * (N + 1))), z((n_alphas, nu * N))
+        self.xis = z((n_alphas, nw))
         self.forward = _Bound(fns.forward, [self.x0, self.X, self.U, self.K, self.k, self.alpha,
                                             self.w], [self.Xc, self.Uc, self.xic, self.costc])
         self.backward = _Bound(fns.backward, [self.X, self.U, self.k_prev, self.w, self.mu],
                                [self.K, self.k, self.status])
         self.line_search = _Bound(fns.line_search, [self.x0, self.X, self.U, self.K, self.k,
-                                                    self.alphas, self.w], [self.costs])
+                                                    self.alphas, self.w],
+                                  [self.Xs, self.Us, self.xis, self.costs])
 
     def accept(self):
         """The candidate becomes the nominal trajectory."""
@@ -63,6 +67,13 @@ class Workspace:
         np.copyto(self.U, self.Uc)
         np.copyto(self.xi, self.xic)
         self.cost[0] = self.costc[0]
+
+    def accept_searched(self, j: int):
+        """The line search's rollout ``j`` becomes the nominal trajectory."""
+        np.copyto(self.X, self.Xs[j])
+        np.copyto(self.U, self.Us[j])
+        np.copyto(self.xi, self.xis[j])
+        self.cost[0] = self.costs[j]
 
     def rollout(self, X_bar, U_bar, K_flat, alpha=0.0):
         """Closed-loop rollout from ``x0`` about (X_bar, U_bar) with gains K; made nominal."""
@@ -99,9 +110,11 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
     mu_min, mu_max, tol = opt["mu_min"], opt["mu_max"], opt["tol"]
     full_ratio, ratio, max_it = opt["full_step_ratio"], opt["accept_ratio"], opt["max_iterations"]
     pick_best, power = opt["pick"] == "best", opt["mu_power"]
-    alpha_list = [float(a) for a in alphas]
-    a_full = alpha_list[0]
-    ws.alphas[:] = alphas
+    # the full step alone first; the line search tries the others (all if there are none)
+    a_full = float(alphas[0])
+    searched = alphas[1:] if alphas.size > 1 else alphas
+    alpha_list = [float(a) for a in searched]
+    ws.alphas[:] = searched
     ws.k_prev[:] = 0.0
     cost = float(ws.cost[0])
     it, status = 0, ws.status
@@ -142,29 +155,34 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
         cn = ws.costc.item()
         expected, actual = -(alpha * dV1 + alpha**2 * dV2), cost - cn
         accepted = math.isfinite(cn) and expected > 0 and actual >= full_ratio * expected
+        j = None  # index of the accepted line-search rollout; None: the full step
         if not accepted:  # parallel search over all step lengths, in one call
             ws.line_search()
-            # plain Python over the few step lengths: numpy calls on 8 numbers cost more
+            # the others rolled out now, the full one already: plain Python over the few
+            # step lengths (numpy calls on 8 numbers cost more)
             choice, best = None, -math.inf
-            for a, c in zip(alpha_list, ws.costs.tolist()):
+            if math.isfinite(cn) and expected > 0 and actual >= ratio * expected:
+                choice, best = (None, alpha, expected, actual), actual  # the full step's
+            for j, (a, c) in enumerate(zip(alpha_list, ws.costs.tolist())):
                 e, d = -(a * dV1 + a * a * dV2), cost - c
                 if math.isfinite(c) and e > 0 and d >= ratio * e and d > best:
-                    choice, best = (a, e, d), d  # strict '>': the first of equal decreases
+                    choice, best = (j, a, e, d), d  # strict '>': the first of equal decreases
                     if not pick_best:
                         break
             accepted = choice is not None
             if not accepted:
                 a = alpha_list[-1]
-                choice = (a, -(a * dV1 + a * a * dV2), cost - ws.costs[-1].item())
-            alpha, expected, actual = choice
-            if accepted:
-                ws.alpha[0] = alpha
-                ws.forward()
-                cn = ws.costc.item()
+                choice = (-1, a, -(a * dV1 + a * a * dV2), cost - ws.costs[-1].item())
+            j, alpha, expected, actual = choice
+            if accepted and j is not None:
+                cn = ws.costs[j].item()
         log.append({"iteration": it, "cost": cn if accepted else cost, "expected": expected,
                     "actual": actual, "mu": mu, "alpha": alpha, "accepted": accepted})
         if accepted:
-            ws.accept()
+            if j is None:
+                ws.accept()
+            else:
+                ws.accept_searched(j)
             cost = cn
             np.copyto(ws.k_prev, ws.k)  # warm start of the projected-Newton box-QP
             if alpha >= a_full:
