@@ -11,10 +11,11 @@ the MX virtual machine makes that slower than the buffered loop.
 
 Line search: the full step ``alpha = 1`` is tried first and accepted when its
 actual decrease is at least ``full_step_ratio`` times the expected decrease
-``-(alpha dV1 + alpha^2 dV2)``.  Otherwise all step lengths in ``line_search``
-(1 down to 1e-3) are rolled out in one call, and of those whose actual decrease
+``-(alpha dV1 + alpha^2 dV2)``.  Otherwise the other step lengths in
+``line_search`` (down to 1e-3) are rolled out in one call that returns their
+trajectories, and of all of them (the full step included) whose actual decrease
 is at least ``accept_ratio`` times the expected one the best (``pick="best"``)
-or the longest (``pick="first"``) is taken.
+or the longest (``pick="first"``) is taken and copied, not rolled out again.
 
 Levenberg-Marquardt schedule on ``Q_uu + mu I`` (after Tassa, Erez & Todorov
 2012), with ``f = mu_factor``:
@@ -39,6 +40,17 @@ Marquardt on ``mu`` alone without line search (2-3x more passes), ``mu_power``
 backtracking, second-order terms on the wrist.  Some of them land in worse local
 minima (1-5 % cost).  The count comes from the eps-absolute features, which are
 linear outside their band: the model holds only near the current active sets.
+Nor did (iterations summed over the stages, 5 starts): a continuation in eps,
+solving at a larger eps first and warm-starting at the problem's (notes.md
+scaling, eps 0.1 then 0.01: wrist 42-53 instead of 78-92, MACCEPA 49-90
+instead of 77-92; studies/wrist.py scaling, eps 1 or 0.3 then 0.1: wrist 52-128
+instead of 57-66, MACCEPA 43-80 instead of 23-45), so no continuation is
+kept; giving ``|a|`` the curvature ``1 / |a0|`` of its IRLS majorant in the
+model (exact gradient; scale 1, 0.3 or 0.1 of it): MACCEPA (notes) 32-55, but
+the wrist lands 1-6 % higher from some starts and the study scaling needs more;
+line-search grids of 5 or 12 step lengths.  Per iteration, the compiled passes
+take 80-85 % of the time (wrist about 20 us backward, 4 us per rollout;
+MACCEPA 40 and 8 us), the Python loop the rest (about 10 us).
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations

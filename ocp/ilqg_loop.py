@@ -17,21 +17,21 @@ import numpy as np
 __all__ = ["Workspace", "workspace", "run_loop"]
 
 
-class _Bound:
-    """One compiled Function with numpy arrays bound to all its inputs and outputs."""
+def _bind(fn, inputs: list, outputs: list, keep: list):
+    """``fn``'s evaluation with numpy arrays bound to all its inputs and outputs.
 
-    def __init__(self, fn, inputs: list, outputs: list):
-        self.buffer, self.evaluate = fn.buffer()
-        self.keep = inputs + outputs  # the buffer holds raw pointers: keep the arrays alive
-        for i, a in enumerate(inputs):
-            assert a.size == fn.nnz_in(i) and a.flags.c_contiguous
-            self.buffer.set_arg(i, a)
-        for i, a in enumerate(outputs):
-            assert a.size == fn.nnz_out(i) and a.flags.c_contiguous
-            self.buffer.set_res(i, a)
-
-    def __call__(self):
-        self.evaluate()
+    Returns the buffer's bare evaluate callable (no Python wrapper per call);
+    the buffer and the arrays, whose raw pointers it holds, go into ``keep``.
+    """
+    buffer, evaluate = fn.buffer()
+    keep.extend([buffer, evaluate, *inputs, *outputs])
+    for i, a in enumerate(inputs):
+        assert a.size == fn.nnz_in(i) and a.flags.c_contiguous
+        buffer.set_arg(i, a)
+    for i, a in enumerate(outputs):
+        assert a.size == fn.nnz_out(i) and a.flags.c_contiguous
+        buffer.set_res(i, a)
+    return evaluate
 
 
 class Workspace:
@@ -53,13 +53,15 @@ class Workspace:
         # the line search's rollouts side by side: row j = step length j (column-major blocks)
         self.Xs, self.Us = z((n_alphas, nx * (N + 1))), z((n_alphas, nu * N))
         self.xis = z((n_alphas, nw))
-        self.forward = _Bound(fns.forward, [self.x0, self.X, self.U, self.K, self.k, self.alpha,
-                                            self.w], [self.Xc, self.Uc, self.xic, self.costc])
-        self.backward = _Bound(fns.backward, [self.X, self.U, self.k_prev, self.w, self.mu],
-                               [self.K, self.k, self.status])
-        self.line_search = _Bound(fns.line_search, [self.x0, self.X, self.U, self.K, self.k,
-                                                    self.alphas, self.w],
-                                  [self.Xs, self.Us, self.xis, self.costs])
+        self._keep: list = []
+        self.forward = _bind(fns.forward, [self.x0, self.X, self.U, self.K, self.k, self.alpha,
+                                           self.w], [self.Xc, self.Uc, self.xic, self.costc],
+                             self._keep)
+        self.backward = _bind(fns.backward, [self.X, self.U, self.k_prev, self.w, self.mu],
+                              [self.K, self.k, self.status], self._keep)
+        self.line_search = _bind(fns.line_search, [self.x0, self.X, self.U, self.K, self.k,
+                                                   self.alphas, self.w],
+                                 [self.Xs, self.Us, self.xis, self.costs], self._keep)
 
     def accept(self):
         """The candidate becomes the nominal trajectory."""
