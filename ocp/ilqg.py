@@ -77,7 +77,7 @@ _DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4
              "full_step_ratio": 0.5, "line_search": tuple(10.0 ** np.linspace(0, -3, 8)),
              "pick": "best", "fused": False}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
-               "compile", "cache_dir", "node_shift", "abs_curvature")
+               "compile", "cache_dir", "node_shift")
 
 
 _MIDPOINTS: dict = {}  # default initial controls (flat), per problem structure

@@ -41,8 +41,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .ilqg_curvature import hessian_with_abs_majorant
-
 __all__ = ["ILQGFunctions", "build_ilqg"]
 
 _PD_MIN = 1e-12  # smallest Cholesky pivot accepted as positive definite
@@ -179,8 +177,7 @@ def _box_qp(H, g, Qux, lower, upper, start, sides, iterations, ls_steps):
     return d, -_masked_solve(H, Qux, free, nu), ok
 
 
-def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, Vx,
-                      abs_curvature=False):
+def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, Vx):
     """Cost gradient/Hessian and dynamics Jacobians at one node (SX)."""
     nx, nu = x.numel(), u.numel()
     _, lf = basis.functions(nx, nu)
@@ -196,8 +193,7 @@ def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, 
         y = ca.SX.sym("y", 2 * nx + nu)
         cy = dt * ca.dot(w_run, lf(y[:nx], y[nx:nx + nu], y[nx + nu:])) if basis.n_running \
             else ca.SX(0)
-        Hy = hessian_with_abs_majorant(cy, y) if abs_curvature else ca.hessian(cy, y)[0]
-        Hy = ca.substitute(Hy, y, ca.vertcat(x, u, xd))
+        Hy = ca.substitute(ca.hessian(cy, y)[0], y, ca.vertcat(x, u, xd))
         J = ca.vertcat(ca.SX.eye(nx + nu), (fz - ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nu))) / dt)
         czz = ca.mtimes([J.T, Hy, J])
     if second_order == "rhs":  # curvature of one Euler step, V_x' F_zz ~ dt V_x' f_zz: cheap
@@ -218,8 +214,7 @@ def _backward_node(problem, opts) -> ca.Function:
     w_run = w[basis.n_terminal:]
     Vxx_s = 0.5 * (Vxx + Vxx.T)
     _, cz, czz, fz = _node_derivatives(problem.step, plant.dynamics, basis, dt, opts["hessian"],
-                                       opts["second_order"], x, u, w_run, Vx,
-                                       opts["abs_curvature"])
+                                       opts["second_order"], x, u, w_run, Vx)
     fx, fu = fz[:, :nx], fz[:, nx:]
     Qx = cz[:nx] + ca.mtimes(fx.T, Vx)
     Qu = cz[nx:] + ca.mtimes(fu.T, Vx)
@@ -257,8 +252,7 @@ def _build_backward(problem, opts) -> ca.Function:
     hf, _ = basis.functions(nx, nu)
     xs, ws = ca.SX.sym("xN", nx), ca.SX.sym("w", basis.size)
     h = ca.dot(ws[:basis.n_terminal], hf(xs)) if basis.n_terminal else ca.SX(0)
-    hxx = hessian_with_abs_majorant(h, xs) if opts["abs_curvature"] else ca.hessian(h, xs)[0]
-    terminal = ca.Function("ilqg_terminal", [xs, ws], [ca.gradient(h, xs), hxx])
+    terminal = ca.Function("ilqg_terminal", [xs, ws], [ca.gradient(h, xs), ca.hessian(h, xs)[0]])
     node = _backward_node(problem, opts).mapaccum("ilqg_backward_sweep", N, 2, {})
     X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
     k_prev, w, mu = ca.MX.sym("k_prev", nu, N), ca.MX.sym("w", basis.size), ca.MX.sym("mu")
@@ -355,8 +349,7 @@ _CACHE: dict = {}
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
                box_iterations: int = 4, box_line_search: int = 6, expand: bool | None = None,
                compile: bool | None = None, cache_dir: str | None = None,
-               n_alphas: int = 8, node_shift: bool = True,
-               abs_curvature: bool = False) -> ILQGFunctions:
+               n_alphas: int = 8, node_shift: bool = True) -> ILQGFunctions:
     """Build (or fetch from the in-process cache) the compiled ILQG passes of ``problem``.
 
     Parameters
@@ -400,7 +393,7 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": (not compile) if expand is None else bool(expand),
-            "node_shift": bool(node_shift), "abs_curvature": bool(abs_curvature)}
+            "node_shift": bool(node_shift)}
     key = (problem.structure, tuple(sorted(opts.items())), compile, int(n_alphas), cache_dir)
     if key not in _CACHE:
         fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
