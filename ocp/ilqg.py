@@ -11,10 +11,11 @@ the MX virtual machine makes that slower than the buffered loop.
 
 Line search: the full step ``alpha = 1`` is tried first and accepted when its
 actual decrease is at least ``full_step_ratio`` times the expected decrease
-``-(alpha dV1 + alpha^2 dV2)``.  Otherwise all step lengths in ``line_search``
-(1 down to 1e-3) are rolled out in one call, and of those whose actual decrease
+``-(alpha dV1 + alpha^2 dV2)``.  Otherwise the other step lengths in
+``line_search`` (down to 1e-3) are rolled out in one call that returns their
+trajectories, and of all of them (the full step included) whose actual decrease
 is at least ``accept_ratio`` times the expected one the best (``pick="best"``)
-or the longest (``pick="first"``) is taken.
+or the longest (``pick="first"``) is taken and copied, not rolled out again.
 
 Levenberg-Marquardt schedule on ``Q_uu + mu I`` (after Tassa, Erez & Todorov
 2012), with ``f = mu_factor``:
@@ -39,6 +40,17 @@ Marquardt on ``mu`` alone without line search (2-3x more passes), ``mu_power``
 backtracking, second-order terms on the wrist.  Some of them land in worse local
 minima (1-5 % cost).  The count comes from the eps-absolute features, which are
 linear outside their band: the model holds only near the current active sets.
+Nor did (iterations summed over the stages, 5 starts): a continuation in eps,
+solving at a larger eps first and warm-starting at the problem's (notes.md
+scaling, eps 0.1 then 0.01: wrist 42-53 instead of 78-92, MACCEPA 49-90
+instead of 77-92; studies/wrist.py scaling, eps 1 or 0.3 then 0.1: wrist 52-128
+instead of 57-66, MACCEPA 43-80 instead of 23-45), so no continuation is
+kept; giving ``|a|`` the curvature ``1 / |a0|`` of its IRLS majorant in the
+model (exact gradient; scale 1, 0.3 or 0.1 of it): MACCEPA (notes) 32-55, but
+the wrist lands 1-6 % higher from some starts and the study scaling needs more;
+line-search grids of 5 or 12 step lengths.  Per iteration, the compiled passes
+take 80-85 % of the time (wrist about 20 us backward, 4 us per rollout;
+MACCEPA 40 and 8 us), the Python loop the rest (about 10 us).
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations
@@ -195,7 +207,9 @@ def _prepare(problem: OCP, options: dict):
     alphas = np.asarray(opt["line_search"], float).ravel()
     if alphas.size == 0 or not np.all((alphas > 0) & (alphas <= 1)):
         raise ValueError("line_search: step lengths must lie in (0, 1]")
-    fns = build_ilqg(problem, n_alphas=alphas.size,
+    # the buffered loop tries the full step alone, then searches the others
+    n_search = alphas.size if opt["fused"] or alphas.size == 1 else alphas.size - 1
+    fns = build_ilqg(problem, n_alphas=n_search,
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
     chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
               if opt["fused"] else None)
@@ -204,7 +218,7 @@ def _prepare(problem: OCP, options: dict):
 
 def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks) -> OCPResult:
     t_start = time.perf_counter()
-    ws = workspace(fns, problem.basis.size, alphas.size)
+    ws = workspace(fns, problem.basis.size, fns.line_search.size2_in(5))
     N, nx, nu = ws.N, ws.nx, ws.nu
     ws.x0[:], ws.w[:] = problem.x0, problem.weights
     _initial_trajectory(problem, ws, initial_guess)

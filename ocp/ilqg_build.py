@@ -292,13 +292,18 @@ def _build_forward(problem, opts) -> ca.Function:
 
 
 def _build_line_search(forward: ca.Function, n_alphas: int, opts) -> ca.Function:
-    """Costs of the closed-loop rollouts for ``n_alphas`` step lengths in one call."""
+    """Closed-loop rollouts for ``n_alphas`` step lengths in one call.
+
+    Returns all of them (side by side, as ``forward``'s outputs) so that the
+    chosen one is copied, not rolled out again.
+    """
     args = [ca.MX.sym(forward.name_in(i), forward.sparsity_in(i)) for i in range(forward.n_in())]
     alphas = ca.MX.sym("alphas", 1, n_alphas)
     many = forward.map(n_alphas)
-    *_, costs = many(*args[:5], alphas, args[6])
-    fn = ca.Function("ilqg_line_search", args[:5] + [alphas, args[6]], [costs],
-                     ["x0", "X_bar", "U_bar", "K", "k", "alphas", "w"], ["costs"])
+    X, U, xi, costs = many(*args[:5], alphas, args[6])
+    fn = ca.Function("ilqg_line_search", args[:5] + [alphas, args[6]], [X, U, xi, costs],
+                     ["x0", "X_bar", "U_bar", "K", "k", "alphas", "w"],
+                     ["X", "U", "xi", "costs"])
     return _flatten(fn, opts)
 
 
