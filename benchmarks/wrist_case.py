@@ -55,12 +55,10 @@ def laplacian(rng, n_eigenvectors=30, k=10, kernel_width=0.5, reference=125,
                           scale=scale, constant=constant)
 
 
-def quadratic_grid(points=6, width=1.0, state_box=STATE_BOX, unpenalised=None):
-    """Gaussian grid over the state box (x) (1, u, u u^T); ``unpenalised=()`` ridges every column."""
-    basis = QuadraticInControls(GaussianGrid(state_box, points, width), 2, control_scale=U_BOX)
-    if unpenalised is not None:
-        basis.unpenalised = tuple(unpenalised)
-    return basis
+def quadratic_grid(points=6, width=1.0, state_box=STATE_BOX, penalise_trend=True):
+    """Gaussian grid over the state box (x) (1, u, u u^T), as in the wrist study."""
+    return QuadraticInControls(GaussianGrid(state_box, points, width), 2, control_scale=U_BOX,
+                               penalise_trend=penalise_trend)
 
 
 def oracle(samples=600, seed=0, horizon=HORIZON, dt=DT, basis_options=None, **options):

@@ -32,14 +32,21 @@ SETTINGS = [("graph Laplacian: 60 eigvecs, k=30, width 0.6 (clip: default)", WID
              wc.HORIZON),
             ("  + cross-fit", WIDE, {"cross_fit": True}, wc.DT, wc.HORIZON),
             ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10),
-            ("grid 6x6 (x) quadratic in u, ridge 2e-2 on the bumps only", GRID, {}, wc.DT,
-             wc.HORIZON)]
+            ("grid 6x6 (x) quadratic in u, ridge 2e-2 (default)", GRID, {}, wc.DT, wc.HORIZON),
+            ("  + trend columns unpenalised", {**GRID, "penalise_trend": False}, {}, wc.DT,
+             wc.HORIZON),
+            ("  + M = 900", GRID, {"samples": 900}, wc.DT, wc.HORIZON),
+            ("  + 5x5 grid", {**GRID, "points": 5}, {}, wc.DT, wc.HORIZON),
+            ("  + cross-fit", GRID, {"cross_fit": True}, wc.DT, wc.HORIZON),
+            ("  + MWAL returns the mean iterate", GRID, {"average": True}, wc.DT, wc.HORIZON)]
 ONLY = sys.argv[2] if len(sys.argv) > 2 else ""  # run only the settings whose label has this
 
 
 def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
     rng = np.random.default_rng(seed)
-    data = wc.transitions(600, rng, dt=dt)
+    oracle_opts = dict(oracle_opts)
+    data = wc.transitions(oracle_opts.pop("samples", 600), rng, dt=dt)
+    average = oracle_opts.pop("average", False)
     if basis_opts.get("basis") == "grid":
         basis = wc.quadratic_grid(**{k: v for k, v in basis_opts.items() if k != "basis"})
     else:
@@ -47,7 +54,8 @@ def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
     t = time.perf_counter()
     orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX,
                           **{"refine": 0, **oracle_opts})
-    res = mwal(orc, ve, ranges=wc.RANGES, max_iterations=150, tol=1e-6, true_weights=wc.W_STAR)
+    res = mwal(orc, ve, ranges=wc.RANGES, max_iterations=150, tol=1e-6, true_weights=wc.W_STAR,
+               average=average)
     return res.weights, float(np.linalg.norm(res.weights - wc.W_STAR)), \
         time.perf_counter() - t, res.iterations
 

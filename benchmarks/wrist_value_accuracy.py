@@ -56,10 +56,13 @@ SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("  + dt 0.05, 10 backups", WIDE, {}, 0.05, 10, wc.STATE_BOX),
     ("  + dt 0.05, 10 backups, cross-fit", WIDE, {"cross_fit": True}, 0.05, 10, wc.STATE_BOX),
     ("L = 300, 100 eigvecs, k=30, width 0.6", BIG, {}, 0.02, 25, wc.STATE_BOX),
-    ("grid 6x6 (x) quadratic in u, ridge 2e-2 on the bumps only (default)", GRID, {}, 0.02, 25,
+    ("grid 6x6 (x) quadratic in u, ridge 2e-2 (default)", GRID, {}, 0.02, 25, wc.STATE_BOX),
+    ("  + trend columns unpenalised", {**GRID, "penalise_trend": False}, {}, 0.02, 25,
      wc.STATE_BOX),
-    ("  + ridge on every column", GRID, {"unpenalised": ()}, 0.02, 25, wc.STATE_BOX),
+    ("  + trend unpenalised, ridge 3e-2", {**GRID, "penalise_trend": False}, {"ridge": 3e-2},
+     0.02, 25, wc.STATE_BOX),
     ("  + ridge 1e-2", GRID, {"ridge": 1e-2}, 0.02, 25, wc.STATE_BOX),
+    ("  + ridge 3e-2", GRID, {"ridge": 3e-2}, 0.02, 25, wc.STATE_BOX),
     ("  + ridge 5e-2", GRID, {"ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
     ("  + grid 5x5", {**GRID, "points": 5}, {}, 0.02, 25, wc.STATE_BOX),
     ("  + grid 7x7", {**GRID, "points": 7}, {}, 0.02, 25, wc.STATE_BOX),
@@ -76,7 +79,7 @@ def draw(seed, basis_opts, oracle_opts, dt, horizon, box, weights=wc.W_STAR):
     held = wc.transitions(150, rng, state_box=box, dt=dt)
     opts = {"refine": 0, **oracle_opts}
     if basis_opts.get("basis") == "grid":
-        basis = wc.quadratic_grid(state_box=box, unpenalised=opts.pop("unpenalised", None),
+        basis = wc.quadratic_grid(state_box=box,
                                   **{k: v for k, v in basis_opts.items() if k != "basis"})
     else:
         basis = wc.laplacian(rng, state_box=box, **basis_opts)

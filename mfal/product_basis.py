@@ -64,7 +64,7 @@ class GaussianGrid(ValueBasis):
         self.bandwidth = float(width) * 2.0 / (pts.astype(float) - 1.0)
         self.points, self.width, self.linear = tuple(int(p) for p in pts), float(width), bool(linear)
         self.size = 1 + self.n_inputs * self.linear + len(self.centres)
-        self.unpenalised = tuple(range(1 + self.n_inputs * self.linear))  # the trend
+        self.trend = tuple(range(1 + self.n_inputs * self.linear))  # constant and linear columns
 
     def __repr__(self) -> str:
         return f"GaussianGrid(points={self.points}, width={self.width}, linear={self.linear})"
@@ -89,6 +89,13 @@ class QuadraticInControls(ValueBasis):
         ``psi`` over the state alone (``n_inputs = nx``), e.g. :class:`GaussianGrid`.
     nu : int
         Number of controls.
+    penalise_trend : bool
+        Whether LSPIf's ridge also shrinks the state basis' ``trend`` columns (its
+        constant and linear terms) times every control monomial.  Leaving them
+        unpenalised lowers the wrist's value error at ``w*`` (0.081 to 0.060) but
+        doubles the MF-MWAL weight error (0.145 to 0.326, 10 trials): the ridge's
+        shrinkage partly offsets the greedy policy's deficit, and MWAL's fixed point
+        depends on the relative errors of the features, not their size.
     control_scale : (lo, hi), optional
         Box of the controls, mapped to ``[0, 1]`` inside ``m(u)``; default ``[0, 1]``
         (raw ``u``).  The ridge acts on these coordinates: on the wrist, ``[0, 1]``
@@ -98,10 +105,11 @@ class QuadraticInControls(ValueBasis):
     """
 
     quadratic_in_u = True
-    default_ridge = 2e-2       # see benchmarks/results/wrist_value_accuracy.md
+    default_ridge = 2e-2       # benchmarks/results/wrist_value_accuracy.md, wrist_mf_mwal.md
     default_clip_values = True
 
-    def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None):
+    def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None, *,
+                 penalise_trend: bool = True):
         if not isinstance(state_basis, ValueBasis):
             raise ValueError(f"state_basis: expected a ValueBasis, got {type(state_basis).__name__}")
         if int(nu) != nu or nu < 1:
@@ -114,12 +122,13 @@ class QuadraticInControls(ValueBasis):
         self.monomials = _control_monomials(nu)
         C = len(self.monomials)
         self.size = state_basis.size * C
-        # the state basis' trend times every control monomial: a global quadratic-in-u
-        # model the ridge must not shrink (it biased the wrist's values towards 0)
-        self.unpenalised = tuple(s * C + c for s in state_basis.unpenalised for c in range(C))
+        self.penalise_trend = bool(penalise_trend)
+        trend = () if penalise_trend else getattr(state_basis, "trend", ())
+        self.unpenalised = tuple(s * C + c for s in trend for c in range(C))
 
     def __repr__(self) -> str:
-        return f"QuadraticInControls({self.state_basis!r}, nu={self.nu})"
+        return (f"QuadraticInControls({self.state_basis!r}, nu={self.nu}, "
+                f"penalise_trend={self.penalise_trend})")
 
     def _control_features(self, s: np.ndarray) -> np.ndarray:
         return np.stack([np.prod(s[:, list(m)], axis=1) if m else np.ones(len(s))

@@ -42,10 +42,12 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     nx = transitions.nx
     state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6),
                          options.pop("width", 1.0), linear=options.pop("linear", True))
+    penalise = options.pop("penalise_trend", True)
     if options:
         raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
                          f"quadratic_grid basis")
-    return QuadraticInControls(state, transitions.nu, control_scale=(lo[nx:], hi[nx:]))
+    return QuadraticInControls(state, transitions.nu, control_scale=(lo[nx:], hi[nx:]),
+                               penalise_trend=penalise)
 
 
 # basis name -> builder(transitions, basis options, rng); the box comes from the data
@@ -63,7 +65,7 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
       (``n_eigenvectors``, ``k``, ``kernel_width``, ``reference``, ``constant``);
     - ``"quadratic_grid"``: :class:`mfal.product_basis.QuadraticInControls` over a
       :class:`mfal.product_basis.GaussianGrid` of states (``points``, ``width``,
-      ``linear``), with a closed-form greedy step.
+      ``linear``, ``penalise_trend``), with a closed-form greedy step.
 
     The remaining keys are the oracle's keyword options (``candidates``, ``refine``,
     ``ridge``, ``clip_values``, ...).  Boxes are read off the data.

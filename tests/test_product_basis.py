@@ -142,3 +142,23 @@ def test_factored_form_equals_the_full_tensors():
     np.testing.assert_allclose(g, np.einsum("pfi,f->pi", form.g, theta), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(c, form.c @ theta, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(form.features(u), basis(x, u), rtol=1e-13, atol=1e-13)
+
+
+def test_trend_columns_are_left_to_the_ridge_only_on_request():
+    grid = GaussianGrid(BOX, 3)
+    assert grid.trend == (0, 1, 2)
+    assert QuadraticInControls(grid, 2).unpenalised == ()
+    free = QuadraticInControls(grid, 2, penalise_trend=False).unpenalised
+    assert free == tuple(range(18))            # (1, q, qdot) x the 6 control monomials
+    rng = np.random.default_rng(6)
+    x, u = rng.uniform(*BOX, (200, 2)), rng.uniform(0, 1, (200, 2))
+    y = 5.0 + x[:, 0]                           # a pure trend: the ridge must not shrink it
+    from mfal.lspi import LSPIf
+    for penalise, tol in ((False, 1e-10), (True, None)):
+        basis = QuadraticInControls(grid, 2, penalise_trend=penalise)
+        fit = LSPIf(basis, x, u, x, x[:1], 1, (0, 1), ridge=0.5)
+        err = np.max(np.abs(basis(x, u) @ fit.solve(y) - y))
+        if tol is None:
+            assert err > 1e-3
+        else:
+            assert err < tol
