@@ -2,7 +2,8 @@
 
 Measures the wall time of complete MWAL runs (learning only, no transfer plans)
 for the model-based oracle (ILQG + rollouts on the wrist, warm-started) and the
-model-free oracle (graph-Laplacian LSPIf/LSTDf on M auxiliary transitions),
+model-free oracle (LSPIf/LSTDf on M auxiliary transitions, with the study's basis
+quadratic in u over a state grid, and with the paper's graph Laplacian),
 interleaved in one process, and how the model-free cost grows with M and with
 the horizon.  Medians over repeats; writes benchmarks/results/mwal.md.
 
@@ -23,7 +24,7 @@ from mfal.model_based import ModelBasedOracle
 from mfal.mwal import mwal
 from studies import wrist
 from studies.auxiliary import auxiliary_transitions
-from studies.mf_setup import laplacian_oracle
+from studies.mf_setup import model_free_oracle
 
 OUT = Path(__file__).parent / "results" / "mwal.md"
 
@@ -39,7 +40,7 @@ def _mb_run(settings):
     return time.perf_counter() - t0, res
 
 
-def _mf_run(settings, samples, seed):
+def _mf_run(settings, samples, seed, key="model_free"):
     demos, ve = wrist.demonstrations(json.dumps(settings, sort_keys=True))
     basis = wrist.basis_from(settings)
     rng = np.random.default_rng(seed)
@@ -47,8 +48,8 @@ def _mf_run(settings, samples, seed):
     data = auxiliary_transitions(plant, settings["dt"], samples, rng,
                                  state_box=settings["auxiliary"]["state_box"])
     t0 = time.perf_counter()
-    oracle = laplacian_oracle(data, basis, demos.start_states, settings["horizon"],
-                              settings["model_free"], rng, control_box=plant.control_bounds)
+    oracle = model_free_oracle(data, basis, demos.start_states, settings["horizon"],
+                               settings[key], rng, control_box=plant.control_bounds)
     res = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                **settings["mwal"])
     return time.perf_counter() - t0, res
@@ -56,7 +57,7 @@ def _mf_run(settings, samples, seed):
 
 def main(repeats: int = 3) -> str:
     s = dict(wrist.SETTINGS)
-    rows, mb_t, mf_t = [], [], []
+    rows, mb_t, mf_t, lap_t = [], [], [], []
     wrist.demonstrations(json.dumps(s, sort_keys=True))      # build and warm up once
     _mb_run(s)
     for r in range(repeats):                                  # interleaved peers
@@ -64,11 +65,16 @@ def main(repeats: int = 3) -> str:
         mb_t.append(t)
         t, res_mf = _mf_run(s, s["auxiliary"]["samples"], r)
         mf_t.append(t)
+        t, res_lap = _mf_run(s, s["auxiliary"]["samples"], r, "model_free_laplacian")
+        lap_t.append(t)
     rows.append(f"| model-based (ILQG + rollouts) | {np.median(mb_t):.2f} | {res_mb.iterations} | "
                 f"{np.median(mb_t) / res_mb.iterations * 1e3:.1f} | 1.00 |")
-    rows.append(f"| model-free (M = {s['auxiliary']['samples']}) | {np.median(mf_t):.2f} | "
-                f"{res_mf.iterations} | {np.median(mf_t) / res_mf.iterations * 1e3:.1f} | "
-                f"{np.median(mf_t) / np.median(mb_t):.2f} |")
+    for label, ts, res in (("grid (x) quadratic in u (study default)", mf_t, res_mf),
+                           ("graph Laplacian (paper)", lap_t, res_lap)):
+        rows.append(f"| model-free, {label}, M = {s['auxiliary']['samples']} | "
+                    f"{np.median(ts):.2f} | {res.iterations} | "
+                    f"{np.median(ts) / res.iterations * 1e3:.1f} | "
+                    f"{np.median(ts) / np.median(mb_t):.2f} |")
     growth = []
     for M in (300, 600, 1200, 2400):
         t, res = _mf_run(s, M, 0)
@@ -84,7 +90,7 @@ def main(repeats: int = 3) -> str:
         "Learning only (oracle construction + MWAL), demonstrations prepared once.", "",
         "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",
         "|---|---|---|---|---|", *rows, "",
-        "## Model-free cost against M and the horizon (one run each)", "",
+        "## Model-free cost (study default basis) against M and the horizon (one run each)", "",
         "| samples | horizon | run [s] | per iteration [ms] |", "|---|---|---|---|", *growth, ""])
     OUT.parent.mkdir(exist_ok=True)
     OUT.write_text(text)

@@ -122,8 +122,10 @@ class LSPIf:
         penalty[list(getattr(basis, "unpenalised", ()))] = 0.0
         self.fold = np.arange(M) % 2 if cross_fit else np.zeros(M, int)
         self.factors, self.fold_rows, conds = [], [], []
-        for f in range(int(self.fold.max()) + 1):
-            rows = np.flatnonzero(self.fold == f)
+        folds = int(self.fold.max()) + 1
+        for f in range(folds):
+            # one fold: a slice, so that Phi[rows] is a view, not a copy per backup
+            rows = np.flatnonzero(self.fold == f) if folds > 1 else slice(None)
             Pf = self.Phi[rows]
             A = Pf.T @ Pf
             A[np.diag_indices_from(A)] += penalty * np.trace(A) / basis.size
@@ -131,7 +133,7 @@ class LSPIf:
             try:
                 self.factors.append(scipy.linalg.cho_factor(A))
             except np.linalg.LinAlgError:
-                raise ValueError(f"A = sum phi phi^T is singular ({rows.size} samples, "
+                raise ValueError(f"A = sum phi phi^T is singular ({len(Pf)} samples, "
                                  f"{basis.size} features, ridge {ridge}): add samples or "
                                  f"increase ridge") from None
             self.fold_rows.append(rows)
