@@ -32,12 +32,14 @@ def data_box(transitions: Transitions, margin: float = 0.05):
     return lo - pad, hi + pad
 
 
-def _laplacian(transitions: Transitions, options: dict, rng: np.random.Generator):
+def _laplacian(transitions: Transitions, options: dict, rng: np.random.Generator,
+               control_box=None):
     lo, hi = data_box(transitions)
     return GraphLaplacian(options.pop("n_eigenvectors"), rng=rng, scale=(lo, hi), **options)
 
 
-def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Generator):
+def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Generator,
+                    control_box=None):
     lo, hi = data_box(transitions)
     nx = transitions.nx
     state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6),
@@ -46,7 +48,9 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     if options:
         raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
                          f"quadratic_grid basis")
-    return QuadraticInControls(state, transitions.nu, control_scale=(lo[nx:], hi[nx:]),
+    # u is mapped to [0, 1] over the control box: the ridge acts in these coordinates
+    scale = control_box if control_box is not None else (lo[nx:], hi[nx:])
+    return QuadraticInControls(state, transitions.nu, control_scale=scale,
                                penalise_trend=penalise)
 
 
@@ -75,9 +79,9 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
     if name not in BASES:
         raise ValueError(f"basis: unknown value basis {name!r}; expected one of {sorted(BASES)}")
     oracle_kw = {k: opts.pop(k) for k in list(opts) if k in ORACLE_KEYS}
-    basis = BASES[name](transitions, opts, rng)
     if control_box is None:  # the recorded controls' range
         control_box = (transitions.u.min(axis=0), transitions.u.max(axis=0))
+    basis = BASES[name](transitions, opts, rng, control_box)
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
                            holdout=holdout, **oracle_kw)
 
