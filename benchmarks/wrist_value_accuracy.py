@@ -12,7 +12,8 @@ compare, range-normalised (ranges 0.5, 30, 1) and averaged over the 3 features:
   cross-validation), and the mean error of the draws whose TD error is at most
   the median (the "resample when the TD error is large" remedy).
 
-Run from the repository root: ``python benchmarks/wrist_value_accuracy.py [draws]``.
+Run from the repository root: ``python benchmarks/wrist_value_accuracy.py [draws] [prefix]``;
+with a label prefix only those settings run, and the other rows of the last full run are kept.
 Writes ``benchmarks/results/wrist_value_accuracy.md``.
 """
 
@@ -32,6 +33,7 @@ import wrist_case as wc  # noqa: E402
 from mfal.model_free import ModelFreeOracle  # noqa: E402
 
 DRAWS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+ONLY = sys.argv[2] if len(sys.argv) > 2 else ""  # run the settings whose label starts so
 NAIVE = dict(n_eigenvectors=30, k=10, kernel_width=0.5, constant=True)
 WIDE = dict(n_eigenvectors=60, k=30, kernel_width=0.6, constant=True)
 
@@ -57,19 +59,19 @@ SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("  + dt 0.05, 10 backups, cross-fit", WIDE, {"cross_fit": True}, 0.05, 10, wc.STATE_BOX),
     ("L = 300, 100 eigvecs, k=30, width 0.6", BIG, {}, 0.02, 25, wc.STATE_BOX),
     ("grid 6x6 (x) quadratic in u, ridge 2e-2 (default)", GRID, {}, 0.02, 25, wc.STATE_BOX),
-    ("  + trend columns unpenalised", {**GRID, "penalise_trend": False}, {}, 0.02, 25,
+    ("grid + trend columns unpenalised", {**GRID, "penalise_trend": False}, {}, 0.02, 25,
      wc.STATE_BOX),
-    ("  + trend unpenalised, ridge 3e-2", {**GRID, "penalise_trend": False}, {"ridge": 3e-2},
+    ("grid + trend unpenalised, ridge 3e-2", {**GRID, "penalise_trend": False}, {"ridge": 3e-2},
      0.02, 25, wc.STATE_BOX),
-    ("  + ridge 1e-2", GRID, {"ridge": 1e-2}, 0.02, 25, wc.STATE_BOX),
-    ("  + ridge 3e-2", GRID, {"ridge": 3e-2}, 0.02, 25, wc.STATE_BOX),
-    ("  + ridge 5e-2", GRID, {"ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
-    ("  + grid 5x5", {**GRID, "points": 5}, {}, 0.02, 25, wc.STATE_BOX),
-    ("  + grid 7x7", {**GRID, "points": 7}, {}, 0.02, 25, wc.STATE_BOX),
-    ("  + bump width 0.8", {**GRID, "width": 0.8}, {}, 0.02, 25, wc.STATE_BOX),
-    ("  + no clip", GRID, {"clip_values": False}, 0.02, 25, wc.STATE_BOX),
-    ("  + cross-fit", GRID, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
-    ("  + dt 0.05, 10 backups", GRID, {}, 0.05, 10, wc.STATE_BOX),
+    ("grid + ridge 1e-2", GRID, {"ridge": 1e-2}, 0.02, 25, wc.STATE_BOX),
+    ("grid + ridge 3e-2", GRID, {"ridge": 3e-2}, 0.02, 25, wc.STATE_BOX),
+    ("grid + ridge 5e-2", GRID, {"ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
+    ("grid + grid 5x5", {**GRID, "points": 5}, {}, 0.02, 25, wc.STATE_BOX),
+    ("grid + grid 7x7", {**GRID, "points": 7}, {}, 0.02, 25, wc.STATE_BOX),
+    ("grid + bump width 0.8", {**GRID, "width": 0.8}, {}, 0.02, 25, wc.STATE_BOX),
+    ("grid + no clip", GRID, {"clip_values": False}, 0.02, 25, wc.STATE_BOX),
+    ("grid + cross-fit", GRID, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
+    ("grid + dt 0.05, 10 backups", GRID, {}, 0.05, 10, wc.STATE_BOX),
 ]
 
 
@@ -109,7 +111,16 @@ def main() -> None:
              "| greedy policy MC vs v* | held-out TD | err, draws with TD <= median "
              "| corr(TD, err) | call [ms] |",
              "|---|---|---|---|---|---|---|---|---|"]
+    out = ROOT / "results" / "wrist_value_accuracy.md"
+    kept = {}  # a partial run keeps the other settings' rows of the last full run
+    if ONLY and out.exists():
+        kept = {line.split(" | ")[0][2:]: line for line in out.read_text().splitlines()
+                if line.startswith("| ") and not line.startswith("| setting")}
     for label, bopt, oopt, dt, N, box in SETTINGS:
+        if ONLY and not label.startswith(ONLY):
+            if label in kept:
+                lines.append(kept[label])
+            continue
         rows = [draw(s, bopt, oopt, dt, N, box) for s in range(DRAWS)]
         err = np.array([normalised(r[0], vstar) for r in rows])
         per = np.mean([np.abs(r[0] - vstar) / wc.RANGES for r in rows], axis=0)
@@ -123,7 +134,6 @@ def main() -> None:
                 f"| {np.median([r[3] for r in rows]) * 1e3:.0f} |")
         lines.append(line)
         print(line, flush=True)
-    out = ROOT / "results" / "wrist_value_accuracy.md"
     out.write_text("\n".join(lines) + "\n")
 
 

@@ -5,11 +5,11 @@ import pytest
 from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
 
 from mfal.bases import GraphLaplacian, Polynomial
-from mfal.lspi import GreedyStep, candidate_grid
+from mfal.lspi import GreedyStep, LSPIf, candidate_grid
 from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
-from models import point_mass
-from ocp import quadratic_basis
+from models import point_mass, wrist
+from ocp import hitting_basis, quadratic_basis
 from studies.auxiliary import auxiliary_transitions
 
 BOX = ([-1.0, -5.0], [2.0, 5.0])
@@ -105,9 +105,6 @@ def test_exact_on_lqr_with_a_quadratic_state_basis():
 def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
     """On the wrist, the greedy policy of the default setting is close to optimal and its
     LSTDf estimate is close to its own Monte Carlo value (range-normalised)."""
-    from ocp import hitting_basis
-    from models import wrist
-
     plant, basis = wrist(), hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
     starts = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
     rng = np.random.default_rng(0)
@@ -153,7 +150,6 @@ def test_trend_columns_are_left_to_the_ridge_only_on_request():
     rng = np.random.default_rng(6)
     x, u = rng.uniform(*BOX, (200, 2)), rng.uniform(0, 1, (200, 2))
     y = 5.0 + x[:, 0]                           # a pure trend: the ridge must not shrink it
-    from mfal.lspi import LSPIf
     for penalise, tol in ((False, 1e-10), (True, None)):
         basis = QuadraticInControls(grid, 2, penalise_trend=penalise)
         fit = LSPIf(basis, x, u, x, x[:1], 1, (0, 1), ridge=0.5)
