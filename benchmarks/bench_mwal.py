@@ -58,23 +58,29 @@ def _mf_run(settings, samples, seed, key="model_free"):
 def main(repeats: int = 3) -> str:
     s = dict(wrist.SETTINGS)
     rows, mb_t, mf_t, lap_t = [], [], [], []
+    its = {"mb": [], "mf": [], "lap": []}
     wrist.demonstrations(json.dumps(s, sort_keys=True))      # build and warm up once
     _mb_run(s)
     for r in range(repeats):                                  # interleaved peers
         t, res_mb = _mb_run(s)
         mb_t.append(t)
+        its["mb"].append(res_mb.iterations)
         t, res_mf = _mf_run(s, s["auxiliary"]["samples"], r)
         mf_t.append(t)
+        its["mf"].append(res_mf.iterations)
         t, res_lap = _mf_run(s, s["auxiliary"]["samples"], r, "model_free_laplacian")
         lap_t.append(t)
-    rows.append(f"| model-based (ILQG + rollouts) | {np.median(mb_t):.2f} | {res_mb.iterations} | "
-                f"{np.median(mb_t) / res_mb.iterations * 1e3:.1f} | 1.00 |")
-    for label, ts, res in (("grid (x) quadratic in u (study default)", mf_t, res_mf),
-                           ("graph Laplacian (paper)", lap_t, res_lap)):
-        rows.append(f"| model-free, {label}, M = {s['auxiliary']['samples']} | "
-                    f"{np.median(ts):.2f} | {res.iterations} | "
-                    f"{np.median(ts) / res.iterations * 1e3:.1f} | "
-                    f"{np.median(ts) / np.median(mb_t):.2f} |")
+        its["lap"].append(res_lap.iterations)
+    def row(label, ts, it):  # medians over the repeats (data draws differ per repeat)
+        per = np.median(np.array(ts) / np.array(it)) * 1e3
+        return (f"| {label} | {np.median(ts):.2f} | {np.median(it):.0f} | {per:.1f} | "
+                f"{np.median(ts) / np.median(mb_t):.2f} |")
+
+    rows.append(row("model-based (ILQG + rollouts)", mb_t, its["mb"]))
+    rows.append(row(f"model-free, grid (x) quadratic in u (study default), M = "
+                    f"{s['auxiliary']['samples']}", mf_t, its["mf"]))
+    rows.append(row(f"model-free, graph Laplacian (paper), M = {s['auxiliary']['samples']}",
+                    lap_t, its["lap"]))
     growth = []
     for M in (300, 600, 1200, 2400):
         t, res = _mf_run(s, M, 0)
@@ -88,7 +94,7 @@ def main(repeats: int = 3) -> str:
         "# One MWAL run on the wrist: model-free vs model-based", "",
         f"Machine: 2 cores, shared and noisy. Medians of {repeats} interleaved runs. "
         "Learning only (oracle construction + MWAL), demonstrations prepared once.", "",
-        "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",
+        "| method | run [s] | MWAL iterations (median) | per iteration [ms] | time ratio to MB |",
         "|---|---|---|---|---|", *rows, "",
         "## Model-free cost (study default basis) against M and the horizon (one run each)", "",
         "| samples | horizon | run [s] | per iteration [ms] |", "|---|---|---|---|", *growth, ""])
