@@ -89,6 +89,11 @@ class QuadraticInControls(ValueBasis):
         ``psi`` over the state alone (``n_inputs = nx``), e.g. :class:`GaussianGrid`.
     nu : int
         Number of controls.
+    control_scale : (lo, hi), optional
+        Box of the controls, mapped to ``[0, 1]`` inside ``m(u)``; default ``[0, 1]``
+        (raw ``u``).  The ridge acts on these coordinates: on the wrist, ``[0, 1]``
+        gave less than half the value error of ``[-1, 1]`` (0.06 against 0.14, trend
+        unpenalised).
     penalise_trend : bool
         Whether LSPIf's ridge also shrinks the state basis' ``trend`` columns (its
         constant and linear terms) times every control monomial.  Leaving them
@@ -96,10 +101,6 @@ class QuadraticInControls(ValueBasis):
         doubles the MF-MWAL weight error (0.145 to 0.326, 10 trials): the ridge's
         shrinkage partly offsets the greedy policy's deficit, and MWAL's fixed point
         depends on the relative errors of the features, not their size.
-    control_scale : (lo, hi), optional
-        Box of the controls, mapped to ``[0, 1]`` inside ``m(u)``; default ``[0, 1]``
-        (raw ``u``).  The ridge acts on these coordinates: on the wrist, ``[0, 1]``
-        gave half the value error of ``[-1, 1]`` (0.06 against 0.14).
 
     Columns are ordered state-major: column ``s * len(m) + c`` is ``psi_s m_c``.
     """
