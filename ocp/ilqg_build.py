@@ -30,7 +30,6 @@ run time.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import os
 import shutil
 import subprocess
@@ -41,9 +40,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .ilqg_boxqp import box_qp, cholesky, cholesky_solve, clamp
+
 __all__ = ["ILQGFunctions", "build_ilqg"]
 
-_PD_MIN = 1e-12  # smallest Cholesky pivot accepted as positive definite
 # gcc -O1: on the MACCEPA backward pass (1.9 MB of C) 26 s against 40 s for -O2, and the
 # same run time (37 us per call both)
 _OPTIMISE = "-O1"
@@ -59,122 +59,6 @@ class ILQGFunctions:
     nx: int
     nu: int
     horizon: int
-
-
-def _chol(A: ca.SX, n: int):
-    """Lower Cholesky factor of ``A`` (n x n, SX) and a flag: 1 if positive definite."""
-    L = [[ca.SX(0) for _ in range(n)] for _ in range(n)]
-    ok = ca.SX(1)
-    for j in range(n):
-        s = A[j, j] - sum((L[j][p] ** 2 for p in range(j)), ca.SX(0))
-        ok = ok * (s > _PD_MIN)
-        L[j][j] = ca.sqrt(ca.if_else(s > _PD_MIN, s, 1.0))  # safe value when it fails
-        for i in range(j + 1, n):
-            r = A[i, j] - sum((L[i][p] * L[j][p] for p in range(j)), ca.SX(0))
-            L[i][j] = r / L[j][j]
-    return L, ok
-
-
-def _chol_solve(L, B: ca.SX, n: int) -> ca.SX:
-    """Solve ``L L^T X = B`` by forward and back substitution (unrolled)."""
-    y = [None] * n
-    for i in range(n):
-        y[i] = (B[i, :] - sum((L[i][p] * y[p] for p in range(i)), ca.SX.zeros(1, B.shape[1])))
-        y[i] = y[i] / L[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum((L[p][i] * x[p] for p in range(i + 1, n)),
-                           ca.SX.zeros(1, B.shape[1]))) / L[i][i]
-    return ca.vertcat(*x)
-
-
-def _clamp(v, lower, upper, bounded):
-    """Clamp entries of ``v`` whose control is bounded; leave the others untouched."""
-    return ca.vertcat(*[ca.fmin(ca.fmax(v[i], lower[i]), upper[i]) if bounded[i] else v[i]
-                        for i in range(v.numel())])
-
-
-def _masked_solve(H, rhs, free, nu):
-    """Solve on the free set: ``(D H D + I - D) X = D rhs`` with ``D = diag(free)``."""
-    D = ca.diag(free)
-    L, _ = _chol(ca.mtimes([D, H, D]) + ca.diag(1 - free), nu)
-    return _chol_solve(L, ca.mtimes(D, rhs), nu)
-
-
-def _box_qp_enumerate(H, g, lower, upper, sides):
-    """Exact box-QP for few bounded controls: try every active set, keep the best feasible.
-
-    Each bounded control is free, at its lower or at its upper bound (3^n_b sets);
-    the minimiser of the strictly convex QP is the best feasible stationary point
-    of these.  Returns the minimiser and the free mask at it.
-    """
-    nu = g.numel()
-    choices = [(0,) + ((1,) if lo else ()) + ((2,) if hi else ()) for lo, hi in sides]
-    best = best_v = best_free = None
-    for combo in itertools.product(*choices):
-        free = ca.DM([1.0 if c == 0 else 0.0 for c in combo])
-        fixed = ca.vertcat(*[0 if c == 0 else (lower[i] if c == 1 else upper[i])
-                             for i, c in enumerate(combo)])
-        d = fixed - _masked_solve(H, g + ca.mtimes(H, fixed), free, nu)
-        feasible = ca.SX(1)
-        for i, c in enumerate(combo):
-            if c == 0 and any(sides[i]):
-                feasible = feasible * (d[i] >= lower[i]) * (d[i] <= upper[i])
-                d[i] = ca.fmin(ca.fmax(d[i], lower[i]), upper[i])  # rounding at the bound
-        v = ca.dot(g, d) + 0.5 * ca.bilin(H, d, d)
-        if best is None:
-            best, best_v, best_free = d, ca.if_else(feasible, v, np.inf), ca.SX(free)
-            continue
-        better = ca.logic_and(feasible, v < best_v)
-        best = ca.if_else(better, d, best)
-        best_free = ca.if_else(better, free, best_free)
-        best_v = ca.if_else(better, v, best_v)
-    return best, best_free
-
-
-def _box_qp_projected_newton(H, g, lower, upper, start, bounded, iterations, ls_steps):
-    """Projected-Newton box-QP (Tassa et al. 2014, Alg. 1), unrolled, for many controls."""
-    nu = g.numel()
-
-    def clamped_mask(d):
-        grad = g + ca.mtimes(H, d)
-        return ca.vertcat(*[ca.logic_or(ca.logic_and(d[i] <= lower[i], grad[i] > 0),
-                                        ca.logic_and(d[i] >= upper[i], grad[i] < 0))
-                            if bounded[i] else ca.SX(0) for i in range(nu)]), grad
-
-    def value(d):
-        return ca.dot(g, d) + 0.5 * ca.bilin(H, d, d)
-
-    d = _clamp(start, lower, upper, bounded)
-    for _ in range(iterations):
-        clamped, grad = clamped_mask(d)
-        search = -_masked_solve(H, grad, 1 - clamped, nu)  # Newton step on the free set
-        sdotg, v0, new = ca.dot(search, grad), value(d), d
-        for j in reversed(range(ls_steps)):  # first accepted step wins: build from the end
-            cand = _clamp(d + 0.5 ** j * search, lower, upper, bounded)
-            armijo = (value(cand) - v0) <= 0.1 * ca.dot(grad, cand - d)
-            new = ca.if_else(ca.logic_and(armijo, sdotg < 0), cand, new)
-        d = new
-    clamped, _ = clamped_mask(d)
-    return d, 1 - clamped
-
-
-def _box_qp(H, g, Qux, lower, upper, start, sides, iterations, ls_steps):
-    """Box-QP ``min 0.5 d'Hd + g'd, lower <= d <= upper`` of one node (Tassa et al. 2014).
-
-    Exact enumeration of active sets for up to 4 bounded controls, projected
-    Newton beyond.  Returns the minimiser ``k``, the gains ``K`` (rows of clamped
-    controls zero) and the positive-definiteness flag of ``H``.
-    """
-    nu = g.numel()
-    _, ok = _chol(H, nu)
-    bounded = [lo or hi for lo, hi in sides]
-    if sum(bounded) <= 4:
-        d, free = _box_qp_enumerate(H, g, lower, upper, sides)
-    else:
-        d, free = _box_qp_projected_newton(H, g, lower, upper, start, bounded, iterations,
-                                           ls_steps)
-    return d, -_masked_solve(H, Qux, free, nu), ok
 
 
 def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, Vx):
@@ -226,18 +110,18 @@ def _backward_node(problem, opts) -> ca.Function:
     if opts["node_shift"]:
         # where Q_uu + mu I is not positive definite, shift that node alone by a Gershgorin
         # bound (then it is), instead of failing the whole pass and raising mu everywhere
-        _, pd = _chol(H, nu)
+        _, pd = cholesky(H, nu)
         radius = [H[i, i] - sum(ca.fabs(H[i, j]) for j in range(nu) if j != i)
                   for i in range(nu)]
         scale = 1.0 + sum(ca.fabs(H[i, i]) for i in range(nu))
         shift = ca.fmax(0.0, 1e-6 * scale - ca.mmin(ca.vertcat(*radius)))
         H = ca.if_else(pd, H, H + shift * ca.SX.eye(nu))
     if any(lo or hi for lo, hi in sides):
-        k, K, ok = _box_qp(H, Qu, Qux, ca.DM(lo) - u, ca.DM(hi) - u, k_prev, sides,
+        k, K, ok = box_qp(H, Qu, Qux, ca.DM(lo) - u, ca.DM(hi) - u, k_prev, sides,
                            opts["box_iterations"], opts["box_line_search"])
     else:
-        L, ok = _chol(H, nu)
-        sol = -_chol_solve(L, ca.horzcat(Qu, Qux), nu)
+        L, ok = cholesky(H, nu)
+        sol = -cholesky_solve(L, ca.horzcat(Qu, Qux), nu)
         k, K = sol[:, 0], sol[:, 1:]
     Vx_new = Qx + ca.mtimes([K.T, Quu, k]) + ca.mtimes(K.T, Qu) + ca.mtimes(Qux.T, k)
     Vxx_new = Qxx + ca.mtimes([K.T, Quu, K]) + ca.mtimes(K.T, Qux) + ca.mtimes(Qux.T, K)
@@ -276,7 +160,7 @@ def _build_forward(problem, opts) -> ca.Function:
     hf, lf = basis.functions(nx, nu)
     x, xb, ub = ca.SX.sym("x", nx), ca.SX.sym("x_bar", nx), ca.SX.sym("u_bar", nu)
     Kt, kt, alpha = ca.SX.sym("K", nu, nx), ca.SX.sym("k", nu), ca.SX.sym("alpha")
-    u = _clamp(ub + alpha * kt + ca.mtimes(Kt, x - xb), ca.DM(lo), ca.DM(hi), bounded)
+    u = clamp(ub + alpha * kt + ca.mtimes(Kt, x - xb), ca.DM(lo), ca.DM(hi), bounded)
     x_next = problem.step(x, u)
     node = ca.Function("ilqg_forward_node", [x, xb, ub, Kt, kt, alpha],
                        [x_next, u, lf(x, u, (x_next - x) / dt)]).mapaccum("ilqg_rollout", N)
