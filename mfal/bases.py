@@ -23,7 +23,8 @@ import scipy.sparse.linalg
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-__all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasis"]
+__all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasis",
+           "control_quadratics"]
 
 MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
 
@@ -106,6 +107,30 @@ class QuadraticInU:
         theta = np.asarray(theta, float)
         return (np.einsum("pfij,f->pij", self.H, theta), np.einsum("pfi,f->pi", self.g, theta),
                 self.c @ theta)
+
+
+def control_quadratics(monomials, a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Monomials of scaled controls ``s = a u + b`` as quadratics in raw ``u``.
+
+    ``monomials``: one tuple of control indices per monomial, ``()`` (1), ``(i,)``
+    (``s_i``) or ``(i, j)`` (``s_i s_j``).  Returns ``H (C, nu, nu)``, ``g (C, nu)``,
+    ``c (C,)`` with ``m_c(s) = u^T H_c u + g_c^T u + c_c``.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    C, nu = len(monomials), a.size
+    Hs, gs, cs = np.zeros((C, nu, nu)), np.zeros((C, nu)), np.zeros(C)
+    for k, m in enumerate(monomials):
+        if not m:
+            cs[k] = 1.0
+        elif len(m) == 1:
+            gs[k, m[0]] = 1.0
+        else:
+            Hs[k, m[0], m[1]] += 0.5
+            Hs[k, m[1], m[0]] += 0.5
+    H = Hs * a[None, :, None] * a[None, None, :]
+    g = (2.0 * np.einsum("kij,j->ki", Hs, b) + gs) * a[None, :]
+    c = np.einsum("i,kij,j->k", b, Hs, b) + gs @ b + cs
+    return H, g, c
 
 
 class GraphLaplacian(ValueBasis):

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .bases import QuadraticInU, ValueBasis, _check_rows
+from .bases import QuadraticInU, ValueBasis, _check_rows, control_quadratics
 
 __all__ = ["Polynomial"]
 
@@ -92,22 +92,9 @@ class Polynomial(ValueBasis):
         xpart = np.prod(xs[:, None, :] ** self.exponents[None, :, :nx], axis=2)  # (P, F)
         a = 2.0 / (self.upper[nx:] - self.lower[nx:])
         b = -1.0 - a * self.lower[nx:]
-        F = self.size
-        Hs, gs, cs = np.zeros((F, nu, nu)), np.zeros((F, nu)), np.zeros(F)
-        for f, e in enumerate(self.exponents[:, nx:]):  # control part in scaled s
-            idx = [i for i in range(nu) for _ in range(e[i])]
-            if not idx:
-                cs[f] = 1.0
-            elif len(idx) == 1:
-                gs[f, idx[0]] = 1.0
-            else:
-                i, j = idx
-                Hs[f, i, j] += 0.5
-                Hs[f, j, i] += 0.5
-        # s^T Hs s + gs.s + cs with s = a u + b, in u
-        Hu = Hs * a[None, :, None] * a[None, None, :]
-        gu = (2.0 * np.einsum("fij,j->fi", Hs, b) + gs) * a[None, :]
-        cu = np.einsum("i,fij,j->f", b, Hs, b) + gs @ b + cs
+        monomials = [tuple(i for i in range(nu) for _ in range(e[i]))
+                     for e in self.exponents[:, nx:]]          # control part in scaled s
+        Hu, gu, cu = control_quadratics(monomials, a, b)
         return QuadraticInU(xpart[:, :, None, None] * Hu[None], xpart[:, :, None] * gu[None],
                             xpart * cu[None])
 

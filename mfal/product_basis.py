@@ -26,7 +26,7 @@ import itertools
 
 import numpy as np
 
-from .bases import QuadraticInU, ValueBasis, _check_rows, _check_scale
+from .bases import QuadraticInU, ValueBasis, _check_rows, _check_scale, control_quadratics
 
 __all__ = ["GaussianGrid", "QuadraticInControls"]
 
@@ -122,6 +122,8 @@ class QuadraticInControls(ValueBasis):
         super().__init__(self.nx + nu, (np.r_[state_basis.lower, ulo], np.r_[state_basis.upper, uhi]))
         self.monomials = _control_monomials(nu)
         C = len(self.monomials)
+        scale = 1.0 / (uhi - ulo)                               # s = scale u + shift in [0, 1]
+        self._control_form = control_quadratics(self.monomials, scale, -scale * ulo)
         self.size = state_basis.size * C
         self.penalise_trend = bool(penalise_trend)
         trend = () if penalise_trend else getattr(state_basis, "trend", ())
@@ -150,22 +152,7 @@ class QuadraticInControls(ValueBasis):
         """
         x = _check_rows("x", x, self.nx)
         psi = self.state_basis._features(self.state_basis.scaled(x))  # (P, S)
-        a = 1.0 / (self.upper[self.nx:] - self.lower[self.nx:])
-        b = -a * self.lower[self.nx:]                          # s = a u + b in [0, 1]
-        C = len(self.monomials)
-        Hs, gs, cs = np.zeros((C, self.nu, self.nu)), np.zeros((C, self.nu)), np.zeros(C)
-        for c, m in enumerate(self.monomials):
-            if not m:
-                cs[c] = 1.0
-            elif len(m) == 1:
-                gs[c, m[0]] = 1.0
-            else:
-                Hs[c, m[0], m[1]] += 0.5
-                Hs[c, m[1], m[0]] += 0.5
-        Hu = Hs * a[None, :, None] * a[None, None, :]
-        gu = (2.0 * np.einsum("cij,j->ci", Hs, b) + gs) * a[None, :]
-        cu = np.einsum("i,cij,j->c", b, Hs, b) + gs @ b + cs
-        return _ProductForm(self, psi, Hu, gu, cu)
+        return _ProductForm(self, psi, *self._control_form)
 
 
 class _ProductForm(QuadraticInU):
