@@ -56,8 +56,7 @@ def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
             rhs = -(g[:, free] + 2.0 * np.einsum("pij,pj->pi", H[:, free][:, :, fixed],
                                                  u[:, fixed]))
             ok, sol = _stationary_point(Hff, rhs, scale)
-            tol = 1e-12 * (1.0 + np.abs(sol))
-            ok &= np.all((sol >= lower[free] - tol) & (sol <= upper[free] + tol), axis=1)
+            ok &= _inside(sol, lower[free], upper[free])
             u[:, free] = np.clip(sol, lower[free], upper[free])
         q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
         better = ok & (q < best_q)
@@ -75,39 +74,38 @@ def _box_qp_2d(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
     the interior one; the best admissible candidate is the minimum (same rule as
     the general enumeration, with no per-face array indexing).
     """
-    a, b, d = H[:, 0, 0], 0.5 * (H[:, 0, 1] + H[:, 1, 0]), H[:, 1, 1]
-    g0, g1 = g[:, 0], g[:, 1]
-    scale = np.maximum(np.abs(H).reshape(len(g), -1).max(axis=1), 1e-300)
-    (l0, l1), (h0, h1) = lower, upper
-    cands = [np.array([x0, x1])[:, None] * np.ones((1, len(g)))
-             for x0 in (l0, h0) for x1 in (l1, h1)]           # corners: always admissible
-    oks = [np.ones(len(g), bool)] * 4
-    for fixed, val in ((1, l1), (1, h1), (0, l0), (0, h0)):     # edges
-        hff, cross, gf = (a, b, g0) if fixed == 1 else (d, b, g1)
-        ok = hff > 1e-12 * scale
-        free = np.where(ok, -(gf + 2.0 * cross * val) / np.where(ok, 2.0 * hff, 1.0), 0.0)
-        lo_f, hi_f = (l0, h0) if fixed == 1 else (l1, h1)
-        tol = 1e-12 * (1.0 + np.abs(free))
-        ok &= (free >= lo_f - tol) & (free <= hi_f + tol)
-        free = np.clip(free, lo_f, hi_f)
-        cands.append(np.stack([free, np.full_like(free, val)]) if fixed == 1
-                     else np.stack([np.full_like(free, val), free]))
-        oks.append(ok)
-    det = a * d - b * b                                          # interior
-    ok = (a > 1e-12 * scale) & (det > 1e-24 * scale**2)
-    inv = np.where(ok, 0.5 / np.where(ok, det, 1.0), 0.0)
-    u0, u1 = (b * g1 - d * g0) * inv, (b * g0 - a * g1) * inv
-    tol0, tol1 = 1e-12 * (1.0 + np.abs(u0)), 1e-12 * (1.0 + np.abs(u1))
-    ok &= (u0 >= l0 - tol0) & (u0 <= h0 + tol0) & (u1 >= l1 - tol1) & (u1 <= h1 + tol1)
-    cands.append(np.stack([np.clip(u0, l0, h0), np.clip(u1, l1, h1)]))
-    oks.append(ok)
-    U = np.stack(cands)                                          # (9, 2, P)
-    Q = (a * U[:, 0] ** 2 + 2.0 * b * U[:, 0] * U[:, 1] + d * U[:, 1] ** 2
-         + g0 * U[:, 0] + g1 * U[:, 1] + c)
+    P = len(g)
+    scale = np.maximum(np.abs(H).reshape(P, -1).max(axis=1), 1e-300)
+    cands = [np.broadcast_to(np.array([x0, x1]), (P, 2)) for x0 in (lower[0], upper[0])
+             for x1 in (lower[1], upper[1])]                   # corners: always admissible
+    oks = [np.ones(P, bool)] * 4
+    for free in (0, 1):                                         # edges: one control fixed
+        other = 1 - free
+        for val in (lower[other], upper[other]):
+            rhs = -(g[:, free] + 2.0 * H[:, free, other] * val)[:, None]
+            ok, sol = _stationary_point(H[:, free:free + 1, free:free + 1], rhs, scale)
+            ok &= _inside(sol, lower[free:free + 1], upper[free:free + 1])
+            u = np.empty((P, 2))
+            u[:, free], u[:, other] = np.clip(sol[:, 0], lower[free], upper[free]), val
+            cands.append(u)
+            oks.append(ok)
+    ok, sol = _stationary_point(H, -g, scale)                   # interior
+    cands.append(np.clip(sol, lower, upper))
+    oks.append(ok & _inside(sol, lower, upper))
+    U = np.stack(cands)                                         # (9, P, 2)
+    u0, u1 = U[..., 0], U[..., 1]
+    Q = (H[:, 0, 0] * u0**2 + (H[:, 0, 1] + H[:, 1, 0]) * u0 * u1 + H[:, 1, 1] * u1**2
+         + g[:, 0] * u0 + g[:, 1] * u1 + c)
     Q = np.where(np.stack(oks), Q, np.inf)
     best = np.argmin(Q, axis=0)
-    cols = np.arange(len(g))
-    return U[best, :, cols], Q[best, cols]
+    cols = np.arange(P)
+    return U[best, cols], Q[best, cols]
+
+
+def _inside(sol, lower, upper) -> np.ndarray:
+    """Rows of ``sol`` inside the box up to rounding."""
+    tol = 1e-12 * (1.0 + np.abs(sol))
+    return np.all((sol >= lower - tol) & (sol <= upper + tol), axis=1)
 
 
 def _stationary_point(Hff, rhs, scale) -> tuple[np.ndarray, np.ndarray]:
