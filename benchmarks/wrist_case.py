@@ -61,6 +61,14 @@ def quadratic_grid(points=6, width=1.0, state_box=STATE_BOX, penalise_trend=True
                                penalise_trend=penalise_trend)
 
 
+def value_basis(rng, options: dict, state_box=STATE_BOX):
+    """The benchmarks' bases by options: ``{"basis": "grid", ...}`` or Laplacian options."""
+    opts = dict(options)
+    if opts.pop("basis", None) == "grid":
+        return quadratic_grid(state_box=state_box, **opts)
+    return laplacian(rng, state_box=state_box, **opts)
+
+
 def oracle(samples=600, seed=0, horizon=HORIZON, dt=DT, basis_options=None, **options):
     rng = np.random.default_rng(seed)
     data = transitions(samples, rng, dt=dt)

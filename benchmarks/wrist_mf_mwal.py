@@ -47,10 +47,7 @@ def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
     oracle_opts = dict(oracle_opts)
     data = wc.transitions(oracle_opts.pop("samples", 600), rng, dt=dt)
     average = oracle_opts.pop("average", False)
-    if basis_opts.get("basis") == "grid":
-        basis = wc.quadratic_grid(**{k: v for k, v in basis_opts.items() if k != "basis"})
-    else:
-        basis = wc.laplacian(rng, **basis_opts)
+    basis = wc.value_basis(rng, basis_opts)
     t = time.perf_counter()
     orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX,
                           **{"refine": 0, **oracle_opts})

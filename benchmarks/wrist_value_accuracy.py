@@ -80,11 +80,7 @@ def draw(seed, basis_opts, oracle_opts, dt, horizon, box, weights=wc.W_STAR):
     data = wc.transitions(600, rng, state_box=box, dt=dt)
     held = wc.transitions(150, rng, state_box=box, dt=dt)
     opts = {"refine": 0, **oracle_opts}
-    if basis_opts.get("basis") == "grid":
-        basis = wc.quadratic_grid(state_box=box,
-                                  **{k: v for k, v in basis_opts.items() if k != "basis"})
-    else:
-        basis = wc.laplacian(rng, state_box=box, **basis_opts)
+    basis = wc.value_basis(rng, basis_opts, box)
     orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX, holdout=held,
                           **opts)
     t = time.perf_counter()

@@ -17,7 +17,7 @@ from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
 from ocp.features import CostBasis
 
-__all__ = ["BASES", "TDScore", "data_box", "laplacian_oracle", "model_free_oracle"]
+__all__ = ["BASES", "TDScore", "data_box", "model_free_oracle"]
 
 # keyword options of the oracle itself; every other option configures the basis
 ORACLE_KEYS = tuple(name for name, p in inspect.signature(ModelFreeOracle).parameters.items()
@@ -84,14 +84,6 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
     basis = BASES[name](transitions, opts, rng, control_box)
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
                            holdout=holdout, **oracle_kw)
-
-
-def laplacian_oracle(transitions: Transitions, cost_basis: CostBasis, start_states,
-                     horizon: int, options: dict, rng: np.random.Generator,
-                     holdout: Transitions | None = None, control_box=None) -> ModelFreeOracle:
-    """:func:`model_free_oracle` with the graph-Laplacian basis (the paper's)."""
-    return model_free_oracle(transitions, cost_basis, start_states, horizon,
-                             {**options, "basis": "laplacian"}, rng, holdout, control_box)
 
 
 class TDScore:
