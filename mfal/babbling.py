@@ -3,7 +3,7 @@
 Transitions ``(x, u, x_next)`` at the control period are cut from random "babbling"
 movements, one per sample (a sliding window), then subsampled to a roughly uniform
 coverage of the scaled state-action space: the paper takes 900 training and 200 test
-points out of 15,000 and, when the value fit's mean squared TD error on the test
+points out of 15,000 and, when the value fit's TD error (relative RMS) on the test
 points is large, subsamples again and retries (:func:`subsample_with_validation`).
 """
 
@@ -200,7 +200,7 @@ def subsample_with_validation(transitions: Transitions, n_train: int, n_test: in
     Parameters
     ----------
     fit_and_score : callable (train, test) -> float
-        Fits the value function on ``train`` and returns its mean squared TD error on
+        Fits the value function on ``train`` and returns its TD error (relative RMS) on
         ``test`` (supplied by the model-free learner).  A non-finite score counts as a
         failed attempt.
     threshold : float

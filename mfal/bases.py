@@ -326,6 +326,11 @@ class Stacked(ValueBasis):
     def __call__(self, x, u) -> np.ndarray:
         return np.hstack([b(x, u) for b in self.bases])
 
+    def _features(self, zs: np.ndarray) -> np.ndarray:
+        # zs is scaled by the first basis' box; each part rescales by its own
+        z = self.lower + (np.asarray(zs) + 1.0) * (self.upper - self.lower) / 2.0
+        return np.hstack([b._features(b.scaled(z)) for b in self.bases])
+
     def u_quadratic_form(self, x) -> QuadraticInU:
         forms = [b.u_quadratic_form(x) for b in self.bases]
         return QuadraticInU(*(np.concatenate([getattr(f, a) for f in forms], axis=1)

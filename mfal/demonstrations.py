@@ -64,9 +64,17 @@ class Demonstrations:
     horizon = property(lambda self: self.u.shape[1])
     start_states = property(lambda self: self.x[:, 0])
 
-    def save(self, path) -> None:
-        """Write an ``.npz`` file (no pickled objects)."""
+    def save(self, path) -> Path:
+        """Write an ``.npz`` file (no pickled objects); returns its path.
+
+        ``.npz`` is appended when missing, as :func:`numpy.savez` does, and the
+        returned path is the one :func:`load_demonstrations` reads.
+        """
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
         np.savez(path, x=self.x, u=self.u, dt=self.dt)
+        return path
 
 
 def load_demonstrations(path) -> Demonstrations:

@@ -100,8 +100,12 @@ class LSPIf:
         start_states = _check_rows("start_states", start_states, x.shape[1])
         if int(horizon) != horizon or horizon < 1:
             raise ValueError(f"horizon: must be a positive integer, got {horizon}")
-        lo, hi = (np.broadcast_to(np.asarray(b, float), (u.shape[1],)).copy()
-                  for b in control_bounds)
+        try:
+            lo, hi = (np.broadcast_to(np.asarray(b, float), (u.shape[1],)).copy()
+                      for b in control_bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"control_bounds: expected a pair (lo, hi), each a scalar or "
+                             f"{u.shape[1]} values, got {control_bounds!r}") from None
         if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
             raise ValueError(f"control_bounds: need lo <= hi without NaN, got {lo}, {hi}")
         ridge = basis.default_ridge if ridge is None else ridge

@@ -51,7 +51,8 @@ class MWALResult:
     weights : array (n,)
         The estimate (last iterate, or the average for ``average=True``).
     values : array (n,)
-        The oracle's ``v`` at the last iterate.
+        The oracle's ``v`` at the last weights it evaluated (the iterate before
+        the final update).
     expert_values : array (n,)
     history : dict of arrays
         Per iteration ``k`` (before the update): ``weights`` (L, n), ``values``
@@ -59,6 +60,9 @@ class MWALResult:
     iterations : int
     converged : bool
         True when the weight change fell below ``tol``.
+    status : {"converged", "max_iterations", "oracle_failed"}
+        ``"oracle_failed"``: the oracle returned non-finite values; ``weights`` is
+        then the last iterate it could evaluate.
     message : str
     wall_time : float
     """
@@ -69,6 +73,7 @@ class MWALResult:
     history: dict = field(default_factory=dict)
     iterations: int = 0
     converged: bool = False
+    status: str = "max_iterations"
     message: str = ""
     wall_time: float = 0.0
 
@@ -124,6 +129,17 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     ranges = np.ones(n) if ranges is None else np.asarray(ranges, dtype=float).ravel()
     if ranges.size != n or not np.all(np.isfinite(ranges) & (ranges > 0)):
         raise ValueError(f"ranges: need {n} positive finite scales, got {ranges}")
+    for name, value in (("eta", eta), ("eta_max", eta_max)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: must be positive and finite, got {value}")
+    if not np.isfinite(alpha):  # negative alpha is the printed (diverging) sign
+        raise ValueError(f"alpha: must be finite, got {alpha}")
+    if not (np.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol: must be non-negative and finite, got {tol}")
+    if not (np.isfinite(grow) and grow >= 1):
+        raise ValueError(f"grow: must be finite and >= 1, got {grow}")
+    if not (0 < shrink <= 1):
+        raise ValueError(f"shrink: must be in (0, 1], got {shrink}")
     if step_rule not in ("adaptive", "mwal"):
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
     if max_iterations < 1:
@@ -131,20 +147,26 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     w = np.full(n, 1.0 / n) if initial_weights is None else _simplex(initial_weights)
     if w.size != n:
         raise ValueError(f"initial_weights: expected {n} weights, got {w.size}")
-    truth = None if true_weights is None else _simplex(true_weights)
+    truth = None
+    if true_weights is not None:
+        truth = np.asarray(true_weights, dtype=float).ravel()
+        if truth.size != n or not np.all(np.isfinite(truth)) or (truth < 0).any() or truth.sum() <= 0:
+            raise ValueError(f"true_weights: need {n} finite non-negative weights, not all zero, "
+                             f"got {truth.tolist()}")
+        truth = truth / truth.sum()
     log_beta = -np.log1p(np.sqrt(2 * np.log(max(n, 2)) / max_iterations))
     steps = np.full(n, float(eta))
     previous_sign = np.zeros(n)
     hist = {"weights": [], "values": [], "J_MWAL": [], "weight_error": []}
     start = time.perf_counter()
-    converged, message, v = False, "reached max_iterations", np.full(n, np.nan)
+    converged, status, message, v = False, "max_iterations", "reached max_iterations", np.full(n, np.nan)
     k = 0
     for k in range(1, max_iterations + 1):
         v = np.asarray(oracle(w), dtype=float).ravel()
         if v.size != n:
             raise ValueError(f"oracle: returned {v.size} values for {n} features")
         if not np.all(np.isfinite(v)):
-            message = f"oracle returned non-finite values at iteration {k}"
+            status, message = "oracle_failed", f"oracle returned non-finite values at iteration {k}"
             break
         hist["weights"].append(w.copy())
         hist["values"].append(v)
@@ -176,11 +198,14 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         change = float(np.max(np.abs(w_new - w)))
         w = w_new
         if change < tol:
-            converged, message = True, f"weights changed by {change:.2e} < tol"
+            converged, status, message = True, "converged", f"weights changed by {change:.2e} < tol"
             break
     W = np.array(hist["weights"]) if hist["weights"] else w[None]
     estimate = W.mean(axis=0) if average else w
-    history = {key: np.asarray(val) for key, val in hist.items() if val}
+    # every key always present (empty when the first oracle call failed)
+    history = {key: np.asarray(val, dtype=float).reshape((len(val), n) if key in ("weights", "values")
+                                                        else (len(val),))
+               for key, val in hist.items() if key != "weight_error" or truth is not None}
     return MWALResult(weights=estimate, values=v, expert_values=ve, history=history,
-                      iterations=k, converged=converged, message=message,
+                      iterations=k, converged=converged, status=status, message=message,
                       wall_time=time.perf_counter() - start)

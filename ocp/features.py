@@ -151,6 +151,10 @@ class CostBasis:
         Multiply by ``dt`` for each transition's contribution to ``xi``.
         """
         x, u, x_next = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (x, u, x_next))
+        _check_dt(dt)
+        if x.ndim != 2 or x_next.shape != x.shape or u.ndim != 2 or u.shape[0] != x.shape[0]:
+            raise ValueError(f"transitions: expected x (M, nx), u (M, nu), x_next (M, nx), "
+                             f"got {x.shape}, {u.shape}, {x_next.shape}")
         _, lf = self.functions(x.shape[1], u.shape[1])
         xd = (x_next - x) / float(dt)
         out = lf.map(x.shape[0])(x.T, u.T, xd.T)
@@ -170,6 +174,7 @@ class CostBasis:
         xi : array (size,) or (K, size)
         """
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+        _check_dt(dt)
         single = x.ndim == 2
         if single:
             x, u = x[None], u[None]
@@ -183,6 +188,11 @@ class CostBasis:
         term = self.terminal_values(x[:, -1])
         xi = np.hstack([term, run])
         return xi[0] if single else xi
+
+
+def _check_dt(dt) -> None:
+    if not (np.isscalar(dt) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be a positive finite number, got {dt!r}")
 
 
 def hitting_basis(target: float = np.deg2rad(30.0), Z: float = 0.005,

@@ -69,7 +69,7 @@ def cmd_study(args) -> int:
     out = args.out or f"results/{args.name}"
     t0 = time.perf_counter()
     summary = run_study(spec, methods=args.methods.split(",") if args.methods else None,
-                        trials=args.trials if args.trials else spec.extra.get("trials", 50),
+                        trials=args.trials if args.trials is not None else spec.extra.get("trials", 50),
                         seed=args.seed, out=out, jobs=args.jobs, scheduler=args.scheduler,
                         settings=settings, progress=not args.quiet)
     print((Path(out) / "table.md").read_text() if (Path(out) / "table.md").exists()

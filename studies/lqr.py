@@ -117,14 +117,15 @@ def learn(settings: dict, oracle) -> dict:
     ranges = opts.pop("ranges")
     result = mwal(oracle, ve, ranges=ranges, true_weights=settings["true_weights"], **opts)
     W, V = result.history["weights"], result.history["values"]
-    truth = np.array([riccati_values(w, settings) for w in W])
+    truth = np.array([riccati_values(w, settings) for w in W]).reshape(V.shape)
     return {
         "metrics": {
             "weights": result.weights,
             "weight_error": float(np.linalg.norm(result.weights - settings["true_weights"])),
-            "value_error": float(np.mean(np.linalg.norm(V - truth, axis=1))),
+            "value_error": float(np.mean(np.linalg.norm(V - truth, axis=1))) if len(V) else None,
             "iterations": result.iterations,
             "converged": float(result.converged),
+            "oracle_failed": float(result.status == "oracle_failed"),
         },
         "curves": {"J_MWAL": result.history["J_MWAL"],
                    "weight_error": result.history["weight_error"]},

@@ -57,6 +57,20 @@ def get_study(name: str) -> Study:
     return getattr(importlib.import_module(module), attr)
 
 
+def _simplex_weights(weights, n: int) -> list[float]:
+    """``true_weights`` checked (n finite, non-negative, not all 0) and scaled to sum 1.
+
+    MWAL learns weights on the simplex, so ``(1, 0.06, 0.94)`` and
+    ``(0.5, 0.03, 0.47)`` are the same expert and must give the same weight error.
+    """
+    w = np.asarray(weights, dtype=float).ravel()
+    if w.size != n:
+        raise ValueError(f"true_weights: expected {n} weights, got {w.size}")
+    if not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError(f"true_weights: need finite, non-negative weights, not all zero; got {w.tolist()}")
+    return (w / w.sum()).tolist()
+
+
 def trial_seed(seed: int, trial: int) -> int:
     """The seed of trial ``trial``; shared by all methods of that trial."""
     return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
@@ -66,9 +80,15 @@ def write_json(path: Path, data) -> None:
     """Write JSON atomically (temporary file in the same folder, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=1, sort_keys=True)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1, sort_keys=True)
+            fh.flush()
+            os.fsync(fh.fileno())  # the rename must not land before the data
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _jsonable(obj):
@@ -87,11 +107,15 @@ def _jsonable(obj):
     return obj
 
 
-def execute_trial(study_name: str, method: str, trial: int, seed: int, settings: dict) -> dict:
-    """Run one (method, trial) task; module-level so that workers can import it."""
+def execute_trial(study: str | Study, method: str, trial: int, seed: int, settings: dict) -> dict:
+    """Run one (method, trial) task; module-level so that workers can import it.
+
+    ``study`` is a registered name or the :class:`Study` itself (workers unpickle
+    it, so its methods must be module-level functions).
+    """
     import time
 
-    study = get_study(study_name)
+    study = get_study(study) if isinstance(study, str) else study
     rng = np.random.default_rng(trial_seed(seed, trial))
     start = time.perf_counter()
     out = study.methods[method](settings, rng)
@@ -169,6 +193,9 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if int(trials) < 1:
         raise ValueError(f"trials: must be >= 1, got {trials}")
     cfg = _jsonable({**spec.settings, **(settings or {})})
+    if "true_weights" in cfg:
+        cfg["true_weights"] = _simplex_weights(cfg["true_weights"],
+                                               len(spec.settings.get("true_weights", cfg["true_weights"])))
     out = Path(out)
     identity = {"study": spec.name, "seed": int(seed), "settings": cfg}
     ident_path = out / "study.json"
@@ -196,7 +223,9 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if progress and todo:
         from tqdm import tqdm
         bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
-    args = [(spec.name, m, t, int(seed), cfg) for m, t in todo]
+    # a registered study travels by name; any other Study object travels whole
+    registered = spec.name in STUDIES and get_study(spec.name) is spec
+    args = [(spec.name if registered else spec, m, t, int(seed), cfg) for m, t in todo]
     jobs = jobs or os.cpu_count() or 1
     if scheduler:
         from distributed import as_completed as dask_completed
@@ -253,7 +282,8 @@ def write_outputs(spec: Study, summary: dict, out: Path,
 def load_trials(out: str | Path) -> dict[str, list[dict]]:
     """Every finished trial record under ``out/trials``, per method, in trial order."""
     records: dict[str, list[dict]] = {}
-    for path in sorted(Path(out, "trials").glob("*/*.json")):
+    # finished trials only: "0007.json", not a ".tmp-*.json" left by a kill mid-write
+    for path in sorted(Path(out, "trials").glob("*/[0-9]*.json")):
         rec = json.loads(path.read_text())
         records.setdefault(rec["method"], []).append(rec)
     return records

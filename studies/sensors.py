@@ -109,7 +109,8 @@ def _method(channels: tuple):
                    "weight_error": float(np.linalg.norm(result.weights
                                                         - settings["true_weights"])),
                    "cv_retries": sub.retries, "cv_accepted": float(sub.accepted),
-                   "td_error": sub.score}
+                   "td_error": sub.score, "converged": float(result.converged),
+                   "oracle_failed": float(result.status == "oracle_failed")}
         metrics.update(_maccepa(settings, result.weights))
         return {"metrics": metrics, "curves": {"J_MWAL": result.history["J_MWAL"],
                                                "weight_error": result.history["weight_error"]}}
@@ -121,18 +122,20 @@ def _maccepa(settings: dict, weights) -> dict:
     """Plan MACCEPA under ``weights`` (Fig. 4d); behaviour and true-weight cost."""
     basis, solve = _basis(settings), get_solver(settings["solver"])
     horizon = round(settings["duration"] / settings["dt"])
-    xis, q_end = [], []
+    xis, q_end, ok = [], [], True
     for q in settings["starts_deg"]:
         q0 = np.deg2rad(q)
         r = solve(OCP(maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
                       horizon), **settings["maccepa_solver_options"].get(settings["solver"], {}))
+        ok &= r.success
         xis.append(r.features)
         q_end.append(np.rad2deg(r.x[-1, 0]))
     xis = np.array(xis)
     return {"hit_error_maccepa": float(np.mean(np.abs(np.array(q_end) - settings["target_deg"]))),
             "impact_velocity_maccepa": float(np.mean(-xis[:, 1])),
             "effort_maccepa": float(np.mean(xis[:, 2])),
-            "cost_maccepa": float(np.mean(xis @ np.asarray(settings["true_weights"])))}
+            "cost_maccepa": float(np.mean(xis @ np.asarray(settings["true_weights"]))),
+            "plans_converged_maccepa": float(ok)}
 
 
 def table(summary: dict) -> str:

@@ -138,7 +138,8 @@ def _learnt(settings: dict, oracle, extra: dict | None = None) -> dict:
     metrics, plans = transfer_metrics(settings, result.weights)
     metrics.update(weights=result.weights, iterations=result.iterations,
                    weight_error=float(np.linalg.norm(result.weights - settings["true_weights"])),
-                   converged=float(result.converged), **(extra or {}))
+                   converged=float(result.converged),
+                   oracle_failed=float(result.status == "oracle_failed"), **(extra or {}))
     return {"metrics": metrics,
             "curves": {"J_MWAL": result.history["J_MWAL"],
                        "weight_error": result.history["weight_error"], "plans": plans}}

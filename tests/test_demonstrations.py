@@ -63,6 +63,9 @@ def test_npz_and_csv_round_trip(tmp_path):
     d.save(tmp_path / "d.npz")
     e = load_demonstrations(tmp_path / "d.npz")
     np.testing.assert_array_equal(d.x, e.x)
+    saved = d.save(tmp_path / "plain")          # numpy appends .npz; save says where
+    assert saved == tmp_path / "plain.npz"
+    np.testing.assert_array_equal(load_demonstrations(saved).u, d.u)
     lines = ["# dt=0.02", "trajectory,step,x0,x1,u0,u1"]
     for k in range(3):
         for t in range(5):

@@ -207,6 +207,20 @@ def test_evaluate_shape_errors(x_shape, u_shape):
         hitting_basis().evaluate(np.zeros(x_shape), np.zeros(u_shape), 0.02)
 
 
+@pytest.mark.parametrize("dt", [0.0, -0.02, np.nan, np.inf])
+def test_bad_dt_is_rejected_by_name(dt):
+    basis = hitting_basis()
+    with pytest.raises(ValueError, match="dt: must be a positive finite number"):
+        basis.evaluate(np.zeros((3, 2)), np.zeros((2, 2)), dt)
+    with pytest.raises(ValueError, match="dt"):
+        basis.running_values(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), dt)
+
+
+def test_running_values_shape_errors_name_the_transitions():
+    with pytest.raises(ValueError, match="transitions: expected x"):
+        hitting_basis().running_values(np.zeros((3, 2)), np.zeros((2, 2)), np.zeros((3, 2)), 0.02)
+
+
 def test_weight_errors_name_the_basis():
     basis = hitting_basis()
     with pytest.raises(ValueError, match=r"weights: basis 'hitting' has 3 features "

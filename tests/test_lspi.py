@@ -72,6 +72,10 @@ def test_lspi_errors():
     with pytest.raises(ValueError, match="x_next: expected 1 columns"):
         LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)), np.zeros((5, 2)),
               np.zeros((1, 1)), 2, (-1, 1))
+    for bounds in ((-1, 1, 2), None, ([0, 1], [1, 2])):   # not a pair; wrong size for nu = 1
+        with pytest.raises(ValueError, match="control_bounds"):
+            LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)),
+                  np.zeros((5, 1)), np.zeros((1, 1)), 2, bounds)
     lspi = _problem()
     with pytest.raises(ValueError, match="costs"):
         lspi.optimise(np.zeros(29), np.zeros(30))

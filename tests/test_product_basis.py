@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
 
-from mfal.bases import GraphLaplacian, Polynomial
+from mfal.bases import GraphLaplacian, Polynomial, Stacked
 from mfal.lspi import GreedyStep, LSPIf, candidate_grid
 from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
@@ -72,6 +72,23 @@ def test_any_state_basis_can_be_used():
     assert basis(x, u).shape == (10, 48)
     H, g, c = basis.u_quadratic_form(x).coefficients(np.ones(48))
     assert H.shape == (10, 2, 2) and g.shape == (10, 2) and c.shape == (10,)
+
+
+def test_a_stacked_state_basis_gives_the_product_of_its_parts():
+    rng = np.random.default_rng(4)
+    lap = GraphLaplacian(6, k=6, kernel_width=0.5, reference=40, rng=rng,
+                         scale=([-2.0, -6.0], [3.0, 6.0]))   # a box of its own
+    trend = Polynomial(2, 0, degree=1, scale=BOX)
+    state = Stacked(trend, lap)
+    basis = QuadraticInControls(state, 2, control_scale=UBOX)
+    x, u = rng.uniform(*BOX, (15, 2)), rng.uniform(*UBOX, (15, 2))
+    none = np.zeros((15, 0))
+    psi = np.hstack([trend(x, none), lap(x, none)])
+    np.testing.assert_allclose(state(x, none), psi, rtol=1e-12, atol=1e-12)
+    expected = QuadraticInControls(GaussianGrid(BOX, 2), 2, control_scale=UBOX)
+    m = expected(x, u).reshape(15, -1, 6)[:, 0] / expected.state_basis(x, none)[:, :1]
+    np.testing.assert_allclose(basis(x, u), np.einsum("ps,pc->psc", psi, m).reshape(15, -1),
+                               rtol=1e-10, atol=1e-12)
 
 
 def test_bad_input_names_the_field():
