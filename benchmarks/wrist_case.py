@@ -44,8 +44,9 @@ def expert_trajectories(weights=W_STAR, dt: float = DT, horizon: int = HORIZON):
     return np.stack([r.x for r in res]), np.stack([r.u for r in res])
 
 
-def transitions(samples: int, rng, state_box=STATE_BOX, dt: float = DT):
-    return auxiliary_transitions(PLANT, dt, samples, rng, state_box=state_box, control_box=U_BOX)
+def transitions(samples: int, rng, state_box=STATE_BOX, dt: float = DT, design: str = "uniform"):
+    return auxiliary_transitions(PLANT, dt, samples, rng, state_box=state_box, control_box=U_BOX,
+                                 design=design)
 
 
 def laplacian(rng, n_eigenvectors=30, k=10, kernel_width=0.5, reference=125,

@@ -27,7 +27,7 @@ from wrist_value_accuracy import GRID, WIDE  # noqa: E402
 from mfal.model_free import ModelFreeOracle  # noqa: E402
 from mfal.mwal import mwal  # noqa: E402
 
-TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 10
+TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 SETTINGS = [("graph Laplacian: 60 eigvecs, k=30, width 0.6 (clip: default)", WIDE, {}, wc.DT,
              wc.HORIZON),
             ("  + cross-fit", WIDE, {"cross_fit": True}, wc.DT, wc.HORIZON),
@@ -38,14 +38,17 @@ SETTINGS = [("graph Laplacian: 60 eigvecs, k=30, width 0.6 (clip: default)", WID
             ("  + M = 900", GRID, {"samples": 900}, wc.DT, wc.HORIZON),
             ("  + 5x5 grid", {**GRID, "points": 5}, {}, wc.DT, wc.HORIZON),
             ("  + cross-fit", GRID, {"cross_fit": True}, wc.DT, wc.HORIZON),
-            ("  + MWAL returns the mean iterate", GRID, {"average": True}, wc.DT, wc.HORIZON)]
+            ("  + MWAL returns the mean iterate", GRID, {"average": True}, wc.DT, wc.HORIZON),
+            ("  + evaluation ridge 5e-2", GRID, {"evaluation_ridge": 5e-2}, wc.DT, wc.HORIZON),
+            ("  + Halton design", GRID, {"design": "halton"}, wc.DT, wc.HORIZON)]
 ONLY = sys.argv[2] if len(sys.argv) > 2 else ""  # run only the settings whose label has this
 
 
 def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
     rng = np.random.default_rng(seed)
     oracle_opts = dict(oracle_opts)
-    data = wc.transitions(oracle_opts.pop("samples", 600), rng, dt=dt)
+    data = wc.transitions(oracle_opts.pop("samples", 600), rng, dt=dt,
+                          design=oracle_opts.pop("design", "uniform"))
     average = oracle_opts.pop("average", False)
     basis = wc.value_basis(rng, basis_opts)
     t = time.perf_counter()

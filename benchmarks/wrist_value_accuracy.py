@@ -72,14 +72,19 @@ SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("grid + no clip", GRID, {"clip_values": False}, 0.02, 25, wc.STATE_BOX),
     ("grid + cross-fit", GRID, {"cross_fit": True}, 0.02, 25, wc.STATE_BOX),
     ("grid + dt 0.05, 10 backups", GRID, {}, 0.05, 10, wc.STATE_BOX),
+    ("grid + evaluation ridge 5e-2", GRID, {"evaluation_ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
+    ("grid + Halton design", GRID, {"design": "halton"}, 0.02, 25, wc.STATE_BOX),
+    ("grid + Halton design + evaluation ridge 5e-2", GRID,
+     {"design": "halton", "evaluation_ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
 ]
 
 
 def draw(seed, basis_opts, oracle_opts, dt, horizon, box, weights=wc.W_STAR):
     rng = np.random.default_rng(seed)
-    data = wc.transitions(600, rng, state_box=box, dt=dt)
-    held = wc.transitions(150, rng, state_box=box, dt=dt)
     opts = {"refine": 0, **oracle_opts}
+    design = opts.pop("design", "uniform")
+    data = wc.transitions(600, rng, state_box=box, dt=dt, design=design)
+    held = wc.transitions(150, rng, state_box=box, dt=dt)
     basis = wc.value_basis(rng, basis_opts, box)
     orc = ModelFreeOracle(data, wc.BASIS, basis, wc.STARTS, horizon, wc.U_BOX, holdout=held,
                           **opts)

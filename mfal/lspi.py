@@ -72,6 +72,13 @@ class LSPIf:
         (``ridge * trace(A) / size``), except on the basis's ``unpenalised``
         columns (a low-order trend that the ridge should not shrink towards
         zero).  Default: ``basis.default_ridge``.
+    evaluation_ridge : float, optional
+        The ridge of LSTDf (:meth:`evaluate`) when it should differ from the
+        policy step's; default ``ridge``.  The greedy backup and the policy's
+        evaluation trade bias against variance differently.  Measured on the wrist
+        (5e-2 against the policy's 2e-2): value error at ``w*`` 0.081 to 0.064 and
+        MF-MWAL weight error 0.145 to 0.105 (benchmark seeds 0-9), but 0.273 to
+        0.328 over the first 20 trials of ``mfal study wrist``; so not a default.
     candidates, refine, support_radius : see :class:`GreedyStep` (candidate search only;
         the support is the samples' ``(x, u)``).
     cross_fit : bool
@@ -91,7 +98,8 @@ class LSPIf:
     def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
                  control_bounds, *, ridge: float | None = None, candidates=11,
                  refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False, clip_values: bool | None = None):
+                 cross_fit: bool = False, clip_values: bool | None = None,
+                 evaluation_ridge: float | None = None):
         x, u = _check_rows("x", x), _check_rows("u", u)
         x_next = _check_rows("x_next", x_next, x.shape[1])
         if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
@@ -109,8 +117,9 @@ class LSPIf:
         if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
             raise ValueError(f"control_bounds: need lo <= hi without NaN, got {lo}, {hi}")
         ridge = basis.default_ridge if ridge is None else ridge
-        if not (np.isfinite(ridge) and ridge >= 0):
-            raise ValueError(f"ridge: must be non-negative and finite, got {ridge}")
+        for name, value in (("ridge", ridge), ("evaluation_ridge", evaluation_ridge)):
+            if value is not None and not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: must be non-negative and finite, got {value}")
         self.basis, self.horizon = basis, int(horizon)
         self.x, self.u, self.x_next, self.start_states = x, u, x_next, start_states
         self.lower, self.upper = lo, hi
@@ -122,25 +131,14 @@ class LSPIf:
             raise ValueError(f"basis: returned shape {self.Phi.shape}, expected "
                              f"({x.shape[0]}, {basis.size})")
         M = x.shape[0]
-        penalty = np.full(basis.size, float(ridge))
-        penalty[list(getattr(basis, "unpenalised", ()))] = 0.0
         self.fold = np.arange(M) % 2 if cross_fit else np.zeros(M, int)
-        self.factors, self.fold_rows, conds = [], [], []
         folds = int(self.fold.max()) + 1
-        for f in range(folds):
-            # one fold: a slice, so that Phi[rows] is a view, not a copy per backup
-            rows = np.flatnonzero(self.fold == f) if folds > 1 else slice(None)
-            Pf = self.Phi[rows]
-            A = Pf.T @ Pf
-            A[np.diag_indices_from(A)] += penalty * np.trace(A) / basis.size
-            conds.append(np.linalg.cond(A))
-            try:
-                self.factors.append(scipy.linalg.cho_factor(A))
-            except np.linalg.LinAlgError:
-                raise ValueError(f"A = sum phi phi^T is singular ({len(Pf)} samples, "
-                                 f"{basis.size} features, ridge {ridge}): add samples or "
-                                 f"increase ridge") from None
-            self.fold_rows.append(rows)
+        # one fold: a slice, so that Phi[rows] is a view, not a copy per backup
+        self.fold_rows = [np.flatnonzero(self.fold == f) if folds > 1 else slice(None)
+                          for f in range(folds)]
+        self.factors, conds = self._factorise(float(ridge))
+        self.evaluation_factors = self.factors if evaluation_ridge is None else \
+            self._factorise(float(evaluation_ridge))[0]
         self.cross_fit = bool(cross_fit)
         self.clip_values = bool(basis.default_clip_values if clip_values is None else clip_values)
         self.ridge = float(ridge)
@@ -150,13 +148,32 @@ class LSPIf:
         self.greedy_start = GreedyStep(basis, start_states, lo, hi, **self.greedy_options)
         self._holdout: dict = {}
 
-    def solve(self, targets, fold: int = 0) -> np.ndarray:
+    def _factorise(self, ridge: float) -> tuple[list, list]:
+        """Cholesky factors of ``A + ridge`` per fold, and their condition numbers."""
+        penalty = np.full(self.basis.size, ridge)
+        penalty[list(getattr(self.basis, "unpenalised", ()))] = 0.0
+        factors, conds = [], []
+        for rows in self.fold_rows:
+            Pf = self.Phi[rows]
+            A = Pf.T @ Pf
+            A[np.diag_indices_from(A)] += penalty * np.trace(A) / self.basis.size
+            conds.append(np.linalg.cond(A))
+            try:
+                factors.append(scipy.linalg.cho_factor(A))
+            except np.linalg.LinAlgError:
+                raise ValueError(f"A = sum phi phi^T is singular ({len(Pf)} samples, "
+                                 f"{self.basis.size} features, ridge {ridge}): add samples or "
+                                 f"increase ridge") from None
+        return factors, conds
+
+    def solve(self, targets, fold: int = 0, factors: list | None = None) -> np.ndarray:
         """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.
 
-        ``targets`` has one row per sample of ``fold`` (all samples without cross-fitting).
+        ``targets`` has one row per sample of ``fold`` (all samples without cross-fitting);
+        ``factors`` default to the policy step's (``self.factors``).
         """
         rows = self.fold_rows[fold]
-        return scipy.linalg.cho_solve(self.factors[fold], self.Phi[rows].T @ targets)
+        return scipy.linalg.cho_solve((factors or self.factors)[fold], self.Phi[rows].T @ targets)
 
     def optimise(self, running_cost, terminal_cost) -> GreedyPolicy:
         """LSPIf: the greedy policy for costs ``j_m`` (M,) and ``h(xbar_m)`` (M,)."""
@@ -213,14 +230,15 @@ class LSPIf:
                              f"got {R.shape}, {Hc.shape}")
         F = len(self.factors)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))
+        factors = self.evaluation_factors
         for f, rows in enumerate(self.fold_rows):
-            theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f)
+            theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f, factors)
         for t in range(N - 2, -1, -1):
             for f, rows in enumerate(self.fold_rows):
                 v_next = policy.next_features[t][rows] @ theta[F - 1 - f, t + 1]
                 if self.clip_values:
                     v_next = np.clip(v_next, *_value_bounds(R, Hc, N - t - 1))
-                theta[f, t] = self.solve(R[rows] + v_next, f)
+                theta[f, t] = self.solve(R[rows] + v_next, f, factors)
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
 

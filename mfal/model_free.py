@@ -54,6 +54,8 @@ class ModelFreeOracle:
         Box of the greedy step.
     ridge : float, optional
         Relative ridge on ``A`` (see :class:`mfal.lspi.LSPIf`); default ``value_basis.default_ridge``.
+    evaluation_ridge : float, optional
+        A different ridge for LSTDf (step 6) than for LSPIf (step 5); default ``ridge``.
     candidates, refine, support_radius
         Greedy step options for bases not quadratic in ``u`` (:class:`mfal.lspi.GreedyStep`).
     cross_fit : bool
@@ -68,7 +70,8 @@ class ModelFreeOracle:
     def __init__(self, transitions: Transitions, cost_basis: CostBasis, value_basis: ValueBasis,
                  start_states, horizon: int, control_bounds, *, ridge: float | None = None,
                  candidates=11, refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False, clip_values: bool | None = None, holdout: Transitions | None = None):
+                 cross_fit: bool = False, clip_values: bool | None = None,
+                 evaluation_ridge: float | None = None, holdout: Transitions | None = None):
         if not isinstance(transitions, Transitions):
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):
@@ -83,7 +86,8 @@ class ModelFreeOracle:
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
                           start_states, horizon, control_bounds, ridge=ridge,
                           candidates=candidates, refine=refine, support_radius=support_radius,
-                          cross_fit=cross_fit, clip_values=clip_values)
+                          cross_fit=cross_fit, clip_values=clip_values,
+                          evaluation_ridge=evaluation_ridge)
         self.holdout = None
         if holdout is not None:
             if not isinstance(holdout, Transitions) or holdout.dt != transitions.dt:

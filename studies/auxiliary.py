@@ -8,11 +8,12 @@ lives with the studies; the learner sees only the resulting :class:`Transitions`
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import qmc
 
 from mfal.demonstrations import Transitions
 from models.plant import Plant
 
-__all__ = ["auxiliary_transitions"]
+__all__ = ["auxiliary_transitions", "DESIGNS"]
 
 
 def _box(name: str, box, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -31,9 +32,12 @@ def _box(name: str, box, n: int) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+DESIGNS = ("uniform", "halton")
+
+
 def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
                           state_box, control_box=None, method: str = "rk4",
-                          substeps: int = 1) -> Transitions:
+                          substeps: int = 1, design: str = "uniform") -> Transitions:
     """``samples`` uniform ``(x, u)`` in a box, each stepped once through ``plant``.
 
     Parameters
@@ -50,6 +54,13 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
         Per-state-dimension sampling box.
     control_box : (lo, hi), optional
         Default: the plant's control bounds (must then be finite).
+    design : {"uniform", "halton"}
+        ``"uniform"``: independent uniform draws.  ``"halton"``: a scrambled Halton
+        sequence (:class:`scipy.stats.qmc.Halton`, seeded from ``rng``), which covers
+        the box more evenly, as the paper's subsampling of babbling data to a roughly
+        uniform coverage does.  On the wrist it lowers the value error at ``w*`` from
+        0.075 to 0.067 (20 draws) but not MF-MWAL's weight error
+        (benchmarks/results/wrist_value_accuracy.md, wrist_mf_mwal.md).
     """
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples: must be a positive integer, got {samples}")
@@ -58,8 +69,16 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
     xlo, xhi = _box("state_box", state_box, plant.nx)
     ulo, uhi = _box("control_box", plant.control_bounds if control_box is None else control_box,
                     plant.nu)
-    x = rng.uniform(xlo, xhi, size=(int(samples), plant.nx))
-    u = rng.uniform(ulo, uhi, size=(int(samples), plant.nu))
+    if design == "uniform":
+        x = rng.uniform(xlo, xhi, size=(int(samples), plant.nx))
+        u = rng.uniform(ulo, uhi, size=(int(samples), plant.nu))
+    elif design == "halton":
+        z = qmc.Halton(plant.nx + plant.nu, scramble=True, seed=rng).random(int(samples))
+        lo, hi = np.r_[xlo, ulo], np.r_[xhi, uhi]
+        z = lo + z * (hi - lo)  # qmc.scale refuses the lo == hi a fixed dimension needs
+        x, u = z[:, :plant.nx], z[:, plant.nx:]
+    else:
+        raise ValueError(f"design: expected one of {DESIGNS}, got {design!r}")
     step = plant.discretize(dt, method, substeps).map(int(samples))
     x_next = np.asarray(step(x.T, u.T)).T.reshape(x.shape)
     return Transitions(x, u, x_next, dt)

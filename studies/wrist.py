@@ -168,7 +168,7 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     aux = settings["auxiliary"]
     plant = wrist()
     data = auxiliary_transitions(plant, settings["dt"], aux["samples"], rng,
-                                 state_box=aux["state_box"])
+                                 state_box=aux["state_box"], design=aux.get("design", "uniform"))
     oracle = model_free_oracle(data, basis_from(settings), demos.start_states,
                                settings["horizon"], options, rng,
                                control_box=plant.control_bounds)

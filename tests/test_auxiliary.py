@@ -54,3 +54,23 @@ def test_oracle_bad_input():
     assert oracle.action(4, starts).shape == (2, 2)
     with pytest.raises(ValueError, match="finite control bounds"):
         ModelFreeOracle(data, quadratic_basis(), lap, starts, 5, (-np.inf, np.inf))
+
+
+def test_halton_design_is_seeded_inside_the_box_and_covers_it_more_evenly():
+    from scipy.stats import qmc
+
+    plant, box = wrist(), ([-1.6, -10.0], [1.0, 35.0])
+    a = auxiliary_transitions(plant, 0.02, 256, np.random.default_rng(3), state_box=box,
+                              design="halton")
+    b = auxiliary_transitions(plant, 0.02, 256, np.random.default_rng(3), state_box=box,
+                              design="halton")
+    np.testing.assert_array_equal(a.x, b.x)
+    lo, hi = np.r_[box[0], 0.0, 0.0], np.r_[box[1], 1.0, 1.0]
+    z = (np.hstack([a.x, a.u]) - lo) / (hi - lo)
+    assert z.min() >= 0 and z.max() <= 1
+    iid = auxiliary_transitions(plant, 0.02, 256, np.random.default_rng(3), state_box=box)
+    z_iid = (np.hstack([iid.x, iid.u]) - lo) / (hi - lo)
+    assert qmc.discrepancy(z) < 0.5 * qmc.discrepancy(z_iid)
+    with pytest.raises(ValueError, match="design"):
+        auxiliary_transitions(plant, 0.02, 8, np.random.default_rng(0), state_box=box,
+                              design="sobol")

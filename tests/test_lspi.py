@@ -121,3 +121,20 @@ def test_clipped_backups_follow_the_data_cost_bounds():
         theta = np.linalg.solve(A, Phi.T @ (j + np.clip(v, lo, hi)))
         np.testing.assert_allclose(policy.theta[t], theta, rtol=1e-8, atol=1e-10)
     assert clipped > 0  # the case exercises the clip
+
+
+def test_evaluation_ridge_changes_lstdf_only():
+    """LSTDf with its own ridge equals LSTDf of an LSPIf built with that ridge, for the
+    policy of the first; the policy step itself is unchanged."""
+    base, split, other = _problem(ridge=1e-3), _problem(ridge=1e-3, evaluation_ridge=0.3), \
+        _problem(ridge=0.3)
+    R, H = np.c_[base.x[:, 0] ** 2, base.u[:, 0] ** 2], np.c_[base.x_next[:, 0] ** 2, 0 * base.u[:, 0]]
+    p_base, p_split = base.optimise(R.sum(1), H.sum(1)), split.optimise(R.sum(1), H.sum(1))
+    np.testing.assert_array_equal(p_base.theta, p_split.theta)
+    v_split, _ = split.evaluate(p_split, R, H)
+    v_other, _ = other.evaluate(p_split, R, H)
+    v_base, _ = base.evaluate(p_base, R, H)
+    np.testing.assert_allclose(v_split, v_other, rtol=1e-12)
+    assert np.max(np.abs(v_split - v_base)) > 1e-4  # the ridge matters at this size
+    with pytest.raises(ValueError, match="evaluation_ridge"):
+        _problem(evaluation_ridge=-1.0)
