@@ -76,6 +76,13 @@ SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("grid + Halton design", GRID, {"design": "halton"}, 0.02, 25, wc.STATE_BOX),
     ("grid + Halton design + evaluation ridge 5e-2", GRID,
      {"design": "halton", "evaluation_ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
+    ("grid + Halton design + evaluation ridge 1e-1", GRID,
+     {"design": "halton", "evaluation_ridge": 1e-1}, 0.02, 25, wc.STATE_BOX),
+    ("grid + Halton design + trend unpenalised, ridge 3e-2", {**GRID, "penalise_trend": False},
+     {"design": "halton", "ridge": 3e-2}, 0.02, 25, wc.STATE_BOX),
+    ("grid + Halton design + trend unpenalised, ridge 3e-2, evaluation ridge 5e-2",
+     {**GRID, "penalise_trend": False},
+     {"design": "halton", "ridge": 3e-2, "evaluation_ridge": 5e-2}, 0.02, 25, wc.STATE_BOX),
 ]
 
 
