@@ -21,10 +21,12 @@ Weights, ``x0``, the nominal trajectory and the regularisation ``mu`` are
 inputs, so one build serves every weight vector (MWAL never recompiles).
 Functions are built with ``mapaccum`` over one node.  For CasADi's SX virtual
 machine they are expanded to a flat SX graph; when compiled to C with gcc
-(cached on disk, keyed by a hash of the generated code) they are not: the C
-code then loops over one node function instead of unrolling the horizon,
-which cuts gcc's time 10-15x (MACCEPA: 4 s instead of 45-70 s) at the same
-run time.
+(``-O2 -march=native``; one library for the three passes, cached on disk,
+keyed by a hash of the generated code, the flags and the CPU) the backward
+pass is not: its C code then loops over one node function instead of
+unrolling the horizon, which cuts gcc's time 10-15x (MACCEPA: 4 s instead of
+45-70 s) for 15 % more run time.  The small rollout is flattened when it has at
+most ``_FLAT_ROLLOUT_BUDGET`` instructions (25-35 % faster, 1-3 s of gcc).
 """
 
 from __future__ import annotations
@@ -44,9 +46,24 @@ from .ilqg_boxqp import box_qp, cholesky, cholesky_solve, clamp
 
 __all__ = ["ILQGFunctions", "build_ilqg"]
 
-# gcc -O1: on the MACCEPA backward pass (1.9 MB of C) 26 s against 40 s for -O2, and the
-# same run time (37 us per call both)
-_OPTIMISE = "-O1"
+# gcc -O2 -march=native (FMA, AVX): on MACCEPA's backward pass 30 against 40 us per call for
+# -O1 (-O1 -march=native 36, -O2 alone 36, -O3 no faster), for 2.7 against 1.5 s of gcc.
+# Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
+_FLAGS = ("-O2", "-march=native")
+_TARGET: list = []  # gcc's resolved -march (once per process)
+# largest rollout (SX instructions, nodes x per node) compiled flat: MACCEPA, N = 25 is 7700
+_FLAT_ROLLOUT_BUDGET = 12000
+
+
+def _native_target() -> str:
+    """The CPU ``-march=native`` resolves to (e.g. "cooperlake"), for the cache key."""
+    if not _TARGET:
+        out = subprocess.run(["gcc", "-march=native", "-Q", "--help=target"], check=True,
+                             capture_output=True, text=True).stdout
+        _TARGET.append(next((line.split()[1] for line in out.splitlines()
+                             if line.split()[:1] == ["-march="] and len(line.split()) > 1),
+                            "unknown"))
+    return _TARGET[0]
 
 
 @dataclass(frozen=True)
@@ -162,8 +179,9 @@ def _build_forward(problem, opts) -> ca.Function:
     Kt, kt, alpha = ca.SX.sym("K", nu, nx), ca.SX.sym("k", nu), ca.SX.sym("alpha")
     u = clamp(ub + alpha * kt + ca.mtimes(Kt, x - xb), ca.DM(lo), ca.DM(hi), bounded)
     x_next = problem.step(x, u)
-    node = ca.Function("ilqg_forward_node", [x, xb, ub, Kt, kt, alpha],
-                       [x_next, u, lf(x, u, (x_next - x) / dt)]).mapaccum("ilqg_rollout", N)
+    node_fn = ca.Function("ilqg_forward_node", [x, xb, ub, Kt, kt, alpha],
+                          [x_next, u, lf(x, u, (x_next - x) / dt)])
+    node = node_fn.mapaccum("ilqg_rollout", N)
     x0, Xb, Ub = ca.MX.sym("x0", nx), ca.MX.sym("X_bar", nx, N + 1), ca.MX.sym("U_bar", nu, N)
     K, k = ca.MX.sym("K", nu, nx * N), ca.MX.sym("k", nu, N)
     a, w = ca.MX.sym("alpha"), ca.MX.sym("w", basis.size)
@@ -172,7 +190,10 @@ def _build_forward(problem, opts) -> ca.Function:
     xi = ca.vertcat(hf(X[:, N]), ca.sum2(run) * dt)
     fn = ca.Function("ilqg_forward", [x0, Xb, Ub, K, k, a, w], [X, Us, xi, ca.dot(w, xi)],
                      ["x0", "X_bar", "U_bar", "K", "k", "alpha", "w"], ["X", "U", "xi", "cost"])
-    return _flatten(fn, opts)
+    # compiled, a flat rollout runs 25-35 % faster than the loop over nodes (MACCEPA: 4.9
+    # against 6.5 us, its line search 36 against 46); gcc's time grows with its size
+    small = N * node_fn.n_instructions() <= _FLAT_ROLLOUT_BUDGET
+    return _flatten(fn, {"expand": opts["expand"] or (opts["compile"] and small)})
 
 
 def _build_line_search(forward: ca.Function, n_alphas: int, opts) -> ca.Function:
@@ -200,25 +221,31 @@ def _flatten(fn: ca.Function, opts) -> ca.Function:
     return ca.Function(fn.name(), ins, ca.cse(fn.call(ins)), fn.name_in(), fn.name_out())
 
 
-def _compile(fn: ca.Function, cache_dir: str) -> ca.Function:
-    """Compile ``fn`` to a shared library with gcc, cached on disk by a hash of its C code."""
+def _compile(fns: list, cache_dir: str) -> list:
+    """Compile ``fns`` into one shared library with gcc, cached on disk by a hash of the C code.
+
+    One library: the line search's map over the rollout shares the rollout's code, so
+    gcc compiles it once.
+    """
     os.makedirs(cache_dir, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
-        cg.add(fn)
+        cg = ca.CodeGenerator("ilqg_passes.c", {"with_header": False})
+        for fn in fns:
+            cg.add(fn)
         with open(cg.generate(tmp + os.sep)) as fh:
             code = fh.read()
-    digest = hashlib.sha256(code.encode()).hexdigest()[:16]
-    lib = os.path.join(cache_dir, f"{fn.name()}_{digest}.so")
+    key = "\n".join([*_FLAGS, _native_target(), code])
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    lib = os.path.join(cache_dir, f"ilqg_passes_{digest}.so")
     if not os.path.exists(lib):
         c_file = lib[:-3] + ".c"
         with open(c_file, "w") as fh:
             fh.write(code)
         tmp_lib = f"{lib}.{os.getpid()}.tmp"
-        subprocess.run(["gcc", _OPTIMISE, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
+        subprocess.run(["gcc", *_FLAGS, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
                        check=True, capture_output=True)
         os.replace(tmp_lib, lib)  # atomic: concurrent processes never see half a library
-    return ca.external(fn.name(), lib)
+    return [ca.external(fn.name(), lib) for fn in fns]
 
 
 def default_cache_dir() -> str:
@@ -251,12 +278,13 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         per-node box-QP (only for bounded controls).
     expand : bool, optional
         Flatten the passes to SX: faster in the SX virtual machine.  Default:
-        True unless ``compile`` (the C code of the unflattened passes loops
-        over the nodes, compiles 10-15x faster and runs as fast).
+        True unless ``compile`` (the C code of the unflattened backward pass
+        loops over the nodes and compiles 10-15x faster; a small rollout is
+        flattened for C too).
     compile : bool, optional
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
-        Default: when ``gcc`` is on the PATH (a cold build then takes 1.2-2.4 s
-        against 0.2-2.7 s for the flattened SX graph, a cached one 0.04-0.11 s,
+        Default: when ``gcc`` is on the PATH (a cold build then takes 2.6-5 s
+        against 1.4-3.6 s for the flattened SX graph, a cached one 0.1-0.2 s,
         and solves run 3-6x faster); if that automatic compile fails, the SX
         passes are used with a warning.
     n_alphas : int
@@ -277,14 +305,13 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": (not compile) if expand is None else bool(expand),
-            "node_shift": bool(node_shift)}
+            "node_shift": bool(node_shift), "compile": compile}
     key = (problem.structure, tuple(sorted(opts.items())), compile, int(n_alphas), cache_dir)
     if key not in _CACHE:
         fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
         fns.append(_build_line_search(fns[1], n_alphas, opts))
         try:
-            fns = [_compile(fn, cache_dir or default_cache_dir()) for fn in fns] if compile \
-                else fns
+            fns = _compile(fns, cache_dir or default_cache_dir()) if compile else fns
         except (OSError, subprocess.CalledProcessError) as error:
             if not automatic:
                 raise

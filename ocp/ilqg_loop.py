@@ -63,25 +63,26 @@ class Workspace:
                                                    self.alphas, self.w],
                                  [self.Xs, self.Us, self.xis, self.costs], self._keep)
 
+    # slice assignment, not np.copyto: 0.6 against 2 us per call, 4 calls per iteration
     def accept(self):
         """The candidate becomes the nominal trajectory."""
-        np.copyto(self.X, self.Xc)
-        np.copyto(self.U, self.Uc)
-        np.copyto(self.xi, self.xic)
+        self.X[:] = self.Xc
+        self.U[:] = self.Uc
+        self.xi[:] = self.xic
         self.cost[0] = self.costc[0]
 
     def accept_searched(self, j: int):
         """The line search's rollout ``j`` becomes the nominal trajectory."""
-        np.copyto(self.X, self.Xs[j])
-        np.copyto(self.U, self.Us[j])
-        np.copyto(self.xi, self.xis[j])
+        self.X[:] = self.Xs[j]
+        self.U[:] = self.Us[j]
+        self.xi[:] = self.xis[j]
         self.cost[0] = self.costs[j]
 
     def rollout(self, X_bar, U_bar, K_flat, alpha=0.0):
         """Closed-loop rollout from ``x0`` about (X_bar, U_bar) with gains K; made nominal."""
-        np.copyto(self.X, X_bar)
-        np.copyto(self.U, U_bar)
-        np.copyto(self.K, K_flat)
+        self.X[:] = X_bar
+        self.U[:] = U_bar
+        self.K[:] = K_flat
         self.k[:] = 0.0
         self.alpha[0] = alpha
         self.forward()
@@ -146,7 +147,7 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
                 ws.forward()
                 if ws.costc.item() <= cost:
                     ws.accept()
-                    np.copyto(ws.k_prev, ws.k)
+                    ws.k_prev[:] = ws.k
             return log, it, True, "converged: expected decrease below tol"
         if it >= max_it:
             return log, it, False, "maximum iterations reached"
@@ -186,7 +187,7 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
             else:
                 ws.accept_searched(j)
             cost = cn
-            np.copyto(ws.k_prev, ws.k)  # warm start of the projected-Newton box-QP
+            ws.k_prev[:] = ws.k  # warm start of the projected-Newton box-QP
             if alpha >= a_full:
                 delta = min(delta / f, 1 / f)
                 mu = max(mu * delta, mu_min) if mu > 0 else 0.0
