@@ -87,15 +87,19 @@ def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, 
     fz = ca.jacobian(F, z)
     xd = (F - x) / dt
     c = dt * ca.dot(w_run, lf(x, u, xd)) if basis.n_running else ca.SX(0)
-    cz = ca.gradient(c, z)
     if hessian == "exact":
+        cz = ca.gradient(c, z)
         czz = ca.hessian(c, z)[0]
     else:  # Gauss-Newton: curvature of the features, not of the dynamics inside xd
         y = ca.SX.sym("y", 2 * nx + nu)
         cy = dt * ca.dot(w_run, lf(y[:nx], y[nx:nx + nu], y[nx + nu:])) if basis.n_running \
             else ca.SX(0)
-        Hy = ca.substitute(ca.hessian(cy, y)[0], y, ca.vertcat(x, u, xd))
+        Hy, gy = ca.hessian(cy, y)
+        Hy, gy = ca.substitute([Hy, gy], [y], [ca.vertcat(x, u, xd)])
         J = ca.vertcat(ca.SX.eye(nx + nu), (fz - ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nu))) / dt)
+        # the chain rule through fz, not reverse mode through the step again: ~10 % of the
+        # backward node's instructions
+        cz = ca.mtimes(J.T, gy)
         czz = ca.mtimes([J.T, Hy, J])
     if second_order == "rhs":  # curvature of one Euler step, V_x' F_zz ~ dt V_x' f_zz: cheap
         czz = czz + dt * ca.hessian(ca.dot(Vx, rhs(x, u)), z)[0]
