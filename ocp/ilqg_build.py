@@ -144,8 +144,9 @@ def _backward_node(problem, opts) -> ca.Function:
         L, ok = cholesky(H, nu)
         sol = -cholesky_solve(L, ca.horzcat(Qu, Qux), nu)
         k, K = sol[:, 0], sol[:, 1:]
-    Vx_new = Qx + ca.mtimes([K.T, Quu, k]) + ca.mtimes(K.T, Qu) + ca.mtimes(Qux.T, k)
-    Vxx_new = Qxx + ca.mtimes([K.T, Quu, K]) + ca.mtimes(K.T, Qux) + ca.mtimes(Qux.T, K)
+    # Tassa et al.'s value update Qx + K'Quu k + K'Qu + Qux'k (and its Hessian), factored
+    Vx_new = Qx + ca.mtimes(K.T, ca.mtimes(Quu, k) + Qu) + ca.mtimes(Qux.T, k)
+    Vxx_new = Qxx + ca.mtimes(K.T, ca.mtimes(Quu, K) + Qux) + ca.mtimes(Qux.T, K)
     dV = ca.vertcat(ca.dot(k, Qu), 0.5 * ca.bilin(Quu, k, k))
     return ca.Function("ilqg_backward_node", [Vx, Vxx, x, u, k_prev, w, mu],
                        [Vx_new, 0.5 * (Vxx_new + Vxx_new.T), K, k, dV, 1 - ok])
