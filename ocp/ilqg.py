@@ -12,10 +12,14 @@ the MX virtual machine makes that slower than the buffered loop.
 Line search: the full step ``alpha = 1`` is tried first and accepted when its
 actual decrease is at least ``full_step_ratio`` times the expected decrease
 ``-(alpha dV1 + alpha^2 dV2)``.  Otherwise the other step lengths in
-``line_search`` (down to 1e-3) are rolled out in one call that returns their
-trajectories, and of all of them (the full step included) whose actual decrease
-is at least ``accept_ratio`` times the expected one the best (``pick="best"``)
-or the longest (``pick="first"``) is taken and copied, not rolled out again.
+``line_search`` (down to 1e-3) are rolled out longest first, and of those (the
+full step included) whose actual decrease is at least ``accept_ratio`` times
+the expected one the best (``pick="best"``) or the longest (``pick="first"``)
+is taken.  The scan stops once the decrease falls below the best acceptable
+one so far: the same step as rolling out the whole grid in all 717 searches of
+the hitting benchmark (the decrease is unimodal along it), after 2.9-4.2
+rollouts instead of 7.  Two candidate slots alternate, so the best is never
+copied.  (The fused loop still rolls out the whole grid in one call.)
 
 Levenberg-Marquardt schedule on ``Q_uu + mu I`` (after Tassa, Erez & Todorov
 2012), with ``f = mu_factor``:
@@ -48,9 +52,26 @@ instead of 57-66, MACCEPA 43-80 instead of 23-45), so no continuation is
 kept; giving ``|a|`` the curvature ``1 / |a0|`` of its IRLS majorant in the
 model (exact gradient; scale 1, 0.3 or 0.1 of it): MACCEPA (notes) 32-55, but
 the wrist lands 1-6 % higher from some starts and the study scaling needs more;
-line-search grids of 5 or 12 step lengths.  Per iteration, the compiled passes
-take 80-85 % of the time (wrist about 20 us backward, 4 us per rollout;
-MACCEPA 40 and 8 us), the Python loop the rest (about 10 us).
+line-search grids of 5 or 12 step lengths.  Also measured without a gain (same
+rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
+``mu_factor`` 1.3 / 2.5 (MACCEPA within +-10 %, no row better on all starts);
+dropping the ``mu_min`` floor once the expected decrease is below 1e-6 or 1e-5
+of the cost (the linear tail: 1-5 iterations fewer on MACCEPA (notes), up to
+9 more on the wrist); a trust box ``|du_i| <= r (hi_i - lo_i)`` intersected with
+the control bounds in the box-QP, ``r`` from the ratio of actual to expected
+decrease (most solves hit the 200-iteration cap: the model holds only for
+``r ~ 3e-3``, so every control moves a little); a multiple-shooting prototype
+(Gauss-Newton multiple shooting: gaps in the backward pass, states updated by
+the linearised dynamics, l1 merit on the gaps): on MACCEPA (notes) from 0 deg
+it crawled (cost -0.037 after 60 iterations; this loop is at -0.2897 by then,
+optimum -0.2899).
+FDDP-style gap closing (crocoddyl's SolverFDDP) equals this DDP from a
+feasible initial rollout, which the solver always starts from.  For
+reference, IPOPT single shooting (controls only) needs 55-63 iterations on
+MACCEPA (notes) where DMS needs 28-44 and this loop 77-92 (study: 21-28, 18-27,
+23-45; wrist (notes): 89-112, 88-181, 78-92).  Per iteration (compiled
+``-O2 -march=native``, quiet machine): MACCEPA about 26 us backward, 5 us per
+rollout; wrist 15 and 3 us; the Python loop about 7 us.
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations

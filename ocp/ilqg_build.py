@@ -25,7 +25,7 @@ machine they are expanded to a flat SX graph; when compiled to C with gcc
 keyed by a hash of the generated code, the flags and the CPU) the backward
 pass is not: its C code then loops over one node function instead of
 unrolling the horizon, which cuts gcc's time 10-15x (MACCEPA: 4 s instead of
-45-70 s) for 15 % more run time.  The small rollout is flattened when it has at
+45-70 s) at some run time (MACCEPA, -O1: 43 against 36 us per pass).  The small rollout is flattened when it has at
 most ``_FLAT_ROLLOUT_BUDGET`` instructions (25-35 % faster, 1-3 s of gcc).
 """
 
