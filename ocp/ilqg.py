@@ -239,7 +239,7 @@ def _prepare(problem: OCP, options: dict):
 
 def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks) -> OCPResult:
     t_start = time.perf_counter()
-    ws = workspace(fns, problem.basis.size, fns.line_search.size2_in(5))
+    ws = workspace(fns, problem.basis.size)
     N, nx, nu = ws.N, ws.nx, ws.nu
     ws.x0[:], ws.w[:] = problem.x0, problem.weights
     _initial_trajectory(problem, ws, initial_guess)

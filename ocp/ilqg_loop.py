@@ -2,8 +2,8 @@
 
 Each compiled pass of :mod:`ocp.ilqg_build` is evaluated through a CasADi
 ``FunctionBuffer``: its inputs and outputs are numpy arrays bound once, so a
-call costs about 5 us instead of the 20 us of ``Function.call`` plus 30-70 us
-per numpy <-> ``DM`` conversion.  The loop body (line search, Levenberg-
+call adds 0.2-0.3 us to the compiled code instead of the 20 us of
+``Function.call`` plus 30-70 us per numpy <-> ``DM`` conversion.  The loop body (line search, Levenberg-
 Marquardt schedule, stopping test) is the one documented in :mod:`ocp.ilqg`.
 """
 
@@ -37,60 +37,49 @@ def _bind(fn, inputs: list, outputs: list, keep: list):
 class Workspace:
     """Preallocated arrays (flat, column-major like CasADi) and the bound passes.
 
-    ``X, U, xi, cost`` hold the nominal trajectory, ``Xc, Uc, xic, costc`` the
-    candidate rollout; ``K, k`` the gains of the last backward pass.
+    ``X, U, xi, cost`` hold the nominal trajectory, ``Xc, Uc, xic, costc`` and
+    ``Xa, Ua, xia, costa`` two candidate rollouts (of ``forward`` and
+    ``forward_alt``); ``K, k`` the gains of the last backward pass.
     """
 
-    def __init__(self, fns, nw: int, n_alphas: int):
+    def __init__(self, fns, nw: int):
         N, nx, nu = fns.horizon, fns.nx, fns.nu
         self.N, self.nx, self.nu, self.nw = N, nx, nu, nw
         z = np.zeros
         self.x0, self.w, self.mu, self.alpha = z(nx), z(nw), z(1), z(1)
         self.X, self.U, self.xi, self.cost = z(nx * (N + 1)), z(nu * N), z(nw), z(1)
         self.Xc, self.Uc, self.xic, self.costc = z(nx * (N + 1)), z(nu * N), z(nw), z(1)
+        # a second candidate slot for the scanning line search: the best candidate so far
+        # stays in one slot while the next step length is rolled out into the other
+        self.Xa, self.Ua, self.xia, self.costa = z(nx * (N + 1)), z(nu * N), z(nw), z(1)
         self.K, self.k, self.k_prev, self.status = z(nu * nx * N), z(nu * N), z(nu * N), z(4)
-        self.alphas, self.costs = z(n_alphas), z(n_alphas)
-        # the line search's rollouts side by side: row j = step length j (column-major blocks)
-        self.Xs, self.Us = z((n_alphas, nx * (N + 1))), z((n_alphas, nu * N))
-        self.xis = z((n_alphas, nw))
         self._keep: list = []
-        self.forward = _bind(fns.forward, [self.x0, self.X, self.U, self.K, self.k, self.alpha,
-                                           self.w], [self.Xc, self.Uc, self.xic, self.costc],
+        inputs = [self.x0, self.X, self.U, self.K, self.k, self.alpha, self.w]
+        self.forward = _bind(fns.forward, inputs, [self.Xc, self.Uc, self.xic, self.costc],
                              self._keep)
+        self.forward_alt = _bind(fns.forward, inputs, [self.Xa, self.Ua, self.xia, self.costa],
+                                 self._keep)
+        self.slots = ((self.forward, self.costc), (self.forward_alt, self.costa))
         self.backward = _bind(fns.backward, [self.X, self.U, self.k_prev, self.w, self.mu],
                               [self.K, self.k, self.status], self._keep)
-        self.line_search = _bind(fns.line_search, [self.x0, self.X, self.U, self.K, self.k,
-                                                   self.alphas, self.w],
-                                 [self.Xs, self.Us, self.xis, self.costs], self._keep)
-        # a second candidate slot for the scanning line search: the rollout into row 0 of
-        # the line search's outputs, so that the best candidate so far is never copied
-        self.forward_alt = _bind(fns.forward, [self.x0, self.X, self.U, self.K, self.k,
-                                               self.alpha, self.w],
-                                 [self.Xs[0], self.Us[0], self.xis[0], self.costs[:1]],
-                                 self._keep)
-        self.slots = ((self.forward, self.costc), (self.forward_alt, self.costs))
 
     # slice assignment, not np.copyto: 0.6 against 2 us per call, 4 calls per iteration
     def accept(self):
-        """The candidate becomes the nominal trajectory."""
+        """The candidate (slot 0) becomes the nominal trajectory."""
         self.X[:] = self.Xc
         self.U[:] = self.Uc
         self.xi[:] = self.xic
         self.cost[0] = self.costc[0]
 
-    def accept_searched(self, j: int):
-        """The line search's rollout ``j`` becomes the nominal trajectory."""
-        self.X[:] = self.Xs[j]
-        self.U[:] = self.Us[j]
-        self.xi[:] = self.xis[j]
-        self.cost[0] = self.costs[j]
-
     def accept_slot(self, slot: int):
         """Candidate slot 0 (``forward``) or 1 (``forward_alt``) becomes the nominal."""
         if slot == 0:
             self.accept()
-        else:
-            self.accept_searched(0)
+            return
+        self.X[:] = self.Xa
+        self.U[:] = self.Ua
+        self.xi[:] = self.xia
+        self.cost[0] = self.costa[0]
 
     def rollout(self, X_bar, U_bar, K_flat, alpha=0.0):
         """Closed-loop rollout from ``x0`` about (X_bar, U_bar) with gains K; made nominal."""
@@ -106,12 +95,12 @@ class Workspace:
 _LOCAL = threading.local()  # a FunctionBuffer is not re-entrant: one workspace per thread
 
 
-def workspace(fns, nw: int, n_alphas: int) -> Workspace:
+def workspace(fns, nw: int) -> Workspace:
     """The workspace of ``fns`` for the calling thread (built once)."""
     cache = _LOCAL.__dict__.setdefault("workspaces", {})
-    key = (id(fns), nw, n_alphas)
+    key = (id(fns), nw)
     if key not in cache:
-        cache[key] = (fns, Workspace(fns, nw, n_alphas))  # holding fns pins its id
+        cache[key] = (fns, Workspace(fns, nw))  # holding fns pins its id
     return cache[key][1]
 
 
@@ -131,7 +120,6 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
     a_full = float(alphas[0])
     searched = alphas[1:] if alphas.size > 1 else alphas
     alpha_list = [float(a) for a in searched]
-    ws.alphas[:] = searched
     ws.k_prev[:] = 0.0
     cost = float(ws.cost[0])
     it, status, slots = 0, ws.status, ws.slots
