@@ -51,7 +51,7 @@ __all__ = ["ILQGFunctions", "build_ilqg"]
 # Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
 _FLAGS = ("-O2", "-march=native")
 _TARGET: list = []  # gcc's resolved -march (once per process)
-# largest rollout (SX instructions, nodes x per node) compiled flat: MACCEPA, N = 25 is 7700
+# largest rollout (SX instructions, nodes x per node) compiled flat: MACCEPA, N = 25 is 7250
 _FLAT_ROLLOUT_BUDGET = 12000
 
 
@@ -288,8 +288,8 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         flattened for C too).
     compile : bool, optional
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
-        Default: when ``gcc`` is on the PATH (a cold build then takes 2.6-5 s
-        against 1.4-3.6 s for the flattened SX graph, a cached one 0.1-0.2 s,
+        Default: when ``gcc`` is on the PATH (a cold build then takes 1.8-5.1 s
+        against 1.0-3.3 s for the flattened SX graph, a cached one 0.1-0.25 s,
         and solves run 3-6x faster); if that automatic compile fails, the SX
         passes are used with a warning.
     n_alphas : int
