@@ -243,13 +243,19 @@ def _compile(fns: list, cache_dir: str) -> list:
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     lib = os.path.join(cache_dir, f"ilqg_passes_{digest}.so")
     if not os.path.exists(lib):
-        c_file = lib[:-3] + ".c"
-        with open(c_file, "w") as fh:
-            fh.write(code)
-        tmp_lib = f"{lib}.{os.getpid()}.tmp"
-        subprocess.run(["gcc", *_FLAGS, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
-                       check=True, capture_output=True)
-        os.replace(tmp_lib, lib)  # atomic: concurrent processes never see half a library
+        # per-process source and library names: workers building the same key at once
+        # must not write into each other's files; the rename is atomic
+        c_file, tmp_lib = f"{lib[:-3]}.{os.getpid()}.c", f"{lib}.{os.getpid()}.tmp"
+        try:
+            with open(c_file, "w") as fh:
+                fh.write(code)
+            subprocess.run(["gcc", *_FLAGS, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
+                           check=True, capture_output=True)
+            os.replace(tmp_lib, lib)
+        finally:
+            for leftover in (c_file, tmp_lib):
+                if os.path.exists(leftover):
+                    os.remove(leftover)
     return [ca.external(fn.name(), lib) for fn in fns]
 
 
