@@ -37,8 +37,8 @@ QUICK = "--quick" in sys.argv
 REPEATS = 3 if QUICK else 7
 STARTS = np.deg2rad([-20.0, -10.0, 0.0, 10.0, 20.0])
 W_HIT = np.array([0.6, 0.02, 0.38])
-# (basis, weights): studies/wrist.py's scaling (eps 0.1, Z 0.01) and notes.md's (eps 0.01, Z 0.005)
-TASKS = {"study": (hitting_basis(np.deg2rad(30.0), 0.01, 0.1), np.array([0.5, 0.03, 0.47])),
+# (basis, weights): studies/wrist.py's scaling (eps 0.15, Z 0.01) and notes.md's (eps 0.01, Z 0.005)
+TASKS = {"study": (hitting_basis(np.deg2rad(30.0), 0.01, 0.15), np.array([0.5, 0.03, 0.47])),
          "notes": (hitting_basis(), W_HIT)}
 lines: list[str] = []
 
@@ -67,7 +67,7 @@ def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
     out("ILQG options: wrist defaults; MACCEPA `second_order='rhs'`. Default = the passes "
         "compiled with gcc (on-disk cache; build time below); 'SX' = `compile=False`, "
-        "CasADi's SX virtual machine. Task scaling 'study' = studies/wrist.py (eps 0.1, "
+        "CasADi's SX virtual machine. Task scaling 'study' = studies/wrist.py (eps 0.15, "
         "Z 0.01, w = (0.5, 0.03, 0.47)); 'notes' = notes.md (eps 0.01, Z 0.005, "
         "w = (0.6, 0.02, 0.38)).\n")
     out("| task | plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "

@@ -34,7 +34,8 @@ def _mb_run(settings):
     basis = wrist.basis_from(settings)
     t0 = time.perf_counter()
     oracle = ModelBasedOracle(models.wrist(), basis, demos.start_states, settings["dt"],
-                              settings["horizon"], solver=settings["solver"])
+                              settings["horizon"], solver=settings["solver"],
+                              warm_start=settings.get("mb_warm_start", False))
     res = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                **settings["mwal"])
     return time.perf_counter() - t0, res

@@ -1,7 +1,7 @@
 """The wrist hitting task of the study (task scaling of studies/wrist.py) for model-free benchmarks.
 
-Expert: DMS on the true wrist under ``w* = (0.5, 0.03, 0.47)``, ``eps = 0.1``,
-``Z = 0.01``, ``dt = 0.02``, 25 steps, starts -20..20 deg at rest.  Ground truth
+Expert: DMS on the true wrist under ``w* = (0.5, 0.03, 0.47)``, ``eps = 0.15``,
+``Z = 0.01`` (the study's; ``EPS`` below), ``dt = 0.02``, 25 steps, starts -20..20 deg at rest.  Ground truth
 for the oracle (simulation only) comes from rolling its greedy policy out on the
 true wrist, and from DMS optima.
 """
@@ -23,11 +23,12 @@ W_STAR = np.array([0.5, 0.03, 0.47])
 RANGES = np.array([0.5, 30.0, 1.0])       # per-feature range for normalised errors
 DT, HORIZON = 0.02, 25
 STARTS = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
-# covers the demonstrations (q in [-1.38, 0.46] rad: the expert winds back to -79 deg before
-# the hit; qdot in [-4.7, 27] rad/s) with a margin
+# covers the demonstrations (q in [-1.46, 0.41] rad: the expert winds back to -84 deg before
+# the hit; qdot in [-5.0, 27.3] rad/s) with a margin
 STATE_BOX = ([-1.6, -8.0], [0.9, 32.0])
 U_BOX = ([0.0, 0.0], [1.0, 1.0])
-BASIS = hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
+EPS = 0.15  # studies/wrist.py's task scaling (0.1 before 2026-12-13)
+BASIS = hitting_basis(np.deg2rad(30.0), 0.01, EPS)
 PLANT = wrist()
 
 

@@ -76,7 +76,7 @@ class LSPIf:
         The ridge of LSTDf (:meth:`evaluate`) when it should differ from the
         policy step's; default ``ridge``.  The greedy backup and the policy's
         evaluation trade bias against variance differently.  Measured on the wrist
-        (5e-2 against the policy's 2e-2): value error at ``w*`` 0.081 to 0.064 and
+        at ``eps = 0.1`` (5e-2 against the policy's 2e-2): value error at ``w*`` 0.081 to 0.064 and
         MF-MWAL weight error 0.145 to 0.105 (benchmark seeds 0-9), but 0.273 to
         0.328 over the first 20 trials of ``mfal study wrist``; so not a default.
     candidates, refine, support_radius : see :class:`GreedyStep` (candidate search only;

@@ -58,8 +58,8 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
         ``"uniform"``: independent uniform draws.  ``"halton"``: a scrambled Halton
         sequence (:class:`scipy.stats.qmc.Halton`, seeded from ``rng``), which covers
         the box more evenly, as the paper's subsampling of babbling data to a roughly
-        uniform coverage does.  On the wrist it lowers the value error at ``w*`` from
-        0.075 to 0.067 (20 draws) but not MF-MWAL's weight error
+        uniform coverage does.  On the wrist (``eps = 0.1``) it lowers the value error
+        at ``w*`` from 0.075 to 0.067 (20 draws) but not MF-MWAL's weight error
         (benchmarks/results/wrist_value_accuracy.md, wrist_mf_mwal.md).
     """
     if int(samples) != samples or samples < 1:

@@ -16,11 +16,32 @@ Each learnt ``w`` then drives an ILQG plan on the true wrist (does it predict
 the demonstrator?) and on MACCEPA (does the behaviour transfer?), scored under
 the *true* weights, as in Fig. 3(a).
 
-Task scaling: ``eps = 0.1 rad`` (about the ball's size), ``Z = 0.01``,
-``w* = (0.5, 0.03, 0.47)``.  With the notes' ``eps = 0.01, Z = 0.005`` the
-accuracy term acts like an L1 penalty and one simplex direction barely changes
-behaviour (range-normalised ``dv/dw`` singular values 0.43 and 0.005); this
-scaling lifts the small one by an order of magnitude.  See the README.
+Task scaling: ``eps = 0.15 rad`` (the accuracy cost is quadratic within 8.6 deg
+of the target), ``Z = 0.01``, ``w* = (0.5, 0.03, 0.47)``.  With the notes' ``eps =
+0.01, Z = 0.005`` the accuracy term acts like an L1 penalty and one simplex
+direction (``w1`` against ``w2, w3``) barely changes behaviour (range-normalised
+``dv/dw`` singular values 0.43 and 0.005, notes.md).  That direction is where
+model-free value errors move the learnt weights, and ``eps`` sets how much the
+behaviour responds along it.  Measured over 50 trials (seed 0):
+
+- ``eps = 0.1``: MF-MWAL errs by 0.30 +- 0.22, ``w1`` systematically too high
+  (mean weights (0.68, 0.03, 0.29)); MB-incorrect 0.62, missing by 15.2 deg
+  against the expert's 3.6;
+- ``eps = 0.15`` (default): MF 0.22 +- 0.19 (median 0.14, mean weights
+  (0.55, 0.03, 0.42)); MB-incorrect 0.62, missing by 15.2 deg against 5.4;
+- ``eps = 0.2``: MF 0.18 +- 0.13, unbiased on average (0.49, 0.03, 0.48), but
+  MB-incorrect learns ``w1 = 0.93`` and misses by 7.1 deg against 6.8: its
+  wrong trade-off then shows in effort (3x), not in the hit of Fig. 3(d).
+
+Finite-difference estimates of the weak singular value are not reliable here:
+they vary 10x with the step (0.07-1.5 for steps 0.01-0.04), since ``v(w)`` is
+not smooth at that scale.
+
+The model-based oracles start every ILQG solve cold (``mb_warm_start``), as the
+expert's planner does: warm-started from the previous MWAL iterate, ILQG follows
+a local branch of solutions, and at ``eps = 0.2`` MB-correct then stops
+0.035-0.040 from ``w*`` at three of five true weights measured (cold: below 1e-4
+at all five).
 """
 
 from __future__ import annotations
@@ -45,7 +66,7 @@ __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
 
 SETTINGS = {
     "target_deg": 30.0,
-    "eps": 0.1,
+    "eps": 0.15,
     "Z": 0.01,
     "dt": 0.02,
     "horizon": 25,
@@ -53,6 +74,7 @@ SETTINGS = {
     "true_weights": [0.5, 0.03, 0.47],
     "incorrect_damping_scale": 1.5,
     "solver": "ilqg",
+    "mb_warm_start": False,
     "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each;
@@ -149,7 +171,8 @@ def _model_based(settings: dict, damping_scale: float) -> dict:
     demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
     oracle = ModelBasedOracle(wrist(damping_scale), basis_from(settings),
                               demos.start_states, settings["dt"], settings["horizon"],
-                              solver=settings["solver"])
+                              solver=settings["solver"],
+                              warm_start=settings.get("mb_warm_start", False))
     return _learnt(settings, oracle, {"solver_failures": oracle.failures})
 
 
