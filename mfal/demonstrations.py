@@ -109,6 +109,10 @@ def load_demonstrations(path) -> Demonstrations:
     try:
         for key, rs in trajectories.items():
             rs.sort(key=lambda r: int(r["step"]))
+            steps = [int(r["step"]) for r in rs]
+            if steps != list(range(len(rs))):
+                raise ValueError(f"{path}: trajectory {key!r}: steps must run 0..N once each, "
+                                 f"got {steps}")
             X.append([[float(r[c]) for c in xs] for r in rs])
             U.append([[float(r[c]) for c in us] for r in rs[:-1]])
     except (TypeError, ValueError) as exc:

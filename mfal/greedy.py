@@ -186,13 +186,14 @@ class GreedyStep:
         xs = np.repeat(self.states, C, axis=0)
         us = np.tile(self.candidates, (P, 1))
         self.candidate_features = basis(xs, us).reshape(P, C, basis.size)
-        self.inadmissible = None
+        self.inadmissible, self.support_tree, self.support_radius = None, None, support_radius
         if support_radius is not None:
             if support is None:
                 raise ValueError("support: sample points are needed with support_radius")
             if not (np.isfinite(support_radius) and support_radius > 0):
                 raise ValueError(f"support_radius: must be positive, got {support_radius}")
-            tree = cKDTree(basis.scaled(_check_rows("support", support, basis.n_inputs)))
+            tree = self.support_tree = cKDTree(basis.scaled(_check_rows("support", support,
+                                                                         basis.n_inputs)))
             dist = tree.query(basis.scaled(np.hstack([xs, us])))[0].reshape(P, C)
             far = dist > support_radius
             nearest = np.argmin(dist, axis=1)
@@ -219,9 +220,13 @@ class GreedyStep:
         P, T = len(u), len(self.offsets)
         for _ in range(self.refine):
             trial = np.clip(u[:, None, :] + self.offsets[None] * h, self.lower, self.upper)
-            tphi = self.basis(np.repeat(self.states, T, axis=0),
-                              trial.reshape(-1, self.nu)).reshape(P, T, -1)
+            xs = np.repeat(self.states, T, axis=0)
+            tphi = self.basis(xs, trial.reshape(-1, self.nu)).reshape(P, T, -1)
             tq = tphi @ theta
+            if self.support_tree is not None:  # refined actions stay on the data's support too
+                dist = self.support_tree.query(
+                    self.basis.scaled(np.hstack([xs, trial.reshape(-1, self.nu)])))[0]
+                tq = np.where(dist.reshape(P, T) > self.support_radius, np.inf, tq)
             j = np.argmin(tq, axis=1)
             better = tq[rows, j] < q
             u[better], q[better] = trial[rows, j][better], tq[rows, j][better]

@@ -81,3 +81,12 @@ def test_npz_and_csv_round_trip(tmp_path):
     np.savez(tmp_path / "miss.npz", x=d.x)
     with pytest.raises(ValueError, match="missing"):
         load_demonstrations(tmp_path / "miss.npz")
+
+
+@pytest.mark.parametrize("steps", [[0, 1, 1, 2], [0, 2, 3], [1, 2, 3]])
+def test_csv_steps_must_run_from_zero_without_gaps_or_repeats(tmp_path, steps):
+    lines = ["# dt=0.02", "trajectory,step,x0,u0"]
+    lines += [f"0,{t},{0.1 * t},{'' if i == len(steps) - 1 else 1.0}" for i, t in enumerate(steps)]
+    (tmp_path / "d.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match="steps must run 0..N"):
+        load_demonstrations(tmp_path / "d.csv")

@@ -96,6 +96,11 @@ def test_support_radius_keeps_greedy_actions_near_the_data():
                       support_radius=0.15)
     assert np.all(free(theta)[0] == 1.0)
     assert np.all(held(theta)[0] <= 0.15 + 1e-12)
+    # refinement must not walk the action off the support either
+    refined = GreedyStep(basis, states, lo, hi, candidates=21, refine=4, support=data,
+                         support_radius=0.15)
+    u = refined(theta)[0]
+    assert np.all(u <= 0.15 + 1e-12) and np.any(u > held(theta)[0] + 1e-6)
     with pytest.raises(ValueError, match="support"):
         GreedyStep(basis, states, lo, hi, support_radius=0.1)
 
