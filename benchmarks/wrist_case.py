@@ -9,6 +9,7 @@ true wrist, and from DMS optima.
 from __future__ import annotations
 
 import functools
+import os
 
 import numpy as np
 
@@ -27,7 +28,9 @@ STARTS = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
 # the hit; qdot in [-5.0, 27.3] rad/s) with a margin
 STATE_BOX = ([-1.6, -8.0], [0.9, 32.0])
 U_BOX = ([0.0, 0.0], [1.0, 1.0])
-EPS = 0.15  # studies/wrist.py's task scaling (0.1 before 2026-12-13)
+# studies/wrist.py's task scaling by default; MFAL_WRIST_EPS=0.1 gives the scaling the study
+# used before 2026-12-13, at which results/wrist_value_accuracy.md was measured
+EPS = float(os.environ.get("MFAL_WRIST_EPS", 0.15))
 BASIS = hitting_basis(np.deg2rad(30.0), 0.01, EPS)
 PLANT = wrist()
 

@@ -64,7 +64,7 @@ def main() -> None:
     ve = wc.optimal_values()
     lines = ["# Wrist: MF-MWAL weight error (issue 6)", "",
              f"{TRIALS} trials (seeds 0..{TRIALS - 1}), M = 600, L = 125, 11x11 candidates, "
-             f"state box {wc.STATE_BOX}, MWAL adaptive rule, <= 150 iterations, ranges (0.5, 30, 1); w* = "
+             f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, <= 150 iterations, ranges (0.5, 30, 1); w* = "
              f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
              "Time = oracle construction + whole MWAL run.", "",
              "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "

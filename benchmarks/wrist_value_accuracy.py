@@ -14,7 +14,8 @@ compare, range-normalised (ranges 0.5, 30, 1) and averaged over the 3 features:
 
 Run from the repository root: ``python benchmarks/wrist_value_accuracy.py [draws] [prefix]``;
 with a label prefix only those settings run, and the other rows of the last full run are kept.
-Writes ``benchmarks/results/wrist_value_accuracy.md``.
+Writes ``benchmarks/results/wrist_value_accuracy.md`` at ``MFAL_WRIST_EPS=0.1`` (the full
+table), ``wrist_value_accuracy_eps<E>.md`` at other task scalings (the study's 0.15 by default).
 """
 
 from __future__ import annotations
@@ -112,6 +113,7 @@ def main() -> None:
              f"stated, L = 125 uniform "
              f"reference samples, 11x11 candidate actions, no refinement unless stated; "
              f"{DRAWS} draws per row (seeds 0..{DRAWS - 1}). "
+             f"Task scaling eps = {wc.EPS:g} (`MFAL_WRIST_EPS`). "
              f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02). "
              "Errors are |.|/range with ranges (0.5, 30, 1), averaged over the 3 features; "
              "target <= 0.05.", "",
@@ -119,7 +121,9 @@ def main() -> None:
              "| greedy policy MC vs v* | held-out TD | err, draws with TD <= median "
              "| corr(TD, err) | call [ms] |",
              "|---|---|---|---|---|---|---|---|---|"]
-    out = ROOT / "results" / "wrist_value_accuracy.md"
+    # eps 0.1 (the study's scaling until 2026-12-13) has the full table; others their own file
+    out = ROOT / "results" / ("wrist_value_accuracy.md" if wc.EPS == 0.1
+                              else f"wrist_value_accuracy_eps{wc.EPS:g}.md")
     kept = {}  # a partial run keeps the other settings' rows of the last full run
     if ONLY and out.exists():
         kept = {line.split(" | ")[0][2:]: line for line in out.read_text().splitlines()
