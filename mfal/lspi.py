@@ -136,9 +136,9 @@ class LSPIf:
         # one fold: a slice, so that Phi[rows] is a view, not a copy per backup
         self.fold_rows = [np.flatnonzero(self.fold == f) if folds > 1 else slice(None)
                           for f in range(folds)]
-        self.factors, conds = self._factorise(float(ridge))
-        self.evaluation_factors = self.factors if evaluation_ridge is None else \
-            self._factorise(float(evaluation_ridge))[0]
+        self.factors, self.projections, conds = self._factorise(float(ridge))
+        self.evaluation_projections = self.projections if evaluation_ridge is None else \
+            self._factorise(float(evaluation_ridge))[1]
         self.cross_fit = bool(cross_fit)
         self.clip_values = bool(basis.default_clip_values if clip_values is None else clip_values)
         self.ridge = float(ridge)
@@ -148,11 +148,16 @@ class LSPIf:
         self.greedy_start = GreedyStep(basis, start_states, lo, hi, **self.greedy_options)
         self._holdout: dict = {}
 
-    def _factorise(self, ridge: float) -> tuple[list, list]:
-        """Cholesky factors of ``A + ridge`` per fold, and their condition numbers."""
+    def _factorise(self, ridge: float) -> tuple[list, list, list]:
+        """Per fold: the Cholesky factor of ``A + ridge``, the projection ``(A + ridge)^-1 Phi^T``
+        and the condition number.
+
+        The projection (size x M) turns every later backup into one matrix product: 50
+        ``cho_solve`` calls per oracle call cost 12 ms on the wrist, mostly in call overhead.
+        """
         penalty = np.full(self.basis.size, ridge)
         penalty[list(getattr(self.basis, "unpenalised", ()))] = 0.0
-        factors, conds = [], []
+        factors, projections, conds = [], [], []
         for rows in self.fold_rows:
             Pf = self.Phi[rows]
             A = Pf.T @ Pf
@@ -164,16 +169,16 @@ class LSPIf:
                 raise ValueError(f"A = sum phi phi^T is singular ({len(Pf)} samples, "
                                  f"{self.basis.size} features, ridge {ridge}): add samples or "
                                  f"increase ridge") from None
-        return factors, conds
+            projections.append(scipy.linalg.cho_solve(factors[-1], Pf.T))
+        return factors, projections, conds
 
-    def solve(self, targets, fold: int = 0, factors: list | None = None) -> np.ndarray:
+    def solve(self, targets, fold: int = 0, projections: list | None = None) -> np.ndarray:
         """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.
 
         ``targets`` has one row per sample of ``fold`` (all samples without cross-fitting);
-        ``factors`` default to the policy step's (``self.factors``).
+        ``projections`` default to the policy step's (``self.projections``).
         """
-        rows = self.fold_rows[fold]
-        return scipy.linalg.cho_solve((factors or self.factors)[fold], self.Phi[rows].T @ targets)
+        return (projections or self.projections)[fold] @ targets
 
     def optimise(self, running_cost, terminal_cost) -> GreedyPolicy:
         """LSPIf: the greedy policy for costs ``j_m`` (M,) and ``h(xbar_m)`` (M,)."""
@@ -201,9 +206,10 @@ class LSPIf:
         for t in range(N - 2, -1, -1):
             v_next = np.empty(M)
             for f, rows in enumerate(self.fold_rows):
-                a, phi, _ = self.greedy_next(th[f, t + 1])
+                a, phi, q = self.greedy_next(th[f, t + 1])
                 acts[t][rows], feats[t][rows] = a[rows], phi[rows]
-                v_next[rows] = phi[rows] @ th[other[f], t + 1]
+                # one fold values its own greedy action: that is q, no product needed
+                v_next[rows] = q[rows] if F == 1 else phi[rows] @ th[other[f], t + 1]
             if self.clip_values:
                 v_next = np.clip(v_next, *_value_bounds(j, h, N - t - 1))
             fit(t, j + v_next)
@@ -230,15 +236,15 @@ class LSPIf:
                              f"got {R.shape}, {Hc.shape}")
         F = len(self.factors)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))
-        factors = self.evaluation_factors
+        projections = self.evaluation_projections
         for f, rows in enumerate(self.fold_rows):
-            theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f, factors)
+            theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f, projections)
         for t in range(N - 2, -1, -1):
             for f, rows in enumerate(self.fold_rows):
                 v_next = policy.next_features[t][rows] @ theta[F - 1 - f, t + 1]
                 if self.clip_values:
                     v_next = np.clip(v_next, *_value_bounds(R, Hc, N - t - 1))
-                theta[f, t] = self.solve(R[rows] + v_next, f, factors)
+                theta[f, t] = self.solve(R[rows] + v_next, f, projections)
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
 
