@@ -68,10 +68,15 @@ def cmd_study(args) -> int:
     spec = get_study(args.name)
     out = args.out or f"results/{args.name}"
     t0 = time.perf_counter()
-    summary = run_study(spec, methods=args.methods.split(",") if args.methods else None,
-                        trials=args.trials if args.trials is not None else spec.extra.get("trials", 50),
-                        seed=args.seed, out=out, jobs=args.jobs, scheduler=args.scheduler,
-                        settings=settings, progress=not args.quiet)
+    try:
+        summary = run_study(spec, methods=args.methods.split(",") if args.methods else None,
+                            trials=args.trials if args.trials is not None
+                            else spec.extra.get("trials", 50),
+                            seed=args.seed, out=out, jobs=args.jobs, scheduler=args.scheduler,
+                            settings=settings, progress=not args.quiet)
+    except ValueError as exc:  # bad arguments (trials, methods, true weights, --out in use)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print((Path(out) / "table.md").read_text() if (Path(out) / "table.md").exists()
           else json.dumps(summary["methods"], indent=1))
     print(f"summary: {Path(out) / 'summary.json'} ({time.perf_counter() - t0:.1f} s)")

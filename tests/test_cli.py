@@ -26,3 +26,11 @@ def test_solve_rejects_wrong_number_of_weights(capsys):
 def test_unknown_plant_is_an_argparse_error():
     with pytest.raises(SystemExit):
         main(["solve", "robot"])
+
+
+@pytest.mark.parametrize("extra, message", [(["--trials", "0"], "trials: must be >= 1"),
+                                            (["--true-weights", "1", "nan", "1"], "true_weights"),
+                                            (["--methods", "mf,nope"], "methods: unknown")])
+def test_study_arguments_are_checked_with_a_clear_error(tmp_path, capsys, extra, message):
+    assert main(["study", "wrist", "--out", str(tmp_path / "out"), "--quiet", *extra]) == 2
+    assert message in capsys.readouterr().err
