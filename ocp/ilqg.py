@@ -228,9 +228,8 @@ def _prepare(problem: OCP, options: dict):
     alphas = np.asarray(opt["line_search"], float).ravel()
     if alphas.size == 0 or not np.all((alphas > 0) & (alphas <= 1)):
         raise ValueError("line_search: step lengths must lie in (0, 1]")
-    # the buffered loop tries the full step alone, then searches the others
-    n_search = alphas.size if opt["fused"] or alphas.size == 1 else alphas.size - 1
-    fns = build_ilqg(problem, n_alphas=n_search,
+    # only the fused loop rolls out the whole grid in one call; the buffered one scans
+    fns = build_ilqg(problem, n_alphas=alphas.size if opt["fused"] else 0,
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
     chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
               if opt["fused"] else None)

@@ -72,7 +72,7 @@ class ILQGFunctions:
 
     backward: ca.Function
     forward: ca.Function
-    line_search: ca.Function
+    line_search: ca.Function | None  # built for the fused loop only (n_alphas > 0)
     nx: int
     nu: int
     horizon: int
@@ -271,7 +271,7 @@ _CACHE: dict = {}
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
                box_iterations: int = 4, box_line_search: int = 6, expand: bool | None = None,
                compile: bool | None = None, cache_dir: str | None = None,
-               n_alphas: int = 8, node_shift: bool = True) -> ILQGFunctions:
+               n_alphas: int = 0, node_shift: bool = True) -> ILQGFunctions:
     """Build (or fetch from the in-process cache) the compiled ILQG passes of ``problem``.
 
     Parameters
@@ -299,7 +299,8 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         and solves run 3-6x faster); if that automatic compile fails, the SX
         passes are used with a warning.
     n_alphas : int
-        Number of step lengths the line-search function rolls out at once.
+        Number of step lengths the line-search function rolls out at once; 0
+        builds none (the buffered loop rolls out one step length at a time).
     node_shift : bool
         Where ``Q_uu + mu I`` is not positive definite, add a Gershgorin shift
         at that node only (no failed backward passes).
@@ -320,7 +321,8 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
     key = (problem.structure, tuple(sorted(opts.items())), compile, int(n_alphas), cache_dir)
     if key not in _CACHE:
         fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
-        fns.append(_build_line_search(fns[1], n_alphas, opts))
+        if n_alphas:
+            fns.append(_build_line_search(fns[1], n_alphas, opts))
         try:
             fns = _compile(fns, cache_dir or default_cache_dir()) if compile else fns
         except (OSError, subprocess.CalledProcessError) as error:
@@ -328,5 +330,7 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
                 raise
             warnings.warn(f"compile: gcc failed ({error}); using the SX virtual machine")
             fns = [_flatten(fn, {"expand": expand is None or expand}) for fn in fns]
-        _CACHE[key] = ILQGFunctions(*fns, problem.plant.nx, problem.plant.nu, problem.horizon)
+        backward, forward, *line_search = fns
+        _CACHE[key] = ILQGFunctions(backward, forward, line_search[0] if line_search else None,
+                                    problem.plant.nx, problem.plant.nu, problem.horizon)
     return _CACHE[key]

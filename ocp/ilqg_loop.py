@@ -64,22 +64,14 @@ class Workspace:
                               [self.K, self.k, self.status], self._keep)
 
     # slice assignment, not np.copyto: 0.6 against 2 us per call, 4 calls per iteration
-    def accept(self):
-        """The candidate (slot 0) becomes the nominal trajectory."""
-        self.X[:] = self.Xc
-        self.U[:] = self.Uc
-        self.xi[:] = self.xic
-        self.cost[0] = self.costc[0]
-
-    def accept_slot(self, slot: int):
+    def accept(self, slot: int = 0):
         """Candidate slot 0 (``forward``) or 1 (``forward_alt``) becomes the nominal."""
-        if slot == 0:
-            self.accept()
-            return
-        self.X[:] = self.Xa
-        self.U[:] = self.Ua
-        self.xi[:] = self.xia
-        self.cost[0] = self.costa[0]
+        X, U, xi, cost = ((self.Xc, self.Uc, self.xic, self.costc) if slot == 0
+                          else (self.Xa, self.Ua, self.xia, self.costa))
+        self.X[:] = X
+        self.U[:] = U
+        self.xi[:] = xi
+        self.cost[0] = cost[0]
 
     def rollout(self, X_bar, U_bar, K_flat, alpha=0.0):
         """Closed-loop rollout from ``x0`` about (X_bar, U_bar) with gains K; made nominal."""
@@ -190,7 +182,7 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
         log.append({"iteration": it, "cost": cn if accepted else cost, "expected": expected,
                     "actual": actual, "mu": mu, "alpha": alpha, "accepted": accepted})
         if accepted:
-            ws.accept_slot(slot)
+            ws.accept(slot)
             cost = cn
             ws.k_prev[:] = ws.k  # warm start of the projected-Newton box-QP
             if alpha >= a_full:
