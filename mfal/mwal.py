@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["mwal", "MWALResult"]
+__all__ = ["mwal", "MWALResult", "simplex_weights"]
 
 Oracle = Callable[[np.ndarray], np.ndarray]
 
@@ -59,7 +59,7 @@ class MWALResult:
         (L, n), ``J_MWAL`` (L,), and ``weight_error`` (L,) when the truth is known.
     iterations : int
     converged : bool
-        True when the weight change fell below ``tol``.
+        ``status == "converged"``: the weight change fell below ``tol``.
     status : {"converged", "max_iterations", "oracle_failed"}
         ``"oracle_failed"``: the oracle returned non-finite values; ``weights`` is
         then the last iterate it could evaluate.
@@ -72,16 +72,27 @@ class MWALResult:
     expert_values: np.ndarray
     history: dict = field(default_factory=dict)
     iterations: int = 0
-    converged: bool = False
     status: str = "max_iterations"
     message: str = ""
     wall_time: float = 0.0
 
+    converged = property(lambda self: self.status == "converged")
 
-def _simplex(w) -> np.ndarray:
-    w = np.asarray(w, dtype=float).ravel()
-    if not np.all(np.isfinite(w)) or (w <= 0).any():
-        raise ValueError("initial_weights: must be finite and positive")
+
+def simplex_weights(weights, n: int, *, name: str = "weights",
+                    positive: bool = False) -> np.ndarray:
+    """``weights`` checked (``n`` finite entries, non-negative or with ``positive``
+    strictly positive, not all zero) and scaled to sum 1.
+
+    MWAL learns weights on the simplex, so ``(1, 0.06, 0.94)`` and
+    ``(0.5, 0.03, 0.47)`` are the same cost and must give the same weight error.
+    """
+    w = np.asarray(weights, dtype=float).ravel()
+    if w.size != n:
+        raise ValueError(f"{name}: expected {n} weights, got {w.size}")
+    if not np.all(np.isfinite(w)) or (w <= 0 if positive else w < 0).any() or w.sum() <= 0:
+        kind = "positive" if positive else "non-negative, not all zero"
+        raise ValueError(f"{name}: need finite {kind} weights, got {w.tolist()}")
     return w / w.sum()
 
 
@@ -144,22 +155,16 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
     if max_iterations < 1:
         raise ValueError(f"max_iterations: must be >= 1, got {max_iterations}")
-    w = np.full(n, 1.0 / n) if initial_weights is None else _simplex(initial_weights)
-    if w.size != n:
-        raise ValueError(f"initial_weights: expected {n} weights, got {w.size}")
-    truth = None
-    if true_weights is not None:
-        truth = np.asarray(true_weights, dtype=float).ravel()
-        if truth.size != n or not np.all(np.isfinite(truth)) or (truth < 0).any() or truth.sum() <= 0:
-            raise ValueError(f"true_weights: need {n} finite non-negative weights, not all zero, "
-                             f"got {truth.tolist()}")
-        truth = truth / truth.sum()
+    w = np.full(n, 1.0 / n) if initial_weights is None else \
+        simplex_weights(initial_weights, n, name="initial_weights", positive=True)
+    truth = None if true_weights is None else \
+        simplex_weights(true_weights, n, name="true_weights")
     log_beta = -np.log1p(np.sqrt(2 * np.log(max(n, 2)) / max_iterations))
     steps = np.full(n, float(eta))
     previous_sign = np.zeros(n)
     hist = {"weights": [], "values": [], "J_MWAL": [], "weight_error": []}
     start = time.perf_counter()
-    converged, status, message, v = False, "max_iterations", "reached max_iterations", np.full(n, np.nan)
+    status, message, v = "max_iterations", "reached max_iterations", np.full(n, np.nan)
     k = 0
     for k in range(1, max_iterations + 1):
         v = np.asarray(oracle(w), dtype=float).ravel()
@@ -198,7 +203,7 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         change = float(np.max(np.abs(w_new - w)))
         w = w_new
         if change < tol:
-            converged, status, message = True, "converged", f"weights changed by {change:.2e} < tol"
+            status, message = "converged", f"weights changed by {change:.2e} < tol"
             break
     W = np.array(hist["weights"]) if hist["weights"] else w[None]
     estimate = W.mean(axis=0) if average else w
@@ -207,5 +212,5 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
                                                         else (len(val),))
                for key, val in hist.items() if key != "weight_error" or truth is not None}
     return MWALResult(weights=estimate, values=v, expert_values=ve, history=history,
-                      iterations=k, converged=converged, status=status, message=message,
+                      iterations=k, status=status, message=message,
                       wall_time=time.perf_counter() - start)

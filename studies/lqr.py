@@ -29,7 +29,7 @@ from ocp import quadratic_basis
 from .auxiliary import auxiliary_transitions
 from .figures import lqr_figures
 from .plants import point_mass
-from .runner import Study
+from .runner import Study, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
 
@@ -118,18 +118,10 @@ def learn(settings: dict, oracle) -> dict:
     result = mwal(oracle, ve, ranges=ranges, true_weights=settings["true_weights"], **opts)
     W, V = result.history["weights"], result.history["values"]
     truth = np.array([riccati_values(w, settings) for w in W]).reshape(V.shape)
-    return {
-        "metrics": {
-            "weights": result.weights,
-            "weight_error": float(np.linalg.norm(result.weights - settings["true_weights"])),
-            "value_error": float(np.mean(np.linalg.norm(V - truth, axis=1))) if len(V) else None,
-            "iterations": result.iterations,
-            "converged": float(result.converged),
-            "oracle_failed": float(result.status == "oracle_failed"),
-        },
-        "curves": {"J_MWAL": result.history["J_MWAL"],
-                   "weight_error": result.history["weight_error"]},
-    }
+    metrics, curves = mwal_record(result, settings["true_weights"])
+    metrics["value_error"] = (float(np.mean(np.linalg.norm(V - truth, axis=1))) if len(V)
+                              else None)
+    return {"metrics": metrics, "curves": curves}
 
 
 def _model_based(settings: dict, input_scale: float) -> dict:

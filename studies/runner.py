@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 __all__ = ["Study", "STUDIES", "get_study", "run_study", "trial_seed", "summarise", "load_trials",
-           "write_json"]
+           "write_json", "mwal_record"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
 STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",
@@ -57,18 +57,17 @@ def get_study(name: str) -> Study:
     return getattr(importlib.import_module(module), attr)
 
 
-def _simplex_weights(weights, n: int) -> list[float]:
-    """``true_weights`` checked (n finite, non-negative, not all 0) and scaled to sum 1.
+def mwal_record(result, true_weights) -> tuple[dict, dict]:
+    """A trial's metrics and learning curves from one :class:`mfal.mwal.MWALResult`.
 
-    MWAL learns weights on the simplex, so ``(1, 0.06, 0.94)`` and
-    ``(0.5, 0.03, 0.47)`` are the same expert and must give the same weight error.
+    ``result`` must come from a run given ``true_weights`` (for its weight-error curve).
     """
-    w = np.asarray(weights, dtype=float).ravel()
-    if w.size != n:
-        raise ValueError(f"true_weights: expected {n} weights, got {w.size}")
-    if not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-        raise ValueError(f"true_weights: need finite, non-negative weights, not all zero; got {w.tolist()}")
-    return (w / w.sum()).tolist()
+    metrics = {"weights": result.weights,
+               "weight_error": float(np.linalg.norm(result.weights - np.asarray(true_weights))),
+               "iterations": result.iterations, "converged": float(result.converged),
+               "oracle_failed": float(result.status == "oracle_failed")}
+    curves = {"J_MWAL": result.history["J_MWAL"], "weight_error": result.history["weight_error"]}
+    return metrics, curves
 
 
 def trial_seed(seed: int, trial: int) -> int:
@@ -194,8 +193,10 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         raise ValueError(f"trials: must be >= 1, got {trials}")
     cfg = _jsonable({**spec.settings, **(settings or {})})
     if "true_weights" in cfg:
-        cfg["true_weights"] = _simplex_weights(cfg["true_weights"],
-                                               len(spec.settings.get("true_weights", cfg["true_weights"])))
+        from mfal.mwal import simplex_weights
+
+        n = len(spec.settings.get("true_weights", cfg["true_weights"]))
+        cfg["true_weights"] = simplex_weights(cfg["true_weights"], n, name="true_weights").tolist()
     out = Path(out)
     identity = {"study": spec.name, "seed": int(seed), "settings": cfg}
     ident_path = out / "study.json"

@@ -30,7 +30,7 @@ from ocp import OCP, hitting_basis
 from .mf_setup import TDScore
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, write_simulated_recordings
-from .runner import Study
+from .runner import Study, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "COMBINATIONS"]
 
@@ -105,15 +105,10 @@ def _method(channels: tuple):
         oracle = score.oracle_for(sub.train, sub.test)
         result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                       **settings["mwal"])
-        metrics = {"weights": result.weights, "iterations": result.iterations,
-                   "weight_error": float(np.linalg.norm(result.weights
-                                                        - settings["true_weights"])),
-                   "cv_retries": sub.retries, "cv_accepted": float(sub.accepted),
-                   "td_error": sub.score, "converged": float(result.converged),
-                   "oracle_failed": float(result.status == "oracle_failed")}
-        metrics.update(_maccepa(settings, result.weights))
-        return {"metrics": metrics, "curves": {"J_MWAL": result.history["J_MWAL"],
-                                               "weight_error": result.history["weight_error"]}}
+        metrics, curves = mwal_record(result, settings["true_weights"])
+        metrics.update(cv_retries=sub.retries, cv_accepted=float(sub.accepted),
+                       td_error=sub.score, **_maccepa(settings, result.weights))
+        return {"metrics": metrics, "curves": curves}
     method.__doc__ = f"Model-free MWAL from recordings with EMG channels {'+'.join(channels)}."
     return method
 

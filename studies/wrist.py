@@ -60,7 +60,7 @@ from .auxiliary import auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
-from .runner import Study
+from .runner import Study, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
 
@@ -158,13 +158,9 @@ def _learnt(settings: dict, oracle, extra: dict | None = None) -> dict:
     result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                   **settings["mwal"])
     metrics, plans = transfer_metrics(settings, result.weights)
-    metrics.update(weights=result.weights, iterations=result.iterations,
-                   weight_error=float(np.linalg.norm(result.weights - settings["true_weights"])),
-                   converged=float(result.converged),
-                   oracle_failed=float(result.status == "oracle_failed"), **(extra or {}))
-    return {"metrics": metrics,
-            "curves": {"J_MWAL": result.history["J_MWAL"],
-                       "weight_error": result.history["weight_error"], "plans": plans}}
+    learnt, curves = mwal_record(result, settings["true_weights"])
+    metrics.update(learnt, **(extra or {}))
+    return {"metrics": metrics, "curves": {**curves, "plans": plans}}
 
 
 def _model_based(settings: dict, damping_scale: float) -> dict:
