@@ -136,41 +136,40 @@ class LSPIf:
         # one fold: a slice, so that Phi[rows] is a view, not a copy per backup
         self.fold_rows = [np.flatnonzero(self.fold == f) if folds > 1 else slice(None)
                           for f in range(folds)]
-        self.factors, self.projections, conds = self._factorise(float(ridge))
+        self.projections, conds = self._factorise(float(ridge))
         self.evaluation_projections = self.projections if evaluation_ridge is None else \
-            self._factorise(float(evaluation_ridge))[1]
+            self._factorise(float(evaluation_ridge))[0]
         self.cross_fit = bool(cross_fit)
         self.clip_values = bool(basis.default_clip_values if clip_values is None else clip_values)
         self.ridge = float(ridge)
         self.condition_number = float(max(conds))
-        self.factor = self.factors[0]
         self.greedy_next = GreedyStep(basis, x_next, lo, hi, **self.greedy_options)
         self.greedy_start = GreedyStep(basis, start_states, lo, hi, **self.greedy_options)
         self._holdout: dict = {}
 
-    def _factorise(self, ridge: float) -> tuple[list, list, list]:
-        """Per fold: the Cholesky factor of ``A + ridge``, the projection ``(A + ridge)^-1 Phi^T``
-        and the condition number.
+    def _factorise(self, ridge: float) -> tuple[list, list]:
+        """Per fold: the projection ``(A + ridge)^-1 Phi^T`` (by Cholesky) and the condition
+        number of ``A + ridge``.
 
         The projection (size x M) turns every later backup into one matrix product: 50
         ``cho_solve`` calls per oracle call cost 12 ms on the wrist, mostly in call overhead.
         """
         penalty = np.full(self.basis.size, ridge)
         penalty[list(getattr(self.basis, "unpenalised", ()))] = 0.0
-        factors, projections, conds = [], [], []
+        projections, conds = [], []
         for rows in self.fold_rows:
             Pf = self.Phi[rows]
             A = Pf.T @ Pf
             A[np.diag_indices_from(A)] += penalty * np.trace(A) / self.basis.size
             conds.append(np.linalg.cond(A))
             try:
-                factors.append(scipy.linalg.cho_factor(A))
+                factor = scipy.linalg.cho_factor(A)
             except np.linalg.LinAlgError:
                 raise ValueError(f"A = sum phi phi^T is singular ({len(Pf)} samples, "
                                  f"{self.basis.size} features, ridge {ridge}): add samples or "
                                  f"increase ridge") from None
-            projections.append(scipy.linalg.cho_solve(factors[-1], Pf.T))
-        return factors, projections, conds
+            projections.append(scipy.linalg.cho_solve(factor, Pf.T))
+        return projections, conds
 
     def solve(self, targets, fold: int = 0, projections: list | None = None) -> np.ndarray:
         """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.
@@ -188,7 +187,7 @@ class LSPIf:
         if j.shape != (M,) or h.shape != (M,):
             raise ValueError(f"costs: expected ({M},) running and terminal costs, got {j.shape}, "
                              f"{h.shape}")
-        F = len(self.factors)
+        F = len(self.fold_rows)
         other = [F - 1 - f for f in range(F)]  # with one fold, its own fit
         th = np.empty((F, N, self.basis.size))
         acts = np.empty((N - 1, M, self.lower.size))
@@ -234,7 +233,7 @@ class LSPIf:
         if R.ndim != 2 or R.shape[0] != M or Hc.shape != R.shape:
             raise ValueError(f"costs: expected matching (M={M}, F) running and terminal arrays, "
                              f"got {R.shape}, {Hc.shape}")
-        F = len(self.factors)
+        F = len(self.fold_rows)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))
         projections = self.evaluation_projections
         for f, rows in enumerate(self.fold_rows):
