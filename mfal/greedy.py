@@ -218,9 +218,9 @@ class GreedyStep:
         phi = self.candidate_features[rows, best]
         h = self.step / 2.0
         P, T = len(u), len(self.offsets)
+        xs = np.repeat(self.states, T, axis=0) if self.refine else None
         for _ in range(self.refine):
             trial = np.clip(u[:, None, :] + self.offsets[None] * h, self.lower, self.upper)
-            xs = np.repeat(self.states, T, axis=0)
             tphi = self.basis(xs, trial.reshape(-1, self.nu)).reshape(P, T, -1)
             tq = tphi @ theta
             if self.support_tree is not None:  # refined actions stay on the data's support too

@@ -133,15 +133,16 @@ class QuadraticInControls(ValueBasis):
         return (f"QuadraticInControls({self.state_basis!r}, nu={self.nu}, "
                 f"penalise_trend={self.penalise_trend})")
 
-    def _control_features(self, s: np.ndarray) -> np.ndarray:
-        return np.stack([np.prod(s[:, list(m)], axis=1) if m else np.ones(len(s))
-                         for m in self.monomials], axis=1)
+    def _product(self, psi: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """``psi (x) m(s)`` (P, size) for state features psi and controls s in [0, 1]."""
+        m = np.stack([np.prod(s[:, list(c)], axis=1) if c else np.ones(len(s))
+                      for c in self.monomials], axis=1)
+        return (psi[:, :, None] * m[:, None, :]).reshape(len(s), -1)
 
     def _features(self, zs: np.ndarray) -> np.ndarray:
         # the state part of zs is scaled by the state basis' own box (same lo, hi)
-        psi = self.state_basis._features(zs[:, :self.nx])
-        m = self._control_features(0.5 * (zs[:, self.nx:] + 1.0))  # controls in [0, 1]
-        return (psi[:, :, None] * m[:, None, :]).reshape(len(zs), -1)
+        return self._product(self.state_basis._features(zs[:, :self.nx]),
+                             0.5 * (zs[:, self.nx:] + 1.0))
 
     def u_quadratic_form(self, x) -> QuadraticInU:
         """The quadratic form in raw ``u`` of every feature at states ``x`` (P, nx).
@@ -182,6 +183,5 @@ class _ProductForm(QuadraticInU):
     def features(self, u) -> np.ndarray:
         """``phi(x, u)`` (P, size) at these states for controls ``u`` (P, nu)."""
         b = self.basis
-        s = (np.asarray(u, float) - b.lower[b.nx:]) / (b.upper[b.nx:] - b.lower[b.nx:])
-        m = b._control_features(s)
-        return (self.psi[:, :, None] * m[:, None, :]).reshape(len(m), -1)
+        return b._product(self.psi, (np.asarray(u, float) - b.lower[b.nx:])
+                          / (b.upper[b.nx:] - b.lower[b.nx:]))
