@@ -108,6 +108,14 @@ class QuadraticInU:
         return (np.einsum("pfij,f->pij", self.H, theta), np.einsum("pfi,f->pi", self.g, theta),
                 self.c @ theta)
 
+    def values(self, u, theta) -> np.ndarray:
+        """``phi(x, u)^T theta`` at these states for controls ``u`` (P, nu); theta (size,)
+        or (size, F)."""
+        u, theta = np.asarray(u, float), np.asarray(theta, float)
+        phi = (np.einsum("pi,pfij,pj->pf", u, self.H, u) + np.einsum("pfi,pi->pf", self.g, u)
+               + self.c)
+        return phi @ theta
+
 
 def control_quadratics(monomials, a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Monomials of scaled controls ``s = a u + b`` as quadratics in raw ``u``.

@@ -71,35 +71,35 @@ def _box_qp_2d(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
     """:func:`box_qp_argmin` for two bounded controls, all 9 faces at once.
 
     Candidates: the 4 corners, the stationary point on each of the 4 edges and
-    the interior one; the best admissible candidate is the minimum (same rule as
-    the general enumeration, with no per-face array indexing).
+    the interior one, each clipped to the box.  Every candidate is then a feasible
+    point, and the set contains the minimiser (a stationary point of some face),
+    so the smallest value among them is the minimum: no admissibility masks are
+    needed, and a stationary point that does not exist (zero curvature) only has
+    to stay finite.  About 3x faster than masking each face.
     """
+    a, d = H[:, 0, 0], H[:, 1, 1]
+    b = 0.5 * (H[:, 0, 1] + H[:, 1, 0])
+    g0, g1 = g[:, 0], g[:, 1]
+    (l0, l1), (h0, h1) = lower, upper
+
+    def inv(den):  # 1 / den, finite where den vanishes (the point is clipped anyway)
+        return 1.0 / np.where(den != 0.0, den, 1.0)
+
+    side0, side1 = np.array([[l0], [h0]]), np.array([[l1], [h1]])
+    e0 = np.clip(-(g0 + 2.0 * b * side1) * (0.5 * inv(a)), l0, h0)    # u1 at a bound
+    e1 = np.clip(-(g1 + 2.0 * b * side0) * (0.5 * inv(d)), l1, h1)    # u0 at a bound
+    r = 0.5 * inv(a * d - b * b)                                      # (2H) u = -g
+    i0 = np.clip((b * g1 - d * g0) * r, l0, h0)[None]
+    i1 = np.clip((b * g0 - a * g1) * r, l1, h1)[None]
     P = len(g)
-    scale = np.maximum(np.abs(H).reshape(P, -1).max(axis=1), 1e-300)
-    cands = [np.broadcast_to(np.array([x0, x1]), (P, 2)) for x0 in (lower[0], upper[0])
-             for x1 in (lower[1], upper[1])]                   # corners: always admissible
-    oks = [np.ones(P, bool)] * 4
-    for free in (0, 1):                                         # edges: one control fixed
-        other = 1 - free
-        for val in (lower[other], upper[other]):
-            rhs = -(g[:, free] + 2.0 * H[:, free, other] * val)[:, None]
-            ok, sol = _stationary_point(H[:, free:free + 1, free:free + 1], rhs, scale)
-            ok &= _inside(sol, lower[free:free + 1], upper[free:free + 1])
-            u = np.empty((P, 2))
-            u[:, free], u[:, other] = np.clip(sol[:, 0], lower[free], upper[free]), val
-            cands.append(u)
-            oks.append(ok)
-    ok, sol = _stationary_point(H, -g, scale)                   # interior
-    cands.append(np.clip(sol, lower, upper))
-    oks.append(ok & _inside(sol, lower, upper))
-    U = np.stack(cands)                                         # (9, P, 2)
-    u0, u1 = U[..., 0], U[..., 1]
-    Q = (H[:, 0, 0] * u0**2 + (H[:, 0, 1] + H[:, 1, 0]) * u0 * u1 + H[:, 1, 1] * u1**2
-         + g[:, 0] * u0 + g[:, 1] * u1 + c)
-    Q = np.where(np.stack(oks), Q, np.inf)
+    corners0 = np.broadcast_to(np.array([[l0], [l0], [h0], [h0]]), (4, P))
+    corners1 = np.broadcast_to(np.array([[l1], [h1], [l1], [h1]]), (4, P))
+    U0 = np.concatenate([corners0, e0, np.broadcast_to(side0, (2, P)), i0])   # (9, P)
+    U1 = np.concatenate([corners1, np.broadcast_to(side1, (2, P)), e1, i1])
+    Q = U0 * (a * U0 + 2.0 * b * U1 + g0) + U1 * (d * U1 + g1) + c
     best = np.argmin(Q, axis=0)
     cols = np.arange(P)
-    return U[best, cols], Q[best, cols]
+    return np.stack([U0[best, cols], U1[best, cols]], axis=1), Q[best, cols]
 
 
 def _inside(sol, lower, upper) -> np.ndarray:
@@ -202,13 +202,20 @@ class GreedyStep:
         offsets = np.array(list(np.ndindex(*(3,) * self.nu))) - 1
         self.offsets = offsets[np.any(offsets != 0, axis=1)]
 
-    def __call__(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Greedy actions (P, nu), their features (P, size) and values (P,)."""
+    def __call__(self, theta, features: bool = True):
+        """Greedy actions (P, nu), their features (P, size) and values (P,).
+
+        With ``features=False`` the closed form returns ``None`` for the features
+        (use :meth:`values` for products with other ``theta``); the candidate search
+        has them anyway.
+        """
         theta = np.asarray(theta, float)
         if self.closed_form:
             u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
-            features = getattr(self.form, "features", None)  # a form may know phi(x, u)
-            return u, (features(u) if features else self.basis(self.states, u)), q
+            if not features:
+                return u, None, q
+            phi = getattr(self.form, "features", None)  # a form may know phi(x, u)
+            return u, (phi(u) if phi else self.basis(self.states, u)), q
         Q = self.candidate_features @ theta                       # (P, C)
         if self.inadmissible is not None:
             Q = Q + self.inadmissible
@@ -233,3 +240,9 @@ class GreedyStep:
             phi[better] = tphi[rows, j][better]
             h = h / 2.0
         return u, phi, q
+
+    def values(self, u, theta) -> np.ndarray:
+        """``phi(x, u)^T theta`` at these states for actions ``u`` (P, nu): (P,) or (P, F)."""
+        if self.closed_form:
+            return self.form.values(u, theta)
+        return self.basis(self.states, u) @ np.asarray(theta, float)

@@ -37,11 +37,13 @@ class GreedyPolicy:
 
     ``next_actions[t - 1]``, ``next_features[t - 1]`` are ``pi_t`` and
     ``phi(xbar_m, pi_t(xbar_m))`` at the samples' next states for ``t = 1..N-1``.
+    ``next_features`` is ``None`` when the greedy step is in closed form: LSTDf then
+    values the actions through the basis's factored form (no (N-1, M, size) array).
     """
 
     theta: np.ndarray            # (N, size)
     next_actions: np.ndarray     # (N - 1, M, nu)
-    next_features: np.ndarray    # (N - 1, M, size)
+    next_features: np.ndarray | None  # (N - 1, M, size)
     start_actions: np.ndarray    # (K, nu)
     start_features: np.ndarray   # (K, size)
     start_values: np.ndarray     # (K,) V_0 at the start states
@@ -191,7 +193,9 @@ class LSPIf:
         other = [F - 1 - f for f in range(F)]  # with one fold, its own fit
         th = np.empty((F, N, self.basis.size))
         acts = np.empty((N - 1, M, self.lower.size))
-        feats = np.empty((N - 1, M, self.basis.size))
+        # the closed form values actions without their features (GreedyStep.values)
+        closed = self.greedy_next.closed_form
+        feats = None if closed else np.empty((N - 1, M, self.basis.size))
         sq_res = sq_tgt = 0.0
 
         def fit(t, target):
@@ -205,10 +209,13 @@ class LSPIf:
         for t in range(N - 2, -1, -1):
             v_next = np.empty(M)
             for f, rows in enumerate(self.fold_rows):
-                a, phi, q = self.greedy_next(th[f, t + 1])
-                acts[t][rows], feats[t][rows] = a[rows], phi[rows]
+                a, phi, q = self.greedy_next(th[f, t + 1], features=not closed)
+                acts[t][rows] = a[rows]
+                if not closed:
+                    feats[t][rows] = phi[rows]
                 # one fold values its own greedy action: that is q, no product needed
-                v_next[rows] = q[rows] if F == 1 else phi[rows] @ th[other[f], t + 1]
+                v_next[rows] = q[rows] if F == 1 else self._next_values(
+                    acts[t], feats, t, th[other[f], t + 1])[rows]
             if self.clip_values:
                 v_next = np.clip(v_next, *_value_bounds(j, h, N - t - 1))
             fit(t, j + v_next)
@@ -240,12 +247,20 @@ class LSPIf:
             theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f, projections)
         for t in range(N - 2, -1, -1):
             for f, rows in enumerate(self.fold_rows):
-                v_next = policy.next_features[t][rows] @ theta[F - 1 - f, t + 1]
+                v_next = self._next_values(policy.next_actions[t], policy.next_features, t,
+                                           theta[F - 1 - f, t + 1])[rows]
                 if self.clip_values:
                     v_next = np.clip(v_next, *_value_bounds(R, Hc, N - t - 1))
                 theta[f, t] = self.solve(R[rows] + v_next, f, projections)
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
+
+    def _next_values(self, actions, features, t: int, theta) -> np.ndarray:
+        """``phi(xbar_m, a_m)^T theta`` at the samples' next states, from the stored
+        features or, without them, from the greedy step's factored form."""
+        if features is not None:
+            return features[t] @ theta
+        return self.greedy_next.values(actions, theta)
 
     def fixed_policy(self, policy_fn) -> GreedyPolicy:
         """Any policy ``policy_fn(t, states (P, nx)) -> actions (P, nu)`` as LSTDf input.

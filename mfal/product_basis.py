@@ -133,11 +133,20 @@ class QuadraticInControls(ValueBasis):
         return (f"QuadraticInControls({self.state_basis!r}, nu={self.nu}, "
                 f"penalise_trend={self.penalise_trend})")
 
+    def _monomials(self, s: np.ndarray) -> np.ndarray:
+        """``m(s)`` (P, C) for controls ``s`` in [0, 1]."""
+        return np.stack([np.prod(s[:, list(c)], axis=1) if c else np.ones(len(s))
+                         for c in self.monomials], axis=1)
+
     def _product(self, psi: np.ndarray, s: np.ndarray) -> np.ndarray:
         """``psi (x) m(s)`` (P, size) for state features psi and controls s in [0, 1]."""
-        m = np.stack([np.prod(s[:, list(c)], axis=1) if c else np.ones(len(s))
-                      for c in self.monomials], axis=1)
+        m = self._monomials(s)
         return (psi[:, :, None] * m[:, None, :]).reshape(len(s), -1)
+
+    def _unit_controls(self, u) -> np.ndarray:
+        """Raw controls mapped to ``[0, 1]`` over the control box."""
+        return ((np.asarray(u, float) - self.lower[self.nx:])
+                / (self.upper[self.nx:] - self.lower[self.nx:]))
 
     def _features(self, zs: np.ndarray) -> np.ndarray:
         # the state part of zs is scaled by the state basis' own box (same lo, hi)
@@ -182,6 +191,17 @@ class _ProductForm(QuadraticInU):
 
     def features(self, u) -> np.ndarray:
         """``phi(x, u)`` (P, size) at these states for controls ``u`` (P, nu)."""
-        b = self.basis
-        return b._product(self.psi, (np.asarray(u, float) - b.lower[b.nx:])
-                          / (b.upper[b.nx:] - b.lower[b.nx:]))
+        return self.basis._product(self.psi, self.basis._unit_controls(u))
+
+    def values(self, u, theta) -> np.ndarray:
+        """``phi(x, u)^T theta`` without forming ``phi``: (P,) or (P, F) for theta (size, F).
+
+        ``psi(x) Theta`` per monomial, then contracted with ``m(u)``: (P, S) x (S, C F)
+        instead of the (P, S C) feature matrix (LSTDf's 24 backups on the wrist).
+        """
+        theta = np.asarray(theta, float)
+        P, S = self.psi.shape
+        m = self.basis._monomials(self.basis._unit_controls(u))          # (P, C)
+        T = (self.psi @ theta.reshape(S, -1)).reshape(P, m.shape[1], -1)  # (P, C, F)
+        out = np.einsum("pc,pcf->pf", m, T)
+        return out[:, 0] if theta.ndim == 1 else out

@@ -20,6 +20,27 @@ def test_box_qp_matches_dense_grid_including_indefinite():
     assert np.all((u >= 0) & (u <= 1))
 
 
+def test_box_qp_degenerate_curvature_gives_finite_exact_minima():
+    # zero, linear-only and rank-one Hessians: stationary points do not exist on some faces
+    rng = np.random.default_rng(7)
+    P = 300
+    v = rng.normal(size=(P, 2))
+    H = np.zeros((P, 2, 2))
+    H[100:200] = np.einsum("pi,pj->pij", v[100:200], v[100:200])     # PSD, rank one
+    H[200:] = -np.einsum("pi,pj->pij", v[200:], v[200:])             # concave along v
+    g, c = rng.normal(size=(P, 2)), rng.normal(size=P)
+    lo, hi = np.array([-1.0, 0.0]), np.array([0.5, 2.0])
+    u, q = box_qp_argmin(H, g, c, lo, hi)
+    assert np.all(np.isfinite(u)) and np.all((u >= lo) & (u <= hi))
+    np.testing.assert_allclose(np.einsum("pi,pij,pj->p", u, H, u) + np.sum(g * u, 1) + c, q,
+                               rtol=1e-12, atol=1e-12)
+    grid = candidate_grid(lo, hi, 301)
+    qg = (np.einsum("ci,pij,cj->pc", grid, H, grid) + g @ grid.T + c[:, None]).min(axis=1)
+    assert np.all(q <= qg + 1e-12) and np.all(q >= qg - 1e-3)
+    # a linear objective: the minimiser is the corner against the gradient
+    np.testing.assert_array_equal(u[:100], np.where(g[:100] > 0, lo, hi))
+
+
 def test_box_qp_unbounded_raises():
     with pytest.raises(ValueError, match="unbounded below"):
         box_qp_argmin(-np.ones((1, 1, 1)), np.zeros((1, 1)), np.zeros(1), -np.inf, np.inf)

@@ -175,3 +175,43 @@ def test_trend_columns_are_left_to_the_ridge_only_on_request():
             assert err > 1e-3
         else:
             assert err < tol
+
+
+def test_greedy_values_without_features_equal_the_feature_products():
+    # the closed form values actions through the factored form (no (P, size) features):
+    # product form, a Stacked state basis (full tensors) and the candidate search agree
+    rng = np.random.default_rng(8)
+    lap = GraphLaplacian(6, k=6, kernel_width=0.5, reference=40, rng=rng, scale=BOX)
+    stacked = QuadraticInControls(Stacked(Polynomial(2, 0, degree=1, scale=BOX), lap), 2,
+                                  control_scale=UBOX)
+    x, u = rng.uniform(*BOX, (25, 2)), rng.uniform(*UBOX, (25, 2))
+    lo, hi = np.array(UBOX[0]), np.array(UBOX[1])
+    for basis in (_basis(points=3), stacked):
+        theta = rng.normal(size=(basis.size, 3))
+        for closed in (True, False):
+            step = GreedyStep(basis, x, lo, hi, closed_form=closed, candidates=3, refine=0)
+            np.testing.assert_allclose(step.values(u, theta), basis(x, u) @ theta,
+                                       rtol=1e-11, atol=1e-11)
+            np.testing.assert_allclose(step.values(u, theta[:, 0]), basis(x, u) @ theta[:, 0],
+                                       rtol=1e-11, atol=1e-11)
+        a, phi, q = GreedyStep(basis, x, lo, hi)(theta[:, 0], features=False)
+        assert phi is None
+        np.testing.assert_allclose(basis(x, a) @ theta[:, 0], q, rtol=1e-10, atol=1e-10)
+
+
+def test_lstd_through_the_factored_form_equals_the_stored_features():
+    rng = np.random.default_rng(9)
+    basis = _basis(points=3)
+    x, u = rng.uniform(*BOX, (300, 2)), rng.uniform(*UBOX, (300, 2))
+    x_next = x + 0.05 * rng.normal(size=x.shape)
+    fit = LSPIf(basis, x, u, x_next, x[:4], 6, UBOX, ridge=1e-3)
+    j, h = rng.uniform(size=300), rng.uniform(size=300)
+    policy = fit.optimise(j, h)
+    assert policy.next_features is None
+    R, T = rng.uniform(size=(300, 2)), rng.uniform(size=(300, 2))
+    values, theta = fit.evaluate(policy, R, T)
+    stored = np.stack([basis(x_next, a) for a in policy.next_actions])
+    policy.next_features = stored
+    values2, theta2 = fit.evaluate(policy, R, T)
+    np.testing.assert_allclose(values, values2, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(theta, theta2, rtol=1e-9, atol=1e-10)
