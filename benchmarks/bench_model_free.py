@@ -41,6 +41,14 @@ def lqr_oracle(kind: str, samples: int, seed: int = 0):
                            candidates=41, refine=1)
 
 
+def grid_oracle(samples=600, horizon=wrist_case.HORIZON, seed=0, **options):
+    """The wrist study's default: 6 x 6 Gaussian state grid (x) (1, u, u u^T), closed form."""
+    rng = np.random.default_rng(seed)
+    data = wrist_case.transitions(samples, rng)
+    return ModelFreeOracle(data, wrist_case.BASIS, wrist_case.quadratic_grid(), wrist_case.STARTS,
+                           horizon, wrist_case.U_BOX, **options)
+
+
 def row(label, build, w):
     t0 = time.perf_counter()
     orc = build()
@@ -62,6 +70,9 @@ def main() -> None:
         lines.append(row(f"LQR, Laplacian 61 feats, M={M}, N=2, 41 cand. + 1 refine",
                          lambda M=M: lqr_oracle("lap", M), w_lqr))
     ws = wrist_case.W_STAR
+    for label, opts in (("", {}), (", cross-fit", {"cross_fit": True})):
+        lines.append(row(f"wrist, grid 6x6 (x) quadratic in u (234 feats, study default), M=600, "
+                         f"N=25, closed-form greedy{label}", lambda o=opts: grid_oracle(**o), ws))
     for refine in (0, 2):
         lines.append(row(f"wrist, Laplacian 31 feats, M=600, N=25, 11x11 cand., refine={refine}",
                          lambda r=refine: wrist_case.oracle(600, refine=r), ws))
@@ -75,6 +86,10 @@ def main() -> None:
     for M, N in ((300, 25), (600, 25), (1200, 25), (2400, 25), (600, 10), (600, 50), (600, 100)):
         orc_time = row("", lambda M=M, N=N: wrist_case.oracle(M, horizon=N, refine=0), ws)
         lines.append(f"| {M} | {N} " + orc_time[3:])
+    lines += ["", "## Growth (wrist, study default: grid (x) quadratic in u, closed form)", "",
+              "| M | N | setup [ms] | call [ms] |", "|---|---|---|---|"]
+    for M, N in ((300, 25), (600, 25), (1200, 25), (2400, 25), (600, 10), (600, 50), (600, 100)):
+        lines.append(f"| {M} | {N} " + row("", lambda M=M, N=N: grid_oracle(M, N), ws)[3:])
     out = ROOT / "results" / "model_free.md"
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -60,7 +60,7 @@ def cmd_solve(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from .runner import get_study, run_study
+    from .runner import TrialsFailed, get_study, run_study
 
     settings = {}
     if args.true_weights:
@@ -77,6 +77,9 @@ def cmd_study(args) -> int:
     except ValueError as exc:  # bad arguments (trials, methods, true weights, --out in use)
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except TrialsFailed as exc:  # the finished trials are saved; a rerun retries the rest
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     print((Path(out) / "table.md").read_text() if (Path(out) / "table.md").exists()
           else json.dumps(summary["methods"], indent=1))
     print(f"summary: {Path(out) / 'summary.json'} ({time.perf_counter() - t0:.1f} s)")

@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Study", "STUDIES", "get_study", "run_study", "trial_seed", "summarise", "load_trials",
+__all__ = ["Study", "STUDIES", "TrialsFailed", "get_study", "run_study", "trial_seed", "summarise", "load_trials",
            "write_json", "mwal_record"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
@@ -147,6 +147,17 @@ def summarise(study_name: str, seed: int, trials: int, settings: dict,
                       "methods": methods})
 
 
+class TrialsFailed(RuntimeError):
+    """Some trials raised; every other trial finished and was saved.
+
+    ``failures`` holds ``(method, trial, exception)`` per failed trial.
+    """
+
+    def __init__(self, message: str, failures: list):
+        super().__init__(message)
+        self.failures = failures
+
+
 def _client(scheduler: str):
     try:
         from distributed import Client
@@ -216,9 +227,19 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
             else:
                 todo.append((m, t))
 
-    def finish(rec):
-        write_json(out / "trials" / rec["method"] / f"{rec['trial']:04d}.json", rec)
-        records[rec["method"]].append(rec)
+    failures: list[tuple[str, int, BaseException]] = []
+
+    def finish(task, result):
+        """Save a finished trial at once; a failed one is noted and the others go on."""
+        try:
+            rec = result()
+        except Exception as exc:  # one trial's failure must not discard the others' work
+            failures.append((*task, exc))
+        else:
+            write_json(out / "trials" / rec["method"] / f"{rec['trial']:04d}.json", rec)
+            records[rec["method"]].append(rec)
+        if bar:
+            bar.update()
 
     bar = None
     if progress and todo:
@@ -231,22 +252,28 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if scheduler:
         from distributed import as_completed as dask_completed
         with _client(scheduler) as client:
-            futures = [client.submit(execute_trial, *a, pure=False) for a in args]
-            for fut in dask_completed(futures):
-                finish(fut.result())
-                bar and bar.update()
+            futures = {client.submit(execute_trial, *a, pure=False): task
+                       for a, task in zip(args, todo)}
+            for fut in dask_completed(list(futures)):
+                finish(futures[fut], fut.result)
     elif jobs == 1 or len(args) <= 1:
-        for a in args:
-            finish(execute_trial(*a))
-            bar and bar.update()
+        for a, task in zip(args, todo):
+            finish(task, lambda a=a: execute_trial(*a))
     else:
         import multiprocessing as mp
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            for fut in as_completed([pool.submit(execute_trial, *a) for a in args]):
-                finish(fut.result())
-                bar and bar.update()
+            futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result)
     if bar:
         bar.close()
+    if failures:
+        failures.sort(key=lambda f: (f[0], f[1]))
+        listed = "; ".join(f"{m} trial {t}: {type(e).__name__}: {e}" for m, t, e in failures[:3])
+        raise TrialsFailed(f"{len(failures)} of {len(todo)} trials failed ({listed}"
+                           f"{'; ...' if len(failures) > 3 else ''}); the other trials are "
+                           f"saved under {out / 'trials'} and a rerun resumes from them",
+                           failures) from failures[0][2]
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
     for m in methods:
         if m in spec.seed_independent:

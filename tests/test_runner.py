@@ -8,9 +8,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from studies.runner import Study, run_study, trial_seed, STUDIES
+from studies.runner import Study, TrialsFailed, run_study, trial_seed, STUDIES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,6 +26,21 @@ TOY = Study(name="toy", settings={"true_weights": [1.0, 0.0], "scale": 1.0},
             methods={"a": _noisy, "b": _noisy}, default_methods=("a", "b"),
             table=lambda s: f"toy {s['trials']}\n")
 STUDIES["toy"] = "test_runner:TOY"
+
+
+def _flaky(settings, rng):
+    x = rng.random()
+    if round(x, 12) in settings["fail_draws"]:
+        raise ValueError(f"bad draw {x:.3f}")
+    return {"metrics": {"weight_error": x}}
+
+
+def _no_table(summary):
+    return ""
+
+
+FLAKY = Study(name="flaky", settings={"fail_draws": []}, methods={"a": _flaky},
+              default_methods=("a",), table=_no_table)  # unregistered: workers get it whole
 
 
 def _strip_time(summary):
@@ -104,3 +120,18 @@ def test_killed_study_resumes_to_the_same_summary(tmp_path):
     clean = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert _strip_time(resumed) == _strip_time(clean)
     assert len(clean["methods"]["mf_laplacian_300"]["weight_error"]["values"]) == 3
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_failed_trial_keeps_the_others_and_a_rerun_retries_it(tmp_path, jobs):
+    draws = [round(np.random.default_rng(trial_seed(0, t)).random(), 12) for t in range(5)]
+    settings = {"fail_draws": [draws[2]]}
+    with pytest.raises(TrialsFailed, match="1 of 5 trials failed.*a trial 2: ValueError: bad draw") as info:
+        run_study(FLAKY, trials=5, out=tmp_path, jobs=jobs, settings=settings, progress=False)
+    assert [(m, t) for m, t, _ in info.value.failures] == [("a", 2)]
+    saved = sorted(p.name for p in (tmp_path / "trials" / "a").glob("*.json"))
+    assert saved == ["0000.json", "0001.json", "0003.json", "0004.json"]
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "trials" / "a").glob("*.json")}
+    with pytest.raises(TrialsFailed, match="1 of 1 trials failed"):   # only trial 2 reruns
+        run_study(FLAKY, trials=5, out=tmp_path, jobs=jobs, settings=settings, progress=False)
+    assert all(p.stat().st_mtime_ns == m for p, m in stamps.items())
