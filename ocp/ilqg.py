@@ -5,7 +5,9 @@ passes about a nominal trajectory and closed-loop forward rollouts
 ``u = clamp(u_bar + alpha k + K (x - x_bar))``.  Both passes are compiled CasADi
 Functions (:mod:`ocp.ilqg_build`), evaluated on numpy arrays bound to CasADi
 ``FunctionBuffer``s (:mod:`ocp.ilqg_loop`: about 5 us per call, no conversions);
-the accept/regularise logic below is a Python loop.  ``fused=True`` runs the same
+the accept/regularise logic below is a Python loop (:func:`ocp.ilqg_loop.run_loop`) or,
+when the passes are compiled, the same loop in C (:mod:`ocp.ilqg_native`, the default:
+bit-identical iterates, 1.1-1.45x faster solves on the hitting tasks).  ``fused=True`` runs the same
 logic inside CasADi (:mod:`ocp.ilqg_fused`), in chunks of several iterations;
 the MX virtual machine makes that slower than the buffered loop.
 
@@ -89,6 +91,7 @@ import numpy as np
 from .ilqg_build import build_ilqg
 from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
 from .ilqg_loop import Workspace, run_loop, workspace
+from .ilqg_native import NativeLoop, pack_options, run_native
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
@@ -96,7 +99,7 @@ __all__ = ["solve_ilqg"]
 _DEFAULTS = {"max_iterations": 200, "tol": 1e-10, "mu_init": 0.0, "mu_min": 1e-4,
              "mu_max": 1e10, "mu_factor": 1.6, "mu_power": 1.0, "accept_ratio": 1e-4,
              "full_step_ratio": 0.5, "line_search": tuple(10.0 ** np.linspace(0, -3, 8)),
-             "pick": "best", "fused": False}
+             "pick": "best", "fused": False, "native": True}
 _BUILD_KEYS = ("hessian", "second_order", "box_iterations", "box_line_search", "expand",
                "compile", "cache_dir", "node_shift")
 
@@ -180,7 +183,8 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         ``mu_init`` (0), ``mu_min`` (1e-4), ``mu_max`` (1e10), ``mu_factor``
         (1.6), ``mu_power`` (1), ``accept_ratio`` (1e-4), ``full_step_ratio``
         (0.5), ``line_search`` (8 step lengths, 1 to 1e-3), ``pick`` ("best"),
-        ``fused`` (False).  Build (:func:`ocp.ilqg_build.build_ilqg`):
+        ``fused`` (False), ``native`` (True: the loop in C when the passes are
+        compiled; False: the Python loop, same iterates).  Build (:func:`ocp.ilqg_build.build_ilqg`):
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
         MACCEPA hitting task needs True or "rhs", "rhs" is faster), ``box_iterations``,
         ``box_line_search``, ``expand`` (not ``compile``), ``node_shift`` (True),
@@ -233,10 +237,22 @@ def _prepare(problem: OCP, options: dict):
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
     chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
               if opt["fused"] else None)
-    return opt, alphas, fns, chunks
+    native = ((_native(fns.library), pack_options(opt, alphas))
+              if opt["native"] and fns.library else None)
+    return opt, alphas, fns, chunks, native
 
 
-def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks) -> OCPResult:
+_NATIVE: dict = {}
+
+
+def _native(library: str) -> NativeLoop:
+    """The C loop of a compiled library (loaded once per process)."""
+    if library not in _NATIVE:
+        _NATIVE[library] = NativeLoop(library)
+    return _NATIVE[library]
+
+
+def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks, native) -> OCPResult:
     t_start = time.perf_counter()
     ws = workspace(fns, problem.basis.size)
     N, nx, nu = ws.N, ws.nx, ws.nu
@@ -249,6 +265,8 @@ def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks) -> OCPResult:
                    "initial controls")
     elif opt["fused"]:
         log, it, success, message = _solve_fused(chunks, ws, opt)
+    elif native is not None:
+        log, it, success, message = run_native(ws, opt, native[1], native[0])
     else:
         log, it, success, message = run_loop(ws, opt, alphas)
     if np.isfinite(ws.cost[0]) and np.all(np.isfinite(ws.X)):  # gains of the last pass

@@ -43,6 +43,7 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_boxqp import box_qp, cholesky, cholesky_solve, clamp
+from .ilqg_native import DRIVER_SOURCE
 
 __all__ = ["ILQGFunctions", "build_ilqg"]
 
@@ -76,6 +77,7 @@ class ILQGFunctions:
     nx: int
     nu: int
     horizon: int
+    library: str | None = None  # the compiled passes with the C loop (ocp/ilqg_driver.c)
 
 
 def _node_derivatives(step, rhs, basis, dt, hessian, second_order, x, u, w_run, Vx):
@@ -226,11 +228,12 @@ def _flatten(fn: ca.Function, opts) -> ca.Function:
     return ca.Function(fn.name(), ins, ca.cse(fn.call(ins)), fn.name_in(), fn.name_out())
 
 
-def _compile(fns: list, cache_dir: str) -> list:
+def _compile(fns: list, cache_dir: str) -> tuple[list, str]:
     """Compile ``fns`` into one shared library with gcc, cached on disk by a hash of the C code.
 
     One library: the line search's map over the rollout shares the rollout's code, so
-    gcc compiles it once.
+    gcc compiles it once.  The C loop (:mod:`ocp.ilqg_native`) is appended to it.
+    Returns the external functions and the library's path.
     """
     os.makedirs(cache_dir, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -238,7 +241,7 @@ def _compile(fns: list, cache_dir: str) -> list:
         for fn in fns:
             cg.add(fn)
         with open(cg.generate(tmp + os.sep)) as fh:
-            code = fh.read()
+            code = fh.read() + "\n" + DRIVER_SOURCE
     key = "\n".join([*_FLAGS, _native_target(), code])
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     lib = os.path.join(cache_dir, f"ilqg_passes_{digest}.so")
@@ -256,7 +259,7 @@ def _compile(fns: list, cache_dir: str) -> list:
             for leftover in (c_file, tmp_lib):
                 if os.path.exists(leftover):
                     os.remove(leftover)
-    return [ca.external(fn.name(), lib) for fn in fns]
+    return [ca.external(fn.name(), lib) for fn in fns], lib
 
 
 def default_cache_dir() -> str:
@@ -323,8 +326,10 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
         if n_alphas:
             fns.append(_build_line_search(fns[1], n_alphas, opts))
+        library = None
         try:
-            fns = _compile(fns, cache_dir or default_cache_dir()) if compile else fns
+            if compile:
+                fns, library = _compile(fns, cache_dir or default_cache_dir())
         except (OSError, subprocess.CalledProcessError) as error:
             if not automatic:
                 raise
@@ -332,5 +337,5 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
             fns = [_flatten(fn, {"expand": expand is None or expand}) for fn in fns]
         backward, forward, *line_search = fns
         _CACHE[key] = ILQGFunctions(backward, forward, line_search[0] if line_search else None,
-                                    problem.plant.nx, problem.plant.nu, problem.horizon)
+                                    problem.plant.nx, problem.plant.nu, problem.horizon, library)
     return _CACHE[key]

@@ -96,6 +96,56 @@ def test_python_loop_and_fused_chunks_agree():
     assert accepted == [entry["alpha"] for entry in loop.log if entry["accepted"]]
 
 
+def _same_log(a, b):
+    assert len(a) == len(b)
+    for ea, eb in zip(a, b):
+        assert ea.keys() == eb.keys()
+        for key in ea:
+            assert ea[key] == eb[key] or (ea[key] != ea[key] and eb[key] != eb[key]), (key, ea, eb)
+
+
+def _double_well():
+    basis = CostBasis(terminal={"miss": lambda x: (x[0] - 1.0) ** 2},
+                      running={"well": lambda x, u, xd: (u[0] ** 2 - 1.0) ** 2})
+    return OCP(point_mass(1.0), basis, [5.0, 1.0], [0.0, 0.0], 0.05, 20)
+
+
+@pytest.mark.parametrize("case", ["wrist", "maccepa", "failed passes", "max iterations",
+                                  "pick first", "nan"])
+def test_c_loop_reproduces_the_python_loop_exactly(case):
+    # the C driver (ilqg_driver.c) runs run_loop's logic: the same iterates, bit for bit
+    options, problem = {}, None
+    if case == "wrist":
+        problem = _hitting(wrist(), STARTS[1])
+    elif case == "maccepa":
+        problem, options = _hitting(maccepa(), STARTS[3]), {"second_order": "rhs"}
+    elif case == "failed passes":
+        problem, options = _double_well(), {"node_shift": False}
+    elif case == "max iterations":
+        problem, options = _hitting(wrist(), STARTS[0]), {"max_iterations": 3}
+    elif case == "pick first":
+        problem, options = _hitting(wrist(), STARTS[2]), {"pick": "first"}
+    else:
+        basis = CostBasis(terminal={"root": lambda x: ca.sqrt(x[0])},
+                          running={"u2": lambda x, u, xd: u[0] ** 2})
+        problem = OCP(point_mass(1.0), basis, [1.0, 1.0], [-1.0, 0.0], 0.05, 10)
+    from ocp.ilqg_build import build_ilqg
+    if build_ilqg(problem).library is None:
+        pytest.skip("no compiled library (gcc missing): only the Python loop runs")
+    c_loop, py_loop = (solve_ilqg(problem, native=n, **options) for n in (True, False))
+    assert (c_loop.success, c_loop.message, c_loop.iterations) == \
+        (py_loop.success, py_loop.message, py_loop.iterations)
+    assert c_loop.cost == py_loop.cost or (c_loop.cost != c_loop.cost and py_loop.cost != py_loop.cost)
+    np.testing.assert_array_equal(c_loop.u, py_loop.u)
+    if py_loop.K is not None:
+        np.testing.assert_array_equal(c_loop.K, py_loop.K)
+    _same_log(c_loop.log, py_loop.log)
+    if case == "failed passes":
+        assert any("not PD" in e.get("note", "") for e in c_loop.log)
+    if case == "max iterations":
+        assert c_loop.message == "maximum iterations reached" and c_loop.iterations == 3
+
+
 def test_warm_start_cuts_iterations_and_stays_in_bounds():
     plant = wrist()
     base = solve_ilqg(_hitting(plant, STARTS[1]))

@@ -1,0 +1,200 @@
+/* The ILQG iteration loop of ocp/ilqg_loop.py (run_loop), in C.
+ *
+ * Appended to the CasADi-generated code of the passes (same translation unit), so
+ * it calls ilqg_backward and ilqg_forward directly: no Python, no FunctionBuffer
+ * per call.  The logic, its order of floating-point operations included, is that
+ * of run_loop line by line, so both loops produce the same iterates (tested); see
+ * ocp/ilqg.py for the line search and the Levenberg-Marquardt schedule.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Python rounds a * b + c twice; gcc would fuse it (FMA) under -march=native */
+#pragma GCC optimize("fp-contract=off")
+
+enum { ILQG_CONVERGED = 1, ILQG_MAX_ITERATIONS = 2, ILQG_NON_FINITE = 3,
+       ILQG_MU_MAX_PD = 4, ILQG_MU_MAX_SEARCH = 5, ILQG_EVAL_FAILED = 6, ILQG_NO_MEMORY = 7 };
+
+/* options, in this order */
+enum { O_MU_INIT, O_MU_MIN, O_MU_MAX, O_MU_FACTOR, O_MU_POWER, O_ACCEPT_RATIO,
+       O_FULL_STEP_RATIO, O_TOL, O_MAX_ITERATIONS, O_PICK_BEST, O_N };
+
+/* one log row: iteration, cost, expected, actual, mu, alpha, accepted, n_fail */
+#define LOG_COLS 8
+
+typedef struct {
+  const casadi_real** arg;
+  casadi_real** res;
+  casadi_int* iw;
+  casadi_real* w;
+} ilqg_work;
+
+static void ilqg_log(double* log, int capacity, int* n, double it, double cost, double expected,
+                     double actual, double mu, double alpha, double accepted, double n_fail) {
+  if (*n < capacity) {
+    double* row = log + (size_t)(*n) * LOG_COLS;
+    row[0] = it; row[1] = cost; row[2] = expected; row[3] = actual;
+    row[4] = mu; row[5] = alpha; row[6] = accepted; row[7] = n_fail;
+  }
+  (*n)++;  /* counted even when the log is full: the caller sees the truncation */
+}
+
+/* nominal := candidate slot */
+static void ilqg_accept(double* X, double* U, double* xi, double* cost, const double* Xs,
+                        const double* Us, const double* xis, const double* costs,
+                        casadi_int nX, casadi_int nU, casadi_int nw) {
+  memcpy(X, Xs, sizeof(double) * nX);
+  memcpy(U, Us, sizeof(double) * nU);
+  memcpy(xi, xis, sizeof(double) * nw);
+  cost[0] = costs[0];
+}
+
+/* p: x0, w, X, U, xi, cost, K, k, k_prev, status, the two candidate slots (X, U, xi,
+   cost each), options (O_N), step lengths; n: sizes of X, U, xi and the step lengths;
+   counts: log entries written (or wanted, when over capacity) and iterations */
+CASADI_SYMBOL_EXPORT int ilqg_run(double** p, const long long* n, double* log, int log_capacity,
+                                  int* counts) {
+  const double *x0 = p[0], *w = p[1];
+  double *X = p[2], *U = p[3], *xi = p[4], *cost = p[5], *K = p[6], *k = p[7];
+  double *k_prev = p[8], *status = p[9];
+  double *X0s = p[10], *U0s = p[11], *xi0s = p[12], *cost0s = p[13];
+  double *X1s = p[14], *U1s = p[15], *xi1s = p[16], *cost1s = p[17];
+  const double *opt = p[18], *alphas = p[19];
+  const long long nX = n[0], nU = n[1], nw = n[2];
+  const int n_alphas = (int)n[3];
+  int* n_log = counts;
+  casadi_int a1, r1, i1, w1, a2, r2, i2, w2;
+  ilqg_backward_work(&a1, &r1, &i1, &w1);
+  ilqg_forward_work(&a2, &r2, &i2, &w2);
+  casadi_int na = a1 > a2 ? a1 : a2, nr = r1 > r2 ? r1 : r2;
+  casadi_int ni = i1 > i2 ? i1 : i2, nwk = w1 > w2 ? w1 : w2;
+  ilqg_work wk;
+  wk.arg = (const casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(na + 1));
+  wk.res = (casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(nr + 1));
+  wk.iw = (casadi_int*)malloc(sizeof(casadi_int) * (size_t)(ni + 1));
+  wk.w = (casadi_real*)malloc(sizeof(casadi_real) * (size_t)(nwk + 1));
+  if (!wk.arg || !wk.res || !wk.iw || !wk.w) {
+    free(wk.arg); free(wk.res); free(wk.iw); free(wk.w);
+    return ILQG_NO_MEMORY;
+  }
+  int mem_b = ilqg_backward_checkout(), mem_f = ilqg_forward_checkout();
+  double mu = opt[O_MU_INIT], delta = 1.0, f = opt[O_MU_FACTOR], mu_buf = 0.0, alpha_buf = 0.0;
+  const double mu_min = opt[O_MU_MIN], mu_max = opt[O_MU_MAX], tol = opt[O_TOL];
+  const double full_ratio = opt[O_FULL_STEP_RATIO], ratio = opt[O_ACCEPT_RATIO];
+  const double power = opt[O_MU_POWER];
+  const int max_it = (int)opt[O_MAX_ITERATIONS], pick_best = opt[O_PICK_BEST] != 0.0;
+  /* the full step alone first; the line search tries the others (all if there are none) */
+  const double a_full = alphas[0];
+  const double* searched = n_alphas > 1 ? alphas + 1 : alphas;
+  const int n_searched = n_alphas > 1 ? n_alphas - 1 : n_alphas;
+  double* slot_X[2] = {X0s, X1s};
+  double* slot_U[2] = {U0s, U1s};
+  double* slot_xi[2] = {xi0s, xi1s};
+  double* slot_cost[2] = {cost0s, cost1s};
+  int it = 0, reason = 0;
+  memset(k_prev, 0, sizeof(double) * nU);
+  double c0 = cost[0];
+
+#define BACKWARD()                                                                  \
+  (wk.arg[0] = X, wk.arg[1] = U, wk.arg[2] = k_prev, wk.arg[3] = w, wk.arg[4] = &mu_buf, \
+   wk.res[0] = K, wk.res[1] = k, wk.res[2] = status,                                 \
+   ilqg_backward(wk.arg, wk.res, wk.iw, wk.w, mem_b))
+#define FORWARD(s)                                                                  \
+  (wk.arg[0] = x0, wk.arg[1] = X, wk.arg[2] = U, wk.arg[3] = K, wk.arg[4] = k,       \
+   wk.arg[5] = &alpha_buf, wk.arg[6] = w, wk.res[0] = slot_X[s], wk.res[1] = slot_U[s], \
+   wk.res[2] = slot_xi[s], wk.res[3] = slot_cost[s],                                 \
+   ilqg_forward(wk.arg, wk.res, wk.iw, wk.w, mem_f))
+
+  for (;;) {
+    mu_buf = mu;
+    if (BACKWARD()) { reason = ILQG_EVAL_FAILED; break; }
+    const double dV1 = status[0], dV2 = status[1], n_fail = status[2], finite = status[3];
+    if (!isfinite(finite + dV1 + dV2)) { reason = ILQG_NON_FINITE; break; }
+    if (n_fail != 0.0) {
+      delta = fmax(delta * f, f);
+      mu = fmax(mu * delta, mu_min);
+      ilqg_log(log, log_capacity, n_log, it, c0, NAN, NAN, mu, 0.0, 0.0, n_fail);
+      if (mu > mu_max) { reason = ILQG_MU_MAX_PD; break; }
+      continue;
+    }
+    if (-(dV1 + dV2) < tol * fmax(1.0, fabs(c0))) {
+      /* the computed step is taken unless it raises the cost (see run_loop) */
+      if (-(dV1 + dV2) > 0) {
+        alpha_buf = a_full;
+        if (FORWARD(0)) { reason = ILQG_EVAL_FAILED; break; }
+        if (cost0s[0] <= c0) {
+          ilqg_accept(X, U, xi, cost, X0s, U0s, xi0s, cost0s, nX, nU, nw);
+          memcpy(k_prev, k, sizeof(double) * nU);
+        }
+      }
+      reason = ILQG_CONVERGED;
+      break;
+    }
+    if (it >= max_it) { reason = ILQG_MAX_ITERATIONS; break; }
+    it += 1;
+    double alpha = a_full;
+    alpha_buf = alpha;
+    if (FORWARD(0)) { reason = ILQG_EVAL_FAILED; break; }
+    double cn = cost0s[0];
+    double expected = -(alpha * dV1 + alpha * alpha * dV2), actual = c0 - cn;
+    int accepted = isfinite(cn) && expected > 0 && actual >= full_ratio * expected;
+    int slot = 0;
+    if (!accepted) {
+      /* scan the shorter steps, longest first; stop once the decrease falls below the
+         best acceptable one so far */
+      int have = 0, c_slot = 0, free_slot = 1, failed = 0;
+      double best = -INFINITY, c_a = 0, c_e = 0, c_d = 0, c_c = 0;
+      double a = 0, e = 0, d = 0, c = 0;
+      if (isfinite(cn) && expected > 0 && actual >= ratio * expected) {
+        have = 1; c_slot = 0; c_a = alpha; c_e = expected; c_d = actual; c_c = cn; best = actual;
+      }
+      for (int i = 0; i < n_searched; ++i) {
+        a = searched[i];
+        alpha_buf = a;
+        if (FORWARD(free_slot)) { failed = 1; break; }
+        c = slot_cost[free_slot][0];
+        e = -(a * dV1 + a * a * dV2);
+        d = c0 - c;
+        if (!(d > best)) {  /* strict: the first of equal decreases */
+          if (have) break;
+          continue;
+        }
+        if (isfinite(c) && e > 0 && d >= ratio * e) {
+          have = 1; c_slot = free_slot; c_a = a; c_e = e; c_d = d; c_c = c; best = d;
+          free_slot = 1 - free_slot;
+          if (!pick_best) break;
+        }
+      }
+      if (failed) { reason = ILQG_EVAL_FAILED; break; }
+      accepted = have;
+      if (!accepted) { c_slot = free_slot; c_a = a; c_e = e; c_d = d; c_c = c; }
+      slot = c_slot; alpha = c_a; expected = c_e; actual = c_d; cn = c_c;
+    }
+    ilqg_log(log, log_capacity, n_log, it, accepted ? cn : c0, expected, actual, mu, alpha,
+             accepted, 0.0);
+    if (accepted) {
+      ilqg_accept(X, U, xi, cost, slot_X[slot], slot_U[slot], slot_xi[slot], slot_cost[slot],
+                  nX, nU, nw);
+      c0 = cn;
+      memcpy(k_prev, k, sizeof(double) * nU);  /* warm start of the box-QP */
+      if (alpha >= a_full) {
+        delta = fmin(delta / f, 1 / f);
+        mu = mu > 0 ? fmax(mu * delta, mu_min) : 0.0;
+      } else {  /* a short step: the quadratic model overreaches */
+        mu = fmax(mu, mu_min) / pow(alpha, power);
+      }
+    } else {
+      delta = fmax(delta * f, f);
+      mu = fmax(mu * delta, mu_min);
+      if (mu > mu_max) { reason = ILQG_MU_MAX_SEARCH; break; }
+    }
+  }
+#undef BACKWARD
+#undef FORWARD
+  ilqg_backward_release(mem_b);
+  ilqg_forward_release(mem_f);
+  free(wk.arg); free(wk.res); free(wk.iw); free(wk.w);
+  counts[1] = it;
+  return reason;
+}

@@ -1,0 +1,98 @@
+"""The ILQG loop in C (``ilqg_driver.c``), called once per solve through ``ctypes``.
+
+The driver is compiled into the same library as the passes (:mod:`ocp.ilqg_build`)
+and runs :func:`ocp.ilqg_loop.run_loop`'s logic without returning to Python
+between passes: on the study's wrist task that is 14 us of Python per iteration
+(against 17 us for the backward pass and 3 us per rollout) and about 40 us per
+solve.  The numpy arrays of the :class:`~ocp.ilqg_loop.Workspace` are passed by
+pointer, so the results land where the Python loop leaves them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["DRIVER_SOURCE", "NativeLoop", "pack_options", "run_native"]
+
+DRIVER_SOURCE = (Path(__file__).with_name("ilqg_driver.c")).read_text()
+LOG_COLS = 8  # iteration, cost, expected, actual, mu, alpha, accepted, n_fail
+OPTION_ORDER = ("mu_init", "mu_min", "mu_max", "mu_factor", "mu_power", "accept_ratio",
+                "full_step_ratio", "tol", "max_iterations", "pick")
+
+
+class NativeLoop:
+    """``ilqg_run`` of a compiled library."""
+
+    def __init__(self, library: str):
+        self.library = library
+        self._dll = ctypes.CDLL(library)
+        self.run = self._dll.ilqg_run
+        self.run.restype = ctypes.c_int
+        self.run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
+                             ctypes.c_void_p]
+
+
+def pack_options(opt: dict, alphas: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """The driver's option vector, step lengths and log capacity (once per option set)."""
+    options = np.array([float(opt[k]) if k != "pick" else float(opt[k] == "best")
+                        for k in OPTION_ORDER])
+    # every iteration logs once; failed passes raise mu geometrically towards mu_max
+    capacity = int(opt["max_iterations"]) + 2 * int(math.log(max(opt["mu_max"], 2.0))
+                                                    / math.log(opt["mu_factor"]) + 2) + 8
+    return options, np.ascontiguousarray(alphas, dtype=float), capacity
+
+
+def _call(ws, packed) -> tuple:
+    """Pointer table, sizes, log and counters for this workspace and option set (cached)."""
+    cache = ws.__dict__.setdefault("_native", {})
+    key = id(packed)
+    if key not in cache:
+        if len(cache) > 64:  # option sets that were never cached (unhashable options)
+            cache.clear()
+        options, alphas, capacity = packed
+        arrays = (ws.x0, ws.w, ws.X, ws.U, ws.xi, ws.cost, ws.K, ws.k, ws.k_prev, ws.status,
+                  ws.Xc, ws.Uc, ws.xic, ws.costc, ws.Xa, ws.Ua, ws.xia, ws.costa, options, alphas)
+        table = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
+        sizes = np.array([ws.X.size, ws.U.size, ws.xi.size, alphas.size], dtype=np.int64)
+        log, counts = np.empty((capacity, LOG_COLS)), np.zeros(2, dtype=np.int32)
+        # packed holds the option arrays alive; the entry holds everything else
+        cache[key] = (packed, table, sizes, log, counts)
+    return cache[key]
+
+
+_MESSAGES = {
+    1: (True, "converged: expected decrease below tol"),
+    2: (False, "maximum iterations reached"),
+    3: (False, "non-finite derivatives or gains (NaN/inf) about the nominal trajectory"),
+    4: (False, "regularisation exceeded mu_max={mu_max:g}: Q_uu not positive definite"),
+    5: (False, "line search failed and regularisation exceeded mu_max={mu_max:g}"),
+    6: (False, "evaluation of a compiled pass failed"),
+    7: (False, "out of memory in the compiled ILQG loop"),
+}
+
+
+def run_native(ws, opt: dict, packed: tuple, native: NativeLoop):
+    """:func:`ocp.ilqg_loop.run_loop` in C; returns ``(log, iterations, success, message)``.
+
+    ``packed`` is :func:`pack_options` of ``opt``; keep it for the life of the options.
+    """
+    _, table, sizes, log, counts = _call(ws, packed)
+    counts[:] = 0
+    reason = native.run(ctypes.addressof(table), sizes.ctypes.data, log.ctypes.data, len(log),
+                        counts.ctypes.data)
+    n_log, iterations = int(counts[0]), int(counts[1])
+    entries = []
+    for it, cost, expected, actual, mu, alpha, accepted, n_fail in log[:min(n_log, len(log))].tolist():
+        entry = {"iteration": int(it), "cost": cost, "expected": expected, "actual": actual,
+                 "mu": mu, "alpha": alpha, "accepted": bool(accepted)}
+        if n_fail:
+            entry["note"] = f"Q_uu not PD at {int(n_fail)} nodes"
+        entries.append(entry)
+    if n_log > len(log):
+        entries.append({"iteration": iterations, "note": f"log truncated: {n_log} entries"})
+    success, message = _MESSAGES.get(reason, (False, f"compiled ILQG loop: unknown status {reason}"))
+    return entries, iterations, success, message.format(mu_max=opt["mu_max"])
