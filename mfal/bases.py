@@ -108,12 +108,12 @@ class QuadraticInU:
         return (np.einsum("pfij,f->pij", self.H, theta), np.einsum("pfi,f->pi", self.g, theta),
                 self.c @ theta)
 
-    def values(self, u, theta) -> np.ndarray:
-        """``phi(x, u)^T theta`` at these states for controls ``u`` (P, nu); theta (size,)
-        or (size, F)."""
+    def values(self, u, theta, rows=slice(None)) -> np.ndarray:
+        """``phi(x, u)^T theta`` at these states (or the ``rows`` of them) for controls
+        ``u``, one row each; theta (size,) or (size, F)."""
         u, theta = np.asarray(u, float), np.asarray(theta, float)
-        phi = (np.einsum("pi,pfij,pj->pf", u, self.H, u) + np.einsum("pfi,pi->pf", self.g, u)
-               + self.c)
+        phi = (np.einsum("pi,pfij,pj->pf", u, self.H[rows], u)
+               + np.einsum("pfi,pi->pf", self.g[rows], u) + self.c[rows])
         return phi @ theta
 
 

@@ -74,32 +74,43 @@ def _box_qp_2d(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
     the interior one, each clipped to the box.  Every candidate is then a feasible
     point, and the set contains the minimiser (a stationary point of some face),
     so the smallest value among them is the minimum: no admissibility masks are
-    needed, and a stationary point that does not exist (zero curvature) only has
-    to stay finite.  About 3x faster than masking each face.
+    needed.  A stationary point that does not exist (zero or subnormal curvature)
+    may come out NaN and is never selected.  About 2x faster than masking each face.
+    Rows with non-finite coefficients return NaN.
     """
-    a, d = H[:, 0, 0], H[:, 1, 1]
-    b = 0.5 * (H[:, 0, 1] + H[:, 1, 0])
-    g0, g1 = g[:, 0], g[:, 1]
-    (l0, l1), (h0, h1) = lower, upper
+    # overflow and 0 * inf are expected at extreme scales; such candidates are dropped below
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        a, d = H[:, 0, 0], H[:, 1, 1]
+        b = 0.5 * (H[:, 0, 1] + H[:, 1, 0])
+        g0, g1 = g[:, 0], g[:, 1]
+        (l0, l1), (h0, h1) = lower, upper
 
-    def inv(den):  # 1 / den, finite where den vanishes (the point is clipped anyway)
-        return 1.0 / np.where(den != 0.0, den, 1.0)
+        def inv(den):  # 1 / den, finite where den vanishes (the point is clipped anyway)
+            return 1.0 / np.where(den != 0.0, den, 1.0)
 
-    side0, side1 = np.array([[l0], [h0]]), np.array([[l1], [h1]])
-    e0 = np.clip(-(g0 + 2.0 * b * side1) * (0.5 * inv(a)), l0, h0)    # u1 at a bound
-    e1 = np.clip(-(g1 + 2.0 * b * side0) * (0.5 * inv(d)), l1, h1)    # u0 at a bound
-    r = 0.5 * inv(a * d - b * b)                                      # (2H) u = -g
-    i0 = np.clip((b * g1 - d * g0) * r, l0, h0)[None]
-    i1 = np.clip((b * g0 - a * g1) * r, l1, h1)[None]
-    P = len(g)
-    corners0 = np.broadcast_to(np.array([[l0], [l0], [h0], [h0]]), (4, P))
-    corners1 = np.broadcast_to(np.array([[l1], [h1], [l1], [h1]]), (4, P))
-    U0 = np.concatenate([corners0, e0, np.broadcast_to(side0, (2, P)), i0])   # (9, P)
-    U1 = np.concatenate([corners1, np.broadcast_to(side1, (2, P)), e1, i1])
-    Q = U0 * (a * U0 + 2.0 * b * U1 + g0) + U1 * (d * U1 + g1) + c
+        side0, side1 = np.array([[l0], [h0]]), np.array([[l1], [h1]])
+        e0 = np.clip(-(g0 + 2.0 * b * side1) * (0.5 * inv(a)), l0, h0)    # u1 at a bound
+        e1 = np.clip(-(g1 + 2.0 * b * side0) * (0.5 * inv(d)), l1, h1)    # u0 at a bound
+        r = 0.5 * inv(a * d - b * b)                                      # (2H) u = -g
+        i0 = np.clip((b * g1 - d * g0) * r, l0, h0)[None]
+        i1 = np.clip((b * g0 - a * g1) * r, l1, h1)[None]
+        P = len(g)
+        corners0 = np.broadcast_to(np.array([[l0], [l0], [h0], [h0]]), (4, P))
+        corners1 = np.broadcast_to(np.array([[l1], [h1], [l1], [h1]]), (4, P))
+        U0 = np.concatenate([corners0, e0, np.broadcast_to(side0, (2, P)), i0])   # (9, P)
+        U1 = np.concatenate([corners1, np.broadcast_to(side1, (2, P)), e1, i1])
+        Q = U0 * (a * U0 + 2.0 * b * U1 + g0) + U1 * (d * U1 + g1) + c
+        # a stationary point whose 1 / den overflowed (subnormal or inf - inf) is NaN: it must
+        # not win the argmin; the corners stay finite for finite inputs
+        Q = np.where(np.isnan(Q), np.inf, Q)
     best = np.argmin(Q, axis=0)
     cols = np.arange(P)
-    return np.stack([U0[best, cols], U1[best, cols]], axis=1), Q[best, cols]
+    u, q = np.stack([U0[best, cols], U1[best, cols]], axis=1), Q[best, cols]
+    bad = ~(np.isfinite(H).reshape(P, -1).all(axis=1) & np.isfinite(g).all(axis=1)
+            & np.isfinite(c))
+    if bad.any():  # non-finite coefficients: no minimum to report
+        u[bad], q[bad] = np.nan, np.nan
+    return u, q
 
 
 def _inside(sol, lower, upper) -> np.ndarray:
@@ -241,8 +252,9 @@ class GreedyStep:
             h = h / 2.0
         return u, phi, q
 
-    def values(self, u, theta) -> np.ndarray:
-        """``phi(x, u)^T theta`` at these states for actions ``u`` (P, nu): (P,) or (P, F)."""
+    def values(self, u, theta, rows=slice(None)) -> np.ndarray:
+        """``phi(x, u)^T theta`` at these states (or the ``rows`` of them) for actions ``u``
+        (one per state): (P,) or (P, F) for theta (size, F)."""
         if self.closed_form:
-            return self.form.values(u, theta)
-        return self.basis(self.states, u) @ np.asarray(theta, float)
+            return self.form.values(u, theta, rows)
+        return self.basis(self.states[rows], u) @ np.asarray(theta, float)

@@ -214,8 +214,13 @@ class LSPIf:
                 if not closed:
                     feats[t][rows] = phi[rows]
                 # one fold values its own greedy action: that is q, no product needed
-                v_next[rows] = q[rows] if F == 1 else self._next_values(
-                    acts[t], feats, t, th[other[f], t + 1])[rows]
+                if F == 1:
+                    v_next[rows] = q[rows]
+                elif closed:
+                    v_next[rows] = self.greedy_next.values(a[rows], th[other[f], t + 1],
+                                                           rows=rows)
+                else:
+                    v_next[rows] = phi[rows] @ th[other[f], t + 1]
             if self.clip_values:
                 v_next = np.clip(v_next, *_value_bounds(j, h, N - t - 1))
             fit(t, j + v_next)
@@ -223,7 +228,8 @@ class LSPIf:
         u0, phi0, v0 = self.greedy_start(theta[0])
         fit_res = float(np.sqrt(sq_res / max(sq_tgt, 1e-300)))
         return GreedyPolicy(theta, acts, feats, u0, phi0, v0,
-                            {"fit_residual": fit_res, "fold_theta": th})
+                            {"fit_residual": fit_res, "fold_theta": th,
+                             "next_states": self.greedy_next})
 
     def evaluate(self, policy: GreedyPolicy, running_costs, terminal_costs):
         """LSTDf of a fixed policy for every column of the costs (M, F).
@@ -247,20 +253,24 @@ class LSPIf:
             theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f, projections)
         for t in range(N - 2, -1, -1):
             for f, rows in enumerate(self.fold_rows):
-                v_next = self._next_values(policy.next_actions[t], policy.next_features, t,
-                                           theta[F - 1 - f, t + 1])[rows]
+                v_next = self._next_values(policy, t, theta[F - 1 - f, t + 1], rows)
                 if self.clip_values:
                     v_next = np.clip(v_next, *_value_bounds(R, Hc, N - t - 1))
                 theta[f, t] = self.solve(R[rows] + v_next, f, projections)
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
 
-    def _next_values(self, actions, features, t: int, theta) -> np.ndarray:
-        """``phi(xbar_m, a_m)^T theta`` at the samples' next states, from the stored
-        features or, without them, from the greedy step's factored form."""
-        if features is not None:
-            return features[t] @ theta
-        return self.greedy_next.values(actions, theta)
+    def _next_values(self, policy: GreedyPolicy, t: int, theta, rows) -> np.ndarray:
+        """``phi(xbar_m, pi(xbar_m))^T theta`` for the samples ``rows``, from the policy's
+        stored features or, without them, from the greedy step's factored form."""
+        if policy.next_features is not None:
+            return policy.next_features[t][rows] @ theta
+        step = policy.info.get("next_states")  # the greedy step that made the policy
+        if step is None or (step is not self.greedy_next
+                            and not np.array_equal(step.states, self.x_next)):
+            raise ValueError("policy: it has no next-state features and its actions belong to "
+                             "other next states than this LSPIf's samples")
+        return step.values(policy.next_actions[t][rows], theta, rows=rows)
 
     def fixed_policy(self, policy_fn) -> GreedyPolicy:
         """Any policy ``policy_fn(t, states (P, nx)) -> actions (P, nu)`` as LSTDf input.

@@ -193,15 +193,16 @@ class _ProductForm(QuadraticInU):
         """``phi(x, u)`` (P, size) at these states for controls ``u`` (P, nu)."""
         return self.basis._product(self.psi, self.basis._unit_controls(u))
 
-    def values(self, u, theta) -> np.ndarray:
+    def values(self, u, theta, rows=slice(None)) -> np.ndarray:
         """``phi(x, u)^T theta`` without forming ``phi``: (P,) or (P, F) for theta (size, F).
 
         ``psi(x) Theta`` per monomial, then contracted with ``m(u)``: (P, S) x (S, C F)
         instead of the (P, S C) feature matrix (LSTDf's 24 backups on the wrist).
         """
         theta = np.asarray(theta, float)
-        P, S = self.psi.shape
+        psi = self.psi[rows]
+        P, S = psi.shape
         m = self.basis._monomials(self.basis._unit_controls(u))          # (P, C)
-        T = (self.psi @ theta.reshape(S, -1)).reshape(P, m.shape[1], -1)  # (P, C, F)
+        T = (psi @ theta.reshape(S, -1)).reshape(P, m.shape[1], -1)       # (P, C, F)
         out = np.einsum("pc,pcf->pf", m, T)
         return out[:, 0] if theta.ndim == 1 else out

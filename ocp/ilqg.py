@@ -222,9 +222,15 @@ def _prepare(problem: OCP, options: dict):
     if unknown:
         raise ValueError(f"options: unknown ILQG option(s) {', '.join(unknown)}")
     opt = {**_DEFAULTS, **{k: v for k, v in options.items() if k in _DEFAULTS}}
-    for name in ("tol", "mu_min", "mu_max", "accept_ratio"):
+    for name in ("tol", "mu_max", "accept_ratio"):
         if not (np.isfinite(opt[name]) and opt[name] >= 0):
             raise ValueError(f"{name}: must be finite and non-negative, got {opt[name]}")
+    if not (np.isfinite(opt["mu_min"]) and opt["mu_min"] > 0):  # 0 would never leave mu = 0
+        raise ValueError(f"mu_min: must be finite and positive (a failed pass raises mu to at "
+                         f"least mu_min), got {opt['mu_min']}")
+    m = opt["max_iterations"]
+    if not (np.isfinite(m) and m >= 0 and m == int(m)):
+        raise ValueError(f"max_iterations: must be a non-negative integer, got {m}")
     if opt["pick"] not in ("best", "first"):
         raise ValueError(f"pick: expected 'best' or 'first', got {opt['pick']!r}")
     if not opt["mu_factor"] > 1:

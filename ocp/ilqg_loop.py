@@ -150,7 +150,8 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
         ws.alpha[0] = alpha
         ws.forward()
         cn = ws.costc.item()
-        expected, actual = -(alpha * dV1 + alpha**2 * dV2), cost - cn
+        # alpha * alpha, not alpha**2: pow misrounds some squares (the C loop multiplies)
+        expected, actual = -(alpha * dV1 + alpha * alpha * dV2), cost - cn
         accepted = math.isfinite(cn) and expected > 0 and actual >= full_ratio * expected
         slot = 0  # the candidate slot of the accepted rollout
         if not accepted:

@@ -40,8 +40,9 @@ def pack_options(opt: dict, alphas: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     """The driver's option vector, step lengths and log capacity (once per option set)."""
     options = np.array([float(opt[k]) if k != "pick" else float(opt[k] == "best")
                         for k in OPTION_ORDER])
-    # every iteration logs once; failed passes raise mu geometrically towards mu_max
-    capacity = int(opt["max_iterations"]) + 2 * int(math.log(max(opt["mu_max"], 2.0))
+    options[OPTION_ORDER.index("max_iterations")] = min(int(opt["max_iterations"]), 2**31 - 1)
+    # every iteration logs once, plus its failed passes (a larger log is made on demand)
+    capacity = min(int(opt["max_iterations"]), 4096) + 2 * int(math.log(max(opt["mu_max"], 2.0))
                                                     / math.log(opt["mu_factor"]) + 2) + 8
     return options, np.ascontiguousarray(alphas, dtype=float), capacity
 
@@ -81,10 +82,20 @@ def run_native(ws, opt: dict, packed: tuple, native: NativeLoop):
     ``packed`` is :func:`pack_options` of ``opt``; keep it for the life of the options.
     """
     _, table, sizes, log, counts = _call(ws, packed)
+    start = (ws.X.copy(), ws.U.copy(), ws.xi.copy(), ws.cost.copy())
     counts[:] = 0
     reason = native.run(ctypes.addressof(table), sizes.ctypes.data, log.ctypes.data, len(log),
                         counts.ctypes.data)
     n_log, iterations = int(counts[0]), int(counts[1])
+    if n_log > len(log):
+        # failed passes recurred more often than the log was sized for: the run is
+        # deterministic, so repeat it from the same start with room for every entry
+        for dst, src in zip((ws.X, ws.U, ws.xi, ws.cost), start):
+            dst[:] = src
+        log, counts[:] = np.empty((n_log, LOG_COLS)), 0
+        reason = native.run(ctypes.addressof(table), sizes.ctypes.data, log.ctypes.data,
+                            len(log), counts.ctypes.data)
+        n_log, iterations = int(counts[0]), int(counts[1])
     entries = []
     for it, cost, expected, actual, mu, alpha, accepted, n_fail in log[:min(n_log, len(log))].tolist():
         entry = {"iteration": int(it), "cost": cost, "expected": expected, "actual": actual,
@@ -92,7 +103,5 @@ def run_native(ws, opt: dict, packed: tuple, native: NativeLoop):
         if n_fail:
             entry["note"] = f"Q_uu not PD at {int(n_fail)} nodes"
         entries.append(entry)
-    if n_log > len(log):
-        entries.append({"iteration": iterations, "note": f"log truncated: {n_log} entries"})
     success, message = _MESSAGES.get(reason, (False, f"compiled ILQG loop: unknown status {reason}"))
     return entries, iterations, success, message.format(mu_max=opt["mu_max"])

@@ -111,8 +111,8 @@ def _double_well():
 
 
 @pytest.mark.parametrize("case", ["wrist", "maccepa", "failed passes", "max iterations",
-                                  "pick first", "nan"])
-def test_c_loop_reproduces_the_python_loop_exactly(case):
+                                  "pick first", "mu_max", "long log", "custom steps"])
+def test_c_loop_reproduces_the_python_loop_exactly(case, monkeypatch):
     # the C driver (ilqg_driver.c) runs run_loop's logic: the same iterates, bit for bit
     options, problem = {}, None
     if case == "wrist":
@@ -125,14 +125,30 @@ def test_c_loop_reproduces_the_python_loop_exactly(case):
         problem, options = _hitting(wrist(), STARTS[0]), {"max_iterations": 3}
     elif case == "pick first":
         problem, options = _hitting(wrist(), STARTS[2]), {"pick": "first"}
-    else:
-        basis = CostBasis(terminal={"root": lambda x: ca.sqrt(x[0])},
-                          running={"u2": lambda x, u, xd: u[0] ** 2})
-        problem = OCP(point_mass(1.0), basis, [1.0, 1.0], [-1.0, 0.0], 0.05, 10)
-    from ocp.ilqg_build import build_ilqg
-    if build_ilqg(problem).library is None:
-        pytest.skip("no compiled library (gcc missing): only the Python loop runs")
-    c_loop, py_loop = (solve_ilqg(problem, native=n, **options) for n in (True, False))
+    elif case == "mu_max":  # failed passes until mu exceeds mu_max: a failed status
+        problem, options = _double_well(), {"node_shift": False, "mu_max": 1.0}
+    elif case == "long log":  # failed passes recur in every iteration: more log rows than sized
+        problem = _double_well().replace(weights=[0.2, 1.0])
+        options = {"node_shift": False, "mu_factor": 30, "max_iterations": 50}
+    else:  # a first step length whose square pow() and a * a round differently
+        problem, options = _hitting(wrist(), STARTS[1]), {
+            "line_search": (0.42672114373024106, 0.1, 0.01)}
+    import ocp.ilqg as ilqg_module
+
+    python_loop = ilqg_module.run_loop
+
+    def not_here(*args, **kwargs):
+        raise AssertionError("the Python loop ran where the C loop should")
+
+    monkeypatch.setattr(ilqg_module, "run_loop", not_here)
+    try:
+        c_loop = solve_ilqg(problem, native=True, **options)
+    except AssertionError:
+        if shutil.which("gcc") is None:
+            pytest.skip("no gcc: the passes are not compiled, only the Python loop runs")
+        raise
+    monkeypatch.setattr(ilqg_module, "run_loop", python_loop)
+    py_loop = solve_ilqg(problem, native=False, **options)
     assert (c_loop.success, c_loop.message, c_loop.iterations) == \
         (py_loop.success, py_loop.message, py_loop.iterations)
     assert c_loop.cost == py_loop.cost or (c_loop.cost != c_loop.cost and py_loop.cost != py_loop.cost)
@@ -144,6 +160,10 @@ def test_c_loop_reproduces_the_python_loop_exactly(case):
         assert any("not PD" in e.get("note", "") for e in c_loop.log)
     if case == "max iterations":
         assert c_loop.message == "maximum iterations reached" and c_loop.iterations == 3
+    if case == "mu_max":
+        assert not c_loop.success and "mu_max=1" in c_loop.message
+    if case == "long log":
+        assert len(c_loop.log) > 100 and not c_loop.success
 
 
 def test_warm_start_cuts_iterations_and_stays_in_bounds():

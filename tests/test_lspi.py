@@ -41,6 +41,21 @@ def test_box_qp_degenerate_curvature_gives_finite_exact_minima():
     np.testing.assert_array_equal(u[:100], np.where(g[:100] > 0, lo, hi))
 
 
+def test_box_qp_extreme_scales_and_non_finite_input():
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    # a subnormal curvature (1 / den overflows) and a huge one (a d - b b overflows)
+    H = np.array([[[1e-320, 0.0], [0.0, 1.0]], [[1e160, 1e160], [1e160, 1e160]]])
+    g, c = np.array([[0.0, 0.0], [1.0, -1.0]]), np.zeros(2)
+    u, q = box_qp_argmin(H, g, c, lo, hi)
+    assert np.all(np.isfinite(u)) and np.all(np.isfinite(q))
+    assert q[0] <= 1e-300 and abs(u[0, 1]) < 1e-12   # the minimum 0 at u1 = 0, any u0
+    np.testing.assert_allclose(u[1, 0] + u[1, 1], 0.0, atol=1e-6)   # on the valley u0 = -u1
+    # non-finite coefficients have no minimum: NaN, not a corner passed off as one
+    u, q = box_qp_argmin(np.array([[[np.nan, 0], [0, 1.0]], [[1.0, 0], [0, 1.0]]]),
+                         np.zeros((2, 2)), np.zeros(2), lo, hi)
+    assert np.all(np.isnan(u[0])) and np.isnan(q[0]) and q[1] == 0.0
+
+
 def test_box_qp_unbounded_raises():
     with pytest.raises(ValueError, match="unbounded below"):
         box_qp_argmin(-np.ones((1, 1, 1)), np.zeros((1, 1)), np.zeros(1), -np.inf, np.inf)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
 
-from mfal.bases import GraphLaplacian, Polynomial, Stacked
+from mfal.bases import GraphLaplacian, Polynomial, QuadraticInU, Stacked
 from mfal.lspi import GreedyStep, LSPIf, candidate_grid
 from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
@@ -179,7 +179,8 @@ def test_trend_columns_are_left_to_the_ridge_only_on_request():
 
 def test_greedy_values_without_features_equal_the_feature_products():
     # the closed form values actions through the factored form (no (P, size) features):
-    # product form, a Stacked state basis (full tensors) and the candidate search agree
+    # product forms (plain and Stacked state bases), the generic QuadraticInU and the
+    # candidate search agree
     rng = np.random.default_rng(8)
     lap = GraphLaplacian(6, k=6, kernel_width=0.5, reference=40, rng=rng, scale=BOX)
     stacked = QuadraticInControls(Stacked(Polynomial(2, 0, degree=1, scale=BOX), lap), 2,
@@ -194,6 +195,14 @@ def test_greedy_values_without_features_equal_the_feature_products():
                                        rtol=1e-11, atol=1e-11)
             np.testing.assert_allclose(step.values(u, theta[:, 0]), basis(x, u) @ theta[:, 0],
                                        rtol=1e-11, atol=1e-11)
+        # the generic form from the full tensors, and a subset of the states
+        form = basis.u_quadratic_form(x)
+        generic = QuadraticInU(form.H, form.g, form.c)
+        rows = np.arange(0, 25, 3)
+        np.testing.assert_allclose(generic.values(u[rows], theta, rows),
+                                   basis(x[rows], u[rows]) @ theta, rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(form.values(u[rows], theta, rows),
+                                   basis(x[rows], u[rows]) @ theta, rtol=1e-11, atol=1e-11)
         a, phi, q = GreedyStep(basis, x, lo, hi)(theta[:, 0], features=False)
         assert phi is None
         np.testing.assert_allclose(basis(x, a) @ theta[:, 0], q, rtol=1e-10, atol=1e-10)
