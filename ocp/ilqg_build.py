@@ -125,9 +125,11 @@ def _backward_node(problem, opts) -> ca.Function:
     fx, fu = fz[:, :nx], fz[:, nx:]
     Qx = cz[:nx] + ca.mtimes(fx.T, Vx)
     Qu = cz[nx:] + ca.mtimes(fu.T, Vx)
-    Qxx = czz[:nx, :nx] + ca.mtimes([fx.T, Vxx_s, fx])
-    Quu = czz[nx:, nx:] + ca.mtimes([fu.T, Vxx_s, fu])
-    Qux = czz[nx:, :nx] + ca.mtimes([fu.T, Vxx_s, fx])
+    # F' V F for z = (x, u) at once from V F, upper triangle only (it is symmetric):
+    # MACCEPA's node 2767 -> fewer instructions than three separate triple products
+    Qzz = czz + _symmetric_product(fz, ca.mtimes(Vxx_s, fz))
+    Qxx, Qux = Qzz[:nx, :nx], Qzz[nx:, :nx]
+    Quu = Qzz[nx:, nx:]
     Quu = 0.5 * (Quu + Quu.T)
     H = Quu + mu * ca.SX.eye(nu)  # Levenberg-Marquardt on the control Hessian
     if opts["node_shift"]:
@@ -148,10 +150,27 @@ def _backward_node(problem, opts) -> ca.Function:
         k, K = sol[:, 0], sol[:, 1:]
     # Tassa et al.'s value update Qx + K'Quu k + K'Qu + Qux'k (and its Hessian), factored
     Vx_new = Qx + ca.mtimes(K.T, ca.mtimes(Quu, k) + Qu) + ca.mtimes(Qux.T, k)
-    Vxx_new = Qxx + ca.mtimes(K.T, ca.mtimes(Quu, K) + Qux) + ca.mtimes(Qux.T, K)
+    # Qxx + K'(Quu K + Qux) + Qux' K is symmetric: its upper triangle, mirrored
+    MK = ca.mtimes(Quu, K) + Qux
+    Vxx_new = _mirror(lambda i, j: Qxx[min(i, j), max(i, j)] + ca.dot(K[:, i], MK[:, j])
+                      + ca.dot(Qux[:, i], K[:, j]), nx)
     dV = ca.vertcat(ca.dot(k, Qu), 0.5 * ca.bilin(Quu, k, k))
     return ca.Function("ilqg_backward_node", [Vx, Vxx, x, u, k_prev, w, mu],
-                       [Vx_new, 0.5 * (Vxx_new + Vxx_new.T), K, k, dV, 1 - ok])
+                       [Vx_new, Vxx_new, K, k, dV, 1 - ok])
+
+
+def _mirror(entry, n: int) -> ca.SX:
+    """Symmetric n x n SX matrix from ``entry(i, j)`` evaluated for ``i <= j`` only."""
+    rows = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i, n):
+            rows[i][j] = rows[j][i] = entry(i, j)
+    return ca.vertcat(*[ca.horzcat(*r) for r in rows])
+
+
+def _symmetric_product(F: ca.SX, SF: ca.SX) -> ca.SX:
+    """``F' S F`` from ``SF = S F`` for symmetric ``S``: only ``i <= j`` entries computed."""
+    return _mirror(lambda i, j: ca.dot(F[:, i], SF[:, j]), F.shape[1])
 
 
 def _build_backward(problem, opts) -> ca.Function:
