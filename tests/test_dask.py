@@ -31,6 +31,17 @@ def test_dask_local_cluster_matches_local_run(tmp_path):
         mixed = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "mixed",
                           scheduler=cluster.scheduler_address, settings=SETTINGS,
                           progress=False)
+        # a trial that raises on the cluster: the others are saved, the failure is named
+        import numpy as np
+        from test_runner import FLAKY
+        from studies.runner import TrialsFailed, trial_seed
+
+        bad = round(np.random.default_rng(trial_seed(0, 1)).random(), 12)
+        with pytest.raises(TrialsFailed, match="1 of 3 trials failed.*a trial 1: ValueError"):
+            run_study(FLAKY, trials=3, out=tmp_path / "flaky", settings={"fail_draws": [bad]},
+                      scheduler=cluster.scheduler_address, progress=False)
+        assert sorted(p.name for p in (tmp_path / "flaky" / "trials" / "a").glob("*.json")) \
+            == ["0000.json", "0002.json"]
     local = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "local", jobs=1,
                       settings=SETTINGS, progress=False)
     assert _strip(on_dask) == _strip(local) == _strip(mixed)
