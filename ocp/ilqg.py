@@ -91,7 +91,7 @@ import numpy as np
 from .ilqg_build import build_ilqg
 from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
 from .ilqg_loop import Workspace, run_loop, workspace
-from .ilqg_native import NativeLoop, pack_options, run_native
+from .ilqg_native import native_loop, pack_options, run_native
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_ilqg"]
@@ -184,7 +184,8 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         (1.6), ``mu_power`` (1), ``accept_ratio`` (1e-4), ``full_step_ratio``
         (0.5), ``line_search`` (8 step lengths, 1 to 1e-3), ``pick`` ("best"),
         ``fused`` (False), ``native`` (True: the loop in C when the passes are
-        compiled; False: the Python loop, same iterates).  Build (:func:`ocp.ilqg_build.build_ilqg`):
+        compiled; False: the Python loop, same iterates).
+        Build (:func:`ocp.ilqg_build.build_ilqg`):
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
         MACCEPA hitting task needs True or "rhs", "rhs" is faster), ``box_iterations``,
         ``box_line_search``, ``expand`` (not ``compile``), ``node_shift`` (True),
@@ -243,19 +244,9 @@ def _prepare(problem: OCP, options: dict):
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
     chunks = (build_chunks(fns, problem.basis.size, alphas, (id(fns), tuple(alphas)))
               if opt["fused"] else None)
-    native = ((_native(fns.library), pack_options(opt, alphas))
+    native = ((native_loop(fns.library), pack_options(opt, alphas))
               if opt["native"] and fns.library else None)
     return opt, alphas, fns, chunks, native
-
-
-_NATIVE: dict = {}
-
-
-def _native(library: str) -> NativeLoop:
-    """The C loop of a compiled library (loaded once per process)."""
-    if library not in _NATIVE:
-        _NATIVE[library] = NativeLoop(library)
-    return _NATIVE[library]
 
 
 def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks, native) -> OCPResult:

@@ -25,8 +25,9 @@ machine they are expanded to a flat SX graph; when compiled to C with gcc
 keyed by a hash of the generated code, the flags and the CPU) the backward
 pass is not: its C code then loops over one node function instead of
 unrolling the horizon, which cuts gcc's time 10-15x (MACCEPA: 4 s instead of
-45-70 s) at some run time (MACCEPA, -O1: 43 against 36 us per pass).  The small rollout is flattened when it has at
-most ``_FLAT_ROLLOUT_BUDGET`` instructions (25-35 % faster, 1-3 s of gcc).
+45-70 s) at some run time (MACCEPA, -O1: 43 against 36 us per pass).  The small
+rollout is flattened when it has at most ``_FLAT_ROLLOUT_BUDGET`` instructions
+(25-35 % faster, 1-3 s of gcc).
 """
 
 from __future__ import annotations
@@ -126,7 +127,7 @@ def _backward_node(problem, opts) -> ca.Function:
     Qx = cz[:nx] + ca.mtimes(fx.T, Vx)
     Qu = cz[nx:] + ca.mtimes(fu.T, Vx)
     # F' V F for z = (x, u) at once from V F, upper triangle only (it is symmetric):
-    # MACCEPA's node 2767 -> fewer instructions than three separate triple products
+    # MACCEPA's node takes 2292 instructions against 2767 for three triple products
     Qzz = czz + _symmetric_product(fz, ca.mtimes(Vxx_s, fz))
     Qxx, Qux = Qzz[:nx, :nx], Qzz[nx:, :nx]
     Quu = Qzz[nx:, nx:]
@@ -152,7 +153,7 @@ def _backward_node(problem, opts) -> ca.Function:
     Vx_new = Qx + ca.mtimes(K.T, ca.mtimes(Quu, k) + Qu) + ca.mtimes(Qux.T, k)
     # Qxx + K'(Quu K + Qux) + Qux' K is symmetric: its upper triangle, mirrored
     MK = ca.mtimes(Quu, K) + Qux
-    Vxx_new = _mirror(lambda i, j: Qxx[min(i, j), max(i, j)] + ca.dot(K[:, i], MK[:, j])
+    Vxx_new = _mirror(lambda i, j: Qxx[i, j] + ca.dot(K[:, i], MK[:, j])
                       + ca.dot(Qux[:, i], K[:, j]), nx)
     dV = ca.vertcat(ca.dot(k, Qu), 0.5 * ca.bilin(Quu, k, k))
     return ca.Function("ilqg_backward_node", [Vx, Vxx, x, u, k_prev, w, mu],

@@ -3,8 +3,9 @@
 Each compiled pass of :mod:`ocp.ilqg_build` is evaluated through a CasADi
 ``FunctionBuffer``: its inputs and outputs are numpy arrays bound once, so a
 call adds 0.2-0.3 us to the compiled code instead of the 20 us of
-``Function.call`` plus 30-70 us per numpy <-> ``DM`` conversion.  The loop body (line search, Levenberg-
-Marquardt schedule, stopping test) is the one documented in :mod:`ocp.ilqg`.
+``Function.call`` plus 30-70 us per numpy <-> ``DM`` conversion.  The loop body
+(line search, Levenberg-Marquardt schedule, stopping test) is the one documented
+in :mod:`ocp.ilqg`; :mod:`ocp.ilqg_native` runs the same loop in C.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import threading
 
 import numpy as np
 
-__all__ = ["Workspace", "workspace", "run_loop"]
+__all__ = ["MESSAGES", "Workspace", "outcome", "workspace", "run_loop"]
 
 
 def _bind(fn, inputs: list, outputs: list, keep: list):
@@ -96,6 +97,26 @@ def workspace(fns, nw: int) -> Workspace:
     return cache[key][1]
 
 
+# how a solve ends, by the status codes of both loops (ocp/ilqg_driver.c returns the code)
+CONVERGED, MAX_ITERATIONS, NON_FINITE, MU_MAX_PD, MU_MAX_SEARCH = 1, 2, 3, 4, 5
+EVAL_FAILED, NO_MEMORY = 6, 7  # the C loop only
+MESSAGES = {
+    CONVERGED: "converged: expected decrease below tol",
+    MAX_ITERATIONS: "maximum iterations reached",
+    NON_FINITE: "non-finite derivatives or gains (NaN/inf) about the nominal trajectory",
+    MU_MAX_PD: "regularisation exceeded mu_max={mu_max:g}: Q_uu not positive definite",
+    MU_MAX_SEARCH: "line search failed and regularisation exceeded mu_max={mu_max:g}",
+    EVAL_FAILED: "evaluation of a compiled pass failed",
+    NO_MEMORY: "out of memory in the compiled ILQG loop",
+}
+
+
+def outcome(code: int, mu_max: float) -> tuple[bool, str]:
+    """``(success, message)`` of a solve that ended with status ``code``."""
+    message = MESSAGES.get(code, f"compiled ILQG loop: unknown status {code}")
+    return code == CONVERGED, message.format(mu_max=mu_max)
+
+
 def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
     """ILQG iterations from the nominal trajectory in ``ws``.
 
@@ -120,8 +141,7 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
         ws.backward()
         dV1, dV2, n_fail, finite = status.tolist()  # Python floats: cheap scalar arithmetic
         if not math.isfinite(finite + dV1 + dV2):
-            return log, it, False, ("non-finite derivatives or gains (NaN/inf) about the "
-                                    "nominal trajectory")
+            return (log, it, *outcome(NON_FINITE, mu_max))
         if n_fail:
             delta = max(delta * f, f)
             mu = max(mu * delta, mu_min)
@@ -129,8 +149,7 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
                         "mu": mu, "alpha": 0.0, "accepted": False,
                         "note": f"Q_uu not PD at {int(n_fail)} nodes"})
             if mu > mu_max:
-                return log, it, False, (f"regularisation exceeded mu_max={mu_max:g}: Q_uu not "
-                                        "positive definite")
+                return (log, it, *outcome(MU_MAX_PD, mu_max))
             continue
         if -(dV1 + dV2) < tol * max(1.0, abs(cost)):
             # The step is computed already: take it unless it raises the cost.  On an
@@ -142,9 +161,9 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
                 if ws.costc.item() <= cost:
                     ws.accept()
                     ws.k_prev[:] = ws.k
-            return log, it, True, "converged: expected decrease below tol"
+            return (log, it, *outcome(CONVERGED, mu_max))
         if it >= max_it:
-            return log, it, False, "maximum iterations reached"
+            return (log, it, *outcome(MAX_ITERATIONS, mu_max))
         it += 1
         alpha = a_full  # the full step first: accepted outright if its ratio is good
         ws.alpha[0] = alpha
@@ -195,5 +214,4 @@ def run_loop(ws: Workspace, opt: dict, alphas: np.ndarray):
             delta = max(delta * f, f)
             mu = max(mu * delta, mu_min)
             if mu > mu_max:
-                return log, it, False, (f"line search failed and regularisation exceeded "
-                                        f"mu_max={mu_max:g}")
+                return (log, it, *outcome(MU_MAX_SEARCH, mu_max))

@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DRIVER_SOURCE", "NativeLoop", "pack_options", "run_native"]
+from .ilqg_loop import outcome
+
+__all__ = ["DRIVER_SOURCE", "NativeLoop", "native_loop", "pack_options", "run_native"]
 
 DRIVER_SOURCE = (Path(__file__).with_name("ilqg_driver.c")).read_text()
 LOG_COLS = 8  # iteration, cost, expected, actual, mu, alpha, accepted, n_fail
@@ -65,17 +67,6 @@ def _call(ws, packed) -> tuple:
     return cache[key]
 
 
-_MESSAGES = {
-    1: (True, "converged: expected decrease below tol"),
-    2: (False, "maximum iterations reached"),
-    3: (False, "non-finite derivatives or gains (NaN/inf) about the nominal trajectory"),
-    4: (False, "regularisation exceeded mu_max={mu_max:g}: Q_uu not positive definite"),
-    5: (False, "line search failed and regularisation exceeded mu_max={mu_max:g}"),
-    6: (False, "evaluation of a compiled pass failed"),
-    7: (False, "out of memory in the compiled ILQG loop"),
-}
-
-
 def run_native(ws, opt: dict, packed: tuple, native: NativeLoop):
     """:func:`ocp.ilqg_loop.run_loop` in C; returns ``(log, iterations, success, message)``.
 
@@ -83,25 +74,36 @@ def run_native(ws, opt: dict, packed: tuple, native: NativeLoop):
     """
     _, table, sizes, log, counts = _call(ws, packed)
     start = (ws.X.copy(), ws.U.copy(), ws.xi.copy(), ws.cost.copy())
-    counts[:] = 0
-    reason = native.run(ctypes.addressof(table), sizes.ctypes.data, log.ctypes.data, len(log),
-                        counts.ctypes.data)
-    n_log, iterations = int(counts[0]), int(counts[1])
+
+    def run(log):
+        counts[:] = 0
+        code = native.run(ctypes.addressof(table), sizes.ctypes.data, log.ctypes.data,
+                          len(log), counts.ctypes.data)
+        return code, int(counts[0])
+
+    reason, n_log = run(log)
     if n_log > len(log):
         # failed passes recurred more often than the log was sized for: the run is
         # deterministic, so repeat it from the same start with room for every entry
         for dst, src in zip((ws.X, ws.U, ws.xi, ws.cost), start):
             dst[:] = src
-        log, counts[:] = np.empty((n_log, LOG_COLS)), 0
-        reason = native.run(ctypes.addressof(table), sizes.ctypes.data, log.ctypes.data,
-                            len(log), counts.ctypes.data)
-        n_log, iterations = int(counts[0]), int(counts[1])
+        log = np.empty((n_log, LOG_COLS))
+        reason, n_log = run(log)
     entries = []
-    for it, cost, expected, actual, mu, alpha, accepted, n_fail in log[:min(n_log, len(log))].tolist():
+    for it, cost, expected, actual, mu, alpha, accepted, n_fail in log[:n_log].tolist():
         entry = {"iteration": int(it), "cost": cost, "expected": expected, "actual": actual,
                  "mu": mu, "alpha": alpha, "accepted": bool(accepted)}
         if n_fail:
             entry["note"] = f"Q_uu not PD at {int(n_fail)} nodes"
         entries.append(entry)
-    success, message = _MESSAGES.get(reason, (False, f"compiled ILQG loop: unknown status {reason}"))
-    return entries, iterations, success, message.format(mu_max=opt["mu_max"])
+    return (entries, int(counts[1]), *outcome(reason, opt["mu_max"]))
+
+
+_LOOPS: dict = {}
+
+
+def native_loop(library: str) -> NativeLoop:
+    """The C loop of a compiled library (loaded once per process)."""
+    if library not in _LOOPS:
+        _LOOPS[library] = NativeLoop(library)
+    return _LOOPS[library]

@@ -25,8 +25,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Study", "STUDIES", "TrialsFailed", "get_study", "run_study", "trial_seed", "summarise", "load_trials",
-           "write_json", "mwal_record"]
+__all__ = ["Study", "STUDIES", "TrialsFailed", "get_study", "run_study", "trial_seed",
+           "summarise", "load_trials", "write_json", "mwal_record"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
 STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",

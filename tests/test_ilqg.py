@@ -1,5 +1,7 @@
 """ILQG: Riccati exactness on LQR, agreement with DMS, bounds, regularisation, failures."""
 
+import shutil
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -151,7 +153,7 @@ def test_c_loop_reproduces_the_python_loop_exactly(case, monkeypatch):
     py_loop = solve_ilqg(problem, native=False, **options)
     assert (c_loop.success, c_loop.message, c_loop.iterations) == \
         (py_loop.success, py_loop.message, py_loop.iterations)
-    assert c_loop.cost == py_loop.cost or (c_loop.cost != c_loop.cost and py_loop.cost != py_loop.cost)
+    assert c_loop.cost == py_loop.cost or (np.isnan(c_loop.cost) and np.isnan(py_loop.cost))
     np.testing.assert_array_equal(c_loop.u, py_loop.u)
     if py_loop.K is not None:
         np.testing.assert_array_equal(c_loop.K, py_loop.K)

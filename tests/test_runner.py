@@ -126,7 +126,8 @@ def test_killed_study_resumes_to_the_same_summary(tmp_path):
 def test_a_failed_trial_keeps_the_others_and_a_rerun_retries_it(tmp_path, jobs):
     draws = [round(np.random.default_rng(trial_seed(0, t)).random(), 12) for t in range(5)]
     settings = {"fail_draws": [draws[2]]}
-    with pytest.raises(TrialsFailed, match="1 of 5 trials failed.*a trial 2: ValueError: bad draw") as info:
+    expected = "1 of 5 trials failed.*a trial 2: ValueError: bad draw"
+    with pytest.raises(TrialsFailed, match=expected) as info:
         run_study(FLAKY, trials=5, out=tmp_path, jobs=jobs, settings=settings, progress=False)
     assert [(m, t) for m, t, _ in info.value.failures] == [("a", 2)]
     saved = sorted(p.name for p in (tmp_path / "trials" / "a").glob("*.json"))
