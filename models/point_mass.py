@@ -10,7 +10,7 @@ from .plant import Plant
 __all__ = ["point_mass"]
 
 
-def point_mass(mass: float = 0.01, input_scale: float = 1.0) -> Plant:
+def point_mass(mass: float = 0.02, input_scale: float = 1.0) -> Plant:
     """Point mass ``x = (q, qdot)``, ``qdot' = input_scale * u / mass``, force ``u`` unbounded.
 
     Parameters
@@ -18,8 +18,9 @@ def point_mass(mass: float = 0.01, input_scale: float = 1.0) -> Plant:
     mass : float
         Mass [kg].  The paper leaves it unstated.  With 1 kg two 50 Hz steps
         barely move the state, so the features of (13) hardly change with ``w``
-        (d v / d w1 = (-0.003, 0.012) at w* = (0.8, 0.2)); the default 0.01 kg
-        gives v* = (2.97, 1.90) and d v / d w1 = (-5.3, 22): identifiable.
+        (d v / d w1 = (-0.003, 0.012) at w* = (0.8, 0.2)); the default 0.02 kg
+        (the LQR study's, :mod:`studies.lqr`) gives v* = (3.70, 0.59) and
+        d v / d w1 = (-1.78, 7.11): identifiable.
     input_scale : float
         Multiplies ``b``; the paper's "incorrect model" uses 0.8.
     """
