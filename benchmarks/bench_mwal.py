@@ -85,7 +85,8 @@ def main(repeats: int = 3) -> str:
     growth = []
     for M in (300, 600, 1200, 2400):
         t, res = _mf_run(s, M, 0)
-        growth.append(f"| M = {M} | N = {s['horizon']} | {t:.2f} | {t / res.iterations * 1e3:.1f} |")
+        growth.append(f"| M = {M} | N = {s['horizon']} | {t:.2f} | "
+                      f"{t / res.iterations * 1e3:.1f} |")
     for dt, N in ((0.05, 10), (0.025, 20), (0.02, 25), (0.0125, 40)):
         sN = {**s, "dt": dt, "horizon": N}
         t, res = _mf_run(sN, s["auxiliary"]["samples"], 0)

@@ -115,7 +115,8 @@ def oracle(c: dict, M: int, seed: int) -> ModelFreeOracle:
                                STARTS, SETTINGS["horizon"], c["ubox"], ridge=c["ridge"])
     zlo, zhi = np.array([*xlo, *ulo], float), np.array([*xhi, *uhi], float)
     mid, half = (zlo + zhi) / 2, (zhi - zlo) / 2 * c["zscale"]
-    ref = np.hstack([data.x, data.u])[rng.choice(M, 125, replace=False)] if c["ref"] == "data" else 125
+    ref = (np.hstack([data.x, data.u])[rng.choice(M, 125, replace=False)] if c["ref"] == "data"
+           else 125)
     basis = GraphLaplacian(c["n_eig"], k=c["k"], kernel_width=c["width"], reference=ref, rng=rng,
                            scale=(mid - half, mid + half), constant=c["constant"])
     return ModelFreeOracle(data, quadratic_basis(), basis, STARTS, SETTINGS["horizon"], c["ubox"],
@@ -202,7 +203,8 @@ def main() -> None:
     print(lines[-2])
     for c in CONFIGS:
         d = diagnose(c, 300, seeds)
-        row = (f"| {label(c) or 'previous study settings (m=0.01, wide box)'} | {np.round(d['e_greedy'], 3).tolist()} | "
+        row = (f"| {label(c) or 'previous study settings (m=0.01, wide box)'} | "
+               f"{np.round(d['e_greedy'], 3).tolist()} | "
                f"{np.round(d['e_greedy_sd'], 3).tolist()} | {np.round(d['e_fixed'], 3).tolist()} | "
                f"{d['du0']:.2f} | {d['fit']:.3f} |")
         lines.append(row)
@@ -221,7 +223,8 @@ def main() -> None:
               config(mass=0.02, f=1.15, reject=True, n_eig=20, width=0.8, product=True,
                      ranges=[3.7, 0.6])):
         e = weight_errors(c, 300, range(2 if args.quick else 3))
-        lines.append(f"| {label(c) or 'previous study settings (m=0.01, wide box)'} | {c['ranges']} | "
+        lines.append(f"| {label(c) or 'previous study settings (m=0.01, wide box)'} | "
+                     f"{c['ranges']} | "
                      f"{np.round(e, 3).tolist()} | {e.mean():.3f} |")
         print(lines[-1], flush=True)
     lines += ["", f"Total time {time.perf_counter() - start:.0f} s.", ""]

@@ -1,8 +1,8 @@
 """The wrist hitting task of the study (task scaling of studies/wrist.py) for model-free benchmarks.
 
 Expert: DMS on the true wrist under ``w* = (0.5, 0.03, 0.47)``, ``eps = 0.15``,
-``Z = 0.01`` (the study's; ``EPS`` below), ``dt = 0.02``, 25 steps, starts -20..20 deg at rest.  Ground truth
-for the oracle (simulation only) comes from rolling its greedy policy out on the
+``Z = 0.01`` (the study's; ``EPS`` below), ``dt = 0.02``, 25 steps, starts -20..20 deg at rest.
+Ground truth for the oracle (simulation only) comes from rolling its greedy policy out on the
 true wrist, and from DMS optima.
 """
 

@@ -64,7 +64,8 @@ def main() -> None:
     ve = wc.optimal_values()
     lines = ["# Wrist: MF-MWAL weight error (issue 6)", "",
              f"{TRIALS} trials (seeds 0..{TRIALS - 1}), M = 600, L = 125, 11x11 candidates, "
-             f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, <= 150 iterations, ranges (0.5, 30, 1); w* = "
+             f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, "
+             "<= 150 iterations, ranges (0.5, 30, 1); w* = "
              f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
              "Time = oracle construction + whole MWAL run.", "",
              "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
@@ -76,7 +77,8 @@ def main() -> None:
         err = np.array([r[1] for r in rows])
         line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
                 f"| {np.round(np.mean([r[0] for r in rows], axis=0), 3).tolist()} "
-                f"| {np.median([r[2] for r in rows]):.1f} | {np.median([r[3] for r in rows]):.0f} |")
+                f"| {np.median([r[2] for r in rows]):.1f} "
+                f"| {np.median([r[3] for r in rows]):.0f} |")
         lines.append(line)
         print(line, flush=True)
     if not ONLY:  # a partial run only prints

@@ -50,7 +50,8 @@ def _check_scale(scale, n: int | None) -> tuple[np.ndarray, np.ndarray]:
     if n is not None:
         lo, hi = np.broadcast_to(lo, (n,)).copy(), np.broadcast_to(hi, (n,)).copy()
     if lo.shape != hi.shape or lo.ndim != 1:
-        raise ValueError(f"scale: lo and hi must be 1-D of equal length, got {lo.shape}, {hi.shape}")
+        raise ValueError(f"scale: lo and hi must be 1-D of equal length, "
+                         f"got {lo.shape}, {hi.shape}")
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
         raise ValueError(f"scale: need finite lo < hi in every dimension, got lo={lo}, hi={hi}")
     return lo, hi
@@ -150,10 +151,10 @@ class GraphLaplacian(ValueBasis):
     Gaussian weights ``exp(-d^2 / 2 s^2)`` shifted by their value at ``R_ij`` so that
     they fall to 0 at the cut-off (``s = kernel_width``).  The shift makes the
     out-of-sample extension continuous: a plain truncated kNN kernel jumps where
-    neighbour sets change, and the greedy ``argmin_u`` exploits such jumps.  With ``S = D^-1/2 W D^-1/2`` the
-    Laplacian is ``I - S``; its smallest eigenvalues ``lambda`` are ``1 - mu`` for
-    the largest eigenvalues ``mu`` of ``S``.  Eigenvectors are scaled to unit RMS
-    over the nodes.
+    neighbour sets change, and the greedy ``argmin_u`` exploits such jumps.  With
+    ``S = D^-1/2 W D^-1/2`` the Laplacian is ``I - S``; its smallest eigenvalues
+    ``lambda`` are ``1 - mu`` for the largest eigenvalues ``mu`` of ``S``.
+    Eigenvectors are scaled to unit RMS over the nodes.
 
     A point ``z`` gets weights ``w_j(z)`` to the nodes by the same rule (its own
     radius ``r_z``: the distance to its (k+1)-th nearest node), degree ``d(z)``, and
@@ -189,7 +190,8 @@ class GraphLaplacian(ValueBasis):
         if np.ndim(reference) == 0:
             L = int(reference)
             if L != reference or L < 2:
-                raise ValueError(f"reference: a sample count must be an integer >= 2, got {reference}")
+                raise ValueError(f"reference: a sample count must be an integer >= 2, "
+                                 f"got {reference}")
             if rng is None:
                 raise ValueError("rng: a numpy Generator is needed to draw reference samples")
             reference = rng.uniform(self.lower, self.upper, size=(L, self.n_inputs))
@@ -198,7 +200,8 @@ class GraphLaplacian(ValueBasis):
         if int(k) != k or not 1 <= k < L:
             raise ValueError(f"k: must be an integer in [1, L-1] = [1, {L - 1}], got {k}")
         if int(n_eigenvectors) != n_eigenvectors or not 1 <= n_eigenvectors <= L:
-            raise ValueError(f"n_eigenvectors: must be an integer in [1, L={L}], got {n_eigenvectors}")
+            raise ValueError(f"n_eigenvectors: must be an integer in [1, L={L}], "
+                             f"got {n_eigenvectors}")
         if not (np.isfinite(kernel_width) and kernel_width > 0):
             raise ValueError(f"kernel_width: must be positive and finite, got {kernel_width}")
         self.k, self.kernel_width, self.constant = int(k), float(kernel_width), bool(constant)
@@ -300,7 +303,8 @@ class GraphLaplacian(ValueBasis):
             dz = np.asarray(Wz.sum(axis=1)).ravel()
             with np.errstate(divide="ignore"):
                 inv = np.where(dz > 0, 1.0 / np.sqrt(dz), 0.0)  # far points: weights underflow
-            out[s:s + chunk, c:] = np.asarray(Wz @ scaled_v).reshape(-1, scaled_v.shape[1]) * inv[:, None]
+            out[s:s + chunk, c:] = (np.asarray(Wz @ scaled_v).reshape(-1, scaled_v.shape[1])
+                                    * inv[:, None])
         return out
 
 

@@ -189,7 +189,8 @@ class GreedyStep:
             self.candidates = _check_rows("candidates", candidates, self.nu)
             if np.any(self.candidates < self.lower) or np.any(self.candidates > self.upper):
                 raise ValueError("candidates: every candidate action must lie in the control box")
-            self.step = (self.upper - self.lower) / max(round(len(self.candidates) ** (1 / self.nu)) - 1, 1)
+            self.step = (self.upper - self.lower) / max(
+                round(len(self.candidates) ** (1 / self.nu)) - 1, 1)
         if int(refine) != refine or refine < 0:
             raise ValueError(f"refine: must be a non-negative integer, got {refine}")
         self.refine = int(refine)

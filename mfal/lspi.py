@@ -296,7 +296,8 @@ class LSPIf:
 
     def holdout(self, x, u, x_next) -> tuple:
         """Precompute held-out transitions for :meth:`td_error`: (features, greedy step)."""
-        x, u = _check_rows("holdout x", x, self.x.shape[1]), _check_rows("holdout u", u, self.lower.size)
+        x, u = (_check_rows("holdout x", x, self.x.shape[1]),
+                _check_rows("holdout u", u, self.lower.size))
         x_next = _check_rows("holdout x_next", x_next, self.x.shape[1])
         return self.basis(x, u), GreedyStep(self.basis, x_next, self.lower, self.upper,
                                             **self.greedy_options)

@@ -68,7 +68,8 @@ class Polynomial(ValueBasis):
 
     @classmethod
     def paper_lqr(cls, scale=None) -> Polynomial:
-        """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``, scalar ``u``."""
+        """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``,
+        scalar ``u``."""
         return cls(2, 1, monomials=[(2, 0, 0), (0, 2, 0), (0, 0, 2), (1, 1, 0), (1, 0, 1),
                                     (0, 1, 1)], scale=scale)
 

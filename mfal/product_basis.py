@@ -62,7 +62,8 @@ class GaussianGrid(ValueBasis):
         axes = [np.linspace(-1.0, 1.0, int(p)) for p in pts]
         self.centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, self.n_inputs)
         self.bandwidth = float(width) * 2.0 / (pts.astype(float) - 1.0)
-        self.points, self.width, self.linear = tuple(int(p) for p in pts), float(width), bool(linear)
+        self.points, self.width, self.linear = (tuple(int(p) for p in pts), float(width),
+                                                bool(linear))
         self.size = 1 + self.n_inputs * self.linear + len(self.centres)
         self.trend = tuple(range(1 + self.n_inputs * self.linear))  # constant and linear columns
 
@@ -77,7 +78,8 @@ class GaussianGrid(ValueBasis):
 
 def _control_monomials(nu: int) -> list[tuple[int, ...]]:
     """Index tuples of ``m(u)``: ``()``, ``(i,)``, ``(i, j)`` with ``i <= j``."""
-    return [()] + [(i,) for i in range(nu)] + list(itertools.combinations_with_replacement(range(nu), 2))
+    return ([()] + [(i,) for i in range(nu)]
+            + list(itertools.combinations_with_replacement(range(nu), 2)))
 
 
 class QuadraticInControls(ValueBasis):
@@ -112,14 +114,16 @@ class QuadraticInControls(ValueBasis):
     def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None, *,
                  penalise_trend: bool = True):
         if not isinstance(state_basis, ValueBasis):
-            raise ValueError(f"state_basis: expected a ValueBasis, got {type(state_basis).__name__}")
+            raise ValueError(f"state_basis: expected a ValueBasis, "
+                             f"got {type(state_basis).__name__}")
         if int(nu) != nu or nu < 1:
             raise ValueError(f"nu: must be a positive integer, got {nu}")
         nu = int(nu)
         ulo, uhi = _check_scale(control_scale if control_scale is not None
                                 else (np.zeros(nu), np.ones(nu)), nu)
         self.state_basis, self.nx, self.nu = state_basis, state_basis.n_inputs, nu
-        super().__init__(self.nx + nu, (np.r_[state_basis.lower, ulo], np.r_[state_basis.upper, uhi]))
+        super().__init__(self.nx + nu, (np.r_[state_basis.lower, ulo],
+                                        np.r_[state_basis.upper, uhi]))
         self.monomials = _control_monomials(nu)
         C = len(self.monomials)
         scale = 1.0 / (uhi - ulo)                               # s = scale u + shift in [0, 1]

@@ -90,7 +90,8 @@ class CostBasis:
     size = property(lambda self: len(self.names))
 
     def __repr__(self) -> str:
-        return f"CostBasis({self.name!r}, terminal={list(self.terminal)}, running={list(self.running)})"
+        return (f"CostBasis({self.name!r}, terminal={list(self.terminal)}, "
+                f"running={list(self.running)})")
 
     def check_weights(self, weights) -> np.ndarray:
         """Validate a weight vector against this basis (length, finiteness)."""

@@ -147,7 +147,8 @@ def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
     lo, hi = problem.plant.control_bounds
     shape = (problem.horizon, problem.plant.nu)
     if initial_guess is None:
-        finite_lo, finite_hi = np.where(np.isfinite(lo), lo, 0.0), np.where(np.isfinite(hi), hi, 0.0)
+        finite_lo, finite_hi = (np.where(np.isfinite(lo), lo, 0.0),
+                                np.where(np.isfinite(hi), hi, 0.0))
         mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (finite_lo + finite_hi),
                        np.where(np.isfinite(lo), lo, finite_hi))
         u = np.tile(mid, (problem.horizon, 1))

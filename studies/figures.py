@@ -64,7 +64,8 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
     for a in axes[0]:
         a.set_ylim(min(lo for lo, _ in lims), max(hi for _, hi in lims))
     fig.suptitle(f"Plans under the learnt weights on the {plant} model "
-                 f"(starts {starts} deg)\ntrajectories: first trial; bars and circles: mean over trials")
+                 f"(starts {starts} deg)\ntrajectories: first trial; "
+                 "bars and circles: mean over trials")
     fig.tight_layout()
     path = out / f"transfer_{plant}.png"
     fig.savefig(path, dpi=110)

@@ -2,10 +2,10 @@
 
 Setting: ``x = (q, qdot)``, ``qdot' = u / m`` with ``m = 0.02 kg`` (the paper
 leaves ``m`` unstated; with 1 kg the features barely depend on ``w``, see
-:func:`models.point_mass`; at 0.02 kg ``dv*/dw1 = (-1.78, 7.11)``), 50 Hz control, ``T = 0.04 s`` (2 steps), RK4,
-starts ``q0 in {-3, ..., 3}`` at rest.  The "incorrect model" multiplies ``b``
-by 0.8.  ``v*(w)`` of the truly optimal policy comes from the finite-horizon
-discrete Riccati recursion on the true plant, and the value error of a method
+:func:`models.point_mass`; at 0.02 kg ``dv*/dw1 = (-1.78, 7.11)``), 50 Hz control,
+``T = 0.04 s`` (2 steps), RK4, starts ``q0 in {-3, ..., 3}`` at rest.  The "incorrect
+model" multiplies ``b`` by 0.8.  ``v*(w)`` of the truly optimal policy comes from the
+finite-horizon discrete Riccati recursion on the true plant, and the value error of a method
 is ``||v_k - v*(w_k)||`` averaged over its MWAL iterations ``k`` (Table I, row 1:
 the quality of the learning signal).
 """

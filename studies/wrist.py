@@ -195,7 +195,8 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
 
 
 def mf(settings: dict, rng: np.random.Generator) -> dict:
-    """Model-free MWAL, basis quadratic in u over a state grid (auxiliary data redrawn per trial)."""
+    """Model-free MWAL, basis quadratic in u over a state grid (auxiliary data redrawn per
+    trial)."""
     return _model_free(settings, rng, settings["model_free"])
 
 

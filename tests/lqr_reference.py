@@ -1,11 +1,13 @@
-"""The paper's LQR case (Section III-C) solved exactly, for tests: finite-horizon discrete Riccati."""
+"""The paper's LQR case (Section III-C) solved exactly, for tests: finite-horizon discrete
+Riccati."""
 
 import numpy as np
 
 MASS, DT, HORIZON = 0.05, 0.02, 2
 START_STATES = np.stack([np.arange(-3.0, 4.0), np.zeros(7)], axis=1)
 A = np.array([[1.0, DT], [0.0, 1.0]])
-B = np.array([[DT**2 / (2 * MASS)], [DT / MASS]])  # exact ZOH (and RK4) step of the double integrator
+# exact ZOH (and RK4) step of the double integrator
+B = np.array([[DT**2 / (2 * MASS)], [DT / MASS]])
 
 
 def riccati_gains(w):

@@ -25,7 +25,8 @@ def test_model_free_modules_import_nothing_from_models():
     for path in checked:
         for name in _imports(path):
             top = name.lstrip(".").split(".")[0]
-            assert not (name.startswith("models") or top == "models" and not name.startswith(".")), \
+            assert not (name.startswith("models")
+                        or top == "models" and not name.startswith(".")), \
                 f"{path.name} imports {name}"
             assert "model_based" not in name, f"{path.name} imports {name} (which needs models)"
 
@@ -47,7 +48,8 @@ def test_model_free_modules_load_no_plant_code_at_run_time():
         "rng = np.random.default_rng(0)",
         "x, u = rng.normal(size=(8, 2)), rng.normal(size=(8, 1))",
         "data = Transitions(x, u, x + 0.1 * rng.normal(size=(8, 2)), 0.02)",
-        "oracle = ModelFreeOracle(data, quadratic_basis(), Polynomial.paper_lqr(), x[:2], 2, (-1, 1))",
+        "oracle = ModelFreeOracle(data, quadratic_basis(), Polynomial.paper_lqr(), x[:2], 2, "
+        "(-1, 1))",
         "assert np.all(np.isfinite(oracle([0.8, 0.2])))",
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'models'"
         " or m.startswith('mfal.model_based')))",

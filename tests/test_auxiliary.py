@@ -43,7 +43,8 @@ def test_oracle_bad_input():
     with pytest.raises(ValueError, match="start_states: expected 2 columns"):
         ModelFreeOracle(data, hitting_basis(), lap, np.zeros((2, 3)), 5, ([0, 0], [1, 1]))
     with pytest.raises(ValueError, match="non-finite"):
-        Transitions(data.x, data.u, np.where(np.arange(60)[:, None] == 3, np.nan, data.x_next), 0.02)
+        Transitions(data.x, data.u, np.where(np.arange(60)[:, None] == 3, np.nan, data.x_next),
+                    0.02)
     oracle = ModelFreeOracle(data, hitting_basis(), lap, starts, 5, ([0, 0], [1, 1]))
     with pytest.raises(ValueError, match="weights: basis 'hitting' has 3 features"):
         oracle([0.5, 0.5])

@@ -26,8 +26,8 @@ def test_dask_local_cluster_matches_local_run(tmp_path):
                             scheduler=cluster.scheduler_address, settings=SETTINGS,
                             progress=False)
         # half the trials done locally, the rest resumed on the cluster
-        run_study("lqr", methods=METHODS, trials=1, seed=7, out=tmp_path / "mixed", jobs=1, settings=SETTINGS,
-                  progress=False)
+        run_study("lqr", methods=METHODS, trials=1, seed=7, out=tmp_path / "mixed", jobs=1,
+                  settings=SETTINGS, progress=False)
         mixed = run_study("lqr", methods=METHODS, trials=2, seed=7, out=tmp_path / "mixed",
                           scheduler=cluster.scheduler_address, settings=SETTINGS,
                           progress=False)

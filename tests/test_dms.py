@@ -80,7 +80,8 @@ def test_user_pendulum_matches_independent_single_shooting(max_torque):
 def discrete_linearisation(plant, dt):
     step = plant.discretize(dt)
     x, u = ca.SX.sym("x", plant.nx), ca.SX.sym("u", plant.nu)
-    jac = ca.Function("step_jacobian", [x, u], [ca.jacobian(step(x, u), x), ca.jacobian(step(x, u), u)])
+    jac = ca.Function("step_jacobian", [x, u],
+                      [ca.jacobian(step(x, u), x), ca.jacobian(step(x, u), u)])
     A, B = (np.asarray(m) for m in jac(np.zeros(plant.nx), np.zeros(plant.nu)))
     return A, B
 

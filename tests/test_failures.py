@@ -81,7 +81,8 @@ def test_resume_ignores_a_temporary_file_left_by_a_kill(tmp_path):
     (tmp_path / "trials" / "constant" / ".tmp-abc.json").write_text('{"trunc')  # a write cut short
     (tmp_path / "trials" / "constant" / "0001.json").unlink()
     again = run_study(study, trials=2, out=tmp_path, jobs=1, progress=False)
-    assert again["methods"]["constant"]["x"]["values"] == first["methods"]["constant"]["x"]["values"]
+    assert (again["methods"]["constant"]["x"]["values"]
+            == first["methods"]["constant"]["x"]["values"])
     assert len(load_trials(tmp_path)["constant"]) == 2
 
 

@@ -81,7 +81,8 @@ def test_the_scan_sees_the_packages():
 @pytest.mark.parametrize("module, path", MODULES, ids=[m for m, _ in MODULES])
 def test_imports_only_point_down(module, path):
     bad = imported_packages(path.read_text(encoding="utf-8"), module) & forbidden_imports(module)
-    assert not bad, f"{module} imports {sorted(bad)}: arrows must run models -> ocp -> mfal -> studies"
+    assert not bad, (f"{module} imports {sorted(bad)}: "
+                     "arrows must run models -> ocp -> mfal -> studies")
 
 
 @pytest.mark.parametrize("source, module, expected", [

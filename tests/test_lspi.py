@@ -169,7 +169,8 @@ def test_evaluation_ridge_changes_lstdf_only():
     policy of the first; the policy step itself is unchanged."""
     base, split, other = _problem(ridge=1e-3), _problem(ridge=1e-3, evaluation_ridge=0.3), \
         _problem(ridge=0.3)
-    R, H = np.c_[base.x[:, 0] ** 2, base.u[:, 0] ** 2], np.c_[base.x_next[:, 0] ** 2, 0 * base.u[:, 0]]
+    R, H = (np.c_[base.x[:, 0] ** 2, base.u[:, 0] ** 2],
+            np.c_[base.x_next[:, 0] ** 2, 0 * base.u[:, 0]])
     p_base, p_split = base.optimise(R.sum(1), H.sum(1)), split.optimise(R.sum(1), H.sum(1))
     np.testing.assert_array_equal(p_base.theta, p_split.theta)
     v_split, _ = split.evaluate(p_split, R, H)

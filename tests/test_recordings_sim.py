@@ -86,7 +86,8 @@ def test_pipeline_recovers_the_executed_plans(written):
     for rec in recs:
         x, u, t_impact = preprocess_trial(rec, ["u1", "u2"], SMALL.dt, SMALL.duration)
         assert t_impact == pytest.approx(float(rec.metadata["true_impact_time"]), abs=1e-3)
-        plan = solve_dms(hitting_problem(SMALL, plant, np.deg2rad(float(rec.metadata["start_deg"]))))
+        plan = solve_dms(hitting_problem(SMALL, plant,
+                                         np.deg2rad(float(rec.metadata["start_deg"]))))
         # Angle noise 0.1 deg, sensor noise 0.02: errors are filter and noise sized.
         assert np.abs(np.rad2deg(x[:, 0] - plan.x[:, 0])).max() < 0.4
         assert abs(x[-1, 1] - plan.x[-1, 1]) < 1.5           # impact velocity [rad/s]

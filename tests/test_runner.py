@@ -86,10 +86,10 @@ def test_other_settings_in_same_folder_refused(tmp_path):
 def test_process_pool_matches_in_process(tmp_path):
     settings = {"solver": "dms", "mwal": {"max_iterations": 50, "tol": 1e-9,
                                           "ranges": [3.0, 2.0]}}
-    serial = run_study("lqr", methods=["mb_correct", "mf_poly"], trials=2, seed=0, out=tmp_path / "s", jobs=1,
-                       settings=settings, progress=False)
-    pooled = run_study("lqr", methods=["mb_correct", "mf_poly"], trials=2, seed=0, out=tmp_path / "p", jobs=2,
-                       settings=settings, progress=False)
+    serial = run_study("lqr", methods=["mb_correct", "mf_poly"], trials=2, seed=0,
+                       out=tmp_path / "s", jobs=1, settings=settings, progress=False)
+    pooled = run_study("lqr", methods=["mb_correct", "mf_poly"], trials=2, seed=0,
+                       out=tmp_path / "p", jobs=2, settings=settings, progress=False)
     assert _strip_time(serial) == _strip_time(pooled)
 
 
