@@ -43,6 +43,7 @@ BIG = dict(n_eigenvectors=100, k=30, kernel_width=0.6, constant=True, reference=
 # QuadraticInControls over a Gaussian grid of states (wc.quadratic_grid), closed-form greedy step
 GRID = dict(basis="grid", points=6, width=1.0)
 
+DEFAULT = "grid 6x6 (x) quadratic in u, ridge 2e-2 (default)"
 SETTINGS = [  # (label, basis options, oracle options, dt, horizon, state box)
     ("naive: 30 eigvecs, k=10, width 0.5, const, no clip", NAIVE, {"clip_values": False},
      0.02, 25, wc.STATE_BOX),
@@ -106,6 +107,37 @@ def normalised(a, b):
     return float(np.mean(np.abs(a - b) / wc.RANGES))
 
 
+def error_structure(rows, vstar) -> list[str]:
+    """Signed errors over the draws, and their share in the span of ``dv*/dw`` (the two
+    simplex directions ``w1 - w3`` and ``w2 - (w1 + w3) / 2``): only that part of an
+    error can MWAL absorb by moving the weights."""
+    names = ("v(w*) - v*", "LSTDf - MC of its policy", "MC of the policy - v*")
+    parts = [np.array([(r[0] - vstar) / wc.RANGES for r in rows]),
+             np.array([(r[0] - r[1]) / wc.RANGES for r in rows]),
+             np.array([(r[1] - vstar) / wc.RANGES for r in rows])]
+    h = 0.01
+    J = np.stack([(wc.optimal_values(tuple(wc.W_STAR + h * d))
+                   - wc.optimal_values(tuple(wc.W_STAR - h * d))) / (2 * h) / wc.RANGES
+                  for d in (np.array([1.0, 0.0, -1.0]), np.array([-0.5, 1.0, -0.5]))], 1)
+    Q = np.linalg.qr(J)[0]
+    out = ["", "## Error structure of the default setting (signed, range-normalised)", "",
+           f"Columns of `dv*/dw` along `w1 - w3` and `w2 - (w1 + w3) / 2` (central "
+           f"differences, step {h}): {np.round(J[:, 0], 3).tolist()}, "
+           f"{np.round(J[:, 1], 3).tolist()}; singular values "
+           f"{np.round(np.linalg.svd(J, compute_uv=False), 3).tolist()}.", "",
+           "| error | mean | sd | corr(vel., effort) | principal direction | its share of "
+           "the squared error | share in span(`dv*/dw`) |", "|---|---|---|---|---|---|---|"]
+    for name, E in zip(names, parts):
+        _, sv, vt = np.linalg.svd(E, full_matrices=False)
+        lead = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])
+        inside = float(np.sum((E @ Q) ** 2) / np.sum(E ** 2))
+        out.append(f"| {name} | {np.round(E.mean(0), 3).tolist()} "
+                   f"| {np.round(E.std(0), 3).tolist()} "
+                   f"| {np.corrcoef(E[:, 1], E[:, 2])[0, 1]:+.2f} | {np.round(lead, 2).tolist()} "
+                   f"| {sv[0] ** 2 / np.sum(sv ** 2):.2f} | {inside:.2f} |")
+    return out
+
+
 def main() -> None:
     vstar = wc.optimal_values()
     lines = ["# Wrist: accuracy of the model-free value oracle (issue 6)", "",
@@ -124,9 +156,13 @@ def main() -> None:
     # eps 0.1 (the study's scaling until 2026-12-13) has the full table; others their own file
     out = ROOT / "results" / ("wrist_value_accuracy.md" if wc.EPS == 0.1
                               else f"wrist_value_accuracy_eps{wc.EPS:g}.md")
+    structure: list[str] = []
     kept = {}  # a partial run keeps the other settings' rows of the last full run
     if ONLY and out.exists():
-        kept = {line.split(" | ")[0][2:]: line for line in out.read_text().splitlines()
+        old = out.read_text().splitlines()
+        marker = [i for i, line in enumerate(old) if line.startswith("## Error structure")]
+        structure = [""] + old[marker[0]:] if marker else []
+        kept = {line.split(" | ")[0][2:]: line for line in old
                 if line.startswith("| ") and not line.startswith("| setting")}
     for label, bopt, oopt, dt, N, box in SETTINGS:
         if ONLY and not label.startswith(ONLY):
@@ -146,7 +182,10 @@ def main() -> None:
                 f"| {np.median([r[3] for r in rows]) * 1e3:.0f} |")
         lines.append(line)
         print(line, flush=True)
-    out.write_text("\n".join(lines) + "\n")
+        if label == DEFAULT:
+            structure = error_structure(rows, vstar)
+            print("\n".join(structure), flush=True)
+    out.write_text("\n".join(lines + structure) + "\n")
 
 
 if __name__ == "__main__":
