@@ -65,7 +65,10 @@ def transitions_from_recordings(recordings: Sequence[Recording], channels: Seque
         if rec.duration < dt:
             raise ValueError(f"{rec.source}: time: trial lasts {rec.duration:.4g} s, shorter "
                              f"than one control period {dt} s")
-        q, qd, emg = smoothed_signals(rec, smoothing)
+        try:
+            q, qd, emg = smoothed_signals(rec, smoothing)
+        except ValueError as err:
+            raise ValueError(f"{rec.source}: {err}") from None
         t = rec.time
         starts = t[t + dt <= t[-1] + 1e-9][::int(stride)]
         ends = starts + dt
@@ -167,7 +170,8 @@ def split_train_test(transitions: Transitions, n_train: int, n_test: int,
     for name, v in (("n_train", n_train), ("n_test", n_test)):
         if int(v) != v or v < 1:
             raise ValueError(f"{name}: must be a positive integer, got {v}")
-    idx = subsample_uniform(transitions, int(n_train) + int(n_test), rng, method=method)
+    n_train, n_test = int(n_train), int(n_test)
+    idx = subsample_uniform(transitions, n_train + n_test, rng, method=method)
     idx = rng.permutation(idx)
     return transitions.subset(idx[:n_train]), transitions.subset(idx[n_train:])
 

@@ -53,7 +53,8 @@ class ModelFreeOracle:
     control_bounds : (lo, hi)
         Box of the greedy step.
     ridge : float, optional
-        Relative ridge on ``A`` (see :class:`mfal.lspi.LSPIf`); default ``value_basis.default_ridge``.
+        Relative ridge on ``A`` (see :class:`mfal.lspi.LSPIf`); default
+        ``value_basis.default_ridge``.
     evaluation_ridge : float, optional
         A different ridge for LSTDf (step 6) than for LSPIf (step 5); default ``ridge``.
     candidates, refine, support_radius
@@ -76,6 +77,9 @@ class ModelFreeOracle:
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):
             raise TypeError(f"cost_basis: expected CostBasis, got {type(cost_basis).__name__}")
+        if not isinstance(value_basis, ValueBasis):
+            raise TypeError(f"value_basis: expected a ValueBasis, got "
+                            f"{type(value_basis).__name__}")
         if value_basis.n_inputs != transitions.nx + transitions.nu:
             raise ValueError(f"value_basis: takes {value_basis.n_inputs} inputs but transitions "
                              f"have nx + nu = {transitions.nx + transitions.nu}")
@@ -131,6 +135,6 @@ class ModelFreeOracle:
         record = record or self.last
         if record is None:
             raise ValueError("action: the oracle has not been called yet")
-        if not 0 <= int(t) < self.horizon:
+        if int(t) != t or not 0 <= int(t) < self.horizon:
             raise ValueError(f"t: must be in [0, {self.horizon - 1}], got {t}")
         return self.lspi.act(record.policy, int(t), states)

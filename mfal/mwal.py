@@ -135,6 +135,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     """
     ve = np.asarray(expert_values, dtype=float).ravel()
     n = ve.size
+    if n == 0:
+        raise ValueError("expert_values: empty (need one value per cost feature)")
     if not np.all(np.isfinite(ve)):
         raise ValueError("expert_values: contains NaN or inf")
     ranges = np.ones(n) if ranges is None else np.asarray(ranges, dtype=float).ravel()
@@ -153,8 +155,11 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         raise ValueError(f"shrink: must be in (0, 1], got {shrink}")
     if step_rule not in ("adaptive", "mwal"):
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
-    if max_iterations < 1:
-        raise ValueError(f"max_iterations: must be >= 1, got {max_iterations}")
+    if not (isinstance(max_iterations, (int, np.integer)) or
+            (isinstance(max_iterations, float) and max_iterations.is_integer())) \
+            or max_iterations < 1:
+        raise ValueError(f"max_iterations: must be an integer >= 1, got {max_iterations}")
+    max_iterations = int(max_iterations)
     w = np.full(n, 1.0 / n) if initial_weights is None else \
         simplex_weights(initial_weights, n, name="initial_weights", positive=True)
     truth = None if true_weights is None else \
@@ -208,8 +213,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     W = np.array(hist["weights"]) if hist["weights"] else w[None]
     estimate = W.mean(axis=0) if average else w
     # every key always present (empty when the first oracle call failed)
-    history = {key: np.asarray(val, dtype=float).reshape((len(val), n) if key in ("weights", "values")
-                                                        else (len(val),))
+    history = {key: np.asarray(val, dtype=float).reshape(
+                   (len(val), n) if key in ("weights", "values") else (len(val),))
                for key, val in hist.items() if key != "weight_error" or truth is not None}
     return MWALResult(weights=estimate, values=v, expert_values=ve, history=history,
                       iterations=k, status=status, message=message,

@@ -67,10 +67,11 @@ def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
     """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``).
 
     Each end is padded over six periods of the cut-off, long enough for the filter's
-    start-up transient to die out (below 1e-8 of the signal's slope) before the data.  ``edge="quadratic"`` pads with a
-    quadratic fitted to the last cut-off period of samples, which keeps value, slope
-    and curvature: the velocity at a trial cut at the impact is the quantity of
-    interest.  ``edge="odd"`` pads with the point reflection (value and slope only).
+    start-up transient to die out (below 1e-8 of the signal's slope) before the data.
+    ``edge="quadratic"`` pads with a quadratic fitted to the last cut-off period of
+    samples, which keeps value, slope and curvature: the velocity at a trial cut at
+    the impact is the quantity of interest.  ``edge="odd"`` pads with the point
+    reflection (value and slope only).
     """
     x = np.asarray(signal, dtype=float)
     nyquist = 0.5 * float(sample_rate)
@@ -111,7 +112,10 @@ def velocity(angle, sample_rate: float, method: str = "gradient",
     angle = np.asarray(angle, dtype=float)
     h = 1.0 / float(sample_rate)
     if method == "gradient":
-        return np.gradient(angle, h)
+        # second-order at the ends too: a trial cut at the impact ends there, and a
+        # one-sided first-order difference would be off by qddot h / 2 (0.27 against
+        # 0.16 rad/s mean error in qdot(T) on simulated hits)
+        return np.gradient(angle, h, edge_order=2)
     if method == "savgol":
         return savgol_filter(angle, int(savgol_window), 3, deriv=1, delta=h)
     raise ValueError(f"velocity: method must be 'gradient' or 'savgol', got {method!r}")
@@ -228,8 +232,11 @@ def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T
     """
     steps = _steps(dt, T)
     rec = recording.select(channels)
-    q, qd, emg = smoothed_signals(rec, smoothing)
-    t_impact = detect_impact(rec.time, q, qd, impact, target)
+    try:
+        q, qd, emg = smoothed_signals(rec, smoothing)
+        t_impact = detect_impact(rec.time, q, qd, impact, target)
+    except ValueError as err:
+        raise ValueError(f"{rec.source}: {err}") from None
     t = rec.time
     if cut_at_impact:
         keep = int(np.searchsorted(t, t_impact + 1e-9 / rec.sample_rate, side="right"))

@@ -28,6 +28,7 @@ __all__ = ["KINDS", "Recording", "load_recording", "load_recordings", "save_reco
 
 KINDS = ("demonstration", "babbling")
 _RESERVED = ("sample_rate", "kind", "start_label", "angle_unit")
+_ARRAYS = ("time", "angle", "emg", "channels")  # the .npz array names
 # Largest tolerated deviation of one sampling interval from 1 / sample_rate (relative).
 _TIME_TOLERANCE = 0.01
 
@@ -90,6 +91,10 @@ class Recording:
         if not (np.isfinite(rate) and rate > 0):
             raise ValueError(f"{where}: sample_rate: must be positive and finite, got {rate}")
         _check_clock(where, t, rate)
+        clash = sorted(set(map(str, self.metadata)) & set(_RESERVED))
+        if clash:  # in a file they would override the trial's own fields on reload
+            raise ValueError(f"{where}: metadata: keys {clash} are reserved for the recording's "
+                             f"own fields; pass those as arguments or rename the keys")
         set_ = object.__setattr__
         for name, value in (("time", t), ("angle", angle), ("emg", emg), ("channels", channels),
                             ("sample_rate", rate), ("start_label", str(self.start_label)),
@@ -178,11 +183,15 @@ def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
         raise ValueError(f"{path}: header: no column header row after the metadata")
     header = [c.strip() for c in next(csv.reader([lines[i]]))]
     body = "\n".join(lines[i + 1:])
+    if not body.strip():
+        raise ValueError(f"{path}: data: no sample rows after the header")
     try:
         data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
     except ValueError as err:
         raise ValueError(f"{path}: data: unreadable row ({err})") from None
-    if data.shape[0] and data.shape[1] != len(header):
+    if data.size == 0:
+        raise ValueError(f"{path}: data: no sample rows after the header")
+    if data.shape[1] != len(header):
         raise ValueError(f"{path}: data: rows have {data.shape[1]} values, the header names "
                          f"{len(header)} columns")
     return meta, header, data
@@ -199,14 +208,28 @@ def _from_columns(where: str, meta: dict, header: list[str], data: np.ndarray) -
 
 
 def _read_npz(path: Path) -> dict:
+    try:
+        return _npz_columns(path)
+    except (ValueError, TypeError, OSError) as err:
+        if str(err).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: not a readable .npz recording ({err})") from None
+
+
+def _npz_columns(path: Path) -> dict:
     with np.load(path, allow_pickle=False) as f:
         missing = [k for k in ("time", "angle", "emg", "channels") if k not in f.files]
         if missing:
             raise ValueError(f"{path}: {', '.join(missing)}: array(s) missing")
         arrays = {k: f[k] for k in ("time", "angle", "emg")}
-        channels = [str(c) for c in np.atleast_1d(f["channels"])]
-        meta = {k: str(f[k][()]) for k in f.files if k not in ("time", "angle", "emg", "channels")}
+        channels = [_text(c) for c in np.atleast_1d(f["channels"])]
+        meta = {k: _text(f[k][()]) for k in f.files if k not in _ARRAYS}
     return {**arrays, "channels": channels, "meta": meta}
+
+
+def _text(value) -> str:
+    """A stored string (bytes are decoded, not written as ``"b'...'"``)."""
+    return value.decode() if isinstance(value, (bytes, np.bytes_)) else str(value)
 
 
 def load_recording(path, channels: Sequence[str] | None = None,
@@ -231,6 +254,10 @@ def load_recording(path, channels: Sequence[str] | None = None,
         or irregular time, a wrong sample rate, missing channels, a too short trial.
     """
     path = Path(path)
+    for name, value in (("expected_rate", expected_rate), ("min_duration", min_duration)):
+        if value is not None and not (np.isfinite(value) and value >= 0
+                                      and (value > 0 or name == "min_duration")):
+            raise ValueError(f"{name}: must be a positive finite number, got {value}")
     if not path.is_file():
         raise ValueError(f"{path}: path: no such file")
     if path.suffix == ".npz":
@@ -261,6 +288,10 @@ def save_recording(recording: Recording, path) -> Path:
     meta = {"sample_rate": repr(recording.sample_rate), "kind": recording.kind,
             "start_label": recording.start_label, "angle_unit": "rad", **recording.metadata}
     if path.suffix == ".npz":
+        clash = sorted(set(recording.metadata) & set(_ARRAYS))
+        if clash:
+            raise ValueError(f"{path}: metadata: keys {clash} are the .npz array names; "
+                             f"rename them or write .csv")
         np.savez(path, time=recording.time, angle=recording.angle, emg=recording.emg,
                  channels=np.array(recording.channels, dtype=str),
                  **{k: np.array(str(v)) for k, v in meta.items()})
@@ -273,7 +304,8 @@ def save_recording(recording: Recording, path) -> Path:
         head += ",".join(("time", "angle") + recording.channels) + "\n"
         with open(path, "w") as fh:
             fh.write(head)
-            np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+            # 17 digits: float64 round-trips exactly (absolute clocks such as 1.7e9 s too)
+            np.savetxt(fh, data, delimiter=",", fmt="%.17g")
     else:
         raise ValueError(f"{path}: path: unknown extension {path.suffix!r} (use .csv or .npz)")
     return path

@@ -53,6 +53,10 @@ def test_oracle_bad_input():
     v = oracle([0.6, 0.02, 0.38])
     assert v.shape == (3,) and np.all(np.isfinite(v)) and oracle.calls == 1
     assert oracle.action(4, starts).shape == (2, 2)
+    with pytest.raises(ValueError, match="t: must be in"):
+        oracle.action(1.7, starts)  # not truncated to pi_1
+    with pytest.raises(TypeError, match="value_basis: expected a ValueBasis"):
+        ModelFreeOracle(data, hitting_basis(), None, starts, 5, ([0, 0], [1, 1]))
     with pytest.raises(ValueError, match="finite control bounds"):
         ModelFreeOracle(data, quadratic_basis(), lap, starts, 5, (-np.inf, np.inf))
 

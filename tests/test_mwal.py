@@ -97,3 +97,14 @@ def test_expert_demonstrations_noise_is_seeded():
     b = expert_demonstrations(models.point_mass(), basis, [0.8, 0.2], LQR["starts"][:2], 0.02, 2,
                               rng=np.random.default_rng(3), **kw)
     np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_mwal_rejects_non_integer_iterations_and_empty_values():
+    def oracle(w):
+        return np.array([1.0, 2.0])
+    for bad in (2.5, float("nan"), 0):
+        with pytest.raises(ValueError, match="max_iterations"):
+            mwal(oracle, [1.0, 2.0], max_iterations=bad)
+    assert mwal(oracle, [1.0, 2.0], max_iterations=3.0).iterations == 1  # a whole float is fine
+    with pytest.raises(ValueError, match="expert_values: empty"):
+        mwal(oracle, [])
