@@ -52,11 +52,23 @@ def cmd_solve(args) -> int:
     for n, v, w in zip(names, result.features, problem.weights):
         print(f"  {n:>10s}: xi = {v: .6g}   w = {w:.4g}")
     if args.plant != "point-mass":
-        print(f"  q(T) = {np.rad2deg(result.x[-1, 0]):.2f} deg, qdot(T) = {result.x[-1, 1]:.2f} rad/s")
+        print(f"  q(T) = {np.rad2deg(result.x[-1, 0]):.2f} deg, "
+              f"qdot(T) = {result.x[-1, 1]:.2f} rad/s")
     if args.plot:
         from .report import plot_solution
         print(f"plot: {plot_solution(problem, result, args.plot)}")
     return 0 if result.success else 1
+
+
+def _run_failure_code(exc: Exception) -> int:
+    """Print a study run's expected failure as one line; its exit code.
+
+    ValueError is a bad argument (trials, methods, true weights, seed, jobs, scheduler,
+    --out in use): 2, as argparse.  TrialsFailed: 1; the finished trials are saved and a
+    rerun retries the rest.
+    """
+    print(f"error: {exc}", file=sys.stderr)
+    return 2 if isinstance(exc, ValueError) else 1
 
 
 def cmd_study(args) -> int:
@@ -74,12 +86,8 @@ def cmd_study(args) -> int:
                             else spec.extra.get("trials", 50),
                             seed=args.seed, out=out, jobs=args.jobs, scheduler=args.scheduler,
                             settings=settings, progress=not args.quiet)
-    except ValueError as exc:  # bad arguments (trials, methods, true weights, --out in use)
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except TrialsFailed as exc:  # the finished trials are saved; a rerun retries the rest
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    except (ValueError, TrialsFailed) as exc:
+        return _run_failure_code(exc)
     print((Path(out) / "table.md").read_text() if (Path(out) / "table.md").exists()
           else json.dumps(summary["methods"], indent=1))
     print(f"summary: {Path(out) / 'summary.json'} ({time.perf_counter() - t0:.1f} s)")
@@ -88,9 +96,13 @@ def cmd_study(args) -> int:
 
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
+    from .runner import TrialsFailed
 
-    report = reproduce(out=args.out, quick=args.quick, jobs=args.jobs, seed=args.seed,
-                       scheduler=args.scheduler)
+    try:
+        report = reproduce(out=args.out, quick=args.quick, jobs=args.jobs, seed=args.seed,
+                           scheduler=args.scheduler)
+    except (ValueError, TrialsFailed) as exc:
+        return _run_failure_code(exc)
     print(f"report: {report}")
     return 0
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import operator
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -31,6 +32,11 @@ __all__ = ["Study", "STUDIES", "TrialsFailed", "get_study", "run_study", "trial_
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
 STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",
            "sensors": "studies.sensors:STUDY"}
+
+# mkstemp creates files 0600; write_json gives them the mode open() would.  The umask
+# can only be read by setting it, and it is process-wide, so read it once, at import.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
 
 
 @dataclass
@@ -84,6 +90,7 @@ def write_json(path: Path, data) -> None:
             json.dump(data, fh, indent=1, sort_keys=True)
             fh.flush()
             os.fsync(fh.fileno())  # the rename must not land before the data
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -163,7 +170,23 @@ def _client(scheduler: str):
         from distributed import Client
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise RuntimeError("--scheduler needs dask.distributed: pip install -e '.[dist]'") from exc
-    return Client(scheduler)
+    try:
+        return Client(scheduler)  # dask's default connection timeout (30 s)
+    except OSError as err:  # TimeoutError is an OSError
+        raise ValueError(f"scheduler: cannot connect to {scheduler}: {err}") from err
+
+
+def _count(name: str, value, minimum: int) -> int:
+    """``value`` as an int >= ``minimum``; ValueError naming ``name`` otherwise."""
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        number = operator.index(value)  # ints and numpy integers, not 2.5 or "3"
+    except TypeError:
+        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}") from None
+    if number < minimum:
+        raise ValueError(f"{name}: must be an integer >= {minimum}, got {number}")
+    return number
 
 
 def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int = 0,
@@ -179,9 +202,10 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         Default: the study's default methods.
     trials : int
     seed : int
+        Non-negative.
     out : path
     jobs : int, optional
-        Local worker processes (default: the core count); 1 runs in-process.
+        Local worker processes, >= 1 (default, None: the core count); 1 runs in-process.
     scheduler : str, optional
         Address of a running Dask scheduler; trials run there instead.
     settings : dict, optional
@@ -202,6 +226,9 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
                          f"known: {', '.join(spec.methods)}")
     if int(trials) < 1:
         raise ValueError(f"trials: must be >= 1, got {trials}")
+    # checked before study.json is written: a bad seed is no failed trial to rerun
+    seed = _count("seed", seed, 0)
+    jobs = (os.cpu_count() or 1) if jobs is None else _count("jobs", jobs, 1)
     cfg = _jsonable({**spec.settings, **(settings or {})})
     if "true_weights" in cfg:
         from mfal.mwal import simplex_weights
@@ -241,6 +268,8 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         if bar:
             bar.update()
 
+    # connect before the progress bar starts, so that a failure prints one clean line
+    client = _client(scheduler) if scheduler else None
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -248,10 +277,9 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     # a registered study travels by name; any other Study object travels whole
     registered = spec.name in STUDIES and get_study(spec.name) is spec
     args = [(spec.name if registered else spec, m, t, int(seed), cfg) for m, t in todo]
-    jobs = jobs or os.cpu_count() or 1
-    if scheduler:
+    if client is not None:
         from distributed import as_completed as dask_completed
-        with _client(scheduler) as client:
+        with client:
             futures = {client.submit(execute_trial, *a, pure=False): task
                        for a, task in zip(args, todo)}
             for fut in dask_completed(list(futures)):
