@@ -155,8 +155,7 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         raise ValueError(f"shrink: must be in (0, 1], got {shrink}")
     if step_rule not in ("adaptive", "mwal"):
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
-    if not (isinstance(max_iterations, (int, np.integer)) or
-            (isinstance(max_iterations, float) and max_iterations.is_integer())) \
+    if not np.isfinite(max_iterations) or int(max_iterations) != max_iterations \
             or max_iterations < 1:
         raise ValueError(f"max_iterations: must be an integer >= 1, got {max_iterations}")
     max_iterations = int(max_iterations)

@@ -209,22 +209,16 @@ def _from_columns(where: str, meta: dict, header: list[str], data: np.ndarray) -
 
 def _read_npz(path: Path) -> dict:
     try:
-        return _npz_columns(path)
-    except (ValueError, TypeError, OSError) as err:
-        if str(err).startswith(str(path)):
-            raise
+        with np.load(path, allow_pickle=False) as f:
+            stored = {k: f[k] for k in f.files}
+    except (ValueError, TypeError, OSError) as err:  # not an .npz, object arrays, ...
         raise ValueError(f"{path}: not a readable .npz recording ({err})") from None
-
-
-def _npz_columns(path: Path) -> dict:
-    with np.load(path, allow_pickle=False) as f:
-        missing = [k for k in ("time", "angle", "emg", "channels") if k not in f.files]
-        if missing:
-            raise ValueError(f"{path}: {', '.join(missing)}: array(s) missing")
-        arrays = {k: f[k] for k in ("time", "angle", "emg")}
-        channels = [_text(c) for c in np.atleast_1d(f["channels"])]
-        meta = {k: _text(f[k][()]) for k in f.files if k not in _ARRAYS}
-    return {**arrays, "channels": channels, "meta": meta}
+    missing = [k for k in _ARRAYS if k not in stored]
+    if missing:
+        raise ValueError(f"{path}: {', '.join(missing)}: array(s) missing")
+    return {**{k: stored[k] for k in ("time", "angle", "emg")},
+            "channels": [_text(c) for c in np.atleast_1d(stored["channels"])],
+            "meta": {k: _text(v[()]) for k, v in stored.items() if k not in _ARRAYS}}
 
 
 def _text(value) -> str:
@@ -254,10 +248,10 @@ def load_recording(path, channels: Sequence[str] | None = None,
         or irregular time, a wrong sample rate, missing channels, a too short trial.
     """
     path = Path(path)
-    for name, value in (("expected_rate", expected_rate), ("min_duration", min_duration)):
-        if value is not None and not (np.isfinite(value) and value >= 0
-                                      and (value > 0 or name == "min_duration")):
-            raise ValueError(f"{name}: must be a positive finite number, got {value}")
+    if expected_rate is not None and not (np.isfinite(expected_rate) and expected_rate > 0):
+        raise ValueError(f"expected_rate: must be positive and finite, got {expected_rate}")
+    if min_duration is not None and not (np.isfinite(min_duration) and min_duration >= 0):
+        raise ValueError(f"min_duration: must be non-negative and finite, got {min_duration}")
     if not path.is_file():
         raise ValueError(f"{path}: path: no such file")
     if path.suffix == ".npz":

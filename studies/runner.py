@@ -236,7 +236,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         n = len(spec.settings.get("true_weights", cfg["true_weights"]))
         cfg["true_weights"] = simplex_weights(cfg["true_weights"], n, name="true_weights").tolist()
     out = Path(out)
-    identity = {"study": spec.name, "seed": int(seed), "settings": cfg}
+    identity = {"study": spec.name, "seed": seed, "settings": cfg}
     ident_path = out / "study.json"
     if ident_path.exists():
         if json.loads(ident_path.read_text()) != identity:
@@ -276,7 +276,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
     # a registered study travels by name; any other Study object travels whole
     registered = spec.name in STUDIES and get_study(spec.name) is spec
-    args = [(spec.name if registered else spec, m, t, int(seed), cfg) for m, t in todo]
+    args = [(spec.name if registered else spec, m, t, seed, cfg) for m, t in todo]
     if client is not None:
         from distributed import as_completed as dask_completed
         with client:
