@@ -3,10 +3,15 @@
 The NLP is built once per problem structure (plant, basis, dt, horizon,
 integrator) with the weights and ``x0`` as parameters, then reused for every
 call: MWAL and the studies solve the same structure hundreds of times.
+The cache is per thread: one IPOPT instance called from two threads at once
+corrupts its memory and kills the process (SIGSEGV/SIGABRT), so each thread
+(e.g. of a Dask worker) builds its own.
 """
 
 from __future__ import annotations
 
+import re
+import threading
 import time
 
 import casadi as ca
@@ -16,7 +21,8 @@ from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_dms"]
 
-_NLP_CACHE: dict = {}
+_LOCAL = threading.local()  # this thread's solvers, keyed by structure and options
+_BUILD_LOCK = threading.Lock()  # one build at a time (shared plant/basis caches)
 _DEFAULT_IPOPT = {"tol": 1e-10, "max_iter": 3000, "print_level": 0}
 
 
@@ -36,7 +42,21 @@ def _build(problem: OCP, ipopt: dict) -> ca.Function:
            "f": ca.dot(w, xi), "g": defects}
     opts = {"expand": True, "print_time": False, "ipopt": ipopt}
     opts["ipopt"].setdefault("sb", "yes")
-    return ca.nlpsol(f"dms_{plant.name}_{N}", "ipopt", nlp, opts)
+    try:
+        return ca.nlpsol(f"dms_{plant.name}_{N}", "ipopt", nlp, opts)
+    except RuntimeError as error:  # e.g. "No such IPOPT option: foo"
+        reason = re.sub(r"^.*?\.cpp:\d+:\s*", "", str(error).strip().splitlines()[-1])
+        raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None
+
+
+def _solver(problem: OCP, ipopt: dict) -> ca.Function:
+    """This thread's IPOPT solver for the structure of ``problem`` and ``ipopt`` (built once)."""
+    key = (problem.structure, tuple(sorted((k, repr(v)) for k, v in ipopt.items())))
+    cache = _LOCAL.__dict__.setdefault("solvers", {})
+    if key not in cache:
+        with _BUILD_LOCK:
+            cache[key] = _build(problem, dict(ipopt))
+    return cache[key]
 
 
 def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult:
@@ -49,7 +69,10 @@ def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult
         Controls to start from; the states are their rollout.  Default: the
         midpoint of the control box.
     **ipopt_options
-        Passed to IPOPT (defaults: ``tol=1e-10``, ``max_iter=3000``, silent).
+        Passed to IPOPT (defaults: ``tol=1e-10``, ``max_iter=3000``, silent); an
+        option IPOPT refuses is a ``ValueError`` naming ``ipopt_options``.
+
+    Safe to call from several threads at once: each thread has its own solver.
 
     Returns
     -------
@@ -57,11 +80,7 @@ def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult
         ``x`` is the rollout of the optimal ``u``; ``success`` and ``message``
         are IPOPT's.
     """
-    ipopt = {**_DEFAULT_IPOPT, **ipopt_options}
-    key = (problem.structure, tuple(sorted((k, repr(v)) for k, v in ipopt.items())))
-    if key not in _NLP_CACHE:
-        _NLP_CACHE[key] = _build(problem, dict(ipopt))
-    solver = _NLP_CACHE[key]
+    solver = _solver(problem, {**_DEFAULT_IPOPT, **ipopt_options})
     plant, N = problem.plant, problem.horizon
     u0 = initial_controls(problem, initial_guess)
     x_guess = problem.rollout(u0)
