@@ -30,6 +30,9 @@ from .greedy import GreedyStep, box_qp_argmin, candidate_grid
 
 __all__ = ["GreedyPolicy", "GreedyStep", "LSPIf", "box_qp_argmin", "candidate_grid"]
 
+# Largest accepted condition number of A: beyond it theta has lost 12 of 16 digits
+_MAX_CONDITION = 1e12
+
 
 @dataclass
 class GreedyPolicy:
@@ -39,6 +42,9 @@ class GreedyPolicy:
     ``phi(xbar_m, pi_t(xbar_m))`` at the samples' next states for ``t = 1..N-1``.
     ``next_features`` is ``None`` when the greedy step is in closed form: LSTDf then
     values the actions through the basis's factored form (no (N-1, M, size) array).
+    ``info["next_states"]`` (the greedy step at the samples' next states) and
+    ``info["start_states"]`` record which data the policy belongs to: LSTDf refuses a
+    policy of other samples or start states.
     """
 
     theta: np.ndarray            # (N, size)
@@ -88,7 +94,10 @@ class LSPIf:
         backup: the samples are split in two folds with their own ``theta^f_t``;
         a fold's backup takes the action its own fit selects but values it with the
         other fold's fit, so selection and evaluation errors are independent.
-        The policy is greedy in the folds' mean ``theta_t``.
+        The policy is greedy in the folds' mean ``theta_t``: after the backups its
+        actions at the next states are recomputed from that mean, so LSTDf values
+        the policy that :meth:`act` and the start actions follow (one more greedy
+        step per ``t``).
     clip_values : bool, optional
         Default ``basis.default_clip_values`` (on for the graph Laplacian).
         Clip each bootstrapped value ``V_{t+1}(xbar_m)`` to what ``n`` remaining
@@ -165,11 +174,17 @@ class LSPIf:
             A[np.diag_indices_from(A)] += penalty * np.trace(A) / self.basis.size
             conds.append(np.linalg.cond(A))
             try:
+                # a numerically singular A often factorises anyway, with a pivot at rounding
+                # level, and gives garbage that fits the data (duplicated samples)
+                if not conds[-1] <= _MAX_CONDITION:
+                    raise np.linalg.LinAlgError
                 factor = scipy.linalg.cho_factor(A)
             except np.linalg.LinAlgError:
-                raise ValueError(f"A = sum phi phi^T is singular ({len(Pf)} samples, "
-                                 f"{self.basis.size} features, ridge {ridge}): add samples or "
-                                 f"increase ridge") from None
+                raise ValueError(
+                    f"A = sum phi phi^T is singular (condition number {conds[-1]:.3g}; "
+                    f"{len(Pf)} samples, {self.basis.size} features, features of rank "
+                    f"{np.linalg.matrix_rank(Pf)} on the samples, ridge {ridge}): the data or "
+                    f"the basis is degenerate; add distinct samples or increase ridge") from None
             projections.append(scipy.linalg.cho_solve(factor, Pf.T))
         return projections, conds
 
@@ -225,11 +240,17 @@ class LSPIf:
                 v_next = np.clip(v_next, *_value_bounds(j, h, N - t - 1))
             fit(t, j + v_next)
         theta = th.mean(axis=0)
+        if F > 1:  # the fold's own selections made the backups; the policy is the mean's
+            for t in range(N - 1):
+                acts[t], phi, _ = self.greedy_next(theta[t + 1], features=not closed)
+                if not closed:
+                    feats[t] = phi
         u0, phi0, v0 = self.greedy_start(theta[0])
         fit_res = float(np.sqrt(sq_res / max(sq_tgt, 1e-300)))
         return GreedyPolicy(theta, acts, feats, u0, phi0, v0,
                             {"fit_residual": fit_res, "fold_theta": th,
-                             "next_states": self.greedy_next})
+                             "next_states": self.greedy_next,
+                             "start_states": self.start_states})
 
     def evaluate(self, policy: GreedyPolicy, running_costs, terminal_costs):
         """LSTDf of a fixed policy for every column of the costs (M, F).
@@ -246,6 +267,7 @@ class LSPIf:
         if R.ndim != 2 or R.shape[0] != M or Hc.shape != R.shape:
             raise ValueError(f"costs: expected matching (M={M}, F) running and terminal arrays, "
                              f"got {R.shape}, {Hc.shape}")
+        self._check_policy(policy)
         F = len(self.fold_rows)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))
         projections = self.evaluation_projections
@@ -260,16 +282,34 @@ class LSPIf:
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta
 
+    def _check_policy(self, policy: GreedyPolicy) -> None:
+        """Refuse a policy made for another horizon, other samples or other start states."""
+        if not isinstance(policy, GreedyPolicy):
+            raise ValueError(f"policy: expected a GreedyPolicy, got {type(policy).__name__}")
+        N, M, K = self.horizon, self.x.shape[0], self.start_states.shape[0]
+        made = (np.shape(policy.theta)[0], np.shape(policy.next_actions)[:2],
+                np.shape(policy.start_features)[0])
+        if made != (N, (N - 1, M), K):
+            raise ValueError(f"policy: made for horizon {made[0]}, next actions of shape "
+                             f"{made[1]} and {made[2]} start states; this LSPIf has horizon {N}, "
+                             f"{M} samples and {K} start states")
+        step, starts = policy.info.get("next_states"), policy.info.get("start_states")
+        if step is None or (step is not self.greedy_next
+                            and not np.array_equal(step.states, self.x_next)):
+            raise ValueError("policy: its actions belong to other next states than this LSPIf's "
+                             "samples (a policy of another LSPIf?); make it with this LSPIf's "
+                             "optimise or fixed_policy")
+        if starts is None or (starts is not self.start_states
+                              and not np.array_equal(starts, self.start_states)):
+            raise ValueError("policy: its start actions belong to other start states than this "
+                             "LSPIf's")
+
     def _next_values(self, policy: GreedyPolicy, t: int, theta, rows) -> np.ndarray:
         """``phi(xbar_m, pi(xbar_m))^T theta`` for the samples ``rows``, from the policy's
         stored features or, without them, from the greedy step's factored form."""
         if policy.next_features is not None:
             return policy.next_features[t][rows] @ theta
-        step = policy.info.get("next_states")  # the greedy step that made the policy
-        if step is None or (step is not self.greedy_next
-                            and not np.array_equal(step.states, self.x_next)):
-            raise ValueError("policy: it has no next-state features and its actions belong to "
-                             "other next states than this LSPIf's samples")
+        step = policy.info["next_states"]  # the greedy step that made the policy
         return step.values(policy.next_actions[t][rows], theta, rows=rows)
 
     def fixed_policy(self, policy_fn) -> GreedyPolicy:
@@ -285,8 +325,12 @@ class LSPIf:
         feats = np.stack([self.basis(self.x_next, a) for a in acts]) if N > 1 else \
             np.empty((0, M, self.basis.size))
         u0 = _check_rows("policy actions", policy_fn(0, self.start_states), nu)
+        if len(u0) != len(self.start_states):
+            raise ValueError(f"policy actions: expected {len(self.start_states)} rows at the "
+                             f"start states, got {len(u0)}")
         return GreedyPolicy(np.full((N, self.basis.size), np.nan), acts, feats, u0,
-                            self.basis(self.start_states, u0), np.full(len(u0), np.nan))
+                            self.basis(self.start_states, u0), np.full(len(u0), np.nan),
+                            {"next_states": self.greedy_next, "start_states": self.start_states})
 
     def act(self, policy: GreedyPolicy, t: int, states) -> np.ndarray:
         """``pi_t(x)`` at arbitrary states (K, nx) -> (K, nu), e.g. for rollouts."""

@@ -9,9 +9,15 @@ import threading
 
 import numpy as np
 import pytest
+from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
+from test_model_free_lqr import STATE_BOX, U_BOX, Z_BOX, laplacian_oracle
 
+from mfal.bases import Polynomial
+from mfal.lspi import LSPIf
+from mfal.model_free import ModelFreeOracle
 from models import point_mass
 from ocp import OCP, quadratic_basis, solve_dms
+from studies.auxiliary import auxiliary_transitions
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 W_LQR = np.array([0.8, 0.2])
@@ -72,3 +78,97 @@ def test_unknown_ipopt_option_names_the_field():
     problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
     with pytest.raises(ValueError, match="ipopt_options: No such IPOPT option: foo"):
         solve_dms(problem, foo=1)
+
+
+# ---------------------------------------------------------------- 2. rank-deficient data
+
+def lqr_transitions(samples, seed=0):
+    return auxiliary_transitions(point_mass(mass=MASS), DT, samples, np.random.default_rng(seed),
+                                 state_box=STATE_BOX, control_box=U_BOX)
+
+
+def poly_oracle_on(data):
+    return ModelFreeOracle(data, quadratic_basis(), Polynomial.paper_lqr(scale=Z_BOX),
+                           START_STATES, HORIZON, (-np.inf, np.inf))
+
+
+def test_six_general_samples_stay_exact():
+    oracle = poly_oracle_on(lqr_transitions(6))
+    np.testing.assert_allclose(oracle(W_LQR), riccati_values(W_LQR), rtol=1e-6)
+    assert oracle.condition_number < 1e6
+
+
+def test_duplicated_sample_is_refused_not_valued():
+    # 6 samples, 5 distinct: A factorised with a pivot at rounding level and the oracle gave
+    # v = (-2.89, 0.90), a negative value of x^T x, with a fit residual of 4e-16
+    data = lqr_transitions(6).subset([0, 1, 2, 3, 4, 0])
+    with pytest.raises(ValueError, match=r"singular .*6 samples, 6 features, features of "
+                                         r"rank 5 on the samples, ridge 0.0"):
+        poly_oracle_on(data)
+
+
+def test_too_few_samples_blame_the_data_not_the_control_bounds():
+    with pytest.raises(ValueError, match=r"A = sum phi phi\^T is singular .*5 samples, "
+                                         r"6 features, features of rank 5"):
+        poly_oracle_on(lqr_transitions(6).subset(np.arange(5)))
+
+
+def test_a_duplicate_among_enough_distinct_samples_is_fine():
+    # the check is on the rank, not on duplicates: 6 samples in general position plus a
+    # repeat of one still determine the exact Q
+    oracle = poly_oracle_on(lqr_transitions(6).subset([0, 1, 2, 3, 4, 5, 0]))
+    np.testing.assert_allclose(oracle(W_LQR), riccati_values(W_LQR), rtol=1e-6)
+    assert oracle.condition_number < 1e6
+
+
+# ---------------------------------------------------------------- 3. LSTDf of a foreign policy
+
+@pytest.fixture(scope="module")
+def two_laplacian_oracles():
+    first, second = laplacian_oracle(seed=0, samples=300), laplacian_oracle(seed=1, samples=300)
+    first(W_LQR)
+    return first, second
+
+
+def test_lstdf_refuses_a_policy_of_other_samples(two_laplacian_oracles):
+    first, second = two_laplacian_oracles
+    own, _ = first.lspi.evaluate(first.last.policy, first.running_costs, first.terminal_costs)
+    np.testing.assert_allclose(own.mean(axis=0), first.last.values, rtol=1e-14)
+    # was silently [11.90, 0.59] against its own [1.01, 0.37]
+    with pytest.raises(ValueError, match="policy: its actions belong to other next states"):
+        second.lspi.evaluate(first.last.policy, second.running_costs, second.terminal_costs)
+    smaller = laplacian_oracle(seed=1, samples=200)
+    with pytest.raises(ValueError, match=r"policy: made for horizon 2, next actions of shape "
+                                         r"\(1, 300\).*200 samples"):
+        smaller.lspi.evaluate(first.last.policy, smaller.running_costs, smaller.terminal_costs)
+
+
+def test_lstdf_refuses_a_policy_of_another_horizon(two_laplacian_oracles):
+    first, _ = two_laplacian_oracles
+    lspi = first.lspi
+    longer = LSPIf(lspi.basis, lspi.x, lspi.u, lspi.x_next, lspi.start_states, 3, U_BOX,
+                   candidates=41, refine=1, clip_values=False)  # unclipped: LSTDf is linear
+    policy3 = longer.optimise(first.running_costs @ W_LQR, first.terminal_costs @ W_LQR)
+    # a 3-step policy was truncated silently on the 2-step LSPIf, the reverse an IndexError
+    with pytest.raises(ValueError, match="policy: made for horizon 3.*this LSPIf has horizon 2"):
+        lspi.evaluate(policy3, first.running_costs, first.terminal_costs)
+    with pytest.raises(ValueError, match="policy: made for horizon 2.*this LSPIf has horizon 3"):
+        longer.evaluate(first.last.policy, first.running_costs, first.terminal_costs)
+    values, _ = longer.evaluate(policy3, first.running_costs, first.terminal_costs)
+    assert np.mean(policy3.start_values) == pytest.approx(W_LQR @ values.mean(axis=0),
+                                                          rel=1e-10)
+
+
+# ---------------------------------------------------------------- 4. cross-fitted policy
+
+def test_cross_fit_values_the_policy_greedy_in_the_mean_theta():
+    oracle = laplacian_oracle(seed=0, samples=600, cross_fit=True)
+    v = oracle(W_LQR)
+    policy, lspi = oracle.last.policy, oracle.lspi
+    greedy_in_mean = np.stack([lspi.act(policy, t, lspi.x_next) for t in range(1, lspi.horizon)])
+    # the stored actions were each fold's own: 47 % of them differed by up to 6.75
+    np.testing.assert_array_equal(policy.next_actions, greedy_in_mean)
+    same_policy = lspi.fixed_policy(lambda t, states: lspi.act(policy, t, states))
+    reference, _ = lspi.evaluate(same_policy, oracle.running_costs, oracle.terminal_costs)
+    np.testing.assert_allclose(v, reference.mean(axis=0), rtol=1e-12)  # was 3.6 % apart
+    np.testing.assert_allclose(v, [1.74806379, 0.42470817], rtol=1e-6)
