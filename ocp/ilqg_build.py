@@ -37,6 +37,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from dataclasses import dataclass
 
@@ -266,15 +267,21 @@ def _compile(fns: list, cache_dir: str) -> tuple[list, str]:
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     lib = os.path.join(cache_dir, f"ilqg_passes_{digest}.so")
     if not os.path.exists(lib):
-        # per-process source and library names: workers building the same key at once
-        # must not write into each other's files; the rename is atomic
-        c_file, tmp_lib = f"{lib[:-3]}.{os.getpid()}.c", f"{lib}.{os.getpid()}.tmp"
+        # unique source and library names (mkstemp): processes and threads building the same
+        # key at once must not write into or delete each other's files; the rename is atomic
+        fd, c_file = tempfile.mkstemp(prefix=f"ilqg_passes_{digest}.", suffix=".c",
+                                      dir=cache_dir)
+        tmp_lib = f"{c_file[:-2]}.so.tmp"
         try:
-            with open(c_file, "w") as fh:
+            with os.fdopen(fd, "w") as fh:
                 fh.write(code)
             subprocess.run(["gcc", *_FLAGS, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
                            check=True, capture_output=True)
-            os.replace(tmp_lib, lib)
+            try:
+                os.replace(tmp_lib, lib)
+            except OSError:
+                if not os.path.exists(lib):  # else another builder installed it
+                    raise
         finally:
             for leftover in (c_file, tmp_lib):
                 if os.path.exists(leftover):
@@ -289,6 +296,15 @@ def default_cache_dir() -> str:
 
 
 _CACHE: dict = {}
+_BUILD_LOCK = threading.Lock()  # one build at a time: threads of one structure build it once
+
+
+def _gcc_failure(error: Exception) -> str:
+    """The error and the last lines of gcc's stderr (the cause), for messages."""
+    stderr = getattr(error, "stderr", None) or b""
+    text = stderr.decode(errors="replace") if isinstance(stderr, bytes) else str(stderr)
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return f"{error}" + (f"; gcc: {' | '.join(lines[-5:])}" if lines else "")
 
 
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
@@ -320,7 +336,8 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         Default: when ``gcc`` is on the PATH (a cold build then takes 1.8-5.1 s
         against 1.0-3.3 s for the flattened SX graph, a cached one 0.1-0.25 s,
         and solves run 3-6x faster); if that automatic compile fails, the SX
-        passes are used with a warning.
+        passes are used with a warning (and kept for later automatic builds, but
+        never for ``compile=True``, which raises ``RuntimeError`` with gcc's message).
     n_alphas : int
         Number of step lengths the line-search function rolls out at once; 0
         builds none (the buffered loop rolls out one step length at a time).
@@ -342,20 +359,35 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
             "expand": (not compile) if expand is None else bool(expand),
             "node_shift": bool(node_shift), "compile": compile}
     key = (problem.structure, tuple(sorted(opts.items())), compile, int(n_alphas), cache_dir)
+    # the SX passes an automatic compile fell back to: never what compile=True asked for
+    fallback = (*key, "gcc failed")
+    if automatic and fallback in _CACHE:
+        return _CACHE[fallback]
     if key not in _CACHE:
-        fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
-        if n_alphas:
-            fns.append(_build_line_search(fns[1], n_alphas, opts))
-        library = None
-        try:
-            if compile:
-                fns, library = _compile(fns, cache_dir or default_cache_dir())
-        except (OSError, subprocess.CalledProcessError) as error:
-            if not automatic:
-                raise
-            warnings.warn(f"compile: gcc failed ({error}); using the SX virtual machine")
-            fns = [_flatten(fn, {"expand": expand is None or expand}) for fn in fns]
-        backward, forward, *line_search = fns
-        _CACHE[key] = ILQGFunctions(backward, forward, line_search[0] if line_search else None,
-                                    problem.plant.nx, problem.plant.nu, problem.horizon, library)
-    return _CACHE[key]
+        with _BUILD_LOCK:  # re-checked: another thread may have built it meanwhile
+            if key not in _CACHE and not (automatic and fallback in _CACHE):
+                _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir,
+                                  int(n_alphas))
+    return _CACHE[fallback] if automatic and fallback in _CACHE else _CACHE[key]
+
+
+def _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir, n_alphas):
+    """Build the passes of :func:`build_ilqg` and store them under ``key`` (or ``fallback``
+    when an automatic compile failed)."""
+    fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
+    if n_alphas:
+        fns.append(_build_line_search(fns[1], n_alphas, opts))
+    library = None
+    try:
+        if opts["compile"]:
+            fns, library = _compile(fns, cache_dir or default_cache_dir())
+    except (OSError, subprocess.CalledProcessError) as error:
+        if not automatic:
+            raise RuntimeError(f"compile: gcc failed ({_gcc_failure(error)})") from error
+        warnings.warn(f"compile: gcc failed ({_gcc_failure(error)}); using the SX virtual "
+                      f"machine")
+        fns = [_flatten(fn, {"expand": expand is None or expand}) for fn in fns]
+        key = fallback
+    backward, forward, *line_search = fns
+    _CACHE[key] = ILQGFunctions(backward, forward, line_search[0] if line_search else None,
+                                problem.plant.nx, problem.plant.nu, problem.horizon, library)

@@ -297,7 +297,7 @@ def test_compiled_by_default_when_gcc_exists_else_sx(monkeypatch):
     with pytest.warns(UserWarning, match="gcc failed"):
         fns = build.build_ilqg(other)
     assert fns.backward.class_name() == "SXFunction"
-    with pytest.raises(OSError, match="no gcc"):
+    with pytest.raises(RuntimeError, match="compile: gcc failed.*no gcc"):
         build.build_ilqg(other, box_iterations=3, compile=True)
     result = solve_ilqg(other)
     assert result.success and result.iterations == 1

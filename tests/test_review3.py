@@ -2,16 +2,19 @@
 section per finding: each test failed on the code before its fix."""
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
 import threading
 
+import casadi as ca
 import numpy as np
 import pytest
 from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
 from test_model_free_lqr import STATE_BOX, U_BOX, Z_BOX, laplacian_oracle
 
+import ocp.ilqg_build as build
 from mfal.bases import Polynomial
 from mfal.lspi import LSPIf
 from mfal.model_free import ModelFreeOracle
@@ -172,3 +175,64 @@ def test_cross_fit_values_the_policy_greedy_in_the_mean_theta():
     reference, _ = lspi.evaluate(same_policy, oracle.running_costs, oracle.terminal_costs)
     np.testing.assert_allclose(v, reference.mean(axis=0), rtol=1e-12)  # was 3.6 % apart
     np.testing.assert_allclose(v, [1.74806379, 0.42470817], rtol=1e-6)
+
+
+# ---------------------------------------------------------------- 5, 6. the compile cache
+
+def _passes(problem):
+    opts = {"hessian": "gauss-newton", "second_order": False, "box_iterations": 4,
+            "box_line_search": 6, "expand": False, "node_shift": True, "compile": True}
+    return [build._build_backward(problem, opts), build._build_forward(problem, opts)]
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+def test_two_threads_compiling_one_library_do_not_collide(tmp_path, monkeypatch):
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, 3)
+    fns = _passes(problem)
+    build._native_target()
+    real_run = subprocess.run
+    start, done = threading.Barrier(2, timeout=60), threading.Barrier(2, timeout=60)
+
+    def lockstep_gcc(args, **kwargs):  # both gccs run at once, then both rename
+        if "-shared" not in args:
+            return real_run(args, **kwargs)
+        start.wait()
+        try:
+            return real_run(args, **kwargs)
+        finally:
+            done.wait()
+
+    monkeypatch.setattr(build.subprocess, "run", lockstep_gcc)
+    libraries, errors = [], []
+
+    def compile_once():
+        try:
+            libraries.append(build._compile(fns, str(tmp_path))[1])
+        except Exception as error:  # the old per-pid names: FileNotFoundError in one thread
+            errors.append(error)
+
+    threads = [threading.Thread(target=compile_once) for _ in range(2)]
+    [t.start() for t in threads]
+    [t.join() for t in threads]
+    assert errors == []
+    assert len(libraries) == 2 and libraries[0] == libraries[1]
+    assert sorted(os.listdir(tmp_path)) == [os.path.basename(libraries[0])]  # no leftovers
+    external = ca.external("ilqg_forward", libraries[0])
+    assert external.n_in() == fns[1].n_in()
+
+
+def test_failed_automatic_compile_is_not_served_to_compile_true(monkeypatch):
+    def full_disk(fns, cache_dir):
+        raise subprocess.CalledProcessError(
+            1, ["gcc", "-O2"], stderr=b"cc1: fatal error: ilqg_passes.c: No space left on device\n")
+
+    monkeypatch.setattr(build, "_compile", full_disk)
+    monkeypatch.setattr(build.shutil, "which", lambda name: "/usr/bin/gcc")
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, 13)
+    with pytest.warns(UserWarning, match="gcc failed.*No space left on device"):
+        fallback = build.build_ilqg(problem, box_iterations=2)
+    assert fallback.library is None and fallback.backward.class_name() == "SXFunction"
+    assert build.build_ilqg(problem, box_iterations=2) is fallback  # automatic: built once
+    # compile=True was served the cached SX fallback (library None) without an error
+    with pytest.raises(RuntimeError, match="compile: gcc failed.*No space left on device"):
+        build.build_ilqg(problem, box_iterations=2, compile=True)
