@@ -142,6 +142,9 @@ class OCPResult:
 def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
     """Controls (N, nu) to start from: a previous result, an array, or the box midpoint.
 
+    An array must have shape (N, nu), or (N,) for a single control: any other shape
+    of the same size (a transposed (nu, N) guess, a flattened one) would be reshaped
+    into a scrambled warm start, so it is a ``ValueError`` naming ``initial_guess``.
     Infinite bounds count as 0 for the midpoint.  Guesses are clipped to the box.
     """
     lo, hi = problem.plant.control_bounds
@@ -154,6 +157,8 @@ def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
         u = np.tile(mid, (problem.horizon, 1))
     else:
         u = initial_guess.u if isinstance(initial_guess, OCPResult) else initial_guess
-        u = check_finite("initial_guess", np.reshape(np.asarray(u, float), (-1, shape[1]))
-                         if np.size(u) == np.prod(shape) else u, shape)
+        u = np.asarray(u, float)
+        if shape[1] == 1 and u.shape == shape[:1]:
+            u = u[:, None]
+        u = check_finite("initial_guess", u, shape)
     return np.clip(u, lo, hi)

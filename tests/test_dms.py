@@ -242,7 +242,7 @@ def test_initial_guess_errors_name_the_field():
     with pytest.raises(ValueError, match=r"initial_guess: expected shape \(5, 2\)"):
         solve_dms(problem, initial_guess=np.zeros((4, 2)))
     with pytest.raises(ValueError, match="initial_guess: contains 1 non-finite"):
-        solve_dms(problem, initial_guess=np.r_[np.zeros(9), np.nan])
+        solve_dms(problem, initial_guess=np.r_[np.zeros(9), np.nan].reshape(5, 2))
 
 
 @pytest.mark.parametrize("changes, error, message", [

@@ -18,8 +18,8 @@ import ocp.ilqg_build as build
 from mfal.bases import Polynomial
 from mfal.lspi import LSPIf
 from mfal.model_free import ModelFreeOracle
-from models import point_mass
-from ocp import OCP, quadratic_basis, solve_dms
+from models import point_mass, wrist
+from ocp import OCP, hitting_basis, quadratic_basis, solve_dms, solve_ilqg
 from studies.auxiliary import auxiliary_transitions
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -236,3 +236,24 @@ def test_failed_automatic_compile_is_not_served_to_compile_true(monkeypatch):
     # compile=True was served the cached SX fallback (library None) without an error
     with pytest.raises(RuntimeError, match="compile: gcc failed.*No space left on device"):
         build.build_ilqg(problem, box_iterations=2, compile=True)
+
+
+# ---------------------------------------------------------------- 7. shape of the guess
+
+def test_transposed_initial_guess_is_refused():
+    problem = OCP(wrist(), hitting_basis(), [0.5, 0.03, 0.47], [0.0, 0.0], 0.02, 5)
+    optimum = solve_dms(problem)
+    for guess in (optimum.u.T, optimum.u.ravel(), optimum.u.reshape(10, 1)):
+        for solve in (solve_dms, solve_ilqg):
+            with pytest.raises(ValueError, match=r"initial_guess: expected shape \(5, 2\)"):
+                solve(problem, initial_guess=guess)
+    again = solve_dms(problem, initial_guess=optimum.u)
+    assert again.cost == pytest.approx(optimum.cost, rel=1e-9)
+
+
+def test_one_control_guess_may_be_a_vector():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 6)
+    optimum = solve_dms(problem)
+    from_vector = solve_ilqg(problem, initial_guess=optimum.u[:, 0])
+    assert from_vector.cost == pytest.approx(optimum.cost, rel=1e-9)
+    assert from_vector.iterations <= 1
