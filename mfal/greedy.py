@@ -182,6 +182,9 @@ class GreedyStep:
         if self.closed_form:
             self.form = basis.u_quadratic_form(self.states)
             return
+        if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
+            # the refinement steps are fractions of the box (inf for an infinite one)
+            raise ValueError("control_bounds: a candidate search needs finite control bounds")
         if np.ndim(candidates) == 0:
             self.candidates = candidate_grid(self.lower, self.upper, candidates)
             self.step = (self.upper - self.lower) / (int(candidates) - 1)

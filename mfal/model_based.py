@@ -33,6 +33,30 @@ def get_solver(solver: str | Callable) -> Callable:
     return fn
 
 
+def _process_noise(process_noise, nx: int) -> np.ndarray:
+    """``process_noise`` as a non-negative finite std per state (nx,); ValueError otherwise."""
+    try:
+        sigma = np.asarray(process_noise, dtype=float)
+    except (TypeError, ValueError):
+        sigma = np.full(2, np.nan)  # reported below
+    if sigma.ndim > 1 or sigma.size not in (1, nx) or not np.all(np.isfinite(sigma)) \
+            or np.any(sigma < 0):
+        raise ValueError(f"process_noise: expected a non-negative finite std, a scalar or {nx} "
+                         f"values (one per state), got {process_noise!r}")
+    return np.broadcast_to(sigma.ravel(), (nx,))
+
+
+def _whole(name: str, value, minimum: int) -> int:
+    """``value`` as an int >= ``minimum``; ValueError naming ``name`` otherwise."""
+    try:
+        ok = not isinstance(value, bool) and int(value) == value and value >= minimum
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
 def policy_rollouts(problem: OCP, plan: OCPResult, rollouts: int, process_noise,
                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Monte Carlo rollouts of a plan's policy on ``problem``'s model.
@@ -45,7 +69,8 @@ def policy_rollouts(problem: OCP, plan: OCPResult, rollouts: int, process_noise,
     """
     plant, N = problem.plant, problem.horizon
     lo, hi = plant.control_bounds
-    sigma = np.broadcast_to(np.asarray(process_noise, dtype=float), (plant.nx,))
+    sigma = _process_noise(process_noise, plant.nx)
+    rollouts = _whole("rollouts", rollouts, 1)
     step = problem.step.map(rollouts)
     X = np.empty((rollouts, N + 1, plant.nx))
     U = np.empty((rollouts, N, plant.nu))
@@ -100,12 +125,11 @@ class ModelBasedOracle:
         starts = np.atleast_2d(np.asarray(start_states, dtype=float))
         self.problems = [OCP(plant, basis, np.ones(basis.size) / basis.size, x0, dt, horizon,
                              integrator, substeps) for x0 in starts]
-        if int(rollouts) < 1:
-            raise ValueError(f"rollouts: must be >= 1, got {rollouts}")
         self.solve = get_solver(solver)
         self.solver_options = solver_options
-        self.rollouts, self.process_noise = int(rollouts), process_noise
-        self.rng = np.random.default_rng(seed)
+        self.rollouts = _whole("rollouts", rollouts, 1)
+        self.process_noise = _process_noise(process_noise, plant.nx)
+        self.rng = np.random.default_rng(_whole("seed", seed, 0))
         self.warm_start = warm_start
         self.plans: list[OCPResult | None] = [None] * len(self.problems)
         self.failures = 0
@@ -152,6 +176,12 @@ def expert_demonstrations(plant: Plant, basis: CostBasis, weights, start_states:
     RuntimeError
         If a plan fails: a demonstration must be optimal to be evidence.
     """
+    try:
+        noise_ok = bool(np.isfinite(float(sensor_noise)) and sensor_noise >= 0)
+    except (TypeError, ValueError):
+        noise_ok = False
+    if not noise_ok:
+        raise ValueError(f"sensor_noise: must be a non-negative finite std, got {sensor_noise!r}")
     solve = get_solver(solver)
     X, U = [], []
     for x0 in np.atleast_2d(np.asarray(start_states, dtype=float)):

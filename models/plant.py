@@ -58,7 +58,7 @@ class Plant:
         ``control`` only (no free symbols).
     control_bounds : (lo, hi)
         Box on the controls, each of length ``nu``; entries may be infinite but
-        ``lo <= hi`` must hold.
+        ``lo <= hi`` must hold, with ``lo < inf`` and ``hi > -inf``.
     state_names, control_names : sequence of str, optional
         Defaults to the symbols' names.
     """
@@ -98,6 +98,11 @@ class Plant:
             i = int(np.argmax(lo > hi))
             raise ValueError(f"control_bounds: lo > hi for control {self.control_names[i]!r} "
                              f"({lo[i]} > {hi[i]})")
+        empty = (lo == np.inf) | (hi == -np.inf)  # no finite control lies in the box
+        if empty.any():
+            i = int(np.argmax(empty))
+            raise ValueError(f"control_bounds: control {self.control_names[i]!r} has no finite "
+                             f"value in [{lo[i]}, {hi[i]}] (lo = +inf or hi = -inf)")
         self.control_lower, self.control_upper = lo, hi
         self.dynamics = dynamics
         self._discrete: dict = {}

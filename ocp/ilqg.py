@@ -223,7 +223,7 @@ def _prepare(problem: OCP, options: dict):
     if unknown:
         raise ValueError(f"options: unknown ILQG option(s) {', '.join(unknown)}")
     opt = {**_DEFAULTS, **{k: v for k, v in options.items() if k in _DEFAULTS}}
-    for name in ("tol", "mu_max", "accept_ratio"):
+    for name in ("tol", "mu_max", "accept_ratio", "mu_init", "mu_power", "full_step_ratio"):
         if not (np.isfinite(opt[name]) and opt[name] >= 0):
             raise ValueError(f"{name}: must be finite and non-negative, got {opt[name]}")
     if not (np.isfinite(opt["mu_min"]) and opt["mu_min"] > 0):  # 0 would never leave mu = 0

@@ -57,10 +57,17 @@ class OCP:
         set_ = object.__setattr__
         set_(self, "weights", self.basis.check_weights(self.weights))
         set_(self, "x0", check_finite("x0", np.ravel(self.x0), (self.plant.nx,)))
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"horizon: must be a positive integer, got {self.horizon}")
+        try:
+            integral = int(self.horizon) == self.horizon
+        except (TypeError, ValueError, OverflowError):  # NaN, inf, a string
+            integral = False
+        if not integral or self.horizon < 1:
+            raise ValueError(f"horizon: must be a positive integer, got {self.horizon!r}")
         set_(self, "horizon", int(self.horizon))
-        set_(self, "dt", float(self.dt))
+        try:
+            set_(self, "dt", float(self.dt))
+        except (TypeError, ValueError):
+            raise ValueError(f"dt: must be a positive finite number, got {self.dt!r}") from None
         self.step  # validates dt, integrator and substeps
 
     @property

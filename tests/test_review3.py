@@ -16,9 +16,11 @@ from test_model_free_lqr import STATE_BOX, U_BOX, Z_BOX, laplacian_oracle
 
 import ocp.ilqg_build as build
 from mfal.bases import Polynomial
+from mfal.greedy import GreedyStep
 from mfal.lspi import LSPIf
+from mfal.model_based import ModelBasedOracle, expert_demonstrations, policy_rollouts
 from mfal.model_free import ModelFreeOracle
-from models import point_mass, wrist
+from models import Plant, point_mass, wrist
 from ocp import OCP, hitting_basis, quadratic_basis, solve_dms, solve_ilqg
 from studies.auxiliary import auxiliary_transitions
 
@@ -257,3 +259,85 @@ def test_one_control_guess_may_be_a_vector():
     from_vector = solve_ilqg(problem, initial_guess=optimum.u[:, 0])
     assert from_vector.cost == pytest.approx(optimum.cost, rel=1e-9)
     assert from_vector.iterations <= 1
+
+
+# ---------------------------------------------------------------- 8. validation
+
+@pytest.mark.parametrize("option, value", [
+    ("mu_init", np.nan), ("mu_init", -1e6), ("mu_power", np.nan), ("mu_power", np.inf),
+    ("full_step_ratio", np.nan), ("full_step_ratio", -0.5)])
+def test_ilqg_schedule_options_are_checked(option, value):
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    with pytest.raises(ValueError, match=f"{option}: must be finite and non-negative"):
+        solve_ilqg(problem, **{option: value})
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"horizon": np.nan}, "horizon: must be a positive integer"),
+    ({"horizon": np.inf}, "horizon: must be a positive integer"),
+    ({"dt": "abc"}, "dt: must be a positive finite number"),
+    ({"dt": None}, "dt: must be a positive finite number")])
+def test_ocp_grid_errors_name_the_field(changes, message):
+    fields = {"horizon": 3, "dt": 0.02, **changes}
+    with pytest.raises(ValueError, match=message):
+        OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], **fields)
+
+
+@pytest.mark.parametrize("bounds", [(np.inf, np.inf), (-np.inf, -np.inf),
+                                    ([0, np.inf], [1, np.inf])])
+def test_plant_refuses_a_box_without_finite_controls(bounds):
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2 if np.ndim(bounds[0]) else 1)
+    rhs = ca.vertcat(x[1], ca.sum1(u))
+    with pytest.raises(ValueError, match="control_bounds: control .* has no finite value"):
+        Plant("pm", x, u, rhs, bounds)
+
+
+def test_plant_keeps_one_sided_infinite_bounds():
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    plant = Plant("pm", x, u, ca.vertcat(x[1], u), (-np.inf, 2.0))
+    assert plant.control_bounds[0][0] == -np.inf and plant.control_bounds[1][0] == 2.0
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"process_noise": np.nan, "rollouts": 3}, "process_noise: expected a non-negative"),
+    ({"process_noise": [0.1, 0.1, 0.1], "rollouts": 3}, "process_noise: .* or 2 values"),
+    ({"process_noise": -1.0, "rollouts": 3}, "process_noise: expected a non-negative"),
+    ({"rollouts": 2.5}, r"rollouts: must be an integer >= 1, got 2.5"),
+    ({"rollouts": 0}, r"rollouts: must be an integer >= 1"),
+    ({"seed": -1}, r"seed: must be an integer >= 0, got -1"),
+    ({"seed": 1.5}, r"seed: must be an integer >= 0")])
+def test_model_based_oracle_options_are_checked(options, message):
+    with pytest.raises(ValueError, match=message):
+        ModelBasedOracle(point_mass(0.05), quadratic_basis(), START_STATES, DT, 2, **options)
+
+
+def test_model_based_noise_checks_keep_valid_values():
+    oracle = ModelBasedOracle(point_mass(0.05), quadratic_basis(), START_STATES, DT, 2,
+                              rollouts=4, process_noise=[0.0, 0.1], seed=3)
+    np.testing.assert_array_equal(oracle.process_noise, [0.0, 0.1])
+    plan = oracle.plan(W_LQR)[0]
+    problem = oracle.problems[0].replace(weights=W_LQR)
+    X, _ = policy_rollouts(problem, plan, 4, [0.0, 0.1], np.random.default_rng(0))
+    assert X.shape == (4, 3, 2) and np.std(X[:, 1, 1]) > 0 and np.ptp(X[:, 1, 0]) == 0
+    with pytest.raises(ValueError, match="process_noise"):
+        policy_rollouts(problem, plan, 4, [0.1, 0.1, 0.1], np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("noise", [-1.0, np.nan, "abc"])
+def test_expert_sensor_noise_is_checked(noise):
+    with pytest.raises(ValueError, match="sensor_noise: must be a non-negative finite std"):
+        expert_demonstrations(point_mass(0.05), quadratic_basis(), W_LQR, START_STATES, DT, 2,
+                              sensor_noise=noise)
+
+
+def test_candidate_search_refuses_infinite_bounds_with_explicit_candidates():
+    basis = Polynomial(2, 1, degree=3, scale=Z_BOX)  # cubic in u: no closed form
+    assert not basis.quadratic_in_u
+    states = np.zeros((3, 2))
+    candidates = np.linspace(-6.0, 6.0, 41)[:, None]
+    # was accepted; the refinement step (hi - lo) / 40 = inf gave non-finite basis inputs
+    with pytest.raises(ValueError, match="control_bounds: a candidate search needs finite"):
+        GreedyStep(basis, states, [-np.inf], [np.inf], candidates=candidates)
+    step = GreedyStep(basis, states, [-6.0], [6.0], candidates=candidates)
+    u, _, q = step(np.r_[np.zeros(basis.size - 1), 1.0])
+    assert np.all(np.isfinite(u)) and np.all(np.isfinite(q))
