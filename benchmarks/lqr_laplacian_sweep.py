@@ -187,13 +187,54 @@ CONFIGS = [
 ]
 
 
+def density_rows(seeds, mwal_seeds) -> list[str]:
+    """Fit, greedy-action and MF-MWAL errors against the graph's density and size."""
+    lines = ["## Graph density: k neighbours and eigenvector count (m = 0.02, the study's box)",
+             "", "k = 124 = L - 1 connects every pair of nodes: a full Gaussian graph, whose "
+             "Nystrom-extended eigenvectors are smooth enough to fit Q's small u-dependence.", "",
+             "| configuration | M | Q_1 fit residual | du0 | e_greedy (state, ctrl) "
+             "| MF-MWAL weight error per seed | mean |", "|---|---|---|---|---|---|---|"]
+    dense = dict(mass=0.02, f=1.15, reject=True, ranges=[3.7, 0.6])
+    for kw in (dict(zscale=3.0, n_eig=20, width=0.4), dict(zscale=3.0, n_eig=100, width=0.4),
+               dict(zscale=3.0, n_eig=20, width=0.4, k=124),
+               dict(zscale=3.0, n_eig=60, width=0.4, k=124),
+               dict(zscale=4.0, n_eig=100, width=0.4, k=124),
+               dict(zscale=3.0, n_eig=100, width=0.5, k=124)):  # the study's
+        c = config(**dense, **kw)
+        for M in (300, 900):
+            d = diagnose(c, M, seeds)
+            e = weight_errors(c, M, mwal_seeds)
+            lines.append(f"| {label(c)} | {M} | {d['fit']:.4f} | {d['du0']:.3f} | "
+                         f"{np.round(d['e_greedy'], 3).tolist()} | {np.round(e, 3).tolist()} | "
+                         f"{e.mean():.3f} |")
+            print(lines[-1], flush=True)
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 seeds, fewer MWAL runs")
-    ap.add_argument("--out", default="benchmarks/results/lqr_laplacian.md")
+    ap.add_argument("--out", default=None, help="default: benchmarks/results/lqr_laplacian.md, "
+                    "with --density lqr_laplacian_density.md")
+    ap.add_argument("--density", action="store_true",
+                    help="only the graph-density section (k, eigenvectors, M)")
     args = ap.parse_args()
     seeds = range(2 if args.quick else 4)
     start = time.perf_counter()
+    if args.density:
+        out = Path(args.out or "benchmarks/results/lqr_laplacian_density.md")
+        lines = ["# Graph-Laplacian MF-MWAL on the LQR case: graph density", "",
+                 f"`python benchmarks/lqr_laplacian_sweep.py --density"
+                 f"{' --quick' if args.quick else ''}`, diagnostics over seeds {list(seeds)} "
+                 f"at w* = {W_STAR.tolist()} (see lqr_laplacian.md for the columns), MF-MWAL "
+                 f"over seeds {list(range(2 if args.quick else 6))}.", ""]
+        lines += density_rows(seeds, range(2 if args.quick else 6))
+        lines += ["", f"Total time {time.perf_counter() - start:.0f} s.", ""]
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("\n".join(lines))
+        print(f"wrote {out}")
+        return
+    args.out = args.out or "benchmarks/results/lqr_laplacian.md"
     lines = ["# Graph-Laplacian model-free MWAL on the LQR case: diagnosis", "",
              f"`python benchmarks/lqr_laplacian_sweep.py{' --quick' if args.quick else ''}`, "
              f"seeds {list(seeds)}, M = 300, w* = {W_STAR.tolist()}.  Relative errors "

@@ -56,8 +56,12 @@ SETTINGS = {
     "keep_next_in_box": True,
     "poly_samples": 6,
     # graph scaled by a box 3x the sampling box: nodes beyond the data keep the fit
-    # away from the eigenvectors' boundary behaviour (measured: state error -1.04 -> -0.26)
-    "laplacian": {"reference": 125, "n_eigenvectors": 20, "k": 30, "kernel_width": 0.4,
+    # away from the eigenvectors' boundary behaviour (measured: state error -1.04 -> -0.26).
+    # k = L - 1 (every node linked: a full Gaussian graph) and 100 eigenvectors: a unit
+    # move of u_0 from its optimum changes Q_0 by 7e-4 of its range, below what the sparse
+    # k = 30 graph's 20 vectors fit (weight error 0.26-0.28 at every M; now, 50 trials:
+    # 0.031 / 0.015 / 0.016 at M = 300 / 600 / 900).  benchmarks/results/lqr_laplacian_density.md
+    "laplacian": {"reference": 125, "n_eigenvectors": 100, "k": 124, "kernel_width": 0.5,
                   "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
 }
 

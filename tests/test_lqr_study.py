@@ -1,5 +1,5 @@
 """The LQR study (Table I) end to end through the runner: exact methods agree, the
-wrong model is visibly wrong, and the graph-Laplacian method's measured error level."""
+wrong model is visibly wrong, and the graph-Laplacian method comes within a few 1e-2."""
 
 import numpy as np
 import pytest
@@ -35,10 +35,10 @@ def test_incorrect_model_is_identifiably_wrong(summary):
 
 
 def test_laplacian_weight_error_level(summary):
-    # Measured (seed 1, trials 0-1): 0.68, 0.28.  NOT the paper's 10e-3: over 10 trials
-    # 7 of 10 end at the vertex w = (1, 0) (error 0.283); the greedy step exploits
-    # fitting errors (benchmarks/results/lqr_laplacian.md).  A regression guard only.
+    # Measured (seed 1, trials 0-1): 0.032, 0.008; over 50 trials (seed 0) 0.031 +- 0.023
+    # (paper 0.010 +- 0.013).  The sparse k = 30 graph with 20 eigenvectors erred by
+    # 0.68 and 0.28 here (the vertex w = (1, 0)): this guards the full graph's accuracy.
     err = np.array(summary["methods"]["mf_laplacian_300"]["weight_error"]["values"])
     assert np.all(np.isfinite(err))
-    assert err.mean() < 0.65
-    assert err.max() < 0.9
+    assert err.max() < 0.08
+    assert err.mean() < 0.05
