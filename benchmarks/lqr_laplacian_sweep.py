@@ -227,7 +227,8 @@ def main() -> None:
                  f"`python benchmarks/lqr_laplacian_sweep.py --density"
                  f"{' --quick' if args.quick else ''}`, diagnostics over seeds {list(seeds)} "
                  f"at w* = {W_STAR.tolist()} (see lqr_laplacian.md for the columns), MF-MWAL "
-                 f"over seeds {list(range(2 if args.quick else 6))}.", ""]
+                 f"over seeds {list(range(2 if args.quick else 6))}.  Labels list what differs "
+                 f"from the sweep's BASE (n_eig=60, k=30, width=0.6, zscale=1).", ""]
         lines += density_rows(seeds, range(2 if args.quick else 6))
         lines += ["", f"Total time {time.perf_counter() - start:.0f} s.", ""]
         out.parent.mkdir(parents=True, exist_ok=True)
