@@ -231,9 +231,10 @@ class GraphLaplacian(ValueBasis):
         order = np.argsort(-mu)
         mu, V = mu[order], V[:, order]
         if np.any(np.abs(mu) < MIN_NYSTROM_EIGENVALUE):
-            raise ValueError(f"n_eigenvectors: eigenvalue {mu.min():.2e} of D^-1/2 W D^-1/2 is "
-                             f"below {MIN_NYSTROM_EIGENVALUE}; Nystrom divides by it, amplifying "
-                             f"rounding: use fewer eigenvectors or a wider kernel")
+            small = mu[np.argmin(np.abs(mu))]  # the offending one (mu.min() may be -0.01)
+            raise ValueError(f"n_eigenvectors: eigenvalue {small:.2e} of D^-1/2 W D^-1/2 is "
+                             f"below {MIN_NYSTROM_EIGENVALUE} in magnitude; Nystrom divides by "
+                             f"it, amplifying rounding: use fewer eigenvectors or a wider kernel")
         V = V * np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(n)])  # deterministic sign
         self.mu = mu
         self.eigenvalues = 1.0 - mu        # of the normalised Laplacian, ascending

@@ -131,3 +131,14 @@ def test_stacked_basis_concatenates_columns_and_quadratic_forms():
     assert not Stacked(lap, a).quadratic_in_u
     with pytest.raises(ValueError, match="different input sizes"):
         Stacked(a, Polynomial.paper_lqr())
+
+
+def test_nystrom_refusal_names_the_offending_eigenvalue():
+    # this draw's 110 largest mu include 6.5e-6 and negative ones near -0.01; the message
+    # must quote the one below the bound, not the most negative
+    rng = np.random.default_rng(23)
+    with pytest.raises(ValueError, match="n_eigenvectors") as info:
+        GraphLaplacian(110, k=30, kernel_width=0.6, reference=125, rng=rng,
+                       scale=([-3, -3, -3], [3, 3, 3]))
+    quoted = float(str(info.value).split("eigenvalue ")[1].split(" ")[0])
+    assert abs(quoted) < 1e-5
