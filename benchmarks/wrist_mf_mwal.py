@@ -5,8 +5,10 @@ the 5 starts (the demonstrations).  Each trial draws new auxiliary data (M = 600
 and reference samples, then runs :func:`mfal.mwal.mwal` (adaptive step rule,
 ranges (0.5, 30, 1)) from uniform weights.  Needs ``mfal.mwal`` (the lead's MWAL loop).
 
-Run from the repository root: ``python benchmarks/wrist_mf_mwal.py [trials] [label filter]``
-(with a filter it only prints).
+Run from the repository root: ``python benchmarks/wrist_mf_mwal.py [trials] [label filter]``;
+with a filter only the settings whose label contains it run. If the results file was
+written by a full run with the same description (trials, task scaling, ...), the other
+settings' rows of that run are kept; otherwise a filtered run only prints.
 Writes ``benchmarks/results/wrist_mf_mwal.md``.
 """
 
@@ -60,18 +62,26 @@ def trial(seed, basis_opts, oracle_opts, dt, horizon, ve):
         time.perf_counter() - t, res.iterations
 
 
+def header() -> list[str]:
+    return ["# Wrist: MF-MWAL weight error (issue 6)", "",
+            f"{TRIALS} trials (seeds 0..{TRIALS - 1}), M = 600, L = 125, 11x11 candidates, "
+            f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, "
+            "<= 150 iterations, ranges (0.5, 30, 1); w* = "
+            f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
+            "Time = oracle construction + whole MWAL run.", "",
+            "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
+            "| iterations (median) |", "|---|---|---|---|---|---|"]
+
+
 def main() -> None:
     ve = wc.optimal_values()
-    lines = ["# Wrist: MF-MWAL weight error (issue 6)", "",
-             f"{TRIALS} trials (seeds 0..{TRIALS - 1}), M = 600, L = 125, 11x11 candidates, "
-             f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, "
-             "<= 150 iterations, ranges (0.5, 30, 1); w* = "
-             f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
-             "Time = oracle construction + whole MWAL run.", "",
-             "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
-             "| iterations (median) |", "|---|---|---|---|---|---|"]
-    for label, bopt, oopt, dt, horizon in SETTINGS:
+    lines = header()
+    out = ROOT / "results" / "wrist_mf_mwal.md"
+    kept = kept_rows(out, lines) if ONLY else None
+    for i, (label, bopt, oopt, dt, horizon) in enumerate(SETTINGS):
         if ONLY not in label:
+            if kept is not None:
+                lines.append(kept[i])
             continue
         rows = [trial(s, bopt, oopt, dt, horizon, ve) for s in range(TRIALS)]
         err = np.array([r[1] for r in rows])
@@ -81,8 +91,23 @@ def main() -> None:
                 f"| {np.median([r[3] for r in rows]):.0f} |")
         lines.append(line)
         print(line, flush=True)
-    if not ONLY:  # a partial run only prints
-        (ROOT / "results" / "wrist_mf_mwal.md").write_text("\n".join(lines) + "\n")
+    if not ONLY or kept is not None:
+        out.write_text("\n".join(lines) + "\n")
+    else:
+        print(f"(filtered run: {out.name} has no full run of this description; not written)")
+
+
+def kept_rows(out: Path, header: list[str]) -> list[str] | None:
+    """The rows, in ``SETTINGS`` order, of the last full run in ``out`` if it has this
+    run's header and one row per setting (labels repeat, so rows are matched by position)."""
+    if not out.exists():
+        return None
+    old = out.read_text().splitlines()
+    rows = old[len(header):]
+    if old[:len(header)] != header or len(rows) != len(SETTINGS) or any(
+            not row.startswith(f"| {label} |") for row, (label, *_) in zip(rows, SETTINGS)):
+        return None
+    return rows
 
 
 if __name__ == "__main__":
