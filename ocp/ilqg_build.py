@@ -361,19 +361,20 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
     key = (problem.structure, tuple(sorted(opts.items())), compile, int(n_alphas), cache_dir)
     # the SX passes an automatic compile fell back to: never what compile=True asked for
     fallback = (*key, "gcc failed")
-    if automatic and fallback in _CACHE:
-        return _CACHE[fallback]
-    if key not in _CACHE:
+    lookup = (fallback, key) if automatic else (key,)
+    found = next((_CACHE[k] for k in lookup if k in _CACHE), None)
+    if found is None:
         with _BUILD_LOCK:  # re-checked: another thread may have built it meanwhile
-            if key not in _CACHE and not (automatic and fallback in _CACHE):
-                _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir,
-                                  int(n_alphas))
-    return _CACHE[fallback] if automatic and fallback in _CACHE else _CACHE[key]
+            found = next((_CACHE[k] for k in lookup if k in _CACHE), None)
+            if found is None:
+                found = _build_into_cache(problem, opts, key, fallback, automatic, expand,
+                                          cache_dir, int(n_alphas))
+    return found
 
 
 def _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir, n_alphas):
-    """Build the passes of :func:`build_ilqg` and store them under ``key`` (or ``fallback``
-    when an automatic compile failed)."""
+    """Build the passes of :func:`build_ilqg`, store them under ``key`` (or ``fallback``
+    when an automatic compile failed) and return them."""
     fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
     if n_alphas:
         fns.append(_build_line_search(fns[1], n_alphas, opts))
@@ -391,3 +392,4 @@ def _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir
     backward, forward, *line_search = fns
     _CACHE[key] = ILQGFunctions(backward, forward, line_search[0] if line_search else None,
                                 problem.plant.nx, problem.plant.nu, problem.horizon, library)
+    return _CACHE[key]
