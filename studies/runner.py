@@ -6,7 +6,10 @@ Every (method, trial) pair is one task with its own seed derived from the
 study seed and the trial index, so results do not depend on the executor, the
 number of jobs or the order of completion.  Each finished task is written
 atomically to ``DIR/trials/<method>/<trial>.json`` by the parent process; a
-rerun with the same arguments loads those and runs only what is missing.
+rerun with the same arguments loads those and runs only what is missing.  A
+trial that raises, is lost when a worker process dies, or cannot be written stops
+no other trial; the run then ends in one :class:`TrialsFailed` naming them all
+(:mod:`studies.trial_failures`) and writes no summary.
 
 ``summary.json`` is a pure function of the trial files.  Its only
 non-deterministic entries are the measured ``wall_time_s``.
@@ -20,14 +23,17 @@ import operator
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["Study", "STUDIES", "TrialsFailed", "get_study", "run_study", "trial_seed",
-           "summarise", "load_trials", "write_json", "mwal_record"]
+from .trial_failures import FailedTrials, TrialsFailed, WorkerPoolBroken
+
+__all__ = ["Study", "STUDIES", "TrialsFailed", "WorkerPoolBroken", "get_study", "run_study",
+           "trial_seed", "summarise", "load_trials", "write_json", "mwal_record"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
 STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",
@@ -154,17 +160,6 @@ def summarise(study_name: str, seed: int, trials: int, settings: dict,
                       "methods": methods})
 
 
-class TrialsFailed(RuntimeError):
-    """Some trials raised; every other trial finished and was saved.
-
-    ``failures`` holds ``(method, trial, exception)`` per failed trial.
-    """
-
-    def __init__(self, message: str, failures: list):
-        super().__init__(message)
-        self.failures = failures
-
-
 def _client(scheduler: str):
     try:
         from distributed import Client
@@ -174,6 +169,14 @@ def _client(scheduler: str):
         return Client(scheduler)  # dask's default connection timeout (30 s)
     except OSError as err:  # TimeoutError is an OSError
         raise ValueError(f"scheduler: cannot connect to {scheduler}: {err}") from err
+
+
+def _outcome(result: Callable[[], dict]) -> tuple[dict | None, Exception | None]:
+    """``(record, None)`` from a trial's result getter, or ``(None, the error it raised)``."""
+    try:
+        return result(), None
+    except Exception as exc:  # one trial's failure must not discard the others' work
+        return None, exc
 
 
 def _count(name: str, value, minimum: int) -> int:
@@ -254,54 +257,55 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
             else:
                 todo.append((m, t))
 
-    failures: list[tuple[str, int, BaseException]] = []
+    failed = FailedTrials()
 
-    def finish(task, result):
-        """Save a finished trial at once; a failed one is noted and the others go on."""
-        try:
-            rec = result()
-        except Exception as exc:  # one trial's failure must not discard the others' work
-            failures.append((*task, exc))
+    def finish(task, rec, error):
+        """Save a finished trial at once; a failed or unsaved one is noted, the others go on."""
+        if error is not None:
+            failed.add(task, error)
         else:
-            write_json(out / "trials" / rec["method"] / f"{rec['trial']:04d}.json", rec)
-            records[rec["method"]].append(rec)
+            path = out / "trials" / rec["method"] / f"{rec['trial']:04d}.json"
+            try:
+                write_json(path, rec)
+            except Exception as err:  # disk full, no permission: keep saving the others
+                failed.add_unsaved(task, path, err)
+            else:
+                records[rec["method"]].append(rec)
         if bar:
             bar.update()
 
-    # connect before the progress bar starts, so that a failure prints one clean line
-    client = _client(scheduler) if scheduler else None
-    bar = None
-    if progress and todo:
-        from tqdm import tqdm
-        bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
     # a registered study travels by name; any other Study object travels whole
     registered = spec.name in STUDIES and get_study(spec.name) is spec
     args = [(spec.name if registered else spec, m, t, seed, cfg) for m, t in todo]
-    if client is not None:
-        from distributed import as_completed as dask_completed
-        with client:
+    bar = None
+    with ExitStack() as cleanup:  # the client and the bar close however the run ends
+        # connect before the progress bar starts, so that a failure prints one clean line
+        client = cleanup.enter_context(_client(scheduler)) if scheduler else None
+        if progress and todo:
+            from tqdm import tqdm
+            bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
+            cleanup.callback(bar.close)
+        if client is not None:
+            from distributed import as_completed as dask_completed
             futures = {client.submit(execute_trial, *a, pure=False): task
                        for a, task in zip(args, todo)}
             for fut in dask_completed(list(futures)):
-                finish(futures[fut], fut.result)
-    elif jobs == 1 or len(args) <= 1:
-        for a, task in zip(args, todo):
-            finish(task, lambda a=a: execute_trial(*a))
-    else:
-        import multiprocessing as mp
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
-            for fut in as_completed(futures):
-                finish(futures[fut], fut.result)
-    if bar:
-        bar.close()
-    if failures:
-        failures.sort(key=lambda f: (f[0], f[1]))
-        listed = "; ".join(f"{m} trial {t}: {type(e).__name__}: {e}" for m, t, e in failures[:3])
-        raise TrialsFailed(f"{len(failures)} of {len(todo)} trials failed ({listed}"
-                           f"{'; ...' if len(failures) > 3 else ''}); the other trials are "
-                           f"saved under {out / 'trials'} and a rerun resumes from them",
-                           failures) from failures[0][2]
+                finish(futures[fut], *_outcome(fut.result))
+        elif jobs == 1 or len(args) <= 1:
+            for a, task in zip(args, todo):
+                finish(task, *_outcome(lambda a=a: execute_trial(*a)))
+        else:
+            import multiprocessing as mp
+            with ProcessPoolExecutor(max_workers=jobs,
+                                     mp_context=mp.get_context("spawn")) as pool:
+                futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
+                for fut in as_completed(futures):
+                    # exception(), not result(): the pool's one BrokenProcessPool, raised
+                    # once per pending trial, would grow a traceback per trial
+                    error = fut.exception()
+                    finish(futures[fut], fut.result() if error is None else None, error)
+    if failed:
+        raise failed.error(len(todo), sum(map(len, records.values())), out / "trials")
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
     for m in methods:
         if m in spec.seed_independent:
