@@ -22,14 +22,17 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 
 from .demonstrations import Demonstrations
-from .recordings import Recording
+from .impact import contact_time, detect_impact, peak_time
+from .recordings import Recording, label_key
 
 __all__ = [
     "Smoothing",
     "average_trials",
     "demonstrations_from_recordings",
     "detect_impact",
+    "impact_time",
     "interval_means",
+    "label_key",
     "preprocess_trial",
     "resample_window",
     "smooth",
@@ -38,6 +41,11 @@ __all__ = [
     "velocity",
     "window_means",
 ]
+
+
+# Samples this close [sampling periods] after the fitted contact (accurate to ~1e-6 of a
+# sample) hold the contact state itself and stay in a trial cut at the impact.
+_AT_CONTACT = 1e-3
 
 
 @dataclass(frozen=True)
@@ -61,9 +69,23 @@ class Smoothing:
     savgol_window: int = 11
     edge: str = "quadratic"
 
+    def __post_init__(self):
+        for name in ("angle_cutoff", "emg_cutoff"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be a positive cut-off in Hz, got {value}")
+        if int(self.order) != self.order or self.order < 1:
+            raise ValueError(f"order: must be a positive integer, got {self.order}")
+        if self.velocity not in ("gradient", "savgol"):
+            raise ValueError(f"velocity: must be 'gradient' or 'savgol', got {self.velocity!r}")
+        if int(w := self.savgol_window) != w or w < 5 or w % 2 == 0:
+            raise ValueError(f"savgol_window: must be an odd integer >= 5 (a cubic fit), got {w}")
+        if self.edge not in ("odd", "quadratic"):
+            raise ValueError(f"edge: must be 'odd' or 'quadratic', got {self.edge!r}")
+
 
 def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
-           edge: str = "quadratic") -> np.ndarray:
+           edge: str = "quadratic", *, name: str | Sequence[str] = "signal") -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``).
 
     Each end is padded over six periods of the cut-off, long enough for the filter's
@@ -71,33 +93,47 @@ def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
     ``edge="quadratic"`` pads with a quadratic fitted to the last cut-off period of
     samples, which keeps value, slope and curvature: the velocity at a trial cut at
     the impact is the quantity of interest.  ``edge="odd"`` pads with the point
-    reflection (value and slope only).
+    reflection (value and slope only), which needs six cut-off periods of samples.
+    ``name`` is what error messages call the signal (e.g. ``"angle"``), or a sequence
+    naming its columns (e.g. the EMG channels).
     """
     x = np.asarray(signal, dtype=float)
+    columns = None if isinstance(name, str) else [str(c) for c in name]
+    label = name if columns is None else f"channels {columns}"
     nyquist = 0.5 * float(sample_rate)
     if not (0 < cutoff < nyquist):
         raise ValueError(f"cutoff: must lie in (0, {nyquist:g}) Hz (Nyquist), got {cutoff}")
     if int(order) != order or order < 1:
         raise ValueError(f"order: must be a positive integer, got {order}")
+    if edge not in ("odd", "quadratic"):
+        raise ValueError(f"edge: must be 'odd' or 'quadratic', got {edge!r}")
+    bad = ~np.isfinite(x)
+    if bad.any():
+        row, *col = np.argwhere(bad)[0]
+        which = label if columns is None or not col else f"channel {columns[col[0]]!r}"
+        raise ValueError(f"{which}: {int(bad.sum())} NaN or inf value(s), first at sample {row}; "
+                         f"the filter would spread them over the whole signal")
     sos = butter(int(order), cutoff, btype="low", output="sos", fs=float(sample_rate))
     period = int(np.ceil(sample_rate / cutoff))
     padlen = max(3 * (2 * len(sos) + 1), 6 * period)
     needed = padlen if edge == "odd" else max(3 * (2 * len(sos) + 1), period)
     if x.shape[0] <= needed:
-        raise ValueError(f"signal: {x.shape[0]} samples, the filter needs more than {needed}")
+        need = "six cut-off periods" if edge == "odd" else "one cut-off period"
+        raise ValueError(f"{label}: {x.shape[0]} samples, too short for the {cutoff:g} Hz "
+                         f"low-pass with edge={edge!r}, which needs more than {needed} "
+                         f"({need} at {float(sample_rate):g} Hz); use a longer trial or a "
+                         f"higher cut-off")
     flat = x.reshape(x.shape[0], -1)
     if edge == "odd":
         before = 2 * flat[:1] - flat[padlen:0:-1]
         after = 2 * flat[-1:] - flat[-2:-padlen - 2:-1]
-    elif edge == "quadratic":
+    else:
         m = max(3, period)
         k = np.arange(m)
         head = np.polynomial.polynomial.polyfit(k, flat[:m], 2)
         tail = np.polynomial.polynomial.polyfit(k, flat[-m:], 2)
         before = np.polynomial.polynomial.polyval(np.arange(-padlen, 0), head).T
         after = np.polynomial.polynomial.polyval(m + np.arange(padlen), tail).T
-    else:
-        raise ValueError(f"edge: must be 'odd' or 'quadratic', got {edge!r}")
     padded = np.vstack([before, flat, after])
     # Remove the line joining the padded ends: the filter then starts and ends at rest,
     # and a ramp (which a zero-phase low-pass passes unchanged) needs no start-up.
@@ -119,47 +155,6 @@ def velocity(angle, sample_rate: float, method: str = "gradient",
     if method == "savgol":
         return savgol_filter(angle, int(savgol_window), 3, deriv=1, delta=h)
     raise ValueError(f"velocity: method must be 'gradient' or 'savgol', got {method!r}")
-
-
-def detect_impact(time, angle, qdot, method: str = "deceleration",
-                  target: float | None = None) -> float:
-    """Impact time [s] of one trial, to sub-sample precision.
-
-    ``"crossing"``: first upward crossing of ``target`` [rad] by the angle, linearly
-    interpolated between samples.  ``"peak_velocity"``: maximum of ``qdot``.
-    ``"deceleration"``: the strongest deceleration (minimum of ``d qdot / dt``), where
-    the ball takes the paddle's momentum.  Extrema are refined by a parabola through
-    the extreme sample and its neighbours.
-    """
-    time, angle, qdot = (np.asarray(a, dtype=float) for a in (time, angle, qdot))
-    if method == "crossing":
-        if target is None:
-            raise ValueError("target: the 'crossing' impact method needs a target angle")
-        above = angle >= target
-        idx = np.flatnonzero(above[1:] & ~above[:-1])
-        if idx.size == 0:
-            raise ValueError(f"angle: never crosses the target {np.rad2deg(target):.4g} deg "
-                             f"from below (range {np.rad2deg(angle.min()):.4g} to "
-                             f"{np.rad2deg(angle.max()):.4g} deg)")
-        i = int(idx[0])
-        frac = (target - angle[i]) / (angle[i + 1] - angle[i])
-        return float(time[i] + frac * (time[i + 1] - time[i]))
-    if method == "peak_velocity":
-        return _peak_time(time, qdot)
-    if method == "deceleration":
-        return _peak_time(time, -np.gradient(qdot, time))
-    raise ValueError(f"impact: method must be 'crossing', 'peak_velocity' or 'deceleration', "
-                     f"got {method!r}")
-
-
-def _peak_time(time: np.ndarray, y: np.ndarray) -> float:
-    i = int(np.argmax(y))
-    if 0 < i < len(y) - 1:
-        y0, y1, y2 = y[i - 1:i + 2]
-        curvature = y0 - 2 * y1 + y2
-        offset = 0.5 * (y0 - y2) / curvature if curvature < 0 else 0.0
-        return float(time[i] + offset * (time[i + 1] - time[i]))
-    return float(time[i])
 
 
 def window_means(time, signal, starts, ends) -> np.ndarray:
@@ -205,13 +200,71 @@ def resample_window(time, angle, qdot, emg, start: float, dt: float,
 
 
 def smoothed_signals(rec: Recording, smoothing: Smoothing) -> tuple[np.ndarray, ...]:
-    """Smoothed angle, its velocity and smoothed EMG of one trial: ``(q, qdot, emg)``."""
+    """Smoothed angle, velocity and EMG of one trial, ``(q, qdot, emg)``; errors name the
+    :class:`Smoothing` field or the signal (``angle``, the EMG channels)."""
+    nyquist = 0.5 * rec.sample_rate
+    for field in ("angle_cutoff", "emg_cutoff"):
+        if getattr(smoothing, field) >= nyquist:
+            raise ValueError(f"smoothing.{field}: {getattr(smoothing, field):g} Hz must lie "
+                             f"below the Nyquist frequency {nyquist:g} Hz of the trial")
     q = smooth(rec.angle, rec.sample_rate, smoothing.angle_cutoff, smoothing.order,
-               smoothing.edge)
+               smoothing.edge, name="angle")
+    if smoothing.velocity == "savgol" and q.size < smoothing.savgol_window:
+        raise ValueError(f"smoothing.savgol_window: {smoothing.savgol_window} samples, longer "
+                         f"than the trial's {q.size}")
     qd = velocity(q, rec.sample_rate, smoothing.velocity, smoothing.savgol_window)
-    emg = (smooth(rec.emg, rec.sample_rate, smoothing.emg_cutoff, smoothing.order, smoothing.edge)
-           if rec.emg.shape[1] else rec.emg)
+    emg = (smooth(rec.emg, rec.sample_rate, smoothing.emg_cutoff, smoothing.order, smoothing.edge,
+                  name=rec.channels) if rec.emg.shape[1] else rec.emg)
     return q, qd, emg
+
+
+def _impact_times(rec: Recording, smoothing: Smoothing, method: str, target: float | None,
+                  q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
+    """``(t_impact, t_contact)``: the alignment time and the ball's contact (cut) time."""
+    if method == "crossing":
+        t = detect_impact(rec.time, q, qd, method, target)
+        return t, t
+    if method not in ("deceleration", "peak_velocity"):
+        raise ValueError(f"impact: method must be 'crossing', 'peak_velocity' or "
+                         f"'deceleration', got {method!r}")
+    guess = detect_impact(rec.time, q, qd, "deceleration")
+    period = int(np.ceil(rec.sample_rate / smoothing.angle_cutoff))
+    contact = contact_time(rec.time, rec.angle, guess, half_width=max(2 * period, 8))
+    if method == "deceleration":
+        return contact, contact
+    # The maximum velocity before the contact, on the trial smoothed up to the contact:
+    # across it the filter's overshoot before the velocity drop would be the maximum.
+    keep = int(np.searchsorted(rec.time, contact + _AT_CONTACT / rec.sample_rate, side="right"))
+    head = Recording(rec.time[:keep], rec.angle[:keep], np.zeros((keep, 0)), (),
+                     rec.sample_rate, rec.kind, rec.start_label, rec.source)
+    try:
+        _, head_qd, _ = smoothed_signals(head, smoothing)
+    except ValueError as err:
+        raise ValueError(f"time: too few samples before the contact at {contact:.4g} s "
+                         f"({err})") from None
+    if int(np.argmax(head_qd)) == keep - 1:  # still accelerating at the contact
+        return contact, contact
+    return peak_time(head.time, head_qd), contact
+
+
+def impact_time(recording: Recording, smoothing: Smoothing = Smoothing(),
+                method: str = "deceleration", target: float | None = None) -> float:
+    """Impact time [s] of one trial, as :func:`preprocess_trial` aligns it.
+
+    ``"deceleration"``: the ball's contact, the step in velocity: the strongest
+    deceleration of the smoothed velocity refined by :func:`mfal.impact.contact_time`
+    on the raw angle, two angle cut-off periods either side (the strongest deceleration
+    alone is late by ``(a_before - a_after) s^2 / dv``, see :func:`detect_impact`).
+    ``"peak_velocity"``: the largest velocity before that contact, on the angle smoothed
+    up to the contact.  It is the contact only if the paddle still accelerates there; a
+    paddle slowing before the ball peaks earlier (the simulated expert 23-25 ms early).
+    ``"crossing"``: the first upward crossing of ``target`` [rad] by the smoothed angle.
+    """
+    try:
+        q, qd, _ = smoothed_signals(recording.select([]), smoothing)
+        return _impact_times(recording, smoothing, method, target, q, qd)[0]
+    except ValueError as err:
+        raise ValueError(f"{recording.source}: {err}") from None
 
 
 def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T: float,
@@ -220,38 +273,41 @@ def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T
                      cut_at_impact: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
     """One demonstration trial -> ``(x (N+1, 2), u (N, c), impact_time)``.
 
-    The impact (see :func:`detect_impact`; ``target`` is the crossing angle) is placed
-    at ``T``: the window is ``[t_impact - T, t_impact]`` with ``N = round(T / dt)``
-    steps.  ``T`` must be a whole number of control periods.
+    The impact (see :func:`impact_time` for what each ``impact`` method estimates;
+    ``target`` is the crossing angle) is placed at ``T``: the window is
+    ``[t_impact - T, t_impact]`` with ``N = round(T / dt)`` steps.  ``T`` must be a
+    whole number of control periods.
 
-    With ``cut_at_impact`` the raw trial is cut at the impact and smoothed again
-    before resampling: the ball's impact is a step in velocity, and a zero-phase filter
-    across it would report the mean of the velocities before and after as ``qdot(T)``.
-    The state at ``t_impact`` (at most one sample past the cut) is extrapolated
-    linearly from the last sample.
+    With ``cut_at_impact`` the raw trial is cut at the ball's contact (the crossing time
+    for ``"crossing"``) and smoothed again before resampling: the impact is a step in
+    velocity, and a zero-phase filter across it would report the mean of the velocities
+    before and after as ``qdot(T)``.  The state at the cut (at most one sample past the
+    last sample kept) is extrapolated from the last sample with its acceleration.
     """
     steps = _steps(dt, T)
     rec = recording.select(channels)
     try:
         q, qd, emg = smoothed_signals(rec, smoothing)
-        t_impact = detect_impact(rec.time, q, qd, impact, target)
+        t_impact, t_cut = _impact_times(rec, smoothing, impact, target, q, qd)
     except ValueError as err:
         raise ValueError(f"{rec.source}: {err}") from None
     t = rec.time
     if cut_at_impact:
-        keep = int(np.searchsorted(t, t_impact + 1e-9 / rec.sample_rate, side="right"))
+        keep = int(np.searchsorted(t, t_cut + _AT_CONTACT / rec.sample_rate, side="right"))
         head = Recording(t[:keep], rec.angle[:keep], rec.emg[:keep], rec.channels,
                          rec.sample_rate, rec.kind, rec.start_label, rec.source, rec.metadata)
         try:
             q, qd, emg = smoothed_signals(head, smoothing)
         except ValueError as err:
             raise ValueError(f"{rec.source}: time: too few samples before the impact at "
-                             f"{t_impact:.4g} s ({err})") from None
-        gap = t_impact - t[keep - 1]
+                             f"{t_cut:.4g} s ({err})") from None
+        gap = t_cut - t[keep - 1]
         if gap > 0:
-            t = np.append(t[:keep], t_impact)
-            q = np.append(q, q[-1] + qd[-1] * gap)
-            qd = np.append(qd, qd[-1])
+            # second order: holding qdot loses qddot * gap (1.2 rad/s at 600 rad/s^2, 2 ms)
+            qdd = np.gradient(qd[-3:], 1.0 / rec.sample_rate, edge_order=2)[-1]
+            t = np.append(t[:keep], t_cut)
+            q = np.append(q, q[-1] + qd[-1] * gap + 0.5 * qdd * gap ** 2)
+            qd = np.append(qd, qd[-1] + qdd * gap)
             emg = np.vstack([emg, emg[-1:]])
         else:
             t = t[:keep]
@@ -272,22 +328,33 @@ def _steps(dt: float, T: float) -> int:
 
 
 def sorted_labels(labels: Sequence[str]) -> list[str]:
-    """Distinct labels, numerically descending when all are numbers, else alphabetical."""
-    distinct = list(dict.fromkeys(labels))
-    try:
-        return sorted(distinct, key=lambda s: -float(s))
-    except ValueError:
-        return sorted(distinct)
+    """One label per start position (see :func:`label_key`), spelled as first seen (stripped).
+
+    Ordered numerically descending when all are numbers, else alphabetically.
+    """
+    first = {}
+    for label in labels:
+        first.setdefault(label_key(label), str(label).strip())
+    if all(isinstance(key, float) for key in first):
+        return [first[key] for key in sorted(first, reverse=True)]
+    return sorted(first.values())
 
 
 def average_trials(x_trials, u_trials, labels: Sequence[str]) -> tuple[np.ndarray, np.ndarray,
                                                                       list[str]]:
-    """Mean trajectory per label: ``x`` (K, N+1, nx), ``u`` (K, N, nu), label order."""
+    """Mean trajectory per start position: ``x`` (K, N+1, nx), ``u`` (K, N, nu), labels.
+
+    Trials are grouped by :func:`label_key`; the labels are those of :func:`sorted_labels`.
+    """
     x_trials, u_trials = np.asarray(x_trials, float), np.asarray(u_trials, float)
+    if not (len(labels) == len(x_trials) == len(u_trials)):
+        raise ValueError(f"labels: {len(labels)} labels for {len(x_trials)} state and "
+                         f"{len(u_trials)} control trials")
     order = sorted_labels(labels)
-    labels = np.asarray(labels)
-    x = np.stack([x_trials[labels == lab].mean(axis=0) for lab in order])
-    u = np.stack([u_trials[labels == lab].mean(axis=0) for lab in order])
+    keys = [label_key(label) for label in labels]
+    groups = [np.array([k == label_key(lab) for k in keys]) for lab in order]
+    x = np.stack([x_trials[g].mean(axis=0) for g in groups])
+    u = np.stack([u_trials[g].mean(axis=0) for g in groups])
     return x, u, order
 
 
@@ -300,7 +367,8 @@ def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Se
     Parameters
     ----------
     recordings : sequence of Recording
-        Demonstration trials (babbling trials are an error); grouped by ``start_label``.
+        Demonstration trials (babbling trials are an error); grouped by ``start_label``,
+        labels equal as numbers being one start (see :func:`label_key`).
     channels : sequence of str
         EMG channels forming ``u``, in this order.
     dt : float
@@ -319,7 +387,7 @@ def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Se
     Returns
     -------
     Demonstrations, or (Demonstrations, labels)
-        Labels are ordered by :func:`sorted_labels`.
+        Labels are ordered by :func:`sorted_labels`, each spelled as its first trial's.
     """
     if not recordings:
         raise ValueError("recordings: no demonstration trials given")

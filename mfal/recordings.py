@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["KINDS", "Recording", "load_recording", "load_recordings", "save_recording"]
+__all__ = ["KINDS", "Recording", "label_key", "load_recording", "load_recordings",
+           "save_recording"]
 
 KINDS = ("demonstration", "babbling")
 _RESERVED = ("sample_rate", "kind", "start_label", "angle_unit")
@@ -51,6 +52,8 @@ class Recording:
     kind : {"demonstration", "babbling"}
     start_label : str
         Groups the trials of one start position (demonstrations); may be empty for babbling.
+        Stored stripped of surrounding whitespace; labels equal as numbers (``-20``,
+        ``-20.0``) are one start position (:func:`label_key`).
     source : str
         Where the trial came from (a file path), used in error messages.
     metadata : dict of str -> str
@@ -85,7 +88,8 @@ class Recording:
             raise ValueError(f"{where}: time: need at least 2 samples, got {t.size}")
         if self.kind not in KINDS:
             raise ValueError(f"{where}: kind: must be one of {KINDS}, got {self.kind!r}")
-        if self.kind == "demonstration" and not str(self.start_label):
+        label = str(self.start_label).strip()  # CSV metadata is stripped; .npz and memory too
+        if self.kind == "demonstration" and not label:
             raise ValueError(f"{where}: start_label: required for a demonstration")
         rate = float(self.sample_rate)
         if not (np.isfinite(rate) and rate > 0):
@@ -97,7 +101,7 @@ class Recording:
                              f"own fields; pass those as arguments or rename the keys")
         set_ = object.__setattr__
         for name, value in (("time", t), ("angle", angle), ("emg", emg), ("channels", channels),
-                            ("sample_rate", rate), ("start_label", str(self.start_label)),
+                            ("sample_rate", rate), ("start_label", label),
                             ("metadata", {str(k): str(v) for k, v in self.metadata.items()})):
             set_(self, name, value)
 
@@ -116,6 +120,17 @@ class Recording:
         cols = [self.channels.index(c) for c in channels]
         return Recording(self.time, self.angle, self.emg[:, cols], channels, self.sample_rate,
                          self.kind, self.start_label, self.source, self.metadata)
+
+
+def label_key(label) -> float | str:
+    """What identifies a start position: its number if the (stripped) label is a finite
+    number, so ``"-20"``, ``"-20.0"`` and ``" -20 "`` are one start, else its stripped text."""
+    text = str(label).strip()
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return value if np.isfinite(value) else text
 
 
 def _finite(where: str, name: str, value, ndim: int) -> np.ndarray:
