@@ -21,6 +21,7 @@ from .recordings import Recording
 
 __all__ = [
     "SubsampleResult",
+    "action_candidates",
     "scaled_points",
     "split_train_test",
     "subsample_uniform",
@@ -78,12 +79,25 @@ def transitions_from_recordings(recordings: Sequence[Recording], channels: Seque
     return Transitions(np.vstack(xs), np.vstack(us), np.vstack(xns), dt)
 
 
-def scaled_points(transitions: Transitions, bounds=None) -> np.ndarray:
-    """State-action points ``(x, u)`` scaled to ``[0, 1]`` per dimension.
+SPACES = ("state-action", "state-change")
 
-    ``bounds`` is ``(low, high)`` of length ``nx + nu``; default: the data's range.
+
+def scaled_points(transitions: Transitions, bounds=None,
+                  space: str = "state-action") -> np.ndarray:
+    """Points of the transitions scaled to ``[0, 1]`` per dimension.
+
+    ``space="state-action"``: ``(x, u)``.  ``"state-change"``: ``(x, (x_next - x) / dt)``,
+    the state and what the action did to it, which does not depend on the channels
+    that form ``u``: every channel combination of one recording then gets the same
+    subsample (the sensor study's comparison).
+    ``bounds`` is ``(low, high)`` of the points' length; default: the data's range.
     """
-    z = np.hstack([transitions.x, transitions.u])
+    if space == "state-action":
+        z = np.hstack([transitions.x, transitions.u])
+    elif space == "state-change":
+        z = np.hstack([transitions.x, (transitions.x_next - transitions.x) / transitions.dt])
+    else:
+        raise ValueError(f"space: must be one of {', '.join(SPACES)}, got {space!r}")
     lo, hi = (z.min(axis=0), z.max(axis=0)) if bounds is None else map(np.asarray, bounds)
     if lo.shape != (z.shape[1],) or hi.shape != (z.shape[1],):
         raise ValueError(f"bounds: expected two arrays of length {z.shape[1]}")
@@ -142,8 +156,11 @@ def _kdtree_subsample(z: np.ndarray, n: int, rng: np.random.Generator) -> np.nda
 
 def subsample_uniform(transitions: Transitions, n: int, rng: np.random.Generator, *,
                       method: str = "grid", bins: int | None = None,
-                      bounds=None) -> np.ndarray:
-    """Indices of ``n`` transitions covering the scaled state-action space roughly uniformly.
+                      bounds=None, space: str = "state-action") -> np.ndarray:
+    """Indices of ``n`` transitions covering a scaled space roughly uniformly.
+
+    ``space``: the state-action space, or the state-change space of
+    :func:`scaled_points`.
 
     ``"grid"``: stratified sampling over the cells of a regular grid (``bins`` per
     dimension, default the coarsest grid with ``n`` occupied cells), taking one random
@@ -153,7 +170,7 @@ def subsample_uniform(transitions: Transitions, n: int, rng: np.random.Generator
     M = transitions.M
     if int(n) != n or not 1 <= n <= M:
         raise ValueError(f"n: must be an integer in [1, {M}] (the number of transitions), got {n}")
-    z = scaled_points(transitions, bounds)
+    z = scaled_points(transitions, bounds, space)
     if method == "grid":
         if bins is not None and (int(bins) != bins or bins < 1):
             raise ValueError(f"bins: must be a positive integer, got {bins}")
@@ -163,15 +180,46 @@ def subsample_uniform(transitions: Transitions, n: int, rng: np.random.Generator
     raise ValueError(f"method: must be 'grid' or 'kdtree', got {method!r}")
 
 
+ACTION_SPACES = ("action", "state-change")
+
+
+def action_candidates(transitions: Transitions, n: int, rng: np.random.Generator, *,
+                      space: str = "action") -> np.ndarray:
+    """``n`` recorded actions (n, nu) covering the recorded action set roughly uniformly.
+
+    As the greedy step's candidate set, they keep the policy on actions the data
+    contains: a box of channel ranges also holds channel combinations that no
+    muscle activity produces (with a mixed channel, most of the box), where a fitted
+    value only extrapolates.  ``space="action"`` stratifies over a grid of the scaled
+    actions; ``"state-change"`` takes the actions of the transitions that
+    :func:`subsample_uniform` picks in the state-change space, the same transitions
+    whichever channels form ``u`` (the sensor study's comparison).  ``rng`` is drawn
+    from once.
+    """
+    u = transitions.u
+    if int(n) != n or not 1 <= n <= len(u):
+        raise ValueError(f"n: must be an integer in [1, {len(u)}] (the number of transitions), "
+                         f"got {n}")
+    local = np.random.default_rng(int(rng.integers(2**63)))
+    if space == "state-change":
+        return u[np.sort(subsample_uniform(transitions, int(n), local, space=space))]
+    if space != "action":
+        raise ValueError(f"space: must be one of {', '.join(ACTION_SPACES)}, got {space!r}")
+    lo, hi = u.min(axis=0), u.max(axis=0)
+    z = (u - lo) / np.where(hi > lo, hi - lo, 1.0)
+    return u[np.sort(_grid_subsample(z, int(n), local, None))]
+
+
 def split_train_test(transitions: Transitions, n_train: int, n_test: int,
-                     rng: np.random.Generator, method: str = "grid") -> tuple[Transitions,
-                                                                              Transitions]:
-    """A uniform subsample of ``n_train + n_test`` transitions, split at random."""
+                     rng: np.random.Generator, method: str = "grid",
+                     space: str = "state-action") -> tuple[Transitions, Transitions]:
+    """A uniform subsample of ``n_train + n_test`` transitions (in ``space``, see
+    :func:`scaled_points`), split at random."""
     for name, v in (("n_train", n_train), ("n_test", n_test)):
         if int(v) != v or v < 1:
             raise ValueError(f"{name}: must be a positive integer, got {v}")
     n_train, n_test = int(n_train), int(n_test)
-    idx = subsample_uniform(transitions, n_train + n_test, rng, method=method)
+    idx = subsample_uniform(transitions, n_train + n_test, rng, method=method, space=space)
     idx = rng.permutation(idx)
     return transitions.subset(idx[:n_train]), transitions.subset(idx[n_train:])
 
@@ -198,7 +246,8 @@ class SubsampleResult:
 def subsample_with_validation(transitions: Transitions, n_train: int, n_test: int,
                               fit_and_score: Callable[[Transitions, Transitions], float],
                               threshold: float, max_retries: int,
-                              rng: np.random.Generator, method: str = "grid") -> SubsampleResult:
+                              rng: np.random.Generator, method: str = "grid",
+                              space: str = "state-action") -> SubsampleResult:
     """Subsample train/test sets until the held-out error is at most ``threshold``.
 
     Parameters
@@ -210,6 +259,8 @@ def subsample_with_validation(transitions: Transitions, n_train: int, n_test: in
     threshold : float
     max_retries : int
         Resamples allowed after the first attempt.
+    method, space : str
+        How and in which space to subsample (:func:`subsample_uniform`).
     """
     if not np.isfinite(threshold):
         raise ValueError(f"threshold: must be finite, got {threshold}")
@@ -217,7 +268,7 @@ def subsample_with_validation(transitions: Transitions, n_train: int, n_test: in
         raise ValueError(f"max_retries: must be a non-negative integer, got {max_retries}")
     best, scores = None, []
     for attempt in range(int(max_retries) + 1):
-        train, test = split_train_test(transitions, n_train, n_test, rng, method)
+        train, test = split_train_test(transitions, n_train, n_test, rng, method, space)
         score = float(fit_and_score(train, test))
         scores.append(score)
         if np.isfinite(score) and (best is None or score < best[2]):

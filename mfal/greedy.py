@@ -113,6 +113,15 @@ def _box_qp_2d(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
     return u, q
 
 
+def _finite_argmin(H, g, c, actions) -> tuple[np.ndarray, np.ndarray]:
+    """``argmin_u u^T H u + g^T u + c`` over a finite action set (C, nu), per row."""
+    Q = (np.einsum("ci,pij,cj->pc", actions, H, actions, optimize=True) + g @ actions.T
+         + c[:, None])
+    Q = np.where(np.isnan(Q), np.inf, Q)
+    best = np.argmin(Q, axis=1)
+    return actions[best].copy(), Q[np.arange(len(best)), best]
+
+
 def _inside(sol, lower, upper) -> np.ndarray:
     """Rows of ``sol`` inside the box up to rounding."""
     tol = 1e-12 * (1.0 + np.abs(sol))
@@ -157,7 +166,9 @@ class GreedyStep:
     lower, upper : arrays (nu,)
         Control box (may be infinite only with the closed form).
     candidates : int or array (C, nu)
-        Grid points per control dimension, or an explicit candidate set.
+        Grid points per control dimension, or an explicit candidate set.  With the
+        closed form an explicit set replaces the box: the exact minimum over those
+        actions (e.g. recorded ones, so that the policy stays on the data's support).
     refine : int
         Rounds of local pattern search around the best candidate (step halves each round).
     closed_form : bool, optional
@@ -179,8 +190,14 @@ class GreedyStep:
         self.upper = np.atleast_1d(np.asarray(upper, float))
         self.nu = self.lower.size
         self.closed_form = basis.quadratic_in_u if closed_form is None else bool(closed_form)
+        self.actions = None
         if self.closed_form:
             self.form = basis.u_quadratic_form(self.states)
+            if np.ndim(candidates) != 0:  # a finite action set instead of the box
+                self.actions = _check_rows("candidates", candidates, self.nu)
+                if np.any(self.actions < self.lower) or np.any(self.actions > self.upper):
+                    raise ValueError("candidates: every candidate action must lie in the "
+                                     "control box")
             return
         if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
             # the refinement steps are fractions of the box (inf for an infinite one)
@@ -226,7 +243,10 @@ class GreedyStep:
         """
         theta = np.asarray(theta, float)
         if self.closed_form:
-            u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
+            if self.actions is None:
+                u, q = box_qp_argmin(*self.form.coefficients(theta), self.lower, self.upper)
+            else:
+                u, q = _finite_argmin(*self.form.coefficients(theta), self.actions)
             if not features:
                 return u, None, q
             phi = getattr(self.form, "features", None)  # a form may know phi(x, u)

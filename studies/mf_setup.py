@@ -11,6 +11,7 @@ import inspect
 
 import numpy as np
 
+from mfal.babbling import action_candidates
 from mfal.bases import GraphLaplacian
 from mfal.demonstrations import Transitions
 from mfal.model_free import ModelFreeOracle
@@ -71,6 +72,9 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
       :class:`mfal.product_basis.GaussianGrid` of states (``points``, ``width``,
       ``linear``, ``penalise_trend``), with a closed-form greedy step.
 
+    ``action_candidates: n`` makes the greedy step search ``n`` recorded actions
+    (:func:`mfal.babbling.action_candidates`, chosen in ``action_candidates_space``)
+    instead of the control box.
     The remaining keys are the oracle's keyword options (``candidates``, ``refine``,
     ``ridge``, ``clip_values``, ...).  Boxes are read off the data.
     """
@@ -79,8 +83,13 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
     if name not in BASES:
         raise ValueError(f"basis: unknown value basis {name!r}; expected one of {sorted(BASES)}")
     oracle_kw = {k: opts.pop(k) for k in list(opts) if k in ORACLE_KEYS}
+    n_actions = opts.pop("action_candidates", None)
+    action_space = opts.pop("action_candidates_space", "action")
     if control_box is None:  # the recorded controls' range
         control_box = (transitions.u.min(axis=0), transitions.u.max(axis=0))
+    if n_actions is not None:  # greedy over recorded actions instead of the box
+        oracle_kw["candidates"] = action_candidates(transitions, n_actions, rng,
+                                                    space=action_space)
     basis = BASES[name](transitions, opts, rng, control_box)
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
                            holdout=holdout, **oracle_kw)

@@ -101,6 +101,9 @@ class ExperimentSettings:
     babbling_bursts: int = 5
     babbling_cutoff: float = 4.0        # Hz, low-pass of the random activation drive
     babbling_gain: float = 4.0          # slope of the sigmoid mapping drive to activation
+    # -correlation of the two muscles' drives: 0 independent, near 1 reciprocal (flexor up,
+    # extensor down), which moves the wrist faster (benchmarks/results/sensors.md)
+    babbling_anticorrelation: float = 0.0
 
     @property
     def horizon(self) -> int:
@@ -207,12 +210,18 @@ def simulate_babbling(settings: ExperimentSettings, sensor: SensorModel,
     s, plant = settings, wrist()
     if s.babbling_bursts < 1 or s.babbling_samples < s.babbling_bursts:
         raise ValueError("babbling_bursts: need at least one burst and one sample per burst")
+    rho = s.babbling_anticorrelation
+    if not 0.0 <= rho < 1.0:
+        raise ValueError(f"babbling_anticorrelation: must be in [0, 1), got {rho}")
     sizes = np.diff(np.linspace(0, s.babbling_samples, s.babbling_bursts + 1).round().astype(int))
     sos = butter(2, s.babbling_cutoff, fs=s.sample_rate, output="sos")
     warmup = round(0.5 * s.sample_rate)  # settle from rest before recording starts
     recordings = []
     for b, n in enumerate(sizes):
         drive = sosfiltfilt(sos, rng.standard_normal((n + warmup, 2)), axis=0)
+        if rho:  # the extensor's drive, correlated -rho with the flexor's
+            d = drive / drive.std(axis=0)
+            drive[:, 1] = -rho * d[:, 0] + np.sqrt(1.0 - rho**2) * d[:, 1]
         a = 1.0 / (1.0 + np.exp(-s.babbling_gain * drive / drive.std(axis=0)))
         x = _execute(plant, [0.0, 0.0], a, s.sample_rate)[warmup:]
         a = a[warmup:]

@@ -104,3 +104,22 @@ def test_babbling_transitions_cover_the_demonstrations(written):
     q = np.rad2deg(tr.x[:, 0])
     assert q.min() < -20.0 and q.max() > 18.4
     assert np.abs(tr.x[:, 1]).max() > 10.0
+
+
+def test_reciprocal_babbling_moves_faster_than_independent_drives():
+    sensor = SensorModel(noise_std=(0.0, 0.0, 0.0))
+    G = np.asarray(sensor.mixing)[:2] * np.asarray(sensor.gains)[:2, None]
+    stats = {}
+    for share in (0.0, 0.95):
+        s = ExperimentSettings(babbling_samples=6000, babbling_bursts=1,
+                               babbling_anticorrelation=share)
+        rec = simulate_babbling(s, sensor, np.random.default_rng(0))[0]
+        a = np.linalg.solve(G, (rec.emg[:, :2] - sensor.offsets[:2]).T).T
+        qd = np.gradient(rec.angle, 1 / s.sample_rate)
+        stats[share] = (np.corrcoef(a.T)[0, 1], np.mean(np.abs(qd) > 15.0))
+    assert abs(stats[0.0][0]) < 0.2              # independent drives
+    assert stats[0.95][0] < -0.8                 # flexor up, extensor down
+    assert stats[0.95][1] > 1.5 * stats[0.0][1]  # more time in fast movement
+    with pytest.raises(ValueError, match=r"babbling_anticorrelation: must be in \[0, 1\)"):
+        simulate_babbling(ExperimentSettings(babbling_anticorrelation=1.0), sensor,
+                          np.random.default_rng(0))

@@ -1,0 +1,97 @@
+"""Channel-independent subsampling and the greedy step over recorded actions.
+
+The sensor study (Table II) compares channel combinations of one recording; these
+pieces let every combination learn from the same transitions and keep the greedy
+action on actions the data contains.
+"""
+
+import numpy as np
+import pytest
+
+from mfal.babbling import action_candidates, scaled_points, split_train_test, subsample_uniform
+from mfal.demonstrations import Transitions
+from mfal.greedy import GreedyStep
+from mfal.product_basis import GaussianGrid, QuadraticInControls
+
+
+def mixed_channels(M=3000, seed=0):
+    """States, two activations and two different invertible channel mixings of them."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, (M, 2))
+    a = rng.uniform(0, 1, (M, 2))
+    x_next = x + 0.02 * np.column_stack([x[:, 1], a[:, 0] - a[:, 1]])
+    pair_a = a @ np.array([[1.0, 0.05], [0.05, 1.0]]).T
+    pair_b = a @ np.array([[1.0, 0.05], [0.55, 0.45]]).T * [1.0, 1.3]
+    return (Transitions(x, pair_a, x_next, 0.02), Transitions(x, pair_b, x_next, 0.02),
+            Transitions(x, a[:, :1], x_next, 0.02))
+
+
+def test_state_change_subsample_does_not_depend_on_the_channels():
+    one, other, single = mixed_channels()
+    picks = [subsample_uniform(tr, 400, np.random.default_rng(3), space="state-change")
+             for tr in (one, other, single)]
+    np.testing.assert_array_equal(picks[0], picks[1])
+    np.testing.assert_array_equal(picks[0], picks[2])
+    # the state-action space gives each channel set its own subsample
+    a, b = (subsample_uniform(tr, 400, np.random.default_rng(3)) for tr in (one, other))
+    assert len(set(a) & set(b)) < 300
+    z = scaled_points(one, space="state-change")
+    xd = (one.x_next - one.x) / one.dt
+    np.testing.assert_allclose(z[:, 2:], (xd - xd.min(0)) / (xd.max(0) - xd.min(0)))
+    train, test = split_train_test(other, 300, 50, np.random.default_rng(1), space="state-change")
+    assert (train.M, test.M) == (300, 50)
+    with pytest.raises(ValueError, match="space: must be one of state-action, state-change"):
+        subsample_uniform(one, 10, np.random.default_rng(0), space="channels")
+
+
+def test_action_candidates_are_recorded_actions_spread_over_the_record():
+    _, mixed, _ = mixed_channels()
+    cands = action_candidates(mixed, 64, np.random.default_rng(0))
+    assert cands.shape == (64, 2)
+    rows = {tuple(r) for r in mixed.u}
+    assert all(tuple(c) in rows for c in cands)
+    # spread: every quarter of the recorded parallelogram (in activation terms) is present
+    a = np.linalg.solve(np.array([[1.0, 0.05], [0.55 * 1.3, 0.45 * 1.3]]), cands.T).T
+    quarters = {(int(p > 0.5), int(q > 0.5)) for p, q in a}
+    assert quarters == {(0, 0), (0, 1), (1, 0), (1, 1)}
+    np.testing.assert_array_equal(cands, action_candidates(mixed, 64, np.random.default_rng(0)))
+    with pytest.raises(ValueError, match=r"n: must be an integer in \[1, 3000\]"):
+        action_candidates(mixed, 0, np.random.default_rng(0))
+
+
+def test_closed_form_greedy_over_a_finite_action_set_is_its_exact_minimum():
+    rng = np.random.default_rng(4)
+    basis = QuadraticInControls(GaussianGrid(([-1, -1], [1, 1]), 3, 1.0), 2)
+    states = rng.uniform(-1, 1, (50, 2))
+    actions = rng.uniform(0, 1, (30, 2))
+    theta = rng.standard_normal(basis.size)
+    step = GreedyStep(basis, states, [0, 0], [1, 1], candidates=actions)
+    u, phi, q = step(theta)
+    brute = np.stack([basis(states, np.tile(a, (50, 1))) @ theta for a in actions], 1)
+    np.testing.assert_allclose(q, brute.min(axis=1), rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(u, actions[brute.argmin(axis=1)])
+    np.testing.assert_allclose(phi @ theta, q, rtol=1e-10, atol=1e-12)
+    # the box QP can pick actions outside the set, and is never worse
+    _, _, q_box = GreedyStep(basis, states, [0, 0], [1, 1])(theta)
+    assert np.all(q_box <= q + 1e-12)
+    with pytest.raises(ValueError, match="candidates: every candidate action must lie in the "
+                                         "control box"):
+        GreedyStep(basis, states, [0, 0], [1, 1], candidates=actions + 2.0)
+
+
+def test_study_oracle_with_action_candidates_acts_only_on_recorded_actions():
+    from ocp import hitting_basis
+    from studies.mf_setup import model_free_oracle
+
+    _, mixed, _ = mixed_channels(600)
+    basis = hitting_basis(0.3, 0.01, 0.1)
+    orc = model_free_oracle(mixed, basis, mixed.x[:3], 5,
+                            {"basis": "quadratic_grid", "points": 3, "action_candidates": 25},
+                            np.random.default_rng(0))
+    v = orc([0.5, 0.03, 0.47])
+    assert v.shape == (3,) and np.all(np.isfinite(v))
+    recorded = {tuple(r) for r in mixed.u}
+    acts = np.vstack([orc.last.policy.next_actions.reshape(-1, 2),
+                      orc.last.policy.start_actions])
+    assert all(tuple(a) in recorded for a in acts)
+    assert len({tuple(a) for a in acts}) <= 25
