@@ -102,7 +102,8 @@ class ExperimentSettings:
     babbling_cutoff: float = 4.0        # Hz, low-pass of the random activation drive
     babbling_gain: float = 4.0          # slope of the sigmoid mapping drive to activation
     # -correlation of the two muscles' drives: 0 independent, near 1 reciprocal (flexor up,
-    # extensor down), which moves the wrist faster (benchmarks/results/sensors.md)
+    # extensor down), which moves the wrist faster: above 15 rad/s 25-32 % of the time at
+    # 0.95 with gain 8, against 7-8 % for independent drives with gain 4
     babbling_anticorrelation: float = 0.0
 
     @property
