@@ -45,11 +45,20 @@ SETTINGS = {
     "Z": ExperimentSettings().Z,
     "eps": ExperimentSettings().eps,
     "starts_deg": list(ExperimentSettings().starts_deg),
+    # babbling drives the muscles mostly reciprocally, as back-and-forth movement does: with
+    # independent drives the wrist rarely moves as fast as a hit (ExperimentSettings)
+    "babbling": {"anticorrelation": 0.95, "gain": 8.0},
     "n_train": 900,
     "n_test": 200,
+    # subsampled in (x, xdot change), the same transitions for every channel combination
+    "subsample_space": "state-change",
     "cross_validation": {"threshold": 0.05, "max_retries": 5},
-    "model_free": {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
-                   "constant": True, "candidates": 5, "refine": 0},
+    # benchmarks/results/sensors.md: a 14 x 5 state grid (the babbling spans +-90 deg, the
+    # accuracy cost's quadratic zone is 6 deg) times (1, u, u u^T), the greedy step over 64
+    # recorded actions (of transitions picked in the state-change space, so the same
+    # actions for every combination) instead of the box of channel ranges
+    "model_free": {"basis": "quadratic_grid", "points": [14, 5], "width": 1.0, "ridge": 2e-2,
+                   "action_candidates": 64, "action_candidates_space": "state-change"},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     "solver": "ilqg",
     "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
@@ -72,9 +81,10 @@ def _basis(s: dict):
 def _recordings(seed: int, settings_key: tuple):
     """Simulate, write to files and load back through the loader (cached per trial)."""
     s = dict(settings_key)
+    babbling = {f"babbling_{k}": v for k, v in s["babbling"]}
     exp = ExperimentSettings(weights=tuple(s["true_weights"]), target_deg=s["target_deg"],
                              duration=s["duration"], dt=s["dt"], Z=s["Z"], eps=s["eps"],
-                             starts_deg=tuple(s["starts_deg"]))
+                             starts_deg=tuple(s["starts_deg"]), **babbling)
     with tempfile.TemporaryDirectory(prefix="mfal-sensors-") as tmp:
         write_simulated_recordings(tmp, seed, exp)
         demos = load_recordings(tmp, kind="demonstration")
@@ -84,7 +94,8 @@ def _recordings(seed: int, settings_key: tuple):
 
 def _key(s: dict) -> tuple:
     keys = ("true_weights", "target_deg", "duration", "dt", "Z", "eps", "starts_deg")
-    return tuple((k, tuple(s[k]) if isinstance(s[k], list) else s[k]) for k in keys)
+    key = tuple((k, tuple(s[k]) if isinstance(s[k], list) else s[k]) for k in keys)
+    return key + (("babbling", tuple(sorted(s["babbling"].items()))),)
 
 
 def _method(channels: tuple):
@@ -101,7 +112,8 @@ def _method(channels: tuple):
         score = TDScore(basis, demos.start_states, demos.horizon, opts, rng,
                         np.ones(basis.size) / basis.size)
         sub = subsample_with_validation(data, settings["n_train"], settings["n_test"], score,
-                                        cv["threshold"], cv["max_retries"], rng)
+                                        cv["threshold"], cv["max_retries"], rng,
+                                        space=settings["subsample_space"])
         oracle = score.oracle_for(sub.train, sub.test)
         result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                       **settings["mwal"])

@@ -1,0 +1,98 @@
+"""Issue 8: the sensor study's learner, lever by lever (Table II on simulated recordings).
+
+Each row runs ``mfal study sensors`` (every channel combination, the same trials and
+seed) with the study's settings overridden as stated, and reports per combination the
+mean learnt weights, the weight error ``||w - w*||`` and Table II's checks:
+
+- ``pairs vs all``: the largest ``|mean w_pair - mean w_(u1,u2,u3)|`` (target <= 0.05);
+- ``singles / pairs``: the single channels' deviation from all three, over the pairs'
+  (target >= 2 for ``u1`` and ``u2``);
+- ``u3 vs all``: the mixed channel's deviation from all three.
+
+Run from the repository root: ``python benchmarks/sensors_levers.py [trials] [prefix]``
+(default 3 trials; with a prefix only the rows whose label starts so run, the other rows of
+the last run are kept).  Writes ``benchmarks/results/sensors.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT.parent))
+
+from studies.runner import run_study  # noqa: E402
+from studies.sensors import COMBINATIONS, SETTINGS  # noqa: E402
+
+TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 3
+ONLY = sys.argv[2] if len(sys.argv) > 2 else ""
+LAPLACIAN = {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
+             "constant": True, "candidates": 5, "refine": 0}
+GRID = {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2}
+OLD = {"model_free": LAPLACIAN, "babbling": {"anticorrelation": 0.0, "gain": 4.0},
+       "subsample_space": "state-action"}
+ROWS = [  # (label, settings overrides)
+    ("until 2026-12-14: Laplacian, independent babbling drives", OLD),
+    ("grid 6x6 (x) quadratic in u", {**OLD, "model_free": GRID}),
+    ("  + state-change subsample, 64 recorded-action candidates",
+     {**OLD, "subsample_space": "state-change",
+      "model_free": {**GRID, "action_candidates": 64}}),
+    ("  + anticorrelated babbling (0.95, gain 8)",
+     {"subsample_space": "state-change", "model_free": {**GRID, "action_candidates": 64}}),
+    ("  + grid 14x5", {"model_free": {**GRID, "points": [14, 5], "action_candidates": 64}}),
+    ("  + candidates picked in the state-change space (the study's default)", {}),
+]
+
+
+def checks(methods: dict) -> tuple[float, float, float]:
+    mean = {m: np.array(e["weights"]["mean"]) for m, e in methods.items()}
+    dev = {m: float(np.max(np.abs(w - mean["u1+u2+u3"]))) for m, w in mean.items()}
+    pairs = max(dev[m] for m in ("u1+u2", "u1+u3", "u2+u3"))
+    singles = min(dev["u1"], dev["u2"]) / max(pairs, 1e-12)
+    return pairs, singles, dev["u3"]
+
+
+def main() -> None:
+    out = ROOT / "results" / "sensors.md"
+    head = ["# Sensor study (Table II): the learner's levers (issue 8)", "",
+            f"`mfal study sensors`, {TRIALS} trials, seed 0, every combination on the same "
+            f"simulated recordings per trial; w* = {SETTINGS['true_weights']}. Cells: mean "
+            "learnt weights (w1, w2, w3) and the weight error ||w - w*|| (mean over trials). "
+            "Checks: `pairs vs all` = max |mean w_pair - mean w_(u1,u2,u3)| (Table II: <= 0.05); "
+            "`singles / pairs` = the smaller of u1's and u2's deviation from all three over "
+            "the pairs' (>= 2); `u3 vs all` = the mixed channel's deviation.", "",
+            "| setting | " + " | ".join(COMBINATIONS) + " | pairs vs all | singles / pairs "
+            "| u3 vs all | time [s] |", "|---" * (len(COMBINATIONS) + 5) + "|"]
+    kept = {}
+    if ONLY and out.exists():
+        kept = {line.split(" | ")[0][2:]: line for line in out.read_text().splitlines()
+                if line.startswith("| ") and not line.startswith("| setting")}
+    lines = list(head)
+    for label, overrides in ROWS:
+        if ONLY and not label.startswith(ONLY):
+            if label in kept:
+                lines.append(kept[label])
+            continue
+        t = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = run_study("sensors", trials=TRIALS, seed=0, out=tmp, jobs=2,
+                                settings=overrides, progress=False)
+        elapsed = time.perf_counter() - t
+        methods = summary["methods"]
+        cells = [f"({', '.join(f'{v:.2f}' for v in methods[m]['weights']['mean'])}) "
+                 f"{methods[m]['weight_error']['mean']:.3f}" for m in COMBINATIONS]
+        pairs, singles, u3 = checks(methods)
+        line = (f"| {label} | " + " | ".join(cells)
+                + f" | {pairs:.3f} | {singles:.2f} | {u3:.3f} | {elapsed:.0f} |")
+        lines.append(line)
+        print(line, flush=True)
+    out.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
