@@ -20,6 +20,7 @@ from .preprocessing import Smoothing, smoothed_signals, window_means
 from .recordings import Recording
 
 __all__ = [
+    "SPACES",
     "SubsampleResult",
     "action_candidates",
     "scaled_points",
@@ -215,13 +216,18 @@ def split_train_test(transitions: Transitions, n_train: int, n_test: int,
                      space: str = "state-action") -> tuple[Transitions, Transitions]:
     """A uniform subsample of ``n_train + n_test`` transitions (in ``space``, see
     :func:`scaled_points`), split at random."""
+    train, test = _split_indices(transitions, n_train, n_test, rng, method, space)
+    return transitions.subset(train), transitions.subset(test)
+
+
+def _split_indices(transitions, n_train, n_test, rng, method, space):
     for name, v in (("n_train", n_train), ("n_test", n_test)):
         if int(v) != v or v < 1:
             raise ValueError(f"{name}: must be a positive integer, got {v}")
     n_train, n_test = int(n_train), int(n_test)
     idx = subsample_uniform(transitions, n_train + n_test, rng, method=method, space=space)
     idx = rng.permutation(idx)
-    return transitions.subset(idx[:n_train]), transitions.subset(idx[n_train:])
+    return idx[:n_train], idx[n_train:]
 
 
 @dataclass
@@ -231,7 +237,8 @@ class SubsampleResult:
     ``retries`` counts resamples after the first attempt; ``scores`` holds every
     attempt's held-out error.  ``accepted`` is False when no attempt reached the
     threshold within ``max_retries``; ``train``/``test``/``score`` are then the best
-    attempt's, and ``message`` says so.
+    attempt's, and ``message`` says so.  ``train_index``/``test_index`` are their rows
+    in the transitions given (to take the same subsample of other channels).
     """
 
     train: Transitions
@@ -241,6 +248,8 @@ class SubsampleResult:
     accepted: bool
     scores: list = field(default_factory=list)
     message: str = ""
+    train_index: np.ndarray | None = None
+    test_index: np.ndarray | None = None
 
 
 def subsample_with_validation(transitions: Transitions, n_train: int, n_test: int,
@@ -268,20 +277,21 @@ def subsample_with_validation(transitions: Transitions, n_train: int, n_test: in
         raise ValueError(f"max_retries: must be a non-negative integer, got {max_retries}")
     best, scores = None, []
     for attempt in range(int(max_retries) + 1):
-        train, test = split_train_test(transitions, n_train, n_test, rng, method, space)
+        rows = _split_indices(transitions, n_train, n_test, rng, method, space)
+        train, test = transitions.subset(rows[0]), transitions.subset(rows[1])
         score = float(fit_and_score(train, test))
         scores.append(score)
         if np.isfinite(score) and (best is None or score < best[2]):
-            best = (train, test, score)
+            best = (train, test, score, rows)
         if np.isfinite(score) and score <= threshold:
             return SubsampleResult(train, test, score, attempt, True, scores,
                                    f"held-out error {score:.4g} <= {threshold:.4g} after "
-                                   f"{attempt} retr{'y' if attempt == 1 else 'ies'}")
+                                   f"{attempt} retr{'y' if attempt == 1 else 'ies'}", *rows)
     if best is not None:
-        train, test, score = best
+        train, test, score, rows = best
     else:
         score = float("nan")
     return SubsampleResult(train, test, score, int(max_retries), False, scores,
                            f"no subsample reached held-out error <= {threshold:.4g} in "
                            f"{int(max_retries) + 1} attempts; returning the best "
-                           f"({score:.4g})")
+                           f"({score:.4g})", *rows)

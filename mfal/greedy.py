@@ -117,9 +117,12 @@ def _finite_argmin(H, g, c, actions) -> tuple[np.ndarray, np.ndarray]:
     """``argmin_u u^T H u + g^T u + c`` over a finite action set (C, nu), per row."""
     Q = (np.einsum("ci,pij,cj->pc", actions, H, actions, optimize=True) + g @ actions.T
          + c[:, None])
-    Q = np.where(np.isnan(Q), np.inf, Q)
-    best = np.argmin(Q, axis=1)
-    return actions[best].copy(), Q[np.arange(len(best)), best]
+    best = np.argmin(np.where(np.isnan(Q), np.inf, Q), axis=1)
+    u, q = actions[best].copy(), Q[np.arange(len(best)), best]
+    bad = ~(np.isfinite(H).reshape(len(g), -1).all(axis=1) & np.isfinite(g).all(axis=1)
+            & np.isfinite(c))
+    u[bad], q[bad] = np.nan, np.nan  # as the box QP: no minimum to report
+    return u, q
 
 
 def _inside(sol, lower, upper) -> np.ndarray:
@@ -195,6 +198,8 @@ class GreedyStep:
             self.form = basis.u_quadratic_form(self.states)
             if np.ndim(candidates) != 0:  # a finite action set instead of the box
                 self.actions = _check_rows("candidates", candidates, self.nu)
+                if len(self.actions) == 0:
+                    raise ValueError("candidates: the action set is empty")
                 if np.any(self.actions < self.lower) or np.any(self.actions > self.upper):
                     raise ValueError("candidates: every candidate action must lie in the "
                                      "control box")

@@ -58,7 +58,9 @@ class ModelFreeOracle:
     evaluation_ridge : float, optional
         A different ridge for LSTDf (step 6) than for LSPIf (step 5); default ``ridge``.
     candidates, refine, support_radius
-        Greedy step options for bases not quadratic in ``u`` (:class:`mfal.lspi.GreedyStep`).
+        Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
+        not quadratic in ``u``; an explicit candidate array also replaces the closed
+        form's box by that finite action set.
     cross_fit : bool
         Two-fold double estimation of the backups (:class:`mfal.lspi.LSPIf`).
     clip_values : bool, optional

@@ -74,7 +74,7 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
 
     ``action_candidates: n`` makes the greedy step search ``n`` recorded actions
     (:func:`mfal.babbling.action_candidates`, chosen in ``action_candidates_space``)
-    instead of the control box.
+    instead of the control box, without refinement.
     The remaining keys are the oracle's keyword options (``candidates``, ``refine``,
     ``ridge``, ``clip_values``, ...).  Boxes are read off the data.
     """
@@ -88,8 +88,11 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
     if control_box is None:  # the recorded controls' range
         control_box = (transitions.u.min(axis=0), transitions.u.max(axis=0))
     if n_actions is not None:  # greedy over recorded actions instead of the box
+        if "candidates" in oracle_kw:
+            raise ValueError("model_free: give candidates or action_candidates, not both")
         oracle_kw["candidates"] = action_candidates(transitions, n_actions, rng,
                                                     space=action_space)
+        oracle_kw["refine"] = 0  # a refinement would leave the recorded actions
     basis = BASES[name](transitions, opts, rng, control_box)
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
                            holdout=holdout, **oracle_kw)

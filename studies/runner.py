@@ -59,6 +59,8 @@ class Study:
     # methods whose result does not depend on the seed (no random data): run once,
     # and the summary says so instead of repeating identical trials
     seed_independent: tuple[str, ...] = ()
+    # settings -> None, raising ValueError naming the field; run before anything is written
+    check: Callable[[dict], None] | None = None
 
 
 def get_study(name: str) -> Study:
@@ -238,6 +240,8 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
 
         n = len(spec.settings.get("true_weights", cfg["true_weights"]))
         cfg["true_weights"] = simplex_weights(cfg["true_weights"], n, name="true_weights").tolist()
+    if spec.check is not None:
+        spec.check(cfg)
     out = Path(out)
     identity = {"study": spec.name, "seed": seed, "settings": cfg}
     ident_path = out / "study.json"

@@ -7,27 +7,29 @@ mixture), writes it in the recording format, and loads it back through the
 loader.  Then, for each channel combination, the paper's pipeline runs:
 Butterworth smoothing, impact alignment and averaging (``K = 5`` demonstrations),
 babbling transitions subsampled to 900 training and 200 test points with
-TD-error cross-validation, model-free MWAL, and an ILQG plan on MACCEPA under
-the learnt weights (hit error, impact velocity, effort).
+TD-error cross-validation (once per trial, with all three channels, so that every
+combination learns from the same transitions), model-free MWAL, and an ILQG plan
+on MACCEPA under the learnt weights (hit error, impact velocity, effort).
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import tempfile
 from itertools import combinations
 
 import numpy as np
 
 from mfal import feature_expectations
-from mfal.babbling import subsample_with_validation, transitions_from_recordings
+from mfal.babbling import SPACES, subsample_with_validation, transitions_from_recordings
 from mfal.model_based import get_solver
 from mfal.mwal import mwal
 from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import load_recordings
 from ocp import OCP, hitting_basis
 
-from .mf_setup import TDScore
+from .mf_setup import TDScore, model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, write_simulated_recordings
 from .runner import Study, mwal_record
@@ -98,6 +100,30 @@ def _key(s: dict) -> tuple:
     return key + (("babbling", tuple(sorted(s["babbling"].items()))),)
 
 
+@functools.lru_cache(maxsize=2)
+def _validated_subsample(seed: int, settings_json: str) -> tuple:
+    """The trial's cross-validated subsample, chosen once with all channels.
+
+    Every combination then learns from the same transitions: validated per
+    combination, one that retries would learn from other data than one that does
+    not, and the comparison of Table II would mix data draws with channel sets.
+    Returns (train rows, test rows, retries, accepted, held-out TD error).
+    """
+    s = json.loads(settings_json)
+    demo_recs, babbling_recs = _recordings(seed, _key(s))
+    basis, dt = _basis(s), s["dt"]
+    demos = demonstrations_from_recordings(demo_recs, CHANNELS, dt, s["duration"],
+                                           np.deg2rad(s["target_deg"]))
+    data = transitions_from_recordings(babbling_recs, CHANNELS, dt)
+    rng = np.random.default_rng([seed, 1])
+    score = TDScore(basis, demos.start_states, demos.horizon, s["model_free"], rng,
+                    np.ones(basis.size) / basis.size)
+    cv = s["cross_validation"]
+    sub = subsample_with_validation(data, s["n_train"], s["n_test"], score, cv["threshold"],
+                                    cv["max_retries"], rng, space=s["subsample_space"])
+    return sub.train_index, sub.test_index, sub.retries, sub.accepted, sub.score
+
+
 def _method(channels: tuple):
     def method(settings: dict, rng: np.random.Generator) -> dict:
         seed = int(rng.integers(2**31))
@@ -107,19 +133,18 @@ def _method(channels: tuple):
                                                np.deg2rad(settings["target_deg"]))
         ve = feature_expectations(demos, basis)
         data = transitions_from_recordings(babbling_recs, channels, dt)
-        opts = settings["model_free"]
-        cv = settings["cross_validation"]
-        score = TDScore(basis, demos.start_states, demos.horizon, opts, rng,
-                        np.ones(basis.size) / basis.size)
-        sub = subsample_with_validation(data, settings["n_train"], settings["n_test"], score,
-                                        cv["threshold"], cv["max_retries"], rng,
-                                        space=settings["subsample_space"])
-        oracle = score.oracle_for(sub.train, sub.test)
+        train, test, retries, accepted, cv_score = _validated_subsample(
+            seed, json.dumps(settings, sort_keys=True))
+        oracle = model_free_oracle(data.subset(train), basis, demos.start_states,
+                                   demos.horizon, settings["model_free"], rng,
+                                   holdout=data.subset(test))
+        oracle(np.ones(basis.size) / basis.size)  # this channel set's held-out TD error
+        td_error = oracle.last.diagnostics["td_error"]
         result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                       **settings["mwal"])
         metrics, curves = mwal_record(result, settings["true_weights"])
-        metrics.update(cv_retries=sub.retries, cv_accepted=float(sub.accepted),
-                       td_error=sub.score, **_maccepa(settings, result.weights))
+        metrics.update(cv_retries=retries, cv_accepted=float(accepted), cv_td_error=cv_score,
+                       td_error=td_error, **_maccepa(settings, result.weights))
         return {"metrics": metrics, "curves": curves}
     method.__doc__ = f"Model-free MWAL from recordings with EMG channels {'+'.join(channels)}."
     return method
@@ -150,7 +175,7 @@ def table(summary: dict) -> str:
     methods = summary["methods"]
     lines = [f"# Sensor-placement study (Table II), {summary['trials']} trials, "
              f"seed {summary['seed']}, true weights {summary['true_weights']}", "",
-             "| EMG signals | w1 | w2 | w3 | paper (w1, w2, w3) | CV retries | "
+             "| EMG signals | w1 | w2 | w3 | paper (w1, w2, w3) | CV retries (3 channels) | "
              "MACCEPA hit error [deg] | impact velocity [rad/s] | effort |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name in COMBINATIONS:
@@ -166,6 +191,25 @@ def table(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def check_settings(settings: dict) -> None:
+    """Refuse babbling options ``ExperimentSettings`` lacks and unknown subsample spaces."""
+    babbling = settings.get("babbling")
+    if not isinstance(babbling, dict):
+        raise ValueError(f"babbling: expected a dict of ExperimentSettings.babbling_* "
+                         f"options, got {babbling!r}")
+    known = {f.removeprefix("babbling_") for f in ExperimentSettings.__dataclass_fields__
+             if f.startswith("babbling_")}
+    unknown = sorted(set(babbling) - known)
+    if unknown:
+        raise ValueError(f"babbling: unknown option(s) {unknown}; known: {sorted(known)}")
+    rho = babbling.get("anticorrelation", 0.0)
+    if not (isinstance(rho, (int, float)) and 0.0 <= rho < 1.0):
+        raise ValueError(f"babbling: anticorrelation must be in [0, 1), got {rho!r}")
+    if settings.get("subsample_space") not in SPACES:
+        raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
+                         f"got {settings.get('subsample_space')!r}")
+
+
 STUDY = Study(
     name="sensors",
     settings=SETTINGS,
@@ -173,4 +217,5 @@ STUDY = Study(
     default_methods=tuple(COMBINATIONS),
     table=table,
     extra={"trials": 10},
+    check=check_settings,
 )

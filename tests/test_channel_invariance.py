@@ -95,3 +95,44 @@ def test_study_oracle_with_action_candidates_acts_only_on_recorded_actions():
                       orc.last.policy.start_actions])
     assert all(tuple(a) in recorded for a in acts)
     assert len({tuple(a) for a in acts}) <= 25
+
+
+def test_state_change_candidates_are_the_same_transitions_for_every_channel_set():
+    one, other, single = mixed_channels()
+    rows = []
+    for tr in (one, other, single):
+        cands = action_candidates(tr, 40, np.random.default_rng(7), space="state-change")
+        index = {tuple(r): i for i, r in enumerate(tr.u)}
+        rows.append(sorted(index[tuple(c)] for c in cands))
+    assert rows[0] == rows[1] == rows[2] and len(set(rows[0])) == 40
+    with pytest.raises(ValueError, match="space: must be one of action, state-change"):
+        action_candidates(one, 5, np.random.default_rng(0), space="state-action")
+
+
+def test_finite_action_set_reports_non_finite_coefficients_and_refuses_an_empty_set():
+    basis = QuadraticInControls(GaussianGrid(([-1, -1], [1, 1]), 3, 1.0), 2)
+    states = np.zeros((3, 2))
+    step = GreedyStep(basis, states, [0, 0], [1, 1], candidates=np.array([[0.2, 0.3], [1, 0]]))
+    theta = np.ones(basis.size)
+    theta[0] = np.nan
+    u, _, q = step(theta, features=False)
+    assert np.all(np.isnan(u)) and np.all(np.isnan(q))
+    with pytest.raises(ValueError, match="candidates: the action set is empty"):
+        GreedyStep(basis, states, [0, 0], [1, 1], candidates=np.empty((0, 2)))
+
+
+def test_action_candidates_option_stays_on_recorded_actions_and_excludes_candidates():
+    from ocp import hitting_basis
+    from studies.mf_setup import model_free_oracle
+
+    _, mixed, _ = mixed_channels(600)
+    basis, rng = hitting_basis(0.3, 0.01, 0.1), np.random.default_rng(0)
+    lap = {"n_eigenvectors": 10, "k": 10, "kernel_width": 0.6, "reference": 60,
+           "constant": True, "action_candidates": 16}   # refine would default to 2
+    orc = model_free_oracle(mixed, basis, mixed.x[:3], 3, lap, rng)
+    orc([0.5, 0.03, 0.47])
+    recorded = {tuple(r) for r in mixed.u}
+    acts = orc.last.policy.next_actions.reshape(-1, 2)
+    assert all(tuple(a) in recorded for a in acts)
+    with pytest.raises(ValueError, match="give candidates or action_candidates, not both"):
+        model_free_oracle(mixed, basis, mixed.x[:3], 3, {**lap, "candidates": 5}, rng)

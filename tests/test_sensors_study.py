@@ -18,3 +18,30 @@ def test_sensor_study_runs_from_files_and_records_table_two(tmp_path):
     assert np.isfinite(entry["td_error"]["mean"])
     assert entry["hit_error_maccepa"]["mean"] < 90
     assert "(u1, u2)" in (tmp_path / "table.md").read_text()
+
+
+def test_every_channel_set_of_a_trial_learns_from_one_validated_subsample(tmp_path):
+    # threshold -1: every attempt fails, so the best of three is kept; validated per channel
+    # set, u1 and u1+u2 would keep different attempts
+    summary = run_study("sensors", methods=["u1", "u1+u2"], trials=1, seed=3, out=tmp_path,
+                        jobs=1, progress=False,
+                        settings={"mwal": {"max_iterations": 2, "tol": 1e-6},
+                                  "cross_validation": {"threshold": -1.0, "max_retries": 2}})
+    a, b = (summary["methods"][m] for m in ("u1", "u1+u2"))
+    assert a["cv_retries"]["mean"] == b["cv_retries"]["mean"] == 2
+    assert a["cv_accepted"]["mean"] == b["cv_accepted"]["mean"] == 0.0
+    assert a["cv_td_error"]["mean"] == b["cv_td_error"]["mean"] > 0
+    assert a["td_error"]["mean"] != b["td_error"]["mean"]   # each set's own fit
+
+
+def test_bad_sensor_settings_are_refused_before_anything_is_written(tmp_path):
+    import pytest
+
+    for bad, message in (({"babbling": {"anticorr": 0.9}}, r"babbling: unknown option\(s\)"),
+                         ({"babbling": None}, "babbling: expected a dict"),
+                         ({"babbling": {"anticorrelation": 1.0}}, "anticorrelation must be in"),
+                         ({"subsample_space": "channels"}, "subsample_space: must be one of")):
+        with pytest.raises(ValueError, match=message):
+            run_study("sensors", methods=["u1"], trials=1, out=tmp_path / "s", jobs=1,
+                      progress=False, settings=bad)
+        assert not (tmp_path / "s").exists()
