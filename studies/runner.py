@@ -229,8 +229,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if unknown:
         raise ValueError(f"methods: unknown for study {spec.name!r}: {', '.join(unknown)}; "
                          f"known: {', '.join(spec.methods)}")
-    if int(trials) < 1:
-        raise ValueError(f"trials: must be >= 1, got {trials}")
+    trials = _count("trials", trials, 1)  # 2.5 is refused, not run as 2 trials
     # checked before study.json is written: a bad seed is no failed trial to rerun
     seed = _count("seed", seed, 0)
     jobs = (os.cpu_count() or 1) if jobs is None else _count("jobs", jobs, 1)

@@ -28,7 +28,7 @@ def test_unknown_plant_is_an_argparse_error():
         main(["solve", "robot"])
 
 
-@pytest.mark.parametrize("extra, message", [(["--trials", "0"], "trials: must be >= 1"),
+@pytest.mark.parametrize("extra, message", [(["--trials", "0"], "trials: must be an integer >= 1"),
                                             (["--true-weights", "1", "nan", "1"], "true_weights"),
                                             (["--methods", "mf,nope"], "methods: unknown")])
 def test_study_arguments_are_checked_with_a_clear_error(tmp_path, capsys, extra, message):

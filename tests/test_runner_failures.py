@@ -191,3 +191,13 @@ def test_a_trial_that_cannot_be_written_stops_no_other(tmp_path, monkeypatch, jo
     assert all(p.stat().st_mtime_ns == mtime for p, mtime in stamps.items())
     assert _values(resumed) == _draws(5)
     assert json.loads(bad.read_text())["metrics"]["x"] == _draws(5)[2]
+
+
+def test_trials_must_be_a_whole_number(tmp_path):
+    from studies.runner import run_study
+
+    for bad in (2.5, "3", 0, True):
+        with pytest.raises(ValueError, match="trials: must be an integer >= 1"):
+            run_study("lqr", methods=["mb_correct"], trials=bad, out=tmp_path / "x", jobs=1,
+                      progress=False)
+    assert not (tmp_path / "x").exists()
