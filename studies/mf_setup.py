@@ -99,33 +99,14 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
 
 
 class TDScore:
-    """``(train, test) -> held-out TD error`` of the oracle at ``weights`` (cross-validation).
-
-    Keeps the lowest-scoring attempt's oracle: ``subsample_with_validation`` returns
-    that attempt (the accepted one is the first at or below the threshold, so also
-    the lowest), and learning then uses the very fit that was validated, not a refit
-    on new random reference samples.
-    """
+    """``(train, test) -> held-out TD error`` of the oracle at ``weights`` (cross-validation)."""
 
     def __init__(self, cost_basis: CostBasis, start_states, horizon: int, options: dict,
                  rng: np.random.Generator, weights):
         self.args = (cost_basis, start_states, horizon, options, rng)
         self.weights = np.asarray(weights, dtype=float)
-        self.best: tuple[float, Transitions, ModelFreeOracle] | None = None
 
     def __call__(self, train: Transitions, test: Transitions) -> float:
         oracle = model_free_oracle(train, *self.args, holdout=test)
         oracle(self.weights)
-        score = float(oracle.last.diagnostics["td_error"])
-        if np.isfinite(score) and (self.best is None or score < self.best[0]):
-            self.best = (score, train, oracle)
-        return score
-
-    def oracle_for(self, train: Transitions, test: Transitions) -> ModelFreeOracle:
-        """The oracle scored on ``train`` (the subsample that validation returned).
-
-        When no attempt scored finitely there is none to reuse, and a fresh one is fit.
-        """
-        if self.best is not None and self.best[1] is train:
-            return self.best[2]
-        return model_free_oracle(train, *self.args, holdout=test)
+        return float(oracle.last.diagnostics["td_error"])
