@@ -96,7 +96,11 @@ def test_a_script_without_main_guard_names_the_guard(tmp_path):
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                           timeout=120, cwd=tmp_path)
     assert proc.returncode == 1
-    last = proc.stderr.strip().splitlines()[-1]
+    # the error line, not the last one: multiprocessing's resource tracker may warn after it
+    errors = [line for line in proc.stderr.splitlines()
+              if line.startswith("studies.trial_failures.WorkerPoolBroken")]
+    assert len(errors) == 1
+    last = errors[0]
     assert last.startswith("studies.trial_failures.WorkerPoolBroken: the worker pool broke, "
                            "so 4 of 4 trials did not finish")
     assert 'without an `if __name__ == "__main__":` guard' in last
