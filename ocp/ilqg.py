@@ -53,7 +53,12 @@ instead of 77-92; studies/wrist.py scaling, eps 1 or 0.3 then 0.1: wrist 52-128
 instead of 57-66, MACCEPA 43-80 instead of 23-45), so no continuation is
 kept; giving ``|a|`` the curvature ``1 / |a0|`` of its IRLS majorant in the
 model (exact gradient; scale 1, 0.3 or 0.1 of it): MACCEPA (notes) 32-55, but
-the wrist lands 1-6 % higher from some starts and the study scaling needs more;
+the wrist lands 1-6 % higher from some starts and the study scaling needs more
+(re-measured per group, 5 starts: majorant on the running features only cuts the
+wrist 23-29 % on both scalings, on the terminal only cuts MACCEPA 9-31 %, but
+with 6 random weight vectors x 3 starts x both scalings the running-only wrist
+lands > 1e-4 above DMS in 20 of 36 solves against 5, and MACCEPA needs 8-17 %
+more iterations under any of full, terminal-only or (0.3, 1) scaled majorants);
 line-search grids of 5 or 12 step lengths.  Also measured without a gain (same
 rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
 ``mu_factor`` 1.3 / 2.5 (MACCEPA within +-10 %, no row better on all starts);
