@@ -14,6 +14,11 @@ them by evaluating the *same* greedy policy three ways:
 
 Part A (``DRAWS`` draws of M = 600, ``w*``): each evaluation's error against ``v*``
 (the DMS optima), the policy's signed bias and its cost excess.
+Part C (the same draws): where the policy loses its cost excess, step by step: the
+advantage loss ``j_t + V*_{t+1}(x_{t+1}) - V*_t(x_t)`` along its true path, with
+``V*_t`` the DMS optimum on the true wrist from the visited state over the remaining
+steps (the losses add up to the excess exactly), and its first actions beside the
+expert's.
 Part B (``TRIALS`` trials of the wrist study's MF method, same seeds as
 ``mfal study wrist``): the MWAL weight error with each evaluation.
 
@@ -37,6 +42,7 @@ sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 import wrist_case as wc  # noqa: E402
 
 from mfal.model_free import ModelFreeOracle  # noqa: E402
+from ocp import OCP, solve_dms  # noqa: E402
 from mfal.mwal import mwal  # noqa: E402
 from models import wrist  # noqa: E402
 from studies import wrist as study  # noqa: E402
@@ -128,6 +134,53 @@ def part_a(out) -> None:
         f"optimum by {100 * np.mean(excess):.1f} % +- {100 * np.std(excess):.1f} % of |w* . v*|.\n")
 
 
+def cost_to_go(x, t: int) -> float:
+    """``V*_t(x)`` under ``w*``: the DMS optimum over the remaining steps (simulation only)."""
+    N = wc.HORIZON
+    if t == N:
+        return float(wc.BASIS.terminal_values(x[None])[0] @ wc.W_STAR[:wc.BASIS.n_terminal])
+    return float(solve_dms(OCP(wc.PLANT, wc.BASIS, wc.W_STAR, x, wc.DT, N - t)).cost)
+
+
+def part_c(out) -> None:
+    step = wc.PLANT.discretize(wc.DT)
+    N, nt = wc.HORIZON, wc.BASIS.n_terminal
+    losses, first = [], []
+    for seed in range(DRAWS):
+        rng = np.random.default_rng(seed)
+        orc = ModelFreeOracle(wc.transitions(600, rng), wc.BASIS, wc.quadratic_grid(),
+                              wc.STARTS, N, wc.U_BOX, refine=0)
+        orc(wc.W_STAR)
+        loss = np.zeros((len(wc.STARTS), N))
+        for k, x in enumerate(wc.STARTS):
+            V = cost_to_go(x, 0)
+            for t in range(N):
+                u = orc.action(t, x[None])[0]
+                x_next = np.asarray(step(x, u)).ravel()
+                j = wc.DT * float(wc.BASIS.running_values(x[None], u[None], x_next[None],
+                                                          wc.DT)[0] @ wc.W_STAR[nt:])
+                V_next = cost_to_go(x_next, t + 1)
+                loss[k, t] = j + V_next - V
+                x, V = x_next, V_next
+                if t == 0:
+                    first.append(u)
+        losses.append(loss.mean(axis=0))
+    mean = np.mean(losses, axis=0)
+    _, U = wc.expert_trajectories()
+    out(f"## C. Where the policy loses, {DRAWS} draws (advantage loss against DMS's "
+        "cost-to-go)\n")
+    out("| steps | 0-4 | 5-9 | 10-14 | 15-19 | 20-24 | total |")
+    out("|---|---|---|---|---|---|---|")
+    blocks = mean.reshape(5, -1).sum(axis=1)
+    out("| loss (mean over starts and draws) | " + " | ".join(f"{b:.4f}" for b in blocks)
+        + f" | {mean.sum():.4f} |")
+    out("| share | " + " | ".join(f"{b / mean.sum():.2f}" for b in blocks) + " | 1 |")
+    f = np.array(first)
+    out(f"\nFirst action u_0 (mean over starts and draws): {np.round(f.mean(axis=0), 2).tolist()} "
+        f"(sd {np.round(f.std(axis=0), 2).tolist()}); the expert's: "
+        f"{np.round(U[:, 0].mean(axis=0), 2).tolist()}.\n")
+
+
 def part_b(out) -> None:
     S = study.SETTINGS
     demos, ve = study.demonstrations(json.dumps(S, sort_keys=True))
@@ -170,6 +223,7 @@ def main() -> None:
 
     out("# Wrist: the greedy policy, not LSTDf, limits MF-MWAL (issue 6)\n")
     part_a(out)
+    part_c(out)
     part_b(out)
     (ROOT / "results" / "wrist_policy_bottleneck.md").write_text("\n".join(lines) + "\n")
 
