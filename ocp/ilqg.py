@@ -59,6 +59,8 @@ wrist 23-29 % on both scalings, on the terminal only cuts MACCEPA 9-31 %, but
 with 6 random weight vectors x 3 starts x both scalings the running-only wrist
 lands > 1e-4 above DMS in 20 of 36 solves against 5, and MACCEPA needs 8-17 %
 more iterations under any of full, terminal-only or (0.3, 1) scaled majorants);
+on MACCEPA the exact cost Hessian (``hessian="exact"``, with ``second_order`` "rhs"
+or True): study 21-33 iterations instead of 22-48, notes 59-118 instead of 77-92;
 line-search grids of 5 or 12 step lengths.  Also measured without a gain (same
 rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
 ``mu_factor`` 1.3 / 2.5 (MACCEPA within +-10 %, no row better on all starts);
