@@ -106,6 +106,23 @@ class ExperimentSettings:
     # 0.95 with gain 8, against 7-8 % for independent drives with gain 4
     babbling_anticorrelation: float = 0.0
 
+    def check_babbling(self) -> None:
+        """Refuse babbling fields that cannot be simulated, naming the field."""
+        for name in ("babbling_samples", "babbling_bursts"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"{name}: must be an integer, got {v!r}")
+        if self.babbling_bursts < 1 or self.babbling_samples < self.babbling_bursts:
+            raise ValueError("babbling_bursts: need at least one burst and one sample per burst")
+        for name, lo, hi in (("babbling_cutoff", 0.0, 0.5 * self.sample_rate),
+                             ("babbling_gain", 0.0, np.inf)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and lo < v < hi):
+                raise ValueError(f"{name}: must be in ({lo:g}, {hi:g}), got {v!r}")
+        rho = self.babbling_anticorrelation
+        if isinstance(rho, bool) or not (isinstance(rho, (int, float)) and 0.0 <= rho < 1.0):
+            raise ValueError(f"babbling_anticorrelation: must be in [0, 1), got {rho!r}")
+
     @property
     def horizon(self) -> int:
         n = round(self.duration / self.dt)
@@ -209,11 +226,8 @@ def simulate_babbling(settings: ExperimentSettings, sensor: SensorModel,
                       rng: np.random.Generator) -> list[Recording]:
     """``babbling_bursts`` bursts totalling ``babbling_samples`` samples of random movement."""
     s, plant = settings, wrist()
-    if s.babbling_bursts < 1 or s.babbling_samples < s.babbling_bursts:
-        raise ValueError("babbling_bursts: need at least one burst and one sample per burst")
+    s.check_babbling()
     rho = s.babbling_anticorrelation
-    if not 0.0 <= rho < 1.0:
-        raise ValueError(f"babbling_anticorrelation: must be in [0, 1), got {rho}")
     sizes = np.diff(np.linspace(0, s.babbling_samples, s.babbling_bursts + 1).round().astype(int))
     sos = butter(2, s.babbling_cutoff, fs=s.sample_rate, output="sos")
     warmup = round(0.5 * s.sample_rate)  # settle from rest before recording starts

@@ -202,9 +202,7 @@ def check_settings(settings: dict) -> None:
     unknown = sorted(set(babbling) - known)
     if unknown:
         raise ValueError(f"babbling: unknown option(s) {unknown}; known: {sorted(known)}")
-    rho = babbling.get("anticorrelation", 0.0)
-    if not (isinstance(rho, (int, float)) and 0.0 <= rho < 1.0):
-        raise ValueError(f"babbling: anticorrelation must be in [0, 1), got {rho!r}")
+    ExperimentSettings(**{f"babbling_{k}": v for k, v in babbling.items()}).check_babbling()
     if settings.get("subsample_space") not in SPACES:
         raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
                          f"got {settings.get('subsample_space')!r}")

@@ -37,10 +37,14 @@ def test_every_channel_set_of_a_trial_learns_from_one_validated_subsample(tmp_pa
 def test_bad_sensor_settings_are_refused_before_anything_is_written(tmp_path):
     import pytest
 
-    for bad, message in (({"babbling": {"anticorr": 0.9}}, r"babbling: unknown option\(s\)"),
-                         ({"babbling": None}, "babbling: expected a dict"),
-                         ({"babbling": {"anticorrelation": 1.0}}, "anticorrelation must be in"),
-                         ({"subsample_space": "channels"}, "subsample_space: must be one of")):
+    cases = (({"babbling": {"anticorr": 0.9}}, r"babbling: unknown option\(s\)"),
+             ({"babbling": None}, "babbling: expected a dict"),
+             ({"babbling": {"anticorrelation": 1.0}}, r"babbling_anticorrelation: must be in \[0"),
+             ({"babbling": {"anticorrelation": "0.9"}}, "babbling_anticorrelation: must be in"),
+             ({"babbling": {"gain": -2.0}}, r"babbling_gain: must be in \(0, inf\)"),
+             ({"babbling": {"cutoff": 300.0}}, r"babbling_cutoff: must be in \(0, 250\)"),
+             ({"subsample_space": "channels"}, "subsample_space: must be one of"))
+    for bad, message in cases:
         with pytest.raises(ValueError, match=message):
             run_study("sensors", methods=["u1"], trials=1, out=tmp_path / "s", jobs=1,
                       progress=False, settings=bad)
