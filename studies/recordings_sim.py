@@ -15,6 +15,8 @@ channels, and the angle gets measurement noise.  Files go through
 
 from __future__ import annotations
 
+import numbers
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,17 +112,18 @@ class ExperimentSettings:
         """Refuse babbling fields that cannot be simulated, naming the field."""
         for name in ("babbling_samples", "babbling_bursts"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                raise ValueError(f"{name}: must be an integer, got {v!r}")
+            if isinstance(v, bool) or not (isinstance(v, numbers.Real) and np.isfinite(v)
+                                           and float(v).is_integer()):
+                raise ValueError(f"{name}: must be a whole number, got {v!r}")
         if self.babbling_bursts < 1 or self.babbling_samples < self.babbling_bursts:
             raise ValueError("babbling_bursts: need at least one burst and one sample per burst")
         for name, lo, hi in (("babbling_cutoff", 0.0, 0.5 * self.sample_rate),
                              ("babbling_gain", 0.0, np.inf)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and lo < v < hi):
+            if isinstance(v, bool) or not (isinstance(v, numbers.Real) and lo < v < hi):
                 raise ValueError(f"{name}: must be in ({lo:g}, {hi:g}), got {v!r}")
         rho = self.babbling_anticorrelation
-        if isinstance(rho, bool) or not (isinstance(rho, (int, float)) and 0.0 <= rho < 1.0):
+        if isinstance(rho, bool) or not (isinstance(rho, numbers.Real) and 0.0 <= rho < 1.0):
             raise ValueError(f"babbling_anticorrelation: must be in [0, 1), got {rho!r}")
 
     @property
@@ -228,7 +231,8 @@ def simulate_babbling(settings: ExperimentSettings, sensor: SensorModel,
     s, plant = settings, wrist()
     s.check_babbling()
     rho = s.babbling_anticorrelation
-    sizes = np.diff(np.linspace(0, s.babbling_samples, s.babbling_bursts + 1).round().astype(int))
+    sizes = np.diff(np.linspace(0, int(s.babbling_samples), int(s.babbling_bursts) + 1)
+                    .round().astype(int))
     sos = butter(2, s.babbling_cutoff, fs=s.sample_rate, output="sos")
     warmup = round(0.5 * s.sample_rate)  # settle from rest before recording starts
     recordings = []

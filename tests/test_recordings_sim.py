@@ -123,3 +123,23 @@ def test_reciprocal_babbling_moves_faster_than_independent_drives():
     with pytest.raises(ValueError, match=r"babbling_anticorrelation: must be in \[0, 1\)"):
         simulate_babbling(ExperimentSettings(babbling_anticorrelation=1.0), sensor,
                           np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("babbling_samples", 1.5, "babbling_samples: must be a whole number"),
+    ("babbling_bursts", "5", "babbling_bursts: must be a whole number"),
+    ("babbling_bursts", 0, "babbling_bursts: need at least one burst"),
+    ("babbling_cutoff", 250.0, r"babbling_cutoff: must be in \(0, 250\)"),
+    ("babbling_gain", True, r"babbling_gain: must be in \(0, inf\)"),
+    ("babbling_anticorrelation", float("nan"), r"babbling_anticorrelation: must be in \[0, 1\)"),
+])
+def test_bad_babbling_fields_are_refused_by_name(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        simulate_babbling(ExperimentSettings(**{field: value}), SensorModel(),
+                          np.random.default_rng(0))
+
+
+def test_whole_number_babbling_counts_from_json_are_accepted():
+    s = ExperimentSettings(babbling_samples=600.0, babbling_bursts=np.int64(2))
+    recs = simulate_babbling(s, SensorModel(), np.random.default_rng(0))
+    assert [len(r.time) for r in recs] == [300, 300]
