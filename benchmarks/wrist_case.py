@@ -9,16 +9,21 @@ true wrist, and from DMS optima.
 from __future__ import annotations
 
 import functools
+import json
 import os
 
 import numpy as np
 
 from mfal.bases import GraphLaplacian
 from mfal.model_free import ModelFreeOracle
+from mfal.mwal import MWALResult, mwal
 from mfal.product_basis import GaussianGrid, QuadraticInControls
 from models import wrist
 from ocp import OCP, hitting_basis, solve_dms
+from studies import wrist as study
 from studies.auxiliary import auxiliary_transitions
+from studies.mf_setup import model_free_oracle
+from studies.runner import trial_seed
 
 W_STAR = np.array([0.5, 0.03, 0.47])
 RANGES = np.array([0.5, 30.0, 1.0])       # per-feature range for normalised errors
@@ -92,3 +97,33 @@ def rollout_values(orc: ModelFreeOracle, dt: float = DT) -> np.ndarray:
         xs.append(x)
         us.append(u)
     return BASIS.evaluate(np.stack(xs, 1), np.stack(us, 1), dt).mean(axis=0)
+
+
+@functools.lru_cache(maxsize=1)
+def study_case():
+    """``mfal study wrist``'s settings, demonstrations, expert values and cost basis."""
+    S = study.SETTINGS
+    demos, ve = study.demonstrations(json.dumps(S, sort_keys=True))
+    return S, demos, ve, study.basis_from(S)
+
+
+def study_trial(trial: int, samples: int | None = None, model_free: dict | None = None):
+    """Trial ``trial`` of the study's MF method (seed 0): ``(plant, data, oracle)``.
+
+    ``samples`` and ``model_free`` replace the study's M and oracle options.
+    """
+    S, demos, _, basis = study_case()
+    rng = np.random.default_rng(trial_seed(0, trial))
+    plant, aux = wrist(), S["auxiliary"]
+    data = auxiliary_transitions(plant, S["dt"], samples or aux["samples"], rng,
+                                 state_box=aux["state_box"])
+    oracle = model_free_oracle(data, basis, demos.start_states, S["horizon"],
+                               model_free or S["model_free"], rng,
+                               control_box=plant.control_bounds)
+    return plant, data, oracle
+
+
+def study_mwal(oracle) -> MWALResult:
+    """The study's MWAL run against the expert with ``oracle``."""
+    S, _, ve, basis = study_case()
+    return mwal(oracle, ve, ranges=basis.scales, true_weights=S["true_weights"], **S["mwal"])

@@ -14,7 +14,6 @@ Writes ``benchmarks/results/wrist_mf_samples.md``.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,12 +23,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 
-from mfal.mwal import mwal  # noqa: E402
-from models import wrist  # noqa: E402
-from studies import wrist as study  # noqa: E402
-from studies.auxiliary import auxiliary_transitions  # noqa: E402
-from studies.mf_setup import model_free_oracle  # noqa: E402
-from studies.runner import trial_seed  # noqa: E402
+import wrist_case as wc  # noqa: E402
+from timing import Report  # noqa: E402
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 SAMPLES = tuple(int(m) for m in sys.argv[2].split(",")) if len(sys.argv) > 2 \
@@ -38,20 +33,13 @@ RIDGE = 2e-2
 
 
 def run(M: int, ridge: float) -> tuple[list, list, list]:
-    S = study.SETTINGS
-    demos, ve = study.demonstrations(json.dumps(S, sort_keys=True))
-    basis = study.basis_from(S)
+    S, _, _, _ = wc.study_case()
     wt = np.array(S["true_weights"])
     errors, weights, times = [], [], []
     for trial in range(TRIALS):
-        rng = np.random.default_rng(trial_seed(0, trial))
-        plant, aux = wrist(), S["auxiliary"]
-        data = auxiliary_transitions(plant, S["dt"], M, rng, state_box=aux["state_box"])
         t0 = time.perf_counter()
-        oracle = model_free_oracle(data, basis, demos.start_states, S["horizon"],
-                                   {**S["model_free"], "ridge": ridge}, rng,
-                                   control_box=plant.control_bounds)
-        r = mwal(oracle, ve, ranges=basis.scales, true_weights=wt, **S["mwal"])
+        _, _, oracle = wc.study_trial(trial, M, {**S["model_free"], "ridge": ridge})
+        r = wc.study_mwal(oracle)
         times.append(time.perf_counter() - t0)
         errors.append(float(np.linalg.norm(r.weights - wt)))
         weights.append(r.weights)
@@ -59,12 +47,7 @@ def run(M: int, ridge: float) -> tuple[list, list, list]:
 
 
 def main() -> None:
-    lines: list[str] = []
-
-    def out(s: str = "") -> None:
-        print(s, flush=True)
-        lines.append(s)
-
+    out = Report(ROOT / "results" / "wrist_mf_samples.md")
     out("# Wrist: MF-MWAL weight error against the number of auxiliary samples (issue 6)\n")
     out(f"{TRIALS} trials per row (seeds of `mfal study wrist --seed 0`), the study's MF "
         "settings except M and the ridge. Target <= 0.05 at M = 600 (paper 0.033 +- 0.021).\n")
@@ -78,7 +61,7 @@ def main() -> None:
             out(f"| {M} | {rule} | {ridge:.3g} | {np.mean(e):.3f} +- {np.std(e):.3f} | "
                 f"{np.median(e):.3f} | {np.round(np.mean(w, axis=0), 3).tolist()} | "
                 f"{np.median(t):.1f} |")
-    (ROOT / "results" / "wrist_mf_samples.md").write_text("\n".join(lines) + "\n")
+    out.save()
 
 
 if __name__ == "__main__":

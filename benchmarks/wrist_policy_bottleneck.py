@@ -28,7 +28,6 @@ Writes ``benchmarks/results/wrist_policy_bottleneck.md``.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -40,15 +39,11 @@ ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 
 import wrist_case as wc  # noqa: E402
+from timing import Report  # noqa: E402
 
 from mfal.model_free import ModelFreeOracle  # noqa: E402
 from ocp import OCP, solve_dms  # noqa: E402
-from mfal.mwal import mwal  # noqa: E402
-from models import wrist  # noqa: E402
-from studies import wrist as study  # noqa: E402
-from studies.auxiliary import auxiliary_transitions  # noqa: E402
-from studies.mf_setup import data_box, model_free_oracle  # noqa: E402
-from studies.runner import trial_seed  # noqa: E402
+from studies.mf_setup import data_box  # noqa: E402
 
 DRAWS = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 TRIALS = int(sys.argv[2]) if len(sys.argv) > 2 else 20
@@ -182,26 +177,19 @@ def part_c(out) -> None:
 
 
 def part_b(out) -> None:
-    S = study.SETTINGS
-    demos, ve = study.demonstrations(json.dumps(S, sort_keys=True))
-    basis = study.basis_from(S)
+    S, demos, _, _ = wc.study_case()
     wt = np.array(S["true_weights"])
     errors = {"LSTDf (study default)": [], "true": [], "local-linear": []}
     times = {k: [] for k in errors}
     for trial in range(TRIALS):
-        rng = np.random.default_rng(trial_seed(0, trial))
-        plant, aux = wrist(), S["auxiliary"]
-        data = auxiliary_transitions(plant, S["dt"], aux["samples"], rng,
-                                     state_box=aux["state_box"])
-        orc = model_free_oracle(data, basis, demos.start_states, S["horizon"],
-                                S["model_free"], rng, control_box=plant.control_bounds)
+        plant, data, orc = wc.study_trial(trial)
         K = len(demos.start_states)
         oracles = {"LSTDf (study default)": orc,
                    "true": PolicyRollout(orc, true_step(plant, S["dt"], K), S["dt"]),
                    "local-linear": PolicyRollout(orc, local_linear_step(data), S["dt"])}
         for name, o in oracles.items():
             t0 = time.perf_counter()
-            r = mwal(o, ve, ranges=basis.scales, true_weights=wt, **S["mwal"])
+            r = wc.study_mwal(o)
             times[name].append(time.perf_counter() - t0)
             errors[name].append(float(np.linalg.norm(r.weights - wt)))
     out(f"## B. MF-MWAL weight error, {TRIALS} trials of the wrist study's MF method\n")
@@ -215,17 +203,12 @@ def part_b(out) -> None:
 
 
 def main() -> None:
-    lines: list[str] = []
-
-    def out(s: str = "") -> None:
-        print(s, flush=True)
-        lines.append(s)
-
+    out = Report(ROOT / "results" / "wrist_policy_bottleneck.md")
     out("# Wrist: the greedy policy, not LSTDf, limits MF-MWAL (issue 6)\n")
     part_a(out)
     part_c(out)
     part_b(out)
-    (ROOT / "results" / "wrist_policy_bottleneck.md").write_text("\n".join(lines) + "\n")
+    out.save()
 
 
 if __name__ == "__main__":
