@@ -16,7 +16,6 @@ channels, and the angle gets measurement noise.  Files go through
 from __future__ import annotations
 
 import numbers
-
 from dataclasses import dataclass
 from pathlib import Path
 
