@@ -104,7 +104,16 @@ class QuadraticInControls(ValueBasis):
         shrinkage partly offsets the greedy policy's deficit, and MWAL's fixed point
         depends on the relative errors of the features, not their size.
 
-    Columns are ordered state-major: column ``s * len(m) + c`` is ``psi_s m_c``.
+    control_state_basis : ValueBasis, optional
+        A separate state basis ``psi_u`` for the terms that depend on ``u``:
+        ``phi = (psi(x), psi_u(x) (x) (u_i, u_i u_j))``.  A coarser ``psi_u`` than
+        ``psi`` gives the greedy step's quadratic in ``u`` fewer coefficients to
+        estimate while the value part keeps its resolution (wrist:
+        ``benchmarks/results/wrist_mf_structure.md``).
+
+    Columns are ordered state-major: column ``s * len(m) + c`` is ``psi_s m_c``;
+    with ``control_state_basis`` the ``S`` columns of ``psi`` come first, then
+    ``psi_u`` state-major over the monomials without the constant.
     """
 
     quadratic_in_u = True
@@ -112,10 +121,17 @@ class QuadraticInControls(ValueBasis):
     default_clip_values = True
 
     def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None, *,
-                 penalise_trend: bool = True):
-        if not isinstance(state_basis, ValueBasis):
-            raise ValueError(f"state_basis: expected a ValueBasis, "
-                             f"got {type(state_basis).__name__}")
+                 penalise_trend: bool = True, control_state_basis: ValueBasis | None = None):
+        for name, b in (("state_basis", state_basis), ("control_state_basis",
+                                                        control_state_basis or state_basis)):
+            if not isinstance(b, ValueBasis):
+                raise ValueError(f"{name}: expected a ValueBasis, got {type(b).__name__}")
+        if control_state_basis is not None and (
+                control_state_basis.n_inputs != state_basis.n_inputs
+                or not (np.array_equal(control_state_basis.lower, state_basis.lower)
+                        and np.array_equal(control_state_basis.upper, state_basis.upper))):
+            raise ValueError("control_state_basis: must take the same states over the same box "
+                             "as state_basis")
         if int(nu) != nu or nu < 1:
             raise ValueError(f"nu: must be a positive integer, got {nu}")
         nu = int(nu)
@@ -128,24 +144,45 @@ class QuadraticInControls(ValueBasis):
         C = len(self.monomials)
         scale = 1.0 / (uhi - ulo)                               # s = scale u + shift in [0, 1]
         self._control_form = control_quadratics(self.monomials, scale, -scale * ulo)
-        self.size = state_basis.size * C
+        self.control_state_basis = control_state_basis
         self.penalise_trend = bool(penalise_trend)
         trend = () if penalise_trend else getattr(state_basis, "trend", ())
-        self.unpenalised = tuple(s * C + c for s in trend for c in range(C))
+        if control_state_basis is None:
+            self.size = state_basis.size * C
+            self.unpenalised = tuple(s * C + c for s in trend for c in range(C))
+        else:
+            S0 = state_basis.size
+            self.size = S0 + control_state_basis.size * (C - 1)
+            trend_u = () if penalise_trend else getattr(control_state_basis, "trend", ())
+            self.unpenalised = tuple(trend) + tuple(S0 + s * (C - 1) + c for s in trend_u
+                                                    for c in range(C - 1))
 
     def __repr__(self) -> str:
+        extra = ("" if self.control_state_basis is None
+                 else f", control_state_basis={self.control_state_basis!r}")
         return (f"QuadraticInControls({self.state_basis!r}, nu={self.nu}, "
-                f"penalise_trend={self.penalise_trend})")
+                f"penalise_trend={self.penalise_trend}{extra})")
+
+    def _state_features(self, zs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``psi`` and ``psi_u`` (``None`` without a separate basis) at scaled states."""
+        psi = self.state_basis._features(zs)
+        if self.control_state_basis is None:
+            return psi, None
+        return psi, self.control_state_basis._features(zs)
 
     def _monomials(self, s: np.ndarray) -> np.ndarray:
         """``m(s)`` (P, C) for controls ``s`` in [0, 1]."""
         return np.stack([np.prod(s[:, list(c)], axis=1) if c else np.ones(len(s))
                          for c in self.monomials], axis=1)
 
-    def _product(self, psi: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """``psi (x) m(s)`` (P, size) for state features psi and controls s in [0, 1]."""
+    def _product(self, psi: np.ndarray, s: np.ndarray, psi_u: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """``psi (x) m(s)`` (P, size) for state features psi and controls s in [0, 1]
+        (``(psi, psi_u (x) m(s)[1:])`` with a separate control state basis)."""
         m = self._monomials(s)
-        return (psi[:, :, None] * m[:, None, :]).reshape(len(s), -1)
+        if psi_u is None:
+            return (psi[:, :, None] * m[:, None, :]).reshape(len(s), -1)
+        return np.hstack([psi, (psi_u[:, :, None] * m[:, None, 1:]).reshape(len(s), -1)])
 
     def _unit_controls(self, u) -> np.ndarray:
         """Raw controls mapped to ``[0, 1]`` over the control box."""
@@ -154,8 +191,8 @@ class QuadraticInControls(ValueBasis):
 
     def _features(self, zs: np.ndarray) -> np.ndarray:
         # the state part of zs is scaled by the state basis' own box (same lo, hi)
-        return self._product(self.state_basis._features(zs[:, :self.nx]),
-                             0.5 * (zs[:, self.nx:] + 1.0))
+        psi, psi_u = self._state_features(zs[:, :self.nx])
+        return self._product(psi, 0.5 * (zs[:, self.nx:] + 1.0), psi_u)
 
     def u_quadratic_form(self, x) -> QuadraticInU:
         """The quadratic form in raw ``u`` of every feature at states ``x`` (P, nx).
@@ -165,37 +202,59 @@ class QuadraticInControls(ValueBasis):
         contracting the full (P, size, nu, nu) tensor.
         """
         x = _check_rows("x", x, self.nx)
-        psi = self.state_basis._features(self.state_basis.scaled(x))  # (P, S)
-        return _ProductForm(self, psi, *self._control_form)
+        psi, psi_u = self._state_features(self.state_basis.scaled(x))  # (P, S)
+        return _ProductForm(self, psi, *self._control_form, psi_u=psi_u)
 
 
 class _ProductForm(QuadraticInU):
     """:class:`QuadraticInU` of ``psi(x) (x) m(u)``, kept factored (see ``u_quadratic_form``)."""
 
-    def __init__(self, basis: QuadraticInControls, psi, Hu, gu, cu):
+    def __init__(self, basis: QuadraticInControls, psi, Hu, gu, cu, psi_u=None):
         self.basis, self.psi, self.Hu, self.gu, self.cu = basis, psi, Hu, gu, cu
+        self.psi_u = psi_u
+
+    @staticmethod
+    def _outer(psi: np.ndarray, part: np.ndarray) -> np.ndarray:
+        P, S = psi.shape
+        flat = part.reshape(len(part), -1)                          # (C, rest)
+        return (psi[:, :, None, None] * flat[None, None]).reshape(
+            P, S * part.shape[0], *part.shape[1:])
 
     def _expand(self, part: np.ndarray) -> np.ndarray:
-        P, S = self.psi.shape
-        flat = part.reshape(len(part), -1)                          # (C, rest)
-        return (self.psi[:, :, None, None] * flat[None, None]).reshape(
-            P, S * part.shape[0], *part.shape[1:])
+        if self.psi_u is None:
+            return self._outer(self.psi, part)
+        return np.concatenate([self._outer(self.psi, part[:1]),
+                               self._outer(self.psi_u, part[1:])], axis=1)
 
     # the full tensors, for code that stacks forms (mfal.bases.Stacked)
     H = property(lambda self: self._expand(self.Hu))
     g = property(lambda self: self._expand(self.gu))
     c = property(lambda self: self._expand(self.cu[:, None])[..., 0])
 
+    def _per_monomial(self, theta: np.ndarray, rows=slice(None)) -> np.ndarray:
+        """``psi(x) Theta`` per monomial: (P, C, F) for theta (size, F)."""
+        psi = self.psi[rows]
+        P, S = psi.shape
+        C = len(self.cu)
+        th = theta.reshape(self.basis.size, -1)
+        if self.psi_u is None:
+            return (psi @ th.reshape(S, -1)).reshape(P, C, -1)
+        rest = (self.psi_u[rows] @ th[S:].reshape(self.psi_u.shape[1], -1)).reshape(P, C - 1, -1)
+        return np.concatenate([(psi @ th[:S])[:, None, :], rest], axis=1)
+
     def coefficients(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         theta = np.asarray(theta, float)
-        T = self.psi @ theta.reshape(self.psi.shape[1], -1)       # (P, C) per monomial
+        if self.psi_u is None:
+            T = self.psi @ theta.reshape(self.psi.shape[1], -1)   # (P, C) per monomial
+        else:
+            T = self._per_monomial(theta)[:, :, 0]
         nu = self.gu.shape[1]
         return ((T @ self.Hu.reshape(len(self.Hu), -1)).reshape(-1, nu, nu), T @ self.gu,
                 T @ self.cu)
 
     def features(self, u) -> np.ndarray:
         """``phi(x, u)`` (P, size) at these states for controls ``u`` (P, nu)."""
-        return self.basis._product(self.psi, self.basis._unit_controls(u))
+        return self.basis._product(self.psi, self.basis._unit_controls(u), self.psi_u)
 
     def values(self, u, theta, rows=slice(None)) -> np.ndarray:
         """``phi(x, u)^T theta`` without forming ``phi``: (P,) or (P, F) for theta (size, F).
@@ -204,9 +263,6 @@ class _ProductForm(QuadraticInU):
         instead of the (P, S C) feature matrix (LSTDf's 24 backups on the wrist).
         """
         theta = np.asarray(theta, float)
-        psi = self.psi[rows]
-        P, S = psi.shape
         m = self.basis._monomials(self.basis._unit_controls(u))          # (P, C)
-        T = (psi @ theta.reshape(S, -1)).reshape(P, m.shape[1], -1)       # (P, C, F)
-        out = np.einsum("pc,pcf->pf", m, T)
+        out = np.einsum("pc,pcf->pf", m, self._per_monomial(theta, rows))
         return out[:, 0] if theta.ndim == 1 else out

@@ -43,8 +43,11 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
                     control_box=None):
     lo, hi = data_box(transitions)
     nx = transitions.nx
-    state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6),
-                         options.pop("width", 1.0), linear=options.pop("linear", True))
+    width, linear = options.pop("width", 1.0), options.pop("linear", True)
+    state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6), width, linear=linear)
+    u_points = options.pop("u_points", None)
+    control_state = (None if u_points is None
+                     else GaussianGrid((lo[:nx], hi[:nx]), u_points, width, linear=linear))
     penalise = options.pop("penalise_trend", True)
     if options:
         raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
@@ -52,7 +55,7 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     # u is mapped to [0, 1] over the control box: the ridge acts in these coordinates
     scale = control_box if control_box is not None else (lo[nx:], hi[nx:])
     return QuadraticInControls(state, transitions.nu, control_scale=scale,
-                               penalise_trend=penalise)
+                               penalise_trend=penalise, control_state_basis=control_state)
 
 
 # basis name -> builder(transitions, basis options, rng); the box comes from the data
@@ -70,7 +73,8 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
       (``n_eigenvectors``, ``k``, ``kernel_width``, ``reference``, ``constant``);
     - ``"quadratic_grid"``: :class:`mfal.product_basis.QuadraticInControls` over a
       :class:`mfal.product_basis.GaussianGrid` of states (``points``, ``width``,
-      ``linear``, ``penalise_trend``), with a closed-form greedy step.
+      ``linear``, ``penalise_trend``; ``u_points``: a separate, e.g. coarser, grid
+      for the terms that depend on ``u``), with a closed-form greedy step.
 
     ``action_candidates: n`` makes the greedy step search ``n`` recorded actions
     (:func:`mfal.babbling.action_candidates`, chosen in ``action_candidates_space``)

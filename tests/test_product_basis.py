@@ -91,6 +91,37 @@ def test_a_stacked_state_basis_gives_the_product_of_its_parts():
                                rtol=1e-10, atol=1e-12)
 
 
+def test_a_separate_control_state_basis_carries_only_the_u_terms():
+    rng = np.random.default_rng(5)
+    fine, coarse = GaussianGrid(BOX, 4), GaussianGrid(BOX, 2)
+    basis = QuadraticInControls(fine, 2, control_scale=UBOX, control_state_basis=coarse)
+    assert basis.size == fine.size + coarse.size * 5 and basis.unpenalised == ()
+    x, u = rng.uniform(*BOX, (30, 2)), rng.uniform(*UBOX, (30, 2))
+    none = np.zeros((30, 0))
+    one = _basis(points=2)  # (psi_u (x) m)(x, u), the constant monomial first
+    expected = np.hstack([fine(x, none), one(x, u).reshape(30, -1, 6)[:, :, 1:].reshape(30, -1)])
+    np.testing.assert_allclose(basis(x, u), expected, rtol=1e-13, atol=1e-13)
+    # the factored form: coefficients, values and features agree with phi
+    form = basis.u_quadratic_form(x)
+    theta, Theta = rng.normal(size=basis.size), rng.normal(size=(basis.size, 3))
+    H, g, c = form.coefficients(theta)
+    q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+    np.testing.assert_allclose(q, basis(x, u) @ theta, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(form.values(u, Theta), basis(x, u) @ Theta, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(form.features(u), basis(x, u), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(QuadraticInU(form.H, form.g, form.c).values(u, theta),
+                               basis(x, u) @ theta, rtol=1e-10, atol=1e-10)
+    # unpenalised trends: the value part's, then the u part's times each u monomial
+    free = QuadraticInControls(fine, 2, control_scale=UBOX, control_state_basis=coarse,
+                               penalise_trend=False)
+    S = fine.size
+    assert free.unpenalised == (0, 1, 2) + tuple(S + s * 5 + c for s in range(3) for c in range(5))
+    with pytest.raises(ValueError, match="control_state_basis"):
+        QuadraticInControls(fine, 2, control_state_basis=GaussianGrid(([-1, -1], [1, 1]), 2))
+    with pytest.raises(ValueError, match="control_state_basis"):
+        QuadraticInControls(fine, 2, control_state_basis="grid")
+
+
 def test_bad_input_names_the_field():
     with pytest.raises(ValueError, match="points"):
         GaussianGrid(BOX, 1)
@@ -224,3 +255,21 @@ def test_lstd_through_the_factored_form_equals_the_stored_features():
     values2, theta2 = fit.evaluate(policy, R, T)
     np.testing.assert_allclose(values, values2, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(theta, theta2, rtol=1e-9, atol=1e-10)
+
+
+def test_study_option_u_points_gives_the_u_terms_their_own_grid():
+    from studies.mf_setup import model_free_oracle
+
+    rng = np.random.default_rng(6)
+    data = auxiliary_transitions(wrist(), 0.02, 300, rng, state_box=([-1.6, -10.0], [1.0, 35.0]))
+    orc = model_free_oracle(data, hitting_basis(0.5, 0.01, 0.15), data.x[:2], 5,
+                            {"basis": "quadratic_grid", "points": 5, "u_points": 3},
+                            rng, control_box=([0, 0], [1, 1]))
+    b = orc.value_basis
+    assert b.state_basis.points == (5, 5) and b.control_state_basis.points == (3, 3)
+    assert b.size == (3 + 25) + (3 + 9) * 5
+    v = orc([0.5, 0.03, 0.47])
+    assert v.shape == (3,) and np.all(np.isfinite(v))
+    # the greedy actions are the closed-form box QP's: inside the box
+    acts = orc.last.policy.next_actions
+    assert np.all((acts >= 0) & (acts <= 1))
