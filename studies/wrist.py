@@ -80,9 +80,11 @@ SETTINGS = {
     # auxiliary data: M uniform (x, u) in this box, one step of the true wrist each;
     # it covers the expert's wind-up to q = -1.38 rad and the hit at 27 rad/s
     "auxiliary": {"samples": 600, "state_box": [[-1.6, -10.0], [1.0, 35.0]]},
-    # the best measured settings (benchmarks/results/wrist_value_accuracy.md): a 6 x 6
-    # state grid times (1, u, u u^T), the ridge on the bumps only, closed-form greedy step
-    "model_free": {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2},
+    # a 6 x 6 state grid for the value part, a coarser 4 x 3 (q x qdot) one for the terms in
+    # (u, u u^T), closed-form greedy step (benchmarks/results/wrist_mf_structure.md: weight
+    # error 0.100 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials)
+    "model_free": {"basis": "quadratic_grid", "points": 6, "u_points": [4, 3], "width": 1.0,
+                   "ridge": 1e-2},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
     "model_free_laplacian": {"basis": "laplacian", "n_eigenvectors": 60, "k": 30,
                              "kernel_width": 0.6, "reference": 125, "constant": True,
