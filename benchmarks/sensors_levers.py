@@ -46,6 +46,8 @@ ROWS = [  # (label, settings overrides)
      {"subsample_space": "state-change", "model_free": {**GRID, "action_candidates": 64}}),
     ("  + grid 14x5", {"model_free": {**GRID, "points": [14, 5], "action_candidates": 64}}),
     ("  + candidates picked in the state-change space (the study's default)", {}),
+    ("  + a 7 x 3 grid for the terms in u (u_points), ridge 1e-2",
+     {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3], "ridge": 1e-2}}),
 ]
 
 

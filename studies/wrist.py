@@ -6,8 +6,8 @@ the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
 - ``mb_correct``: model-based, the true wrist;
 - ``mb_incorrect``: model-based, damping ``B'(u) = 1.5 B(u)``;
 - ``mf``: model-free LSPIf/LSTDf on 600 auxiliary transitions, with a basis
-  quadratic in the controls over a Gaussian grid of states
-  (:class:`mfal.product_basis.QuadraticInControls`);
+  quadratic in the controls: a 6 x 6 Gaussian grid of states for the value and a
+  4 x 3 one for the terms in ``u`` (:class:`mfal.product_basis.QuadraticInControls`);
 - ``mf_laplacian``: the same with the paper's graph-Laplacian basis over ``(x, u)``
   (not run by default: it is less accurate and slower, see the README);
 - ``exact``: no learning, the true weights (the "exact transfer" column).
@@ -22,7 +22,9 @@ of the target), ``Z = 0.01``, ``w* = (0.5, 0.03, 0.47)``.  With the notes' ``eps
 direction (``w1`` against ``w2, w3``) barely changes behaviour (range-normalised
 ``dv/dw`` singular values 0.43 and 0.005, notes.md).  That direction is where
 model-free value errors move the learnt weights, and ``eps`` sets how much the
-behaviour responds along it.  Measured over 50 trials (seed 0):
+behaviour responds along it.  Measured over 50 trials (seed 0), with the 6 x 6 grid
+for both parts of the MF basis and ridge 2e-2 (the default before ``u_points``; the
+default now errs by 0.10 +- 0.07 at ``eps = 0.15``):
 
 - ``eps = 0.1``: MF-MWAL errs by 0.30 +- 0.22, ``w1`` systematically too high
   (mean weights (0.68, 0.03, 0.29)); MB-incorrect 0.62, missing by 15.2 deg
