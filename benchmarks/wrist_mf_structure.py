@@ -48,7 +48,7 @@ sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 from timing import Report  # noqa: E402
 
 from mfal.demonstrations import Transitions  # noqa: E402
-from mfal.lspi import GreedyPolicy, GreedyStep, LSPIf, _value_bounds  # noqa: E402
+from mfal.lspi import GreedyPolicy, GreedyStep, LSPIf, _ValueBounds  # noqa: E402
 from mfal.mwal import mwal  # noqa: E402
 from models import wrist  # noqa: E402
 from studies import wrist as study  # noqa: E402
@@ -82,7 +82,7 @@ class IncrementLSPIf(LSPIf):
         th[N - 1] = self.solve(j + h)
         for t in range(N - 1, -1, -1):
             if t < N - 1:
-                clip = (lambda v: np.clip(v, *_value_bounds(j, h, N - t - 1))) \
+                clip = (lambda v: np.clip(v, *_ValueBounds(j, h)(N - t - 1))) \
                     if self.clip_values else (lambda v: v)
                 th[t] = self.solve(j + clip(V[0]) - c * clip(V[1]))
             steps = [self.greedy_next(th[t], features=False), here(th[t], features=False),
@@ -105,7 +105,7 @@ class IncrementLSPIf(LSPIf):
             if t == N - 1:
                 theta[t] = P @ (R + Hc)
             else:
-                clip = (lambda v: np.clip(v, *_value_bounds(R, Hc, N - t - 1))) \
+                clip = (lambda v: np.clip(v, *_ValueBounds(R, Hc)(N - t - 1))) \
                     if self.clip_values else (lambda v: v)
                 theta[t] = P @ (R + clip(W[0]) - c * clip(W[1]))
             now = [self.greedy_next.values(policy.next_actions[t - 1], theta[t])
@@ -178,7 +178,7 @@ ROWS = [
      for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
      for name, mf in (("6 x 6, ridge 2e-2", OLD), ("u part 4 x 3 (default)", NEW),
                       ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
-HEADLINE = [ROWS[0], ROWS[6]]
+HEADLINE = [ROWS[0]] + [r for r in ROWS if "(study default)" in r[1]]
 
 
 def _row(label: str, results: list) -> str:

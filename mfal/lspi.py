@@ -56,10 +56,16 @@ class GreedyPolicy:
     info: dict = field(default_factory=dict)
 
 
-def _value_bounds(running, terminal, steps: int):
-    """Range of a value with ``steps`` running costs to go, from the samples' costs."""
-    return (steps * running.min(axis=0) + terminal.min(axis=0),
-            steps * running.max(axis=0) + terminal.max(axis=0))
+class _ValueBounds:
+    """Range of a value with ``steps`` running costs to go, from the samples' costs
+    (per column); the extremes are taken once per backward pass, not per step."""
+
+    def __init__(self, running, terminal):
+        self.lo = (running.min(axis=0), terminal.min(axis=0))
+        self.hi = (running.max(axis=0), terminal.max(axis=0))
+
+    def __call__(self, steps: int):
+        return (steps * self.lo[0] + self.lo[1], steps * self.hi[0] + self.hi[1])
 
 
 class LSPIf:
@@ -221,6 +227,7 @@ class LSPIf:
                 sq_res += np.sum((self.Phi[rows] @ th[f, t] - target[rows]) ** 2)
             sq_tgt += np.sum(target**2)
 
+        bounds = _ValueBounds(j, h)
         fit(N - 1, j + h)
         for t in range(N - 2, -1, -1):
             v_next = np.empty(M)
@@ -238,7 +245,7 @@ class LSPIf:
                 else:
                     v_next[rows] = phi[rows] @ th[other[f], t + 1]
             if self.clip_values:
-                v_next = np.clip(v_next, *_value_bounds(j, h, N - t - 1))
+                v_next = np.clip(v_next, *bounds(N - t - 1))
             fit(t, j + v_next)
         theta = th.mean(axis=0)
         if F > 1:  # the fold's own selections made the backups; the policy is the mean's
@@ -272,13 +279,14 @@ class LSPIf:
         F = len(self.fold_rows)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))
         projections = self.evaluation_projections
+        bounds = _ValueBounds(R, Hc)
         for f, rows in enumerate(self.fold_rows):
             theta[f, N - 1] = self.solve(R[rows] + Hc[rows], f, projections)
         for t in range(N - 2, -1, -1):
             for f, rows in enumerate(self.fold_rows):
                 v_next = self._next_values(policy, t, theta[F - 1 - f, t + 1], rows)
                 if self.clip_values:
-                    v_next = np.clip(v_next, *_value_bounds(R, Hc, N - t - 1))
+                    v_next = np.clip(v_next, *bounds(N - t - 1))
                 theta[f, t] = self.solve(R[rows] + v_next, f, projections)
         theta = theta.mean(axis=0)
         return policy.start_features @ theta[0], theta

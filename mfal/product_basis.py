@@ -172,8 +172,9 @@ class QuadraticInControls(ValueBasis):
 
     def _monomials(self, s: np.ndarray) -> np.ndarray:
         """``m(s)`` (P, C) for controls ``s`` in [0, 1]."""
-        return np.stack([np.prod(s[:, list(c)], axis=1) if c else np.ones(len(s))
-                         for c in self.monomials], axis=1)
+        # s_i s_j by one product (as np.prod of the pair), the constant as ones
+        return np.stack([np.ones(len(s)) if not c else s[:, c[0]] if len(c) == 1
+                         else s[:, c[0]] * s[:, c[1]] for c in self.monomials], axis=1)
 
     def _product(self, psi: np.ndarray, s: np.ndarray, psi_u: np.ndarray | None = None
                  ) -> np.ndarray:
