@@ -41,12 +41,14 @@ def lqr_oracle(kind: str, samples: int, seed: int = 0):
                            candidates=41, refine=1)
 
 
-def grid_oracle(samples=600, horizon=wrist_case.HORIZON, seed=0, **options):
-    """The wrist study's default: 6 x 6 Gaussian state grid (x) (1, u, u u^T), closed form."""
+def grid_oracle(samples=600, horizon=wrist_case.HORIZON, seed=0, u_points=(4, 3), ridge=1e-2,
+                **options):
+    """The wrist study's default: a 6 x 6 Gaussian state grid for the value and a 4 x 3 one
+    times (u, u u^T), closed form; ``u_points=None, ridge=2e-2`` is the earlier default."""
     rng = np.random.default_rng(seed)
     data = wrist_case.transitions(samples, rng)
-    return ModelFreeOracle(data, wrist_case.BASIS, wrist_case.quadratic_grid(), wrist_case.STARTS,
-                           horizon, wrist_case.U_BOX, **options)
+    return ModelFreeOracle(data, wrist_case.BASIS, wrist_case.quadratic_grid(u_points=u_points),
+                           wrist_case.STARTS, horizon, wrist_case.U_BOX, ridge=ridge, **options)
 
 
 def row(label, build, w):
@@ -70,9 +72,12 @@ def main() -> None:
         lines.append(row(f"LQR, Laplacian 61 feats, M={M}, N=2, 41 cand. + 1 refine",
                          lambda M=M: lqr_oracle("lap", M), w_lqr))
     ws = wrist_case.W_STAR
-    for label, opts in (("", {}), (", cross-fit", {"cross_fit": True})):
-        lines.append(row(f"wrist, grid 6x6 (x) quadratic in u (234 feats, study default), M=600, "
-                         f"N=25, closed-form greedy{label}", lambda o=opts: grid_oracle(**o), ws))
+    for label, opts in (("6x6 value, 4x3 u part (114 feats, study default)", {}),
+                        ("6x6 value, 4x3 u part, cross-fit", {"cross_fit": True}),
+                        ("6x6 (x) quadratic in u (234 feats, the study's before u_points)",
+                         {"u_points": None, "ridge": 2e-2})):
+        lines.append(row(f"wrist, grid {label}, M=600, N=25, closed-form greedy",
+                         lambda o=opts: grid_oracle(**o), ws))
     for refine in (0, 2):
         lines.append(row(f"wrist, Laplacian 31 feats, M=600, N=25, 11x11 cand., refine={refine}",
                          lambda r=refine: wrist_case.oracle(600, refine=r), ws))

@@ -65,10 +65,13 @@ def laplacian(rng, n_eigenvectors=30, k=10, kernel_width=0.5, reference=125,
                           scale=scale, constant=constant)
 
 
-def quadratic_grid(points=6, width=1.0, state_box=STATE_BOX, penalise_trend=True):
-    """Gaussian grid over the state box (x) (1, u, u u^T), as in the wrist study."""
+def quadratic_grid(points=6, width=1.0, state_box=STATE_BOX, penalise_trend=True,
+                   u_points=None):
+    """Gaussian grid over the state box (x) (1, u, u u^T), as in the wrist study; ``u_points``
+    gives the terms in ``u`` a grid of their own (the study's default: 4 x 3)."""
+    control = None if u_points is None else GaussianGrid(state_box, u_points, width)
     return QuadraticInControls(GaussianGrid(state_box, points, width), 2, control_scale=U_BOX,
-                               penalise_trend=penalise_trend)
+                               penalise_trend=penalise_trend, control_state_basis=control)
 
 
 def value_basis(rng, options: dict, state_box=STATE_BOX):
