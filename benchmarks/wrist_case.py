@@ -89,17 +89,19 @@ def oracle(samples=600, seed=0, horizon=HORIZON, dt=DT, basis_options=None, **op
     return ModelFreeOracle(data, BASIS, basis, STARTS, horizon, U_BOX, **options)
 
 
-def rollout_values(orc: ModelFreeOracle, dt: float = DT) -> np.ndarray:
-    """Monte Carlo (deterministic) value of the oracle's last greedy policy on the true wrist."""
-    step = PLANT.discretize(dt).map(len(STARTS))
-    x = STARTS.copy()
+def rollout_values(orc: ModelFreeOracle, dt: float = DT, basis=BASIS,
+                   starts=STARTS) -> np.ndarray:
+    """Monte Carlo (deterministic) value of the oracle's last greedy policy on the true wrist,
+    from ``starts`` under the cost ``basis``."""
+    step = PLANT.discretize(dt).map(len(starts))
+    x = np.array(starts, float)
     xs, us = [x], []
     for t in range(orc.horizon):
         u = orc.action(t, x)
         x = np.asarray(step(x.T, u.T)).T
         xs.append(x)
         us.append(u)
-    return BASIS.evaluate(np.stack(xs, 1), np.stack(us, 1), dt).mean(axis=0)
+    return basis.evaluate(np.stack(xs, 1), np.stack(us, 1), dt).mean(axis=0)
 
 
 @functools.lru_cache(maxsize=1)

@@ -45,6 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
 
+import wrist_case as wc  # noqa: E402
 from timing import Report  # noqa: E402
 
 from mfal.demonstrations import Transitions  # noqa: E402
@@ -71,6 +72,10 @@ class IncrementLSPIf(LSPIf):
     def _at(self, states):
         return GreedyStep(self.basis, states, self.lower, self.upper, **self.greedy_options)
 
+    def _clip(self, limits):
+        """The bootstrapped values' clip to ``limits`` (as LSPIf's ``clip_values``)."""
+        return (lambda v: np.clip(v, *limits)) if self.clip_values else (lambda v: v)
+
     def optimise(self, running_cost, terminal_cost):
         j, h = np.ravel(running_cost), np.ravel(terminal_cost)
         M, N, c = self.Phi.shape[0], self.horizon, self.c
@@ -79,11 +84,11 @@ class IncrementLSPIf(LSPIf):
         acts, hacts = np.empty((N - 1, M, 2)), np.empty((N, M, 2))
         sacts = np.empty((N, len(self.start_states), 2))
         V = [np.zeros(M), np.zeros(M), np.zeros(len(self.start_states))]  # x_next, x, starts
+        bounds = _ValueBounds(j, h)
         th[N - 1] = self.solve(j + h)
         for t in range(N - 1, -1, -1):
             if t < N - 1:
-                clip = (lambda v: np.clip(v, *_ValueBounds(j, h)(N - t - 1))) \
-                    if self.clip_values else (lambda v: v)
+                clip = self._clip(bounds(N - t - 1))
                 th[t] = self.solve(j + clip(V[0]) - c * clip(V[1]))
             steps = [self.greedy_next(th[t], features=False), here(th[t], features=False),
                      self.greedy_start(th[t])]
@@ -100,13 +105,12 @@ class IncrementLSPIf(LSPIf):
         R, Hc = np.asarray(running_costs, float), np.asarray(terminal_costs, float)
         N, c, P = self.horizon, self.c, self.evaluation_projections[0]
         theta = np.empty((N, self.basis.size, R.shape[1]))
-        W = [0.0, 0.0, 0.0]
+        W, bounds = [0.0, 0.0, 0.0], _ValueBounds(R, Hc)
         for t in range(N - 1, -1, -1):
             if t == N - 1:
                 theta[t] = P @ (R + Hc)
             else:
-                clip = (lambda v: np.clip(v, *_ValueBounds(R, Hc)(N - t - 1))) \
-                    if self.clip_values else (lambda v: v)
+                clip = self._clip(bounds(N - t - 1))
                 theta[t] = P @ (R + clip(W[0]) - c * clip(W[1]))
             now = [self.greedy_next.values(policy.next_actions[t - 1], theta[t])
                    if t >= 1 else 0.0, self._here.values(policy.info["here"][t], theta[t]),
@@ -139,14 +143,7 @@ def trial(task) -> dict:
     res = mwal(oracle, ve, ranges=basis.scales, true_weights=w_true, **S["mwal"])
     run = time.perf_counter() - start
     v = oracle(w_true)
-    step = plant.discretize(S["dt"]).map(demos.K)
-    x, xs, us = demos.start_states.copy(), [demos.start_states], []
-    for k in range(S["horizon"]):
-        u = oracle.action(k, x)
-        x = np.asarray(step(x.T, u.T)).T
-        xs.append(x)
-        us.append(u)
-    true = basis.evaluate(np.stack(xs, 1), np.stack(us, 1), S["dt"]).mean(axis=0)
+    true = wc.rollout_values(oracle, S["dt"], basis, demos.start_states)
     r = basis.scales
     return {"error": float(np.linalg.norm(res.weights - w_true)), "weights": res.weights,
             "oracle": (v - ve) / r, "policy": (true - ve) / r, "lstd": (v - true) / r,

@@ -244,11 +244,7 @@ class _ProductForm(QuadraticInU):
         return np.concatenate([(psi @ th[:S])[:, None, :], rest], axis=1)
 
     def coefficients(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        theta = np.asarray(theta, float)
-        if self.psi_u is None:
-            T = self.psi @ theta.reshape(self.psi.shape[1], -1)   # (P, C) per monomial
-        else:
-            T = self._per_monomial(theta)[:, :, 0]
+        T = self._per_monomial(np.asarray(theta, float))[:, :, 0]  # (P, C) per monomial
         nu = self.gu.shape[1]
         return ((T @ self.Hu.reshape(len(self.Hu), -1)).reshape(-1, nu, nu), T @ self.gu,
                 T @ self.cu)
