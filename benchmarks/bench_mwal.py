@@ -46,8 +46,9 @@ def _mf_run(settings, samples, seed, key="model_free"):
     basis = wrist.basis_from(settings)
     rng = np.random.default_rng(seed)
     plant = models.wrist()
-    data = auxiliary_transitions(plant, settings["dt"], samples, rng,
-                                 state_box=settings["auxiliary"]["state_box"])
+    aux = settings["auxiliary"]
+    data = auxiliary_transitions(plant, settings["dt"], samples, rng, state_box=aux["state_box"],
+                                 design=aux.get("design", "uniform"))
     t0 = time.perf_counter()
     oracle = model_free_oracle(data, basis, demos.start_states, settings["horizon"],
                                settings[key], rng, control_box=plant.control_bounds)

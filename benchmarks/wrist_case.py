@@ -112,16 +112,19 @@ def study_case():
     return S, demos, ve, study.basis_from(S)
 
 
-def study_trial(trial: int, samples: int | None = None, model_free: dict | None = None):
+def study_trial(trial: int, samples: int | None = None, model_free: dict | None = None,
+                design: str = "uniform"):
     """Trial ``trial`` of the study's MF method (seed 0): ``(plant, data, oracle)``.
 
-    ``samples`` and ``model_free`` replace the study's M and oracle options.
+    ``samples`` and ``model_free`` replace the study's M and oracle options.  ``design``
+    stays "uniform", the design the results that use this were measured with; the study's
+    default is now "halton" (``study.SETTINGS["auxiliary"]["design"]``).
     """
     S, demos, _, basis = study_case()
     rng = np.random.default_rng(trial_seed(0, trial))
     plant, aux = wrist(), S["auxiliary"]
     data = auxiliary_transitions(plant, S["dt"], samples or aux["samples"], rng,
-                                 state_box=aux["state_box"])
+                                 state_box=aux["state_box"], design=design)
     oracle = model_free_oracle(data, basis, demos.start_states, S["horizon"],
                                model_free or S["model_free"], rng,
                                control_box=plant.control_bounds)

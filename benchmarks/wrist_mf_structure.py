@@ -23,8 +23,13 @@ against those rollouts.
 - **D. The demonstrations' own transitions added to the auxiliary data.**  That uses
   more than the oracle may (its contract: transitions, ``CostBasis``, start states);
   a diagnostic of where data helps.
-- **E. Other true weights** (the study's ``--true-weights``): the old basis, the default
-  and the 4 x 2 ``u`` grid, which does better at the default ``w*`` only.
+- **E. Other true weights** (the study's ``--true-weights``): the old basis, the 4 x 3
+  ``u`` grid and the 4 x 2 one, which does better at the default ``w*`` only.
+- **F. The design of the auxiliary data** (the study's ``auxiliary.design``): independent
+  uniform draws (rows A-E) against low-discrepancy designs from :mod:`scipy.stats.qmc`
+  over the same box: scrambled Halton (the study's default now), scrambled Sobol and
+  Latin hypercube (the last two built here, not study options), with the grids and
+  ridges of part A and at the true weights of part E.
 
 Run from the repository root: ``python benchmarks/wrist_mf_structure.py [trials] [long]``
 (``long``: trials of the two headline rows, default 50, with the study's seed 0 and
@@ -41,6 +46,7 @@ from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import qmc
 
 ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
@@ -119,6 +125,20 @@ class IncrementLSPIf(LSPIf):
         return W[2], theta
 
 
+_BENCH_DESIGNS = {"sobol": lambda d, rng: qmc.Sobol(d, scramble=True, seed=rng),
+                  "lhs": lambda d, rng: qmc.LatinHypercube(d, seed=rng)}
+
+
+def _qmc_transitions(design: str, plant, dt: float, samples: int, rng, state_box) -> Transitions:
+    """Part F's designs that the study does not offer, over the study's (x, u) box."""
+    lo = np.r_[state_box[0], plant.control_bounds[0]]
+    hi = np.r_[state_box[1], plant.control_bounds[1]]
+    z = lo + _BENCH_DESIGNS[design](len(lo), rng).random(samples) * (hi - lo)
+    x, u = z[:, :plant.nx], z[:, plant.nx:]
+    x_next = np.asarray(plant.discretize(dt).map(samples)(x.T, u.T)).T
+    return Transitions(x, u, x_next, dt)
+
+
 def trial(task) -> dict:
     """One MF-MWAL run of row ``spec`` on study trial ``t``, and its greedy policy at ``w*``."""
     spec, t = task
@@ -128,7 +148,12 @@ def trial(task) -> dict:
     w_true = np.asarray(S["true_weights"])
     start = time.perf_counter()
     rng = np.random.default_rng(trial_seed(spec.get("seed", 0), t))
-    data = auxiliary_transitions(plant, S["dt"], aux["samples"], rng, state_box=aux["state_box"])
+    design = spec.get("design", "uniform")
+    if design in _BENCH_DESIGNS:
+        data = _qmc_transitions(design, plant, S["dt"], aux["samples"], rng, aux["state_box"])
+    else:
+        data = auxiliary_transitions(plant, S["dt"], aux["samples"], rng,
+                                     state_box=aux["state_box"], design=design)
     if spec.get("demonstrations"):
         n = spec["demonstrations"]
         data = Transitions(np.vstack([data.x, demos.x[:, :n].reshape(-1, 2)]),
@@ -156,7 +181,8 @@ ROWS = [
     ("A", "u part 5 x 5, ridge 1e-2", {"model_free": {**NEW, "u_points": 5}}),
     ("A", "u part 4 x 4, ridge 1e-2", {"model_free": {**NEW, "u_points": 4}}),
     ("A", "u part 4 x 3, ridge 2e-2", {"model_free": {**NEW, "ridge": 2e-2}}),
-    ("A", "u part 4 x 3, ridge 1e-2 (study default)", {"model_free": NEW}),
+    ("A", "u part 4 x 3, ridge 1e-2 (study default before the Halton design)",
+     {"model_free": NEW}),
     ("A", "u part 4 x 3, ridge 5e-3", {"model_free": {**NEW, "ridge": 5e-3}}),
     ("A", "u part 4 x 2, ridge 1e-2", {"model_free": {**NEW, "u_points": [4, 2]}}),
     ("A", "u part 3 x 4, ridge 1e-2", {"model_free": {**NEW, "u_points": [3, 4]}}),
@@ -175,7 +201,27 @@ ROWS = [
      for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
      for name, mf in (("6 x 6, ridge 2e-2", OLD), ("u part 4 x 3 (default)", NEW),
                       ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
-HEADLINE = [ROWS[0]] + [r for r in ROWS if "(study default)" in r[1]]
+HALTON = {"design": "halton", "model_free": NEW}  # the study's default
+ROWS += [
+    ("F", "Halton, u part 4 x 3, ridge 1e-2 (study default)", HALTON),
+    ("F", "Sobol (600 points: not a power of 2), u part 4 x 3", {**HALTON, "design": "sobol"}),
+    ("F", "Latin hypercube, u part 4 x 3", {**HALTON, "design": "lhs"}),
+    ("F", "Halton, 6 x 6 grid, ridge 2e-2", {**HALTON, "model_free": OLD}),
+    ("F", "Halton, u part 4 x 2", {**HALTON, "model_free": {**NEW, "u_points": [4, 2]}}),
+    ("F", "Halton, u part 5 x 3", {**HALTON, "model_free": {**NEW, "u_points": [5, 3]}}),
+    ("F", "Halton, u part 4 x 4", {**HALTON, "model_free": {**NEW, "u_points": 4}}),
+    ("F", "Halton, u part 4 x 3, ridge 2e-2", {**HALTON, "model_free": {**NEW, "ridge": 2e-2}}),
+    ("F", "Halton, u part 4 x 3, ridge 5e-3", {**HALTON, "model_free": {**NEW, "ridge": 5e-3}}),
+    ("F", "Halton, value part 7 x 7, u part 4 x 3",
+     {**HALTON, "model_free": {**NEW, "points": 7}}),
+    ("F", "Halton, u part 4 x 3 with kernel width 1.2",
+     {**HALTON, "model_free": {**NEW, "u_width": 1.2}}),
+] + [("F", f"w* = {w}, Halton, {name}", {**HALTON, "settings": {"true_weights": w},
+                                         "model_free": mf})
+     for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
+     for name, mf in (("u part 4 x 3 (default)", NEW),
+                      ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
+HEADLINE = [ROWS[0], ROWS[5], next(r for r in ROWS if "(study default)" in r[1])]
 
 
 def _row(label: str, results: list) -> str:
@@ -196,12 +242,13 @@ def main() -> None:
     rule = "|---|---|---|---|---|---|---|---|"
     out = Report(ROOT / "results" / "wrist_mf_structure.md")
     intro = ["# Wrist: the structure of the model-free oracle (issue 6)", "",
-               f"Trials 0..{TRIALS - 1} of `mfal study wrist` (seed 0) per row; the study's "
-               f"task scaling (eps 0.15, Z 0.01, w* = (0.5, 0.03, 0.47)) and M = 600 unless "
-               f"the row says otherwise.  Errors at w* are range-normalised, mean of |.| over "
-               f"the features with the signed mean per feature (accuracy, velocity, effort) in "
-               f"brackets; the issue's targets are 0.05 for the weight error and for the "
-               f"oracle's value error.  Run = oracle set-up + MWAL, median.", ""]
+             f"Trials 0..{TRIALS - 1} of `mfal study wrist` (seed 0) per row; the study's "
+             f"task scaling (eps 0.15, Z 0.01, w* = (0.5, 0.03, 0.47)) and M = 600 "
+             f"independent uniform draws unless the row says otherwise.  Errors at w* are "
+             f"range-normalised, mean of |.| over the features with the signed mean per "
+             f"feature (accuracy, velocity, effort) in brackets; the issue's targets are "
+             f"0.05 for the weight error and for the oracle's value error.  Run = oracle "
+             f"set-up + MWAL, median.", ""]
     for line in intro:
         out(line)
     with Pool(2) as pool:

@@ -48,12 +48,15 @@ SETTINGS = {
     "solver_options": {},
     # ranges ~ v*(w*) = (3.70, 0.59)
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6]},
-    # auxiliary data: uniform in this box, 1.15 x the extent of the optimal paths at w*
+    # auxiliary data: spread over this box, 1.15 x the extent of the optimal paths at w*
     # (|qdot| <= 5.8, |u| <= 5.8), keeping only transitions whose x_next stays in it
     # (outside, LSTDf extrapolates Q: +28x state-feature error with the old box)
     "state_box": [[-3.5, -6.7], [3.5, 6.7]],
     "control_box": [[-6.7], [6.7]],
     "keep_next_in_box": True,
+    # scrambled Halton batches instead of independent draws (50 trials, M = 300 / 600 / 900:
+    # weight error 0.023 / 0.012 / 0.009 against 0.031 / 0.015 / 0.016)
+    "design": "halton",
     "poly_samples": 6,
     # graph scaled by a box 3x the sampling box: nodes beyond the data keep the fit
     # away from the eigenvectors' boundary behaviour (measured: state error -1.04 -> -0.26).
@@ -149,7 +152,8 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
 
 def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
     plant = point_mass(settings["mass"])
-    box = dict(state_box=settings["state_box"], control_box=settings["control_box"])
+    box = dict(state_box=settings["state_box"], control_box=settings["control_box"],
+               design=settings.get("design", "uniform"))
     if not settings.get("keep_next_in_box", False):
         return auxiliary_transitions(plant, settings["dt"], samples, rng, **box)
     # babbling confined to the box: draw in batches, keep transitions ending inside it

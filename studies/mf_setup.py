@@ -46,8 +46,9 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     width, linear = options.pop("width", 1.0), options.pop("linear", True)
     state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6), width, linear=linear)
     u_points = options.pop("u_points", None)
+    u_width, u_linear = options.pop("u_width", width), options.pop("u_linear", linear)
     control_state = (None if u_points is None
-                     else GaussianGrid((lo[:nx], hi[:nx]), u_points, width, linear=linear))
+                     else GaussianGrid((lo[:nx], hi[:nx]), u_points, u_width, linear=u_linear))
     penalise = options.pop("penalise_trend", True)
     if options:
         raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
@@ -74,7 +75,8 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
     - ``"quadratic_grid"``: :class:`mfal.product_basis.QuadraticInControls` over a
       :class:`mfal.product_basis.GaussianGrid` of states (``points``, ``width``,
       ``linear``, ``penalise_trend``; ``u_points``: a separate, e.g. coarser, grid
-      for the terms that depend on ``u``), with a closed-form greedy step.
+      for the terms that depend on ``u``, with its own ``u_width`` and ``u_linear``,
+      by default those of the value grid), with a closed-form greedy step.
 
     ``action_candidates: n`` makes the greedy step search ``n`` recorded actions
     (:func:`mfal.babbling.action_candidates`, chosen in ``action_candidates_space``)

@@ -273,3 +273,24 @@ def test_study_option_u_points_gives_the_u_terms_their_own_grid():
     # the greedy actions are the closed-form box QP's: inside the box
     acts = orc.last.policy.next_actions
     assert np.all((acts >= 0) & (acts <= 1))
+
+
+def test_study_options_give_the_control_grid_its_own_width_and_trend():
+    from studies.mf_setup import model_free_oracle
+    data = auxiliary_transitions(wrist(), 0.02, 200, np.random.default_rng(3),
+                                 state_box=([-1.0, -10.0], [1.0, 30.0]), design="halton")
+    starts = np.zeros((2, 2))
+
+    def basis(**extra):
+        opts = {"basis": "quadratic_grid", "points": 5, "u_points": [3, 2], **extra}
+        return model_free_oracle(data, hitting_basis(), starts, 5, opts,
+                                 np.random.default_rng(0)).value_basis
+
+    default, own = basis(), basis(u_width=1.5, u_linear=False)
+    assert default.control_state_basis.width == 1.0 and default.control_state_basis.linear
+    assert own.control_state_basis.width == 1.5 and not own.control_state_basis.linear
+    assert own.state_basis.width == 1.0 and own.state_basis.linear  # the value grid unchanged
+    # no linear terms: 2 fewer state functions, each times nu + nu (nu + 1) / 2 = 5 monomials
+    assert default.size - own.size == 2 * 5
+    with pytest.raises(ValueError, match="unknown option"):
+        basis(u_wdith=1.5)
