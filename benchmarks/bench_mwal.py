@@ -1,8 +1,9 @@
 """One MWAL run on the wrist: model-free against model-based, side by side (issue 6).
 
 Measures the wall time of complete MWAL runs (learning only, no transfer plans)
-for the model-based oracle (ILQG + rollouts on the wrist, warm-started) and the
-model-free oracle (LSPIf/LSTDf on M auxiliary transitions, with the study's basis
+for the model-based oracle (ILQG + rollouts on the wrist, cold- or warm-started as the
+study's ``mb_warm_start`` says) and the model-free oracle (LSPIf/LSTDf on M auxiliary
+transitions from the study's design, with the study's basis
 quadratic in u over a state grid, and with the paper's graph Laplacian),
 interleaved in one process, and how the model-free cost grows with M and with
 the horizon.  Medians over repeats; writes benchmarks/results/mwal.md.

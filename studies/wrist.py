@@ -5,9 +5,10 @@ the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
 
 - ``mb_correct``: model-based, the true wrist;
 - ``mb_incorrect``: model-based, damping ``B'(u) = 1.5 B(u)``;
-- ``mf``: model-free LSPIf/LSTDf on 600 auxiliary transitions, with a basis
-  quadratic in the controls: a 6 x 6 Gaussian grid of states for the value and a
-  4 x 3 one for the terms in ``u`` (:class:`mfal.product_basis.QuadraticInControls`);
+- ``mf``: model-free LSPIf/LSTDf on 600 auxiliary transitions (a scrambled Halton
+  design over the ``(x, u)`` box), with a basis quadratic in the controls: a 6 x 6
+  Gaussian grid of states for the value and a 4 x 3 one for the terms in ``u``
+  (:class:`mfal.product_basis.QuadraticInControls`);
 - ``mf_laplacian``: the same with the paper's graph-Laplacian basis over ``(x, u)``
   (not run by default: it is less accurate and slower, see the README);
 - ``exact``: no learning, the true weights (the "exact transfer" column).
@@ -23,8 +24,8 @@ direction (``w1`` against ``w2, w3``) barely changes behaviour (range-normalised
 ``dv/dw`` singular values 0.43 and 0.005, notes.md).  That direction is where
 model-free value errors move the learnt weights, and ``eps`` sets how much the
 behaviour responds along it.  Measured over 50 trials (seed 0), with the 6 x 6 grid
-for both parts of the MF basis and ridge 2e-2 (the default before ``u_points``; the
-default now errs by 0.10 +- 0.07 at ``eps = 0.15``):
+for both parts of the MF basis, ridge 2e-2 and uniform draws (the default before
+``u_points``; the default now errs by 0.063 +- 0.042 at ``eps = 0.15``):
 
 - ``eps = 0.1``: MF-MWAL errs by 0.30 +- 0.22, ``w1`` systematically too high
   (mean weights (0.68, 0.03, 0.29)); MB-incorrect 0.62, missing by 15.2 deg
@@ -87,7 +88,7 @@ SETTINGS = {
                   "design": "halton"},
     # a 6 x 6 state grid for the value part, a coarser 4 x 3 (q x qdot) one for the terms in
     # (u, u u^T), closed-form greedy step (benchmarks/results/wrist_mf_structure.md: weight
-    # error 0.100 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials)
+    # error 0.100 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials, uniform draws)
     "model_free": {"basis": "quadratic_grid", "points": 6, "u_points": [4, 3], "width": 1.0,
                    "ridge": 1e-2},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
