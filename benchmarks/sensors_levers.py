@@ -48,6 +48,8 @@ ROWS = [  # (label, settings overrides)
     ("  + candidates picked in the state-change space (the study's default)", {}),
     ("  + a 7 x 3 grid for the terms in u (u_points), ridge 1e-2",
      {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3], "ridge": 1e-2}}),
+    ("  + kd-tree (Poisson-disc) thinning instead of the grid subsample",
+     {"subsample_method": "kdtree"}),
 ]
 
 

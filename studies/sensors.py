@@ -54,6 +54,9 @@ SETTINGS = {
     "n_test": 200,
     # subsampled in (x, xdot change), the same transitions for every channel combination
     "subsample_space": "state-change",
+    # stratified over grid cells; "kdtree" (Poisson-disc thinning) does no better
+    # (benchmarks/results/sensors.md: pairs 0.162 from all three channels against 0.164)
+    "subsample_method": "grid",
     "cross_validation": {"threshold": 0.05, "max_retries": 5},
     # benchmarks/results/sensors.md: a 14 x 5 state grid (the babbling spans +-90 deg, the
     # accuracy cost's quadratic zone is 6 deg) times (1, u, u u^T), the greedy step over 64
@@ -120,7 +123,8 @@ def _validated_subsample(seed: int, settings_json: str) -> tuple:
                     np.ones(basis.size) / basis.size)
     cv = s["cross_validation"]
     sub = subsample_with_validation(data, s["n_train"], s["n_test"], score, cv["threshold"],
-                                    cv["max_retries"], rng, space=s["subsample_space"])
+                                    cv["max_retries"], rng, space=s["subsample_space"],
+                                    method=s["subsample_method"])
     return sub.train_index, sub.test_index, sub.retries, sub.accepted, sub.score
 
 
@@ -192,7 +196,8 @@ def table(summary: dict) -> str:
 
 
 def check_settings(settings: dict) -> None:
-    """Refuse babbling options ``ExperimentSettings`` lacks and unknown subsample spaces."""
+    """Refuse babbling options ``ExperimentSettings`` lacks and unknown subsample spaces or
+    methods."""
     babbling = settings.get("babbling")
     if not isinstance(babbling, dict):
         raise ValueError(f"babbling: expected a dict of ExperimentSettings.babbling_* "
@@ -206,6 +211,9 @@ def check_settings(settings: dict) -> None:
     if settings.get("subsample_space") not in SPACES:
         raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
                          f"got {settings.get('subsample_space')!r}")
+    if settings.get("subsample_method") not in ("grid", "kdtree"):
+        raise ValueError(f"subsample_method: must be 'grid' or 'kdtree', "
+                         f"got {settings.get('subsample_method')!r}")
 
 
 STUDY = Study(

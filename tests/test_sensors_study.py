@@ -43,7 +43,8 @@ def test_bad_sensor_settings_are_refused_before_anything_is_written(tmp_path):
              ({"babbling": {"anticorrelation": "0.9"}}, "babbling_anticorrelation: must be in"),
              ({"babbling": {"gain": -2.0}}, r"babbling_gain: must be in \(0, inf\)"),
              ({"babbling": {"cutoff": 300.0}}, r"babbling_cutoff: must be in \(0, 250\)"),
-             ({"subsample_space": "channels"}, "subsample_space: must be one of"))
+             ({"subsample_space": "channels"}, "subsample_space: must be one of"),
+             ({"subsample_method": "random"}, "subsample_method: must be 'grid' or 'kdtree'"))
     for bad, message in cases:
         with pytest.raises(ValueError, match=message):
             run_study("sensors", methods=["u1"], trials=1, out=tmp_path / "s", jobs=1,
