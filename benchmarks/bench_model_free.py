@@ -72,7 +72,7 @@ def main() -> None:
         lines.append(row(f"LQR, Laplacian 61 feats, M={M}, N=2, 41 cand. + 1 refine",
                          lambda M=M: lqr_oracle("lap", M), w_lqr))
     ws = wrist_case.W_STAR
-    for label, opts in (("6x6 value, 4x3 u part (114 feats, study default)", {}),
+    for label, opts in (("6x6 value, 4x3 u part (114 feats, study basis, uniform draws)", {}),
                         ("6x6 value, 4x3 u part, cross-fit", {"cross_fit": True}),
                         ("6x6 (x) quadratic in u (234 feats, the study's before u_points)",
                          {"u_points": None, "ridge": 2e-2})):
@@ -91,7 +91,7 @@ def main() -> None:
     for M, N in ((300, 25), (600, 25), (1200, 25), (2400, 25), (600, 10), (600, 50), (600, 100)):
         orc_time = row("", lambda M=M, N=N: wrist_case.oracle(M, horizon=N, refine=0), ws)
         lines.append(f"| {M} | {N} " + orc_time[3:])
-    lines += ["", "## Growth (wrist, study default: grid (x) quadratic in u, closed form)", "",
+    lines += ["", "## Growth (wrist, grid (x) quadratic in u, closed form; uniform draws)", "",
               "| M | N | setup [ms] | call [ms] |", "|---|---|---|---|"]
     for M, N in ((300, 25), (600, 25), (1200, 25), (2400, 25), (600, 10), (600, 50), (600, 100)):
         lines.append(f"| {M} | {N} " + row("", lambda M=M, N=N: grid_oracle(M, N), ws)[3:])

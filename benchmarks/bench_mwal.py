@@ -49,7 +49,7 @@ def _mf_run(settings, samples, seed, key="model_free"):
     plant = models.wrist()
     aux = settings["auxiliary"]
     data = auxiliary_transitions(plant, settings["dt"], samples, rng, state_box=aux["state_box"],
-                                 design=aux.get("design", "uniform"))
+                                 design=wrist.design(settings))
     t0 = time.perf_counter()
     oracle = model_free_oracle(data, basis, demos.start_states, settings["horizon"],
                                settings[key], rng, control_box=plant.control_bounds)

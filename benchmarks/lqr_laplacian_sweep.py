@@ -199,7 +199,7 @@ def density_rows(seeds, mwal_seeds) -> list[str]:
                dict(zscale=3.0, n_eig=20, width=0.4, k=124),
                dict(zscale=3.0, n_eig=60, width=0.4, k=124),
                dict(zscale=4.0, n_eig=100, width=0.4, k=124),
-               dict(zscale=3.0, n_eig=100, width=0.5, k=124)):  # the study's
+               dict(zscale=3.0, n_eig=100, width=0.5, k=124)):  # the study's graph, uniform draws
         c = config(**dense, **kw)
         for M in (300, 900):
             d = diagnose(c, M, seeds)

@@ -112,6 +112,11 @@ def study_case():
     return S, demos, ve, study.basis_from(S)
 
 
+# the study's MF options before u_points and the Halton design (2026-12-14), which
+# wrist_mf_samples and wrist_policy_bottleneck were measured with
+STUDY_MF_BEFORE = {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2}
+
+
 def study_trial(trial: int, samples: int | None = None, model_free: dict | None = None,
                 design: str = "uniform"):
     """Trial ``trial`` of the study's MF method (seed 0): ``(plant, data, oracle)``.

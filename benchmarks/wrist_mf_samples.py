@@ -38,7 +38,7 @@ def run(M: int, ridge: float) -> tuple[list, list, list]:
     errors, weights, times = [], [], []
     for trial in range(TRIALS):
         t0 = time.perf_counter()
-        _, _, oracle = wc.study_trial(trial, M, {**S["model_free"], "ridge": ridge})
+        _, _, oracle = wc.study_trial(trial, M, {**wc.STUDY_MF_BEFORE, "ridge": ridge})
         r = wc.study_mwal(oracle)
         times.append(time.perf_counter() - t0)
         errors.append(float(np.linalg.norm(r.weights - wt)))

@@ -32,7 +32,7 @@ against those rollouts.
   ridges of part A and at the true weights of part E.
 
 Run from the repository root: ``python benchmarks/wrist_mf_structure.py [trials] [long]``
-(``long``: trials of the two headline rows, default 50, with the study's seed 0 and
+(``long``: trials of the three headline rows, default 50, with the study's seed 0 and
 with seed 1, whose trials no row was chosen on).  Writes
 ``benchmarks/results/wrist_mf_structure.md``.
 """
@@ -199,7 +199,7 @@ ROWS = [
     ("D", "+ whole demonstrations (125 transitions)", {"demonstrations": 25}),
 ] + [("E", f"w* = {w}, {name}", {"settings": {"true_weights": w}, "model_free": mf})
      for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
-     for name, mf in (("6 x 6, ridge 2e-2", OLD), ("u part 4 x 3 (default)", NEW),
+     for name, mf in (("6 x 6, ridge 2e-2", OLD), ("u part 4 x 3", NEW),
                       ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
 HALTON = {"design": "halton", "model_free": NEW}  # the study's default
 ROWS += [
@@ -221,7 +221,8 @@ ROWS += [
      for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
      for name, mf in (("u part 4 x 3 (default)", NEW),
                       ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
-HEADLINE = [ROWS[0], ROWS[5], next(r for r in ROWS if "(study default)" in r[1])]
+HEADLINE = [next(r for r in ROWS if r[2] == spec)
+            for spec in ({"model_free": OLD}, {"model_free": NEW}, HALTON)]
 
 
 def _row(label: str, results: list) -> str:

@@ -182,7 +182,7 @@ def part_b(out) -> None:
     errors = {"LSTDf (study default)": [], "true": [], "local-linear": []}
     times = {k: [] for k in errors}
     for trial in range(TRIALS):
-        plant, data, orc = wc.study_trial(trial)
+        plant, data, orc = wc.study_trial(trial, model_free=wc.STUDY_MF_BEFORE)
         K = len(demos.start_states)
         oracles = {"LSTDf (study default)": orc,
                    "true": PolicyRollout(orc, true_step(plant, S["dt"], K), S["dt"]),

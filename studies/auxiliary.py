@@ -1,7 +1,8 @@
 """Auxiliary data ``aD`` for simulation studies (paper Section III-B, Algorithm 3 input).
 
-The human's "random movements": state-action points drawn uniformly in a box and
-stepped once through the *demonstrator's* plant.  This simulates the human, so it
+The human's "random movements": state-action points spread over a box (independent
+uniform draws or a scrambled Halton design) and stepped once through the
+*demonstrator's* plant.  This simulates the human, so it
 lives with the studies; the learner sees only the resulting :class:`Transitions`.
 """
 
@@ -38,7 +39,7 @@ DESIGNS = ("uniform", "halton")
 def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
                           state_box, control_box=None, method: str = "rk4",
                           substeps: int = 1, design: str = "uniform") -> Transitions:
-    """``samples`` uniform ``(x, u)`` in a box, each stepped once through ``plant``.
+    """``samples`` ``(x, u)`` spread over a box, each stepped once through ``plant``.
 
     Parameters
     ----------
@@ -58,9 +59,12 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
         ``"uniform"``: independent uniform draws.  ``"halton"``: a scrambled Halton
         sequence (:class:`scipy.stats.qmc.Halton`, seeded from ``rng``), which covers
         the box more evenly, as the paper's subsampling of babbling data to a roughly
-        uniform coverage does.  On the wrist (``eps = 0.1``) it lowers the value error
-        at ``w*`` from 0.075 to 0.067 (20 draws) but not MF-MWAL's weight error
-        (benchmarks/results/wrist_value_accuracy.md, wrist_mf_mwal.md).
+        uniform coverage does.  The wrist and LQR studies use it: with the wrist study's
+        basis (4 x 3 grid for the terms in ``u``) MF-MWAL's weight error falls from
+        0.100 to 0.063 (50 trials; benchmarks/results/wrist_mf_structure.md, part F),
+        on LQR from 0.031 to 0.023 at M = 300.  With the single 6 x 6 grid it did not
+        help (value error at ``w*``, ``eps = 0.1``: 0.081 to 0.067, but no lower weight
+        error; wrist_value_accuracy.md, wrist_mf_mwal.md).
     """
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples: must be a positive integer, got {samples}")

@@ -26,7 +26,7 @@ from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from mfal.mwal import mwal
 from ocp import quadratic_basis
 
-from .auxiliary import auxiliary_transitions
+from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import lqr_figures
 from .plants import point_mass
 from .runner import Study, mwal_record
@@ -63,7 +63,8 @@ SETTINGS = {
     # k = L - 1 (every node linked: a full Gaussian graph) and 100 eigenvectors: a unit
     # move of u_0 from its optimum changes Q_0 by 7e-4 of its range, below what the sparse
     # k = 30 graph's 20 vectors fit (weight error 0.26-0.28 at every M; now, 50 trials:
-    # 0.031 / 0.015 / 0.016 at M = 300 / 600 / 900).  benchmarks/results/lqr_laplacian_density.md
+    # 0.031 / 0.015 / 0.016 at M = 300 / 600 / 900 with independent draws, 0.023 / 0.012 / 0.009
+    # with the Halton design).  benchmarks/results/lqr_laplacian_density.md
     "laplacian": {"reference": 125, "n_eigenvectors": 100, "k": 124, "kernel_width": 0.5,
                   "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
 }
@@ -153,7 +154,7 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
 def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
     plant = point_mass(settings["mass"])
     box = dict(state_box=settings["state_box"], control_box=settings["control_box"],
-               design=settings.get("design", "uniform"))
+               design=settings["design"])
     if not settings.get("keep_next_in_box", False):
         return auxiliary_transitions(plant, settings["dt"], samples, rng, **box)
     # babbling confined to the box: draw in batches, keep transitions ending inside it
@@ -170,6 +171,13 @@ def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
         raise ValueError("state_box: too few transitions end inside the box; widen it")
     return Transitions(*(np.concatenate([getattr(t, k) for t in kept])[:samples]
                          for k in ("x", "u", "x_next")), settings["dt"])
+
+
+def check_settings(settings: dict) -> None:
+    """Refuse an unknown auxiliary design before any trial runs."""
+    if settings.get("design") not in DESIGNS:
+        raise ValueError(f"design: must be one of {', '.join(DESIGNS)}, "
+                         f"got {settings.get('design')!r}")
 
 
 def _z_box(settings: dict, factor: float = 1.0):
@@ -237,5 +245,6 @@ STUDY = Study(
                      "mf_laplacian_600", "mf_laplacian_900"),
     table=table,
     seed_independent=("mb_correct", "mb_incorrect"),
+    check=check_settings,
     figures=lqr_figures,
 )

@@ -59,7 +59,7 @@ from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.mwal import mwal
 from ocp import OCP, hitting_basis
 
-from .auxiliary import auxiliary_transitions
+from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
@@ -108,6 +108,21 @@ PAPER = {"weight_error": {"mb_correct": "0.002", "mb_incorrect": "0.452",
 def basis_from(settings: dict):
     """The hitting basis (17) of the study's task scaling."""
     return hitting_basis(np.deg2rad(settings["target_deg"]), settings["Z"], settings["eps"])
+
+
+def design(settings: dict) -> str:
+    """The auxiliary data's design; an ``auxiliary`` override without one keeps the study's."""
+    return settings["auxiliary"].get("design", SETTINGS["auxiliary"]["design"])
+
+
+def check_settings(settings: dict) -> None:
+    """Refuse an unknown auxiliary design before any trial runs."""
+    if not isinstance(settings.get("auxiliary"), dict):
+        raise ValueError(f"auxiliary: expected a dict (samples, state_box, design), "
+                         f"got {settings.get('auxiliary')!r}")
+    if design(settings) not in DESIGNS:
+        raise ValueError(f"auxiliary.design: must be one of {', '.join(DESIGNS)}, "
+                         f"got {design(settings)!r}")
 
 
 def wrist_starts(settings: dict) -> np.ndarray:
@@ -195,7 +210,7 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     aux = settings["auxiliary"]
     plant = wrist()
     data = auxiliary_transitions(plant, settings["dt"], aux["samples"], rng,
-                                 state_box=aux["state_box"], design=aux.get("design", "uniform"))
+                                 state_box=aux["state_box"], design=design(settings))
     oracle = model_free_oracle(data, basis_from(settings), demos.start_states,
                                settings["horizon"], options, rng,
                                control_box=plant.control_bounds)
@@ -265,4 +280,5 @@ STUDY = Study(
     table=table,
     seed_independent=("exact", "mb_correct", "mb_incorrect"),
     figures=wrist_figures,
+    check=check_settings,
 )

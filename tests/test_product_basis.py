@@ -294,3 +294,6 @@ def test_study_options_give_the_control_grid_its_own_width_and_trend():
     assert default.size - own.size == 2 * 5
     with pytest.raises(ValueError, match="unknown option"):
         basis(u_wdith=1.5)
+    with pytest.raises(ValueError, match="give u_points too"):
+        model_free_oracle(data, hitting_basis(), starts, 5,
+                          {"basis": "quadratic_grid", "u_width": 1.5}, np.random.default_rng(0))

@@ -29,3 +29,22 @@ def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations):
 def test_study_default_basis_is_the_grid_and_the_laplacian_stays_available():
     assert SETTINGS["model_free"]["basis"] == "quadratic_grid"
     assert SETTINGS["model_free_laplacian"]["basis"] == "laplacian"
+
+
+@pytest.mark.parametrize("study, bad, message", [
+    ("wrist", {"auxiliary": {"samples": 600, "state_box": SETTINGS["auxiliary"]["state_box"],
+                             "design": "sobbol"}}, "auxiliary.design: must be one of"),
+    ("wrist", {"auxiliary": None}, "auxiliary: expected a dict"),
+    ("lqr", {"design": "grid"}, "design: must be one of")])
+def test_an_unknown_design_is_refused_before_anything_is_written(tmp_path, study, bad, message):
+    with pytest.raises(ValueError, match=message):
+        run_study(study, methods=["mb_correct"], trials=1, out=tmp_path / "s", jobs=1,
+                  progress=False, settings=bad)
+    assert not (tmp_path / "s").exists()
+
+
+def test_an_auxiliary_override_without_a_design_keeps_the_studys():
+    from studies.wrist import design
+    assert design(SETTINGS) == "halton"
+    assert design({"auxiliary": {"samples": 300, "state_box": [[-1, -1], [1, 1]]}}) == "halton"
+    assert design({"auxiliary": {"design": "uniform"}}) == "uniform"
