@@ -50,6 +50,8 @@ ROWS = [  # (label, settings overrides)
      {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3], "ridge": 1e-2}}),
     ("  + kd-tree (Poisson-disc) thinning instead of the grid subsample",
      {"subsample_method": "kdtree"}),
+    ("  + task scaling eps = 0.15 (the wrist study's), grid subsample", {"eps": 0.15}),
+    ("  + task scaling eps = 0.2, grid subsample", {"eps": 0.2}),
 ]
 
 
