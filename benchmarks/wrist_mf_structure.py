@@ -30,6 +30,10 @@ against those rollouts.
   over the same box: scrambled Halton (the study's default now), scrambled Sobol and
   Latin hypercube (the last two built here, not study options), with the grids and
   ridges of part A and at the true weights of part E.
+- **G. The greedy policy valued on a richer basis**: the study's oracle chooses the
+  actions, LSTDf on another basis (same data) values them, for MWAL and at ``w*``; a
+  wrapper here, not in :mod:`mfal`.  Does a more accurate evaluation of the same policy
+  lower the weight error?
 
 Run from the repository root: ``python benchmarks/wrist_mf_structure.py [trials] [long]``
 (``long``: trials of the three headline rows, default 50, with the study's seed 0 and
@@ -139,6 +143,23 @@ def _qmc_transitions(design: str, plant, dt: float, samples: int, rng, state_box
     return Transitions(x, u, x_next, dt)
 
 
+class EvaluatedWith:
+    """The oracle's greedy policy for ``w``, valued by LSTDf of another LSPIf (part G)."""
+
+    def __init__(self, oracle, lspi: LSPIf):
+        self.oracle, self.lspi = oracle, lspi
+
+    def __call__(self, w):
+        self.oracle(w)
+        p, E = self.oracle.last.policy, self.lspi
+        valued = GreedyPolicy(np.full((E.horizon, E.basis.size), np.nan), p.next_actions, None,
+                              p.start_actions, E.basis(E.start_states, p.start_actions),
+                              np.full(len(p.start_actions), np.nan),
+                              {"next_states": E.greedy_next, "start_states": E.start_states})
+        costs = (self.oracle.running_costs, self.oracle.terminal_costs)
+        return E.evaluate(valued, *costs)[0].mean(axis=0)
+
+
 def trial(task) -> dict:
     """One MF-MWAL run of row ``spec`` on study trial ``t``, and its greedy policy at ``w*``."""
     spec, t = task
@@ -165,9 +186,14 @@ def trial(task) -> dict:
     if "increment" in spec:
         oracle.lspi.__class__ = IncrementLSPIf
         oracle.lspi.c = spec["increment"]
-    res = mwal(oracle, ve, ranges=basis.scales, true_weights=w_true, **S["mwal"])
+    valued = oracle
+    if "evaluate_with" in spec:
+        valued = EvaluatedWith(oracle, model_free_oracle(
+            data, basis, demos.start_states, S["horizon"], spec["evaluate_with"],
+            np.random.default_rng(0), control_box=plant.control_bounds).lspi)
+    res = mwal(valued, ve, ranges=basis.scales, true_weights=w_true, **S["mwal"])
     run = time.perf_counter() - start
-    v = oracle(w_true)
+    v = valued(w_true)
     true = wc.rollout_values(oracle, S["dt"], basis, demos.start_states)
     r = basis.scales
     return {"error": float(np.linalg.norm(res.weights - w_true)), "weights": res.weights,
@@ -221,6 +247,12 @@ ROWS += [
      for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
      for name, mf in (("u part 4 x 3 (default)", NEW),
                       ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
+ROWS += [("G", f"w* = {w}, Halton, 4 x 3 policy, LSTDf on {name}",
+          {**HALTON, "settings": {"true_weights": w}, "evaluate_with": ev})
+         for w in ([0.5, 0.03, 0.47], [0.6, 0.03, 0.37])
+         for name, ev in (("the 6 x 6 grid, ridge 2e-2", OLD),
+                          ("a 6 x 4 u part, ridge 2e-2",
+                           {**NEW, "u_points": [6, 4], "ridge": 2e-2}))]
 HEADLINE = [next(r for r in ROWS if r[2] == spec)
             for spec in ({"model_free": OLD}, {"model_free": NEW}, HALTON)]
 
