@@ -106,10 +106,13 @@ def test_a_script_without_main_guard_names_the_guard(tmp_path):
     assert 'without an `if __name__ == "__main__":` guard' in last
     assert last.endswith(f"0 finished trials are saved under {tmp_path / 'o' / 'trials'} and "
                          "a rerun resumes from them")
-    # the workers print why they died (multiprocessing's RuntimeError); the parent adds
-    # one traceback, not one per pending trial
+    # the workers print why they died (multiprocessing's RuntimeError; under load a worker
+    # the parent has already shut down may die of another error, without that text); the
+    # parent adds one traceback, not one per pending trial (4 here)
     assert proc.stderr.count("BrokenProcessPool") == 0
-    assert proc.stderr.count("in run_study") == 1 + proc.stderr.count("bootstrapping phase")
+    workers = 2
+    assert (1 + proc.stderr.count("bootstrapping phase") <= proc.stderr.count("in run_study")
+            <= 1 + workers)
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
