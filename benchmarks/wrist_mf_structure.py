@@ -63,7 +63,7 @@ from mfal.lspi import GreedyPolicy, GreedyStep, LSPIf, _ValueBounds  # noqa: E40
 from mfal.mwal import mwal  # noqa: E402
 from models import wrist  # noqa: E402
 from studies import wrist as study  # noqa: E402
-from studies.auxiliary import auxiliary_transitions  # noqa: E402
+from studies.auxiliary import auxiliary_transitions, step_transitions  # noqa: E402
 from studies.mf_setup import model_free_oracle  # noqa: E402
 from studies.runner import trial_seed  # noqa: E402
 
@@ -138,9 +138,7 @@ def _qmc_transitions(design: str, plant, dt: float, samples: int, rng, state_box
     lo = np.r_[state_box[0], plant.control_bounds[0]]
     hi = np.r_[state_box[1], plant.control_bounds[1]]
     z = lo + _BENCH_DESIGNS[design](len(lo), rng).random(samples) * (hi - lo)
-    x, u = z[:, :plant.nx], z[:, plant.nx:]
-    x_next = np.asarray(plant.discretize(dt).map(samples)(x.T, u.T)).T
-    return Transitions(x, u, x_next, dt)
+    return step_transitions(plant, dt, z[:, :plant.nx], z[:, plant.nx:])
 
 
 class EvaluatedWith:

@@ -81,6 +81,7 @@ def transitions_from_recordings(recordings: Sequence[Recording], channels: Seque
 
 
 SPACES = ("state-action", "state-change")
+METHODS = ("grid", "kdtree")  # subsample_uniform's methods
 
 
 def scaled_points(transitions: Transitions, bounds=None,
@@ -178,7 +179,7 @@ def subsample_uniform(transitions: Transitions, n: int, rng: np.random.Generator
         return _grid_subsample(z, int(n), rng, bins)
     if method == "kdtree":
         return _kdtree_subsample(z, int(n), rng)
-    raise ValueError(f"method: must be 'grid' or 'kdtree', got {method!r}")
+    raise ValueError(f"method: must be {' or '.join(map(repr, METHODS))}, got {method!r}")
 
 
 ACTION_SPACES = ("action", "state-change")

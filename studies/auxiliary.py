@@ -14,7 +14,7 @@ from scipy.stats import qmc
 from mfal.demonstrations import Transitions
 from models.plant import Plant
 
-__all__ = ["auxiliary_transitions", "DESIGNS"]
+__all__ = ["auxiliary_transitions", "step_transitions", "DESIGNS"]
 
 
 def _box(name: str, box, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -83,6 +83,12 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
         x, u = z[:, :plant.nx], z[:, plant.nx:]
     else:
         raise ValueError(f"design: expected one of {DESIGNS}, got {design!r}")
-    step = plant.discretize(dt, method, substeps).map(int(samples))
-    x_next = np.asarray(step(x.T, u.T)).T.reshape(x.shape)
-    return Transitions(x, u, x_next, dt)
+    return step_transitions(plant, dt, x, u, method, substeps)
+
+
+def step_transitions(plant: Plant, dt: float, x, u, method: str = "rk4",
+                     substeps: int = 1) -> Transitions:
+    """One step of ``plant`` from each row of ``x`` (M, nx) under ``u`` (M, nu)."""
+    x, u = np.asarray(x, float), np.asarray(u, float)
+    step = plant.discretize(dt, method, substeps).map(x.shape[0])
+    return Transitions(x, u, np.asarray(step(x.T, u.T)).T.reshape(x.shape), dt)

@@ -46,10 +46,10 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     width, linear = options.pop("width", 1.0), options.pop("linear", True)
     state = GaussianGrid((lo[:nx], hi[:nx]), options.pop("points", 6), width, linear=linear)
     u_points = options.pop("u_points", None)
-    u_width, u_linear = options.pop("u_width", width), options.pop("u_linear", linear)
-    if u_points is None and (u_width != width or u_linear != linear):
+    if u_points is None and {"u_width", "u_linear"} & options.keys():
         raise ValueError("model_free: u_width and u_linear configure the u_points grid; "
                          "give u_points too")
+    u_width, u_linear = options.pop("u_width", width), options.pop("u_linear", linear)
     control_state = (None if u_points is None
                      else GaussianGrid((lo[:nx], hi[:nx]), u_points, u_width, linear=u_linear))
     penalise = options.pop("penalise_trend", True)

@@ -22,7 +22,8 @@ from itertools import combinations
 import numpy as np
 
 from mfal import feature_expectations
-from mfal.babbling import SPACES, subsample_with_validation, transitions_from_recordings
+from mfal.babbling import (METHODS, SPACES, subsample_with_validation,
+                           transitions_from_recordings)
 from mfal.model_based import get_solver
 from mfal.mwal import mwal
 from mfal.preprocessing import demonstrations_from_recordings
@@ -211,8 +212,8 @@ def check_settings(settings: dict) -> None:
     if settings.get("subsample_space") not in SPACES:
         raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
                          f"got {settings.get('subsample_space')!r}")
-    if settings.get("subsample_method") not in ("grid", "kdtree"):
-        raise ValueError(f"subsample_method: must be 'grid' or 'kdtree', "
+    if settings.get("subsample_method") not in METHODS:
+        raise ValueError(f"subsample_method: must be {' or '.join(map(repr, METHODS))}, "
                          f"got {settings.get('subsample_method')!r}")
 
 
