@@ -29,7 +29,8 @@ against those rollouts.
   uniform draws (rows A-E) against low-discrepancy designs from :mod:`scipy.stats.qmc`
   over the same box: scrambled Halton (the study's default now), scrambled Sobol and
   Latin hypercube (the last two built here, not study options), with the grids and
-  ridges of part A and at the true weights of part E.
+  ridges of part A, a separate ridge for LSTDf (``evaluation_ridge``), and at the true
+  weights of part E.
 - **G. The greedy policy valued on a richer basis**: the study's oracle chooses the
   actions, LSTDf on another basis (same data) values them, for MWAL and at ``w*``; a
   wrapper here, not in :mod:`mfal`.  Does a more accurate evaluation of the same policy
@@ -240,11 +241,14 @@ ROWS += [
      {**HALTON, "model_free": {**NEW, "points": 7}}),
     ("F", "Halton, u part 4 x 3 with kernel width 1.2",
      {**HALTON, "model_free": {**NEW, "u_width": 1.2}}),
-] + [("F", f"w* = {w}, Halton, {name}", {**HALTON, "settings": {"true_weights": w},
-                                         "model_free": mf})
-     for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
-     for name, mf in (("u part 4 x 3 (default)", NEW),
-                      ("u part 4 x 2", {**NEW, "u_points": [4, 2]}))]
+] + [("F", f"Halton, u part 4 x 3, LSTDf ridge {r:g} (evaluation_ridge)",
+      {**HALTON, "model_free": {**NEW, "evaluation_ridge": r}}) for r in (2e-2, 5e-2, 1e-1)
+     ] + [("F", f"w* = {w}, Halton, {name}", {**HALTON, "settings": {"true_weights": w},
+                                              "model_free": mf})
+          for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
+          for name, mf in (("u part 4 x 3 (default)", NEW),
+                           ("u part 4 x 2", {**NEW, "u_points": [4, 2]}),
+                           ("LSTDf ridge 5e-2", {**NEW, "evaluation_ridge": 5e-2}))]
 ROWS += [("G", f"w* = {w}, Halton, 4 x 3 policy, LSTDf on {name}",
           {**HALTON, "settings": {"true_weights": w}, "evaluate_with": ev})
          for w in ([0.5, 0.03, 0.47], [0.6, 0.03, 0.37])

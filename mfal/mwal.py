@@ -100,7 +100,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
          tol: float = 1e-6, step_rule: str = "adaptive", eta: float = 0.5,
          grow: float = 1.5, shrink: float = 0.5, eta_max: float = 30.0,
          alpha: float = 1.0, average: bool = False, initial_weights=None,
-         true_weights=None, callback: Callable | None = None) -> MWALResult:
+         true_weights=None, callback: Callable | None = None,
+         cycle_tol: float | None = None, cycle_window: int = 10) -> MWALResult:
     """Learn cost weights whose optimal policy matches the expert's feature values.
 
     Parameters
@@ -116,6 +117,13 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         ``L``; also sets ``beta`` of the ``"mwal"`` rule.
     tol : float
         Stop when ``max |w_{k+1} - w_k| < tol``.
+    cycle_tol : float, optional
+        Also stop (``"converged"``) once every weight has stayed within ``cycle_tol``
+        over the last ``cycle_window`` iterates.  Where ``v(w)`` jumps at the fixed
+        point (a greedy policy switching actions), the adaptive rule circles the jump
+        at an amplitude that ``tol`` never accepts.  Default: off.
+    cycle_window : int
+        Iterates (the new one included) that ``cycle_tol`` looks back over.
     step_rule : {"adaptive", "mwal"}
     eta, grow, shrink, eta_max : float
         Initial per-feature step and its adaptation (``"adaptive"``).
@@ -149,6 +157,11 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         raise ValueError(f"alpha: must be finite, got {alpha}")
     if not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"tol: must be non-negative and finite, got {tol}")
+    if cycle_tol is not None and not (np.isfinite(cycle_tol) and cycle_tol > 0):
+        raise ValueError(f"cycle_tol: must be positive and finite (or None), got {cycle_tol}")
+    if isinstance(cycle_window, bool) or int(cycle_window) != cycle_window or cycle_window < 2:
+        raise ValueError(f"cycle_window: must be an integer >= 2, got {cycle_window}")
+    cycle_window = int(cycle_window)
     if not (np.isfinite(grow) and grow >= 1):
         raise ValueError(f"grow: must be finite and >= 1, got {grow}")
     if not (0 < shrink <= 1):
@@ -209,6 +222,14 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         if change < tol:
             status, message = "converged", f"weights changed by {change:.2e} < tol"
             break
+        if cycle_tol is not None and len(hist["weights"]) >= cycle_window - 1:
+            recent = np.vstack(hist["weights"][-(cycle_window - 1):] + [w])
+            spread = float(np.max(recent.max(axis=0) - recent.min(axis=0)))
+            if spread < cycle_tol:
+                status = "converged"
+                message = (f"weights stayed within {spread:.2e} < cycle_tol over the last "
+                           f"{cycle_window} iterates")
+                break
     W = np.array(hist["weights"]) if hist["weights"] else w[None]
     estimate = W.mean(axis=0) if average else w
     # every key always present (empty when the first oracle call failed)

@@ -57,6 +57,35 @@ def test_mwal_errors():
     assert not res.converged and "non-finite" in res.message
 
 
+def test_cycle_tol_stops_the_circling_of_a_jump_in_v():
+    """A greedy policy that switches actions makes ``v(w)`` jump: with the fixed point at
+    the jump the adaptive rule circles it and ``tol`` never holds; ``cycle_tol`` stops it."""
+    M = np.array([[2.0, 0.3, 0.0], [0.3, 1.0, 0.2], [0.0, 0.2, 0.5]])
+    center, w_true = np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.3, 0.2])
+    smooth = ellipse_oracle(center, M)
+    ve = smooth(w_true)
+
+    def oracle(w):  # more accuracy cost below w1 = 0.5 (w1 grows), less above (it falls)
+        return smooth(w) + (-0.02 if w[0] >= 0.5 else 0.004) * np.array([1.0, -1.0, 0.0])
+
+    stuck = mwal(oracle, ve, max_iterations=300, tol=1e-8)
+    assert stuck.status == "max_iterations"
+    tail = stuck.history["weights"][-50:]
+    assert np.ptp(tail, axis=0).max() < 1e-2  # circling close to the jump, not diverging
+    done = mwal(oracle, ve, max_iterations=300, tol=1e-8, cycle_tol=1e-3)
+    assert done.converged and "cycle_tol" in done.message
+    assert done.iterations < 100
+    assert np.linalg.norm(done.weights - w_true) < 2e-3
+    last = np.vstack([done.history["weights"][-9:], done.weights])
+    assert np.ptp(last, axis=0).max() < 1e-3
+    for bad in (0.0, -1e-3, np.nan):
+        with pytest.raises(ValueError, match="cycle_tol"):
+            mwal(smooth, ve, cycle_tol=bad)
+    for bad in (1, 2.5, True):
+        with pytest.raises(ValueError, match="cycle_window"):
+            mwal(smooth, ve, cycle_tol=1e-3, cycle_window=bad)
+
+
 LQR = dict(dt=0.02, horizon=2, starts=[[q, 0.0] for q in range(-3, 4)])
 
 
