@@ -52,6 +52,8 @@ ROWS = [  # (label, settings overrides)
      {"subsample_method": "kdtree"}),
     ("  + task scaling eps = 0.15 (the wrist study's), grid subsample", {"eps": 0.15}),
     ("  + task scaling eps = 0.2, grid subsample", {"eps": 0.2}),
+    ("  + whitened channels (mfal.channels: the fit is the same for any mixing)",
+     {"model_free": {**SETTINGS["model_free"], "whiten_controls": True}}),
 ]
 
 

@@ -118,27 +118,37 @@ class QuadraticInU:
         return phi @ theta
 
 
+def _monomial_tensors(monomials, k: int):
+    """``m_c(s) = s^T Hs_c s + gs_c^T s + cs_c`` for monomials of ``k`` coordinates."""
+    C = len(monomials)
+    Hs, gs, cs = np.zeros((C, k, k)), np.zeros((C, k)), np.zeros(C)
+    for n, m in enumerate(monomials):
+        if not m:
+            cs[n] = 1.0
+        elif len(m) == 1:
+            gs[n, m[0]] = 1.0
+        else:
+            Hs[n, m[0], m[1]] += 0.5
+            Hs[n, m[1], m[0]] += 0.5
+    return Hs, gs, cs
+
+
 def control_quadratics(monomials, a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Monomials of scaled controls ``s = a u + b`` as quadratics in raw ``u``.
 
     ``monomials``: one tuple of control indices per monomial, ``()`` (1), ``(i,)``
-    (``s_i``) or ``(i, j)`` (``s_i s_j``).  Returns ``H (C, nu, nu)``, ``g (C, nu)``,
-    ``c (C,)`` with ``m_c(s) = u^T H_c u + g_c^T u + c_c``.
+    (``s_i``) or ``(i, j)`` (``s_i s_j``).  ``a``: per-control scales (nu,), or a
+    matrix (k, nu) mapping ``u`` to ``k`` coordinates ``s``.  Returns ``H (C, nu, nu)``,
+    ``g (C, nu)``, ``c (C,)`` with ``m_c(s) = u^T H_c u + g_c^T u + c_c``.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
-    C, nu = len(monomials), a.size
-    Hs, gs, cs = np.zeros((C, nu, nu)), np.zeros((C, nu)), np.zeros(C)
-    for k, m in enumerate(monomials):
-        if not m:
-            cs[k] = 1.0
-        elif len(m) == 1:
-            gs[k, m[0]] = 1.0
-        else:
-            Hs[k, m[0], m[1]] += 0.5
-            Hs[k, m[1], m[0]] += 0.5
+    Hs, gs, cs = _monomial_tensors(monomials, a.shape[0])
+    c = np.einsum("i,kij,j->k", b, Hs, b) + gs @ b + cs
+    if a.ndim == 2:
+        H = np.einsum("npq,pi,qj->nij", Hs, a, a)
+        return H, (2.0 * np.einsum("npq,q->np", Hs, b) + gs) @ a, c
     H = Hs * a[None, :, None] * a[None, None, :]
     g = (2.0 * np.einsum("kij,j->ki", Hs, b) + gs) * a[None, :]
-    c = np.einsum("i,kij,j->k", b, Hs, b) + gs @ b + cs
     return H, g, c
 
 

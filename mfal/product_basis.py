@@ -76,6 +76,24 @@ class GaussianGrid(ValueBasis):
         return np.hstack(parts)
 
 
+def _check_map(control_map, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (k, nu), center (nu,))``, finite, with ``1 <= k <= nu`` and full row rank."""
+    try:
+        A, center = control_map
+    except (TypeError, ValueError):
+        raise ValueError("control_map: expected a pair (A, center)") from None
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    center = np.asarray(center, dtype=float).ravel()
+    if A.ndim != 2 or A.shape[1] != nu or not 1 <= A.shape[0] <= nu or center.size != nu:
+        raise ValueError(f"control_map: A must be (k, {nu}) with 1 <= k <= {nu} and center "
+                         f"({nu},); got {A.shape} and {center.shape}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(center))):
+        raise ValueError("control_map: contains NaN or inf")
+    if np.linalg.matrix_rank(A) < A.shape[0]:
+        raise ValueError("control_map: A must have full row rank")
+    return A, center
+
+
 def _control_monomials(nu: int) -> list[tuple[int, ...]]:
     """Index tuples of ``m(u)``: ``()``, ``(i,)``, ``(i, j)`` with ``i <= j``."""
     return ([()] + [(i,) for i in range(nu)]
@@ -111,6 +129,15 @@ class QuadraticInControls(ValueBasis):
         estimate while the value part keeps its resolution (wrist:
         ``benchmarks/results/wrist_mf_structure.md``).
 
+    control_map : (A, center), optional
+        Monomials of ``s = A (u - center)`` (``A`` (k, nu)) instead of the box-scaled
+        controls, with the cross terms ``s_i s_j`` scaled by ``sqrt(2)``: then the ridge
+        on the monomials' coefficients is the Frobenius norm of the quadratic form and
+        invariant under rotations of ``s``.  With ``A`` a whitening of the recorded
+        controls (:func:`mfal.channels.control_whitening`) the fit does not depend on
+        how the recorded channels mix the actuators: two invertible mixings of the
+        same activations give the same ``Q``.  ``control_scale`` then only sets the box.
+
     Columns are ordered state-major: column ``s * len(m) + c`` is ``psi_s m_c``;
     with ``control_state_basis`` the ``S`` columns of ``psi`` come first, then
     ``psi_u`` state-major over the monomials without the constant.
@@ -121,7 +148,8 @@ class QuadraticInControls(ValueBasis):
     default_clip_values = True
 
     def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None, *,
-                 penalise_trend: bool = True, control_state_basis: ValueBasis | None = None):
+                 penalise_trend: bool = True, control_state_basis: ValueBasis | None = None,
+                 control_map=None):
         for name, b in (("state_basis", state_basis), ("control_state_basis",
                                                         control_state_basis or state_basis)):
             if not isinstance(b, ValueBasis):
@@ -140,10 +168,21 @@ class QuadraticInControls(ValueBasis):
         self.state_basis, self.nx, self.nu = state_basis, state_basis.n_inputs, nu
         super().__init__(self.nx + nu, (np.r_[state_basis.lower, ulo],
                                         np.r_[state_basis.upper, uhi]))
-        self.monomials = _control_monomials(nu)
+        self.control_map = None if control_map is None else _check_map(control_map, nu)
+        k = nu if control_map is None else self.control_map[0].shape[0]
+        self.monomials = _control_monomials(k)
         C = len(self.monomials)
-        scale = 1.0 / (uhi - ulo)                               # s = scale u + shift in [0, 1]
-        self._control_form = control_quadratics(self.monomials, scale, -scale * ulo)
+        if self.control_map is None:
+            scale = 1.0 / (uhi - ulo)                           # s = scale u + shift in [0, 1]
+            self._control_form = control_quadratics(self.monomials, scale, -scale * ulo)
+            self._weight = None
+        else:
+            A, center = self.control_map
+            self._weight = np.array([np.sqrt(2.0) if len(m) == 2 and m[0] != m[1] else 1.0
+                                     for m in self.monomials])
+            H, g, c = control_quadratics(self.monomials, A, -A @ center)
+            self._control_form = (H * self._weight[:, None, None], g * self._weight[:, None],
+                                  c * self._weight)
         self.control_state_basis = control_state_basis
         self.penalise_trend = bool(penalise_trend)
         trend = () if penalise_trend else getattr(state_basis, "trend", ())
@@ -173,8 +212,9 @@ class QuadraticInControls(ValueBasis):
     def _monomials(self, s: np.ndarray) -> np.ndarray:
         """``m(s)`` (P, C) for controls ``s`` in [0, 1]."""
         # s_i s_j by one product (as np.prod of the pair), the constant as ones
-        return np.stack([np.ones(len(s)) if not c else s[:, c[0]] if len(c) == 1
-                         else s[:, c[0]] * s[:, c[1]] for c in self.monomials], axis=1)
+        m = np.stack([np.ones(len(s)) if not c else s[:, c[0]] if len(c) == 1
+                      else s[:, c[0]] * s[:, c[1]] for c in self.monomials], axis=1)
+        return m if self._weight is None else m * self._weight
 
     def _product(self, psi: np.ndarray, s: np.ndarray, psi_u: np.ndarray | None = None
                  ) -> np.ndarray:
@@ -186,13 +226,20 @@ class QuadraticInControls(ValueBasis):
         return np.hstack([psi, (psi_u[:, :, None] * m[:, None, 1:]).reshape(len(s), -1)])
 
     def _unit_controls(self, u) -> np.ndarray:
-        """Raw controls mapped to ``[0, 1]`` over the control box."""
+        """Raw controls mapped to ``[0, 1]`` over the control box (or by ``control_map``)."""
+        if self.control_map is not None:
+            A, center = self.control_map
+            return (np.asarray(u, float) - center) @ A.T
         return ((np.asarray(u, float) - self.lower[self.nx:])
                 / (self.upper[self.nx:] - self.lower[self.nx:]))
 
     def _features(self, zs: np.ndarray) -> np.ndarray:
         # the state part of zs is scaled by the state basis' own box (same lo, hi)
         psi, psi_u = self._state_features(zs[:, :self.nx])
+        if self.control_map is not None:  # back to raw u, then the map
+            lo, hi = self.lower[self.nx:], self.upper[self.nx:]
+            u = lo + 0.5 * (zs[:, self.nx:] + 1.0) * (hi - lo)
+            return self._product(psi, self._unit_controls(u), psi_u)
         return self._product(psi, 0.5 * (zs[:, self.nx:] + 1.0), psi_u)
 
     def u_quadratic_form(self, x) -> QuadraticInU:

@@ -13,6 +13,7 @@ import numpy as np
 
 from mfal.babbling import action_candidates
 from mfal.bases import GraphLaplacian
+from mfal.channels import control_whitening
 from mfal.demonstrations import Transitions
 from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
@@ -53,13 +54,23 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     control_state = (None if u_points is None
                      else GaussianGrid((lo[:nx], hi[:nx]), u_points, u_width, linear=u_linear))
     penalise = options.pop("penalise_trend", True)
+    whiten = options.pop("whiten_controls", False)
+    if not isinstance(whiten, bool):
+        raise ValueError(f"model_free: whiten_controls must be true or false, got {whiten!r}")
+    if "whiten_min_variance" in options and not whiten:
+        raise ValueError("model_free: whiten_min_variance needs whiten_controls: true")
+    ratio = options.pop("whiten_min_variance", 1e-3)
     if options:
         raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
                          f"quadratic_grid basis")
-    # u is mapped to [0, 1] over the control box: the ridge acts in these coordinates
+    # u is mapped to [0, 1] over the control box: the ridge acts in these coordinates;
+    # or whitened, when recorded channels mix the actuators (mfal.channels)
     scale = control_box if control_box is not None else (lo[nx:], hi[nx:])
+    cmap = (control_whitening(transitions.u, min_variance_ratio=ratio).control_map
+            if whiten else None)
     return QuadraticInControls(state, transitions.nu, control_scale=scale,
-                               penalise_trend=penalise, control_state_basis=control_state)
+                               penalise_trend=penalise, control_state_basis=control_state,
+                               control_map=cmap)
 
 
 # basis name -> builder(transitions, basis options, rng); the box comes from the data
@@ -79,7 +90,10 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
       :class:`mfal.product_basis.GaussianGrid` of states (``points``, ``width``,
       ``linear``, ``penalise_trend``; ``u_points``: a separate, e.g. coarser, grid
       for the terms that depend on ``u``, with its own ``u_width`` and ``u_linear``,
-      by default those of the value grid), with a closed-form greedy step.
+      by default those of the value grid), with a closed-form greedy step;
+      ``whiten_controls: true`` builds its control monomials on the whitened
+      recorded controls (:mod:`mfal.channels`; ``whiten_min_variance``, default
+      1e-3), so that mixings of the same actuators give the same fit.
 
     ``action_candidates: n`` makes the greedy step search ``n`` recorded actions
     (:func:`mfal.babbling.action_candidates`, chosen in ``action_candidates_space``)

@@ -136,3 +136,92 @@ def test_action_candidates_option_stays_on_recorded_actions_and_excludes_candida
     assert all(tuple(a) in recorded for a in acts)
     with pytest.raises(ValueError, match="give candidates or action_candidates, not both"):
         model_free_oracle(mixed, basis, mixed.x[:3], 3, {**lap, "candidates": 5}, rng)
+
+
+def test_whitening_keeps_the_signal_components_at_unit_variance():
+    from mfal.channels import control_whitening
+    rng = np.random.default_rng(4)
+    a = rng.uniform(0, 1, (4000, 2))
+    mixing = np.array([[1.0, 0.05], [0.05, 0.8], [0.7, 0.6]])
+    u = a @ mixing.T + rng.normal(0, 1e-3, (4000, 3))  # three sensors of two muscles
+    wh = control_whitening(u)
+    assert wh.kept == 2 and wh.A.shape == (2, 3)
+    assert wh.variances[2] / wh.variances[0] < 1e-4 < wh.variances[1] / wh.variances[0]
+    s = wh(u)
+    np.testing.assert_allclose(np.cov(s, rowvar=False), np.eye(2), atol=1e-10)
+    np.testing.assert_allclose(s.mean(axis=0), 0.0, atol=1e-12)
+    assert control_whitening(u, min_variance_ratio=1e-8).kept == 3
+    np.testing.assert_array_equal(control_whitening(u).A, wh.A)  # deterministic signs
+    bad = u[:5].copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="u: contains 1 non-finite"):
+        control_whitening(bad)
+    with pytest.raises(ValueError, match="at least 2"):
+        control_whitening(u[:1])
+    with pytest.raises(ValueError, match="min_variance_ratio"):
+        control_whitening(u, min_variance_ratio=0.0)
+    with pytest.raises(ValueError, match="do not vary"):
+        control_whitening(np.ones((10, 2)))
+    with pytest.raises(ValueError, match="u: expected 3 columns"):
+        wh(u[:, :2])
+
+
+def test_mapped_control_monomials_keep_the_closed_form_exact():
+    from mfal.channels import control_whitening
+    rng = np.random.default_rng(5)
+    u = rng.uniform(0, 1, (300, 3)) @ rng.normal(size=(3, 3))
+    wh = control_whitening(u)
+    box = (u.min(axis=0), u.max(axis=0))
+    grid = GaussianGrid(([-1.0, -2.0], [1.0, 2.0]), 3)
+    basis = QuadraticInControls(grid, 3, control_scale=box, control_map=wh.control_map)
+    x = rng.uniform([-1.0, -2.0], [1.0, 2.0], (40, 2))
+    theta = rng.normal(size=basis.size)
+    H, g, c = basis.u_quadratic_form(x).coefficients(theta)
+    uu = u[:40]
+    q = np.einsum("pi,pij,pj->p", uu, H, uu) + np.einsum("pi,pi->p", g, uu) + c
+    np.testing.assert_allclose(q, basis(x, uu) @ theta, rtol=1e-10, atol=1e-10)
+    # the monomials are those of the whitened controls, cross terms times sqrt(2)
+    s = wh(uu)
+    psi = grid(x, np.zeros((40, 0)))
+    m = np.stack([np.ones(40), s[:, 0], s[:, 1], s[:, 2], s[:, 0] ** 2,
+                  np.sqrt(2) * s[:, 0] * s[:, 1], np.sqrt(2) * s[:, 0] * s[:, 2], s[:, 1] ** 2,
+                  np.sqrt(2) * s[:, 1] * s[:, 2], s[:, 2] ** 2], axis=1)
+    np.testing.assert_allclose(basis(x, uu), np.einsum("ps,pc->psc", psi, m).reshape(40, -1),
+                               rtol=1e-12, atol=1e-12)
+    for bad, match in (((np.eye(2), np.zeros(3)), r"A must be \(k, 3\)"),
+                       ((np.zeros((2, 3)), np.zeros(3)), "full row rank"),
+                       ((np.full((1, 3), np.nan), np.zeros(3)), "NaN"),
+                       (np.eye(3), "pair")):
+        with pytest.raises(ValueError, match=match):
+            QuadraticInControls(grid, 3, control_scale=box, control_map=bad)
+
+
+def test_whitened_controls_make_the_oracle_independent_of_the_channel_mixing():
+    """Table II's premise: sensor sets that see the same muscles must teach the same cost.
+    Two invertible mixings of two activations and a third, redundant channel give one
+    v(w) with whitened controls (to rounding), and different ones without."""
+    from ocp import hitting_basis
+    from studies.mf_setup import model_free_oracle
+    one, other, _ = mixed_channels(M=1500)
+    a = one.u @ np.linalg.inv(np.array([[1.0, 0.05], [0.05, 1.0]]).T)
+    three = Transitions(one.x, np.column_stack([one.u, a @ np.array([0.3, 0.9]) * 1.7 + 0.1]),
+                        one.x_next, one.dt)
+    starts = np.array([[-0.3, 0.0], [0.0, 0.0], [0.3, 0.0]])
+    w = np.array([0.5, 0.03, 0.47])
+    values = {}
+    for whiten in (False, True):
+        opts = {"basis": "quadratic_grid", "points": 5, "ridge": 2e-2, "action_candidates": 32,
+                "action_candidates_space": "state-change", "whiten_controls": whiten}
+        values[whiten] = np.array([
+            model_free_oracle(tr, hitting_basis(), starts, 10, opts, np.random.default_rng(0))(w)
+            for tr in (one, other, three)])
+    assert np.abs(values[True] - values[True][0]).max() < 1e-10
+    assert np.abs(values[False] - values[False][0]).max() > 1e-3
+    with pytest.raises(ValueError, match="whiten_controls must be true or false"):
+        model_free_oracle(one, hitting_basis(), starts, 10,
+                          {"basis": "quadratic_grid", "whiten_controls": "yes"},
+                          np.random.default_rng(0))
+    with pytest.raises(ValueError, match="whiten_min_variance needs whiten_controls"):
+        model_free_oracle(one, hitting_basis(), starts, 10,
+                          {"basis": "quadratic_grid", "whiten_min_variance": 1e-2},
+                          np.random.default_rng(0))
