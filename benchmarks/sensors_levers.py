@@ -34,6 +34,7 @@ ONLY = sys.argv[2] if len(sys.argv) > 2 else ""
 LAPLACIAN = {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
              "constant": True, "candidates": 5, "refine": 0}
 GRID = {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2}
+RAW = {**SETTINGS["model_free"], "whiten_controls": False}  # the channels as recorded
 OLD = {"model_free": LAPLACIAN, "babbling": {"anticorrelation": 0.0, "gain": 4.0},
        "subsample_space": "state-action"}
 ROWS = [  # (label, settings overrides)
@@ -45,15 +46,21 @@ ROWS = [  # (label, settings overrides)
     ("  + anticorrelated babbling (0.95, gain 8)",
      {"subsample_space": "state-change", "model_free": {**GRID, "action_candidates": 64}}),
     ("  + grid 14x5", {"model_free": {**GRID, "points": [14, 5], "action_candidates": 64}}),
-    ("  + candidates picked in the state-change space (the study's default)", {}),
+    ("  + candidates picked in the state-change space (the study's default until 2026-12-17)",
+     {"model_free": RAW}),
     ("  + a 7 x 3 grid for the terms in u (u_points), ridge 1e-2",
-     {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3], "ridge": 1e-2}}),
+     {"model_free": {**RAW, "u_points": [7, 3], "ridge": 1e-2}}),
     ("  + kd-tree (Poisson-disc) thinning instead of the grid subsample",
-     {"subsample_method": "kdtree"}),
-    ("  + task scaling eps = 0.15 (the wrist study's), grid subsample", {"eps": 0.15}),
-    ("  + task scaling eps = 0.2, grid subsample", {"eps": 0.2}),
-    ("  + whitened channels (mfal.channels: the fit is the same for any mixing)",
-     {"model_free": {**SETTINGS["model_free"], "whiten_controls": True}}),
+     {"subsample_method": "kdtree", "model_free": RAW}),
+    ("  + task scaling eps = 0.15 (the wrist study's), grid subsample",
+     {"eps": 0.15, "model_free": RAW}),
+    ("  + task scaling eps = 0.2, grid subsample", {"eps": 0.2, "model_free": RAW}),
+    ("  + whitened channels (mfal.channels: the fit is the same for any mixing; the study's "
+     "default)", {}),
+    ("  + whitened, ridge 5e-2", {"model_free": {**SETTINGS["model_free"], "ridge": 5e-2}}),
+    ("  + whitened, ridge 1e-2", {"model_free": {**SETTINGS["model_free"], "ridge": 1e-2}}),
+    ("  + whitened, a 7 x 3 grid for the terms in u (u_points)",
+     {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3]}}),
 ]
 
 

@@ -8,8 +8,10 @@ loader.  Then, for each channel combination, the paper's pipeline runs:
 Butterworth smoothing, impact alignment and averaging (``K = 5`` demonstrations),
 babbling transitions subsampled to 900 training and 200 test points with
 TD-error cross-validation (once per trial, with all three channels, so that every
-combination learns from the same transitions), model-free MWAL, and an ILQG plan
-on MACCEPA under the learnt weights (hit error, impact velocity, effort).
+combination learns from the same transitions), model-free MWAL on the whitened
+channels (:mod:`mfal.channels`: the fit does not depend on how a channel set mixes
+the muscles), and an ILQG plan on MACCEPA under the learnt weights (hit error,
+impact velocity, effort).
 """
 
 from __future__ import annotations
@@ -62,9 +64,12 @@ SETTINGS = {
     # benchmarks/results/sensors.md: a 14 x 5 state grid (the babbling spans +-90 deg, the
     # accuracy cost's quadratic zone is 6 deg) times (1, u, u u^T), the greedy step over 64
     # recorded actions (of transitions picked in the state-change space, so the same
-    # actions for every combination) instead of the box of channel ranges
+    # actions for every combination) instead of the box of channel ranges; the control terms
+    # on whitened channels (mfal.channels), so that a fit does not depend on how a channel set
+    # mixes the two muscles (3 trials: pairs 0.061 from all three channels against 0.164)
     "model_free": {"basis": "quadratic_grid", "points": [14, 5], "width": 1.0, "ridge": 2e-2,
-                   "action_candidates": 64, "action_candidates_space": "state-change"},
+                   "action_candidates": 64, "action_candidates_space": "state-change",
+                   "whiten_controls": True},
     "mwal": {"max_iterations": 150, "tol": 1e-6},
     "solver": "ilqg",
     "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
