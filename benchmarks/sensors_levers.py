@@ -61,6 +61,7 @@ ROWS = [  # (label, settings overrides)
     ("  + whitened, ridge 1e-2", {"model_free": {**SETTINGS["model_free"], "ridge": 1e-2}}),
     ("  + whitened, a 7 x 3 grid for the terms in u (u_points)",
      {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3]}}),
+    ("  + whitened, task scaling eps = 0.15 (the wrist study's)", {"eps": 0.15}),
 ]
 
 
