@@ -35,8 +35,10 @@ LAPLACIAN = {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 12
              "constant": True, "candidates": 5, "refine": 0}
 GRID = {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2}
 RAW = {**SETTINGS["model_free"], "whiten_controls": False}  # the channels as recorded
+# MWAL without cycle_tol, as the rows above the whitened ones were measured
+ASIS = {"mwal": {"max_iterations": 150, "tol": 1e-6}}
 OLD = {"model_free": LAPLACIAN, "babbling": {"anticorrelation": 0.0, "gain": 4.0},
-       "subsample_space": "state-action"}
+       "subsample_space": "state-action", **ASIS}
 ROWS = [  # (label, settings overrides)
     ("until 2026-12-14: Laplacian, independent babbling drives", OLD),
     ("grid 6x6 (x) quadratic in u", {**OLD, "model_free": GRID}),
@@ -44,17 +46,19 @@ ROWS = [  # (label, settings overrides)
      {**OLD, "subsample_space": "state-change",
       "model_free": {**GRID, "action_candidates": 64}}),
     ("  + anticorrelated babbling (0.95, gain 8)",
-     {"subsample_space": "state-change", "model_free": {**GRID, "action_candidates": 64}}),
-    ("  + grid 14x5", {"model_free": {**GRID, "points": [14, 5], "action_candidates": 64}}),
+     {"subsample_space": "state-change", "model_free": {**GRID, "action_candidates": 64},
+      **ASIS}),
+    ("  + grid 14x5", {"model_free": {**GRID, "points": [14, 5], "action_candidates": 64},
+                       **ASIS}),
     ("  + candidates picked in the state-change space (the study's default until 2026-12-17)",
-     {"model_free": RAW}),
+     {"model_free": RAW, **ASIS}),
     ("  + a 7 x 3 grid for the terms in u (u_points), ridge 1e-2",
-     {"model_free": {**RAW, "u_points": [7, 3], "ridge": 1e-2}}),
+     {"model_free": {**RAW, "u_points": [7, 3], "ridge": 1e-2}, **ASIS}),
     ("  + kd-tree (Poisson-disc) thinning instead of the grid subsample",
-     {"subsample_method": "kdtree", "model_free": RAW}),
+     {"subsample_method": "kdtree", "model_free": RAW, **ASIS}),
     ("  + task scaling eps = 0.15 (the wrist study's), grid subsample",
-     {"eps": 0.15, "model_free": RAW}),
-    ("  + task scaling eps = 0.2, grid subsample", {"eps": 0.2, "model_free": RAW}),
+     {"eps": 0.15, "model_free": RAW, **ASIS}),
+    ("  + task scaling eps = 0.2, grid subsample", {"eps": 0.2, "model_free": RAW, **ASIS}),
     ("  + whitened channels (mfal.channels: the fit is the same for any mixing; the study's "
      "default)", {}),
     ("  + whitened, ridge 5e-2", {"model_free": {**SETTINGS["model_free"], "ridge": 5e-2}}),

@@ -12,7 +12,11 @@ systems.  Whitening the recorded channels removes that:
   to unit variance;
 - two invertible mixings of the same activations then differ by a rotation of the
   whitened coordinates, to which :class:`mfal.product_basis.QuadraticInControls`
-  with ``control_map`` is invariant (ridge included).
+  with ``control_map`` is invariant (ridge included).  The whole oracle is then
+  invariant when its greedy step searches recorded actions picked independently of
+  the channels (``action_candidates`` in the ``"state-change"`` space) and the cost
+  features do not read ``u`` (the hitting basis penalises acceleration); a box of
+  raw channel ranges, or a cost on the channels themselves, is not invariant.
 
 Only the recorded actions are used: no model, no knowledge of the muscles.
 """
@@ -28,7 +32,7 @@ from .demonstrations import check_array
 __all__ = ["ControlWhitening", "control_whitening"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ControlWhitening:
     """``s = A (u - center)``: the kept principal components at unit variance.
 

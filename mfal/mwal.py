@@ -118,10 +118,13 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     tol : float
         Stop when ``max |w_{k+1} - w_k| < tol``.
     cycle_tol : float, optional
-        Also stop (``"converged"``) once every weight has stayed within ``cycle_tol``
-        over the last ``cycle_window`` iterates.  Where ``v(w)`` jumps at the fixed
+        Also stop (``"converged"``) once the weights circle: every weight stayed within
+        ``cycle_tol`` over the last ``cycle_window`` iterates *and* came back, the net
+        move from the window's first iterate to its last being at most half that
+        spread (a slow one-way drift keeps going).  Where ``v(w)`` jumps at the fixed
         point (a greedy policy switching actions), the adaptive rule circles the jump
-        at an amplitude that ``tol`` never accepts.  Default: off.
+        at an amplitude that ``tol`` never accepts.  The estimate is then the last
+        iterate of the cycle.  Default: off.
     cycle_window : int
         Iterates (the new one included) that ``cycle_tol`` looks back over.
     step_rule : {"adaptive", "mwal"}
@@ -159,8 +162,10 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         raise ValueError(f"tol: must be non-negative and finite, got {tol}")
     if cycle_tol is not None and not (np.isfinite(cycle_tol) and cycle_tol > 0):
         raise ValueError(f"cycle_tol: must be positive and finite (or None), got {cycle_tol}")
-    if isinstance(cycle_window, bool) or int(cycle_window) != cycle_window or cycle_window < 2:
-        raise ValueError(f"cycle_window: must be an integer >= 2, got {cycle_window}")
+    if isinstance(cycle_window, bool) or not isinstance(cycle_window, (int, float, np.number)) \
+            or not np.isfinite(cycle_window) or int(cycle_window) != cycle_window \
+            or cycle_window < 2:
+        raise ValueError(f"cycle_window: must be an integer >= 2, got {cycle_window!r}")
     cycle_window = int(cycle_window)
     if not (np.isfinite(grow) and grow >= 1):
         raise ValueError(f"grow: must be finite and >= 1, got {grow}")
@@ -225,9 +230,10 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         if cycle_tol is not None and len(hist["weights"]) >= cycle_window - 1:
             recent = np.vstack(hist["weights"][-(cycle_window - 1):] + [w])
             spread = float(np.max(recent.max(axis=0) - recent.min(axis=0)))
-            if spread < cycle_tol:
+            net = float(np.max(np.abs(recent[-1] - recent[0])))
+            if spread < cycle_tol and net <= 0.5 * spread:
                 status = "converged"
-                message = (f"weights stayed within {spread:.2e} < cycle_tol over the last "
+                message = (f"weights circled within {spread:.2e} < cycle_tol over the last "
                            f"{cycle_window} iterates")
                 break
     W = np.array(hist["weights"]) if hist["weights"] else w[None]

@@ -113,7 +113,8 @@ class QuadraticInControls(ValueBasis):
         Box of the controls, mapped to ``[0, 1]`` inside ``m(u)``; default ``[0, 1]``
         (raw ``u``).  The ridge acts on these coordinates: on the wrist, ``[0, 1]``
         gave less than half the value error of ``[-1, 1]`` (0.06 against 0.14, trend
-        unpenalised).
+        unpenalised).  With ``control_map`` the monomials are of the mapped controls
+        instead.
     penalise_trend : bool
         Whether LSPIf's ridge also shrinks the state basis' ``trend`` columns (its
         constant and linear terms) times every control monomial.  Leaving them
@@ -136,7 +137,9 @@ class QuadraticInControls(ValueBasis):
         invariant under rotations of ``s``.  With ``A`` a whitening of the recorded
         controls (:func:`mfal.channels.control_whitening`) the fit does not depend on
         how the recorded channels mix the actuators: two invertible mixings of the
-        same activations give the same ``Q``.  ``control_scale`` then only sets the box.
+        same activations give the same ``Q`` (see :mod:`mfal.channels` for what else
+        the oracle needs).  ``control_scale`` is then only the basis' input box (raw
+        ``u``); the ridge acts on ``s``.
 
     Columns are ordered state-major: column ``s * len(m) + c`` is ``psi_s m_c``;
     with ``control_state_basis`` the ``S`` columns of ``psi`` come first, then
@@ -199,6 +202,8 @@ class QuadraticInControls(ValueBasis):
     def __repr__(self) -> str:
         extra = ("" if self.control_state_basis is None
                  else f", control_state_basis={self.control_state_basis!r}")
+        if self.control_map is not None:
+            extra += f", control_map=(A {self.control_map[0].shape}, center)"
         return (f"QuadraticInControls({self.state_basis!r}, nu={self.nu}, "
                 f"penalise_trend={self.penalise_trend}{extra})")
 
@@ -210,7 +215,7 @@ class QuadraticInControls(ValueBasis):
         return psi, self.control_state_basis._features(zs)
 
     def _monomials(self, s: np.ndarray) -> np.ndarray:
-        """``m(s)`` (P, C) for controls ``s`` in [0, 1]."""
+        """``m(s)`` (P, C) for scaled controls ``s`` (in [0, 1] over the box, or mapped)."""
         # s_i s_j by one product (as np.prod of the pair), the constant as ones
         m = np.stack([np.ones(len(s)) if not c else s[:, c[0]] if len(c) == 1
                       else s[:, c[0]] * s[:, c[1]] for c in self.monomials], axis=1)
@@ -218,7 +223,7 @@ class QuadraticInControls(ValueBasis):
 
     def _product(self, psi: np.ndarray, s: np.ndarray, psi_u: np.ndarray | None = None
                  ) -> np.ndarray:
-        """``psi (x) m(s)`` (P, size) for state features psi and controls s in [0, 1]
+        """``psi (x) m(s)`` (P, size) for state features psi and scaled controls s
         (``(psi, psi_u (x) m(s)[1:])`` with a separate control state basis)."""
         m = self._monomials(s)
         if psi_u is None:

@@ -60,6 +60,8 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     if "whiten_min_variance" in options and not whiten:
         raise ValueError("model_free: whiten_min_variance needs whiten_controls: true")
     ratio = options.pop("whiten_min_variance", 1e-3)
+    if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not 0 < ratio <= 1:
+        raise ValueError(f"model_free: whiten_min_variance must be in (0, 1], got {ratio!r}")
     if options:
         raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
                          f"quadratic_grid basis")
@@ -93,7 +95,9 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
       by default those of the value grid), with a closed-form greedy step;
       ``whiten_controls: true`` builds its control monomials on the whitened
       recorded controls (:mod:`mfal.channels`; ``whiten_min_variance``, default
-      1e-3), so that mixings of the same actuators give the same fit.
+      1e-3; needs ``action_candidates``).  With the candidates picked in the
+      ``"state-change"`` space and cost features that do not read ``u`` (the
+      hitting basis), channel sets that mix the same actuators give the same fit.
 
     ``action_candidates: n`` makes the greedy step search ``n`` recorded actions
     (:func:`mfal.babbling.action_candidates`, chosen in ``action_candidates_space``)
@@ -116,6 +120,11 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
         oracle_kw["candidates"] = action_candidates(transitions, n_actions, rng,
                                                     space=action_space)
         oracle_kw["refine"] = 0  # a refinement would leave the recorded actions
+    if opts.get("whiten_controls") is True and n_actions is None:
+        # the box of raw channels holds combinations off the whitened plane, where the
+        # greedy step would only extrapolate (and the fit would depend on the mixing again)
+        raise ValueError("model_free: whiten_controls needs action_candidates (the greedy "
+                         "step over recorded actions, not the box of channel ranges)")
     basis = BASES[name](transitions, opts, rng, control_box)
     return ModelFreeOracle(transitions, cost_basis, basis, start_states, horizon, control_box,
                            holdout=holdout, **oracle_kw)

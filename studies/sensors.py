@@ -70,7 +70,8 @@ SETTINGS = {
     "model_free": {"basis": "quadratic_grid", "points": [14, 5], "width": 1.0, "ridge": 2e-2,
                    "action_candidates": 64, "action_candidates_space": "state-change",
                    "whiten_controls": True},
-    "mwal": {"max_iterations": 150, "tol": 1e-6},
+    # cycle_tol as in the wrist study (studies/wrist.py): MWAL circles jumps of v(w)
+    "mwal": {"max_iterations": 150, "tol": 1e-6, "cycle_tol": 1e-3},
     "solver": "ilqg",
     "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
 }

@@ -81,8 +81,8 @@ SETTINGS = {
     "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
     # cycle_tol: the MF oracle's v(w) jumps where the greedy policy switches actions and
     # MWAL circles the jump (amplitude 1e-4 to 3e-3, 7 of 50 trials at the cap).  Stopping
-    # there: 1 trial at the cap, median 22 iterations instead of 31, no weight error moved
-    # by more than 0.003 (mean 0.063 either way)
+    # there: 2 trials at the cap, median 23.5 iterations instead of 31, no weight error
+    # moved by more than 0.003 (mean 0.063 either way)
     "mwal": {"max_iterations": 150, "tol": 1e-6, "cycle_tol": 1e-3},
     # auxiliary data: M (x, u) in this box, one step of the true wrist each; it covers the
     # expert's wind-up to q = -1.38 rad and the hit at 27 rad/s.  A scrambled Halton design

@@ -164,6 +164,31 @@ def test_whitening_keeps_the_signal_components_at_unit_variance():
         control_whitening(np.ones((10, 2)))
     with pytest.raises(ValueError, match="u: expected 3 columns"):
         wh(u[:, :2])
+    assert wh != control_whitening(u)  # identity, not an ambiguous array comparison
+
+
+def test_mapped_monomials_of_fewer_components_than_channels_stay_exact():
+    """k < nu: three channels of two activations, the whitening keeps two components."""
+    from mfal.channels import control_whitening
+    rng = np.random.default_rng(6)
+    u = rng.uniform(0, 1, (500, 2)) @ np.array([[1.0, 0.05, 0.7], [0.05, 0.8, 0.6]])
+    wh = control_whitening(u)
+    assert wh.kept == 2
+    grid = GaussianGrid(([-1.0, -2.0], [1.0, 2.0]), 3)
+    basis = QuadraticInControls(grid, 3, control_scale=(u.min(0), u.max(0)),
+                                control_map=wh.control_map,
+                                control_state_basis=GaussianGrid(([-1.0, -2.0], [1.0, 2.0]), 2))
+    assert basis.size == grid.size + (1 + 2 + 4) * 5 and "control_map=(A (2, 3)" in repr(basis)
+    _assert_closed_form_matches(basis, rng.uniform([-1.0, -2.0], [1.0, 2.0], (30, 2)), u[:30],
+                                rng)
+
+
+def _assert_closed_form_matches(basis, x, u, rng):
+    """``u' H u + g' u + c`` of the basis' quadratic form equals ``phi(x, u) . theta``."""
+    theta = rng.normal(size=basis.size)
+    H, g, c = basis.u_quadratic_form(x).coefficients(theta)
+    q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+    np.testing.assert_allclose(q, basis(x, u) @ theta, rtol=1e-10, atol=1e-10)
 
 
 def test_mapped_control_monomials_keep_the_closed_form_exact():
@@ -175,11 +200,8 @@ def test_mapped_control_monomials_keep_the_closed_form_exact():
     grid = GaussianGrid(([-1.0, -2.0], [1.0, 2.0]), 3)
     basis = QuadraticInControls(grid, 3, control_scale=box, control_map=wh.control_map)
     x = rng.uniform([-1.0, -2.0], [1.0, 2.0], (40, 2))
-    theta = rng.normal(size=basis.size)
-    H, g, c = basis.u_quadratic_form(x).coefficients(theta)
     uu = u[:40]
-    q = np.einsum("pi,pij,pj->p", uu, H, uu) + np.einsum("pi,pi->p", g, uu) + c
-    np.testing.assert_allclose(q, basis(x, uu) @ theta, rtol=1e-10, atol=1e-10)
+    _assert_closed_form_matches(basis, x, uu, rng)
     # the monomials are those of the whitened controls, cross terms times sqrt(2)
     s = wh(uu)
     psi = grid(x, np.zeros((40, 0)))
@@ -224,4 +246,14 @@ def test_whitened_controls_make_the_oracle_independent_of_the_channel_mixing():
     with pytest.raises(ValueError, match="whiten_min_variance needs whiten_controls"):
         model_free_oracle(one, hitting_basis(), starts, 10,
                           {"basis": "quadratic_grid", "whiten_min_variance": 1e-2},
+                          np.random.default_rng(0))
+    with pytest.raises(ValueError, match="whiten_min_variance must be in"):
+        model_free_oracle(one, hitting_basis(), starts, 10,
+                          {"basis": "quadratic_grid", "whiten_controls": True,
+                           "whiten_min_variance": "x", "action_candidates": 8},
+                          np.random.default_rng(0))
+    # the box of raw channel ranges is not invariant (and mostly off the whitened plane)
+    with pytest.raises(ValueError, match="whiten_controls needs action_candidates"):
+        model_free_oracle(one, hitting_basis(), starts, 10,
+                          {"basis": "quadratic_grid", "whiten_controls": True},
                           np.random.default_rng(0))

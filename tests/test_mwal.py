@@ -81,9 +81,28 @@ def test_cycle_tol_stops_the_circling_of_a_jump_in_v():
     for bad in (0.0, -1e-3, np.nan):
         with pytest.raises(ValueError, match="cycle_tol"):
             mwal(smooth, ve, cycle_tol=bad)
-    for bad in (1, 2.5, True):
+    for bad in (1, 2.5, True, None, np.nan, "a"):
         with pytest.raises(ValueError, match="cycle_window"):
             mwal(smooth, ve, cycle_tol=1e-3, cycle_window=bad)
+
+
+@pytest.mark.parametrize("step_rule", ["adaptive", "mwal"])
+def test_cycle_tol_lets_smooth_runs_and_slow_drift_finish(step_rule):
+    """The cycle stop needs the weights to come back: a one-way drift inside cycle_tol
+    (the printed rule's small constant steps) runs on to tol, and where the adaptive
+    rule's damped oscillation stops early it is within cycle_tol of the full run."""
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        A = rng.normal(size=(3, 3))
+        oracle = ellipse_oracle(rng.normal(size=3), A @ A.T + 0.2 * np.eye(3))
+        ve = oracle(rng.dirichlet(np.ones(3)))
+        kw = dict(max_iterations=400, tol=1e-10, step_rule=step_rule, alpha=5.0)
+        full, stopped = mwal(oracle, ve, **kw), mwal(oracle, ve, cycle_tol=1e-3, **kw)
+        gap = np.abs(full.weights - stopped.weights).max()
+        if step_rule == "mwal":
+            assert "cycle_tol" not in stopped.message and gap == 0.0
+        else:
+            assert gap < 1e-3 and stopped.iterations <= full.iterations
 
 
 LQR = dict(dt=0.02, horizon=2, starts=[[q, 0.0] for q in range(-3, 4)])
