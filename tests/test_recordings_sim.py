@@ -143,3 +143,37 @@ def test_whole_number_babbling_counts_from_json_are_accepted():
     s = ExperimentSettings(babbling_samples=600.0, babbling_bursts=np.int64(2))
     recs = simulate_babbling(s, SensorModel(), np.random.default_rng(0))
     assert [len(r.time) for r in recs] == [300, 300]
+
+
+def test_whitened_channel_sets_learn_one_value_from_files(tmp_path):
+    """Table II end to end: noise-free sensors, files, loader, smoothing, transitions and a
+    whitened oracle give (u1, u2), (u1, u3), (u2, u3) and all three one v(w); single
+    channels, which see less, differ."""
+    from mfal.babbling import subsample_uniform
+    from ocp import hitting_basis
+    from studies.mf_setup import model_free_oracle
+    write_simulated_recordings(tmp_path, seed=5, settings=SMALL,
+                               sensor=SensorModel(noise_std=(0.0, 0.0, 0.0)))
+    babbling = load_recordings(tmp_path, kind="babbling")
+    everything = transitions_from_recordings(babbling, ["u1", "u2", "u3"], SMALL.dt)
+    rows = subsample_uniform(everything, 600, np.random.default_rng(0), space="state-change")
+    starts = np.array([[np.deg2rad(-20.0), 0.0], [np.deg2rad(10.0), 0.0]])
+    options = {"basis": "quadratic_grid", "points": [8, 4], "ridge": 2e-2,
+               "action_candidates": 32, "action_candidates_space": "state-change",
+               "whiten_controls": True}
+    w = np.array([0.5, 0.03, 0.47])
+    values = {}
+    for channels in (["u1", "u2"], ["u1", "u3"], ["u2", "u3"], ["u1", "u2", "u3"], ["u1"]):
+        data = transitions_from_recordings(babbling, channels, SMALL.dt).subset(rows)
+        oracle = model_free_oracle(data, hitting_basis(), starts, 12, options,
+                                   np.random.default_rng(1))
+        values["+".join(channels)] = oracle(w)
+    for name in ("u1+u3", "u2+u3", "u1+u2+u3"):
+        np.testing.assert_allclose(values[name], values["u1+u2"], rtol=1e-7, atol=1e-9)
+    assert np.abs(values["u1"] - values["u1+u2"]).max() > 1e-4
+    raw = {**options, "whiten_controls": False}
+    unwhitened = [model_free_oracle(transitions_from_recordings(babbling, c, SMALL.dt)
+                                    .subset(rows), hitting_basis(), starts, 12, raw,
+                                    np.random.default_rng(1))(w)
+                  for c in (["u1", "u2"], ["u1", "u3"])]
+    assert np.abs(unwhitened[0] - unwhitened[1]).max() > 1e-4  # the raw channels' fits differ
