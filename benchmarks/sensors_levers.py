@@ -66,6 +66,8 @@ ROWS = [  # (label, settings overrides)
     ("  + whitened, a 7 x 3 grid for the terms in u (u_points)",
      {"model_free": {**SETTINGS["model_free"], "u_points": [7, 3]}}),
     ("  + whitened, task scaling eps = 0.15 (the wrist study's)", {"eps": 0.15}),
+    ("  + whitened, simulated u3 = 1.3 (0.75 a1 + 0.25 a2) instead of (0.55, 0.45)",
+     {"sensor": {"mixing": [[1.0, 0.05], [0.05, 1.0], [0.75, 0.25]]}}),
 ]
 
 

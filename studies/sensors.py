@@ -34,7 +34,7 @@ from ocp import OCP, hitting_basis
 
 from .mf_setup import TDScore, model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
-from .recordings_sim import ExperimentSettings, write_simulated_recordings
+from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .runner import Study, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "COMBINATIONS"]
@@ -53,6 +53,9 @@ SETTINGS = {
     # babbling drives the muscles mostly reciprocally, as back-and-forth movement does: with
     # independent drives the wrist rarely moves as fast as a hit (ExperimentSettings)
     "babbling": {"anticorrelation": 0.95, "gain": 8.0},
+    # the simulated sensors: SensorModel fields (mixing, gains, offsets, noise_std) that
+    # replace its defaults (u1 mostly flexor, u2 mostly extensor, u3 a mixture)
+    "sensor": {},
     "n_train": 900,
     "n_test": 200,
     # subsampled in (x, xdot change), the same transitions for every channel combination
@@ -98,7 +101,7 @@ def _recordings(seed: int, settings_key: tuple):
                              duration=s["duration"], dt=s["dt"], Z=s["Z"], eps=s["eps"],
                              starts_deg=tuple(s["starts_deg"]), **babbling)
     with tempfile.TemporaryDirectory(prefix="mfal-sensors-") as tmp:
-        write_simulated_recordings(tmp, seed, exp)
+        write_simulated_recordings(tmp, seed, exp, sensor=_sensor(json.loads(s["sensor"])))
         demos = load_recordings(tmp, kind="demonstration")
         babbling = load_recordings(tmp, kind="babbling")
     return demos, babbling
@@ -107,7 +110,18 @@ def _recordings(seed: int, settings_key: tuple):
 def _key(s: dict) -> tuple:
     keys = ("true_weights", "target_deg", "duration", "dt", "Z", "eps", "starts_deg")
     key = tuple((k, tuple(s[k]) if isinstance(s[k], list) else s[k]) for k in keys)
-    return key + (("babbling", tuple(sorted(s["babbling"].items()))),)
+    return key + (("babbling", tuple(sorted(s["babbling"].items()))),
+                  ("sensor", json.dumps(s.get("sensor", {}), sort_keys=True)))
+
+
+SENSOR_FIELDS = ("mixing", "gains", "offsets", "noise_std")
+
+
+def _sensor(fields: dict) -> SensorModel:
+    """The SensorModel with ``fields`` replacing its defaults (lists as tuples)."""
+    def tup(v):
+        return tuple(tup(x) for x in v) if isinstance(v, (list, tuple)) else v
+    return SensorModel(**{k: tup(v) for k, v in fields.items()})
 
 
 @functools.lru_cache(maxsize=2)
@@ -215,6 +229,16 @@ def check_settings(settings: dict) -> None:
     if unknown:
         raise ValueError(f"babbling: unknown option(s) {unknown}; known: {sorted(known)}")
     ExperimentSettings(**{f"babbling_{k}": v for k, v in babbling.items()}).check_babbling()
+    sensor = settings.get("sensor", {})
+    if not isinstance(sensor, dict):
+        raise ValueError(f"sensor: expected a dict of SensorModel fields, got {sensor!r}")
+    unknown = sorted(set(sensor) - set(SENSOR_FIELDS))
+    if unknown:
+        raise ValueError(f"sensor: unknown field(s) {unknown}; known: {list(SENSOR_FIELDS)}")
+    try:
+        _sensor(sensor)
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"sensor.{error}") from None
     if settings.get("subsample_space") not in SPACES:
         raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
                          f"got {settings.get('subsample_space')!r}")

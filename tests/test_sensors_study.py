@@ -44,9 +44,28 @@ def test_bad_sensor_settings_are_refused_before_anything_is_written(tmp_path):
              ({"babbling": {"gain": -2.0}}, r"babbling_gain: must be in \(0, inf\)"),
              ({"babbling": {"cutoff": 300.0}}, r"babbling_cutoff: must be in \(0, 250\)"),
              ({"subsample_space": "channels"}, "subsample_space: must be one of"),
-             ({"subsample_method": "random"}, "subsample_method: must be 'grid' or 'kdtree'"))
+             ({"subsample_method": "random"}, "subsample_method: must be 'grid' or 'kdtree'"),
+             ({"sensor": [0.5]}, "sensor: expected a dict"),
+             ({"sensor": {"gain": [1, 1, 1]}}, r"sensor: unknown field\(s\) \['gain'\]"),
+             ({"sensor": {"mixing": [[1, 0], [0, 1]]}}, r"sensor.mixing: expected shape \(3, 2\)"),
+             ({"sensor": {"noise_std": [0.1, -0.1, 0]}}, "sensor.noise_std: must be non-negative"))
     for bad, message in cases:
         with pytest.raises(ValueError, match=message):
             run_study("sensors", methods=["u1"], trials=1, out=tmp_path / "s", jobs=1,
                       progress=False, settings=bad)
         assert not (tmp_path / "s").exists()
+
+
+def test_the_sensor_setting_reaches_the_simulated_recordings():
+    from studies import sensors
+
+    base = {**sensors.SETTINGS, "babbling": {**sensors.SETTINGS["babbling"], "samples": 2000,
+                                             "bursts": 2}}
+    _, default = sensors._recordings(4, sensors._key(base))
+    _, doubled = sensors._recordings(4, sensors._key(
+        {**base, "sensor": {"gains": [2.0, 1.6, 2.6], "noise_std": [0.0, 0.0, 0.0]}}))
+    offsets = np.array([0.02, 0.01, 0.03])  # SensorModel's defaults, kept
+    for a, b in zip(default, doubled):
+        # same activations (same seed), gains doubled; the default's noise is 0.02
+        np.testing.assert_allclose(b.emg - offsets, 2 * (a.emg - offsets), atol=0.2)
+        assert np.std(b.emg - offsets - 2 * (a.emg - offsets)) < 0.06
