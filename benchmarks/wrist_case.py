@@ -136,7 +136,14 @@ def study_trial(trial: int, samples: int | None = None, model_free: dict | None 
     return plant, data, oracle
 
 
+# the study's MWAL options before its cycle_tol stop (2026-12-17), which the results of
+# wrist_mf_samples and wrist_policy_bottleneck were measured with
+STUDY_MWAL_BEFORE = {"max_iterations": 150, "tol": 1e-6}
+
+
 def study_mwal(oracle) -> MWALResult:
-    """The study's MWAL run against the expert with ``oracle``."""
+    """The study's MWAL run against the expert with ``oracle`` (options as measured:
+    ``STUDY_MWAL_BEFORE``)."""
     S, _, ve, basis = study_case()
-    return mwal(oracle, ve, ranges=basis.scales, true_weights=S["true_weights"], **S["mwal"])
+    return mwal(oracle, ve, ranges=basis.scales, true_weights=S["true_weights"],
+                **STUDY_MWAL_BEFORE)
