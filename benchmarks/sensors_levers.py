@@ -68,6 +68,8 @@ ROWS = [  # (label, settings overrides)
     ("  + whitened, task scaling eps = 0.15 (the wrist study's)", {"eps": 0.15}),
     ("  + whitened, simulated u3 = 1.3 (0.75 a1 + 0.25 a2) instead of (0.55, 0.45)",
      {"sensor": {"mixing": [[1.0, 0.05], [0.05, 1.0], [0.75, 0.25]]}}),
+    ("  + whitened, sensor noise 0.01 instead of 0.02", {"sensor": {"noise_std": [0.01] * 3}}),
+    ("  + whitened, noise-free sensors", {"sensor": {"noise_std": [0.0] * 3}}),
 ]
 
 
@@ -75,7 +77,8 @@ def checks(methods: dict) -> tuple[float, float, float]:
     mean = {m: np.array(e["weights"]["mean"]) for m, e in methods.items()}
     dev = {m: float(np.max(np.abs(w - mean["u1+u2+u3"]))) for m, w in mean.items()}
     pairs = max(dev[m] for m in ("u1+u2", "u1+u3", "u2+u3"))
-    singles = min(dev["u1"], dev["u2"]) / max(pairs, 1e-12)
+    # identical pairs (noise-free sensors) make the ratio infinite, not 1e10
+    singles = min(dev["u1"], dev["u2"]) / pairs if pairs > 1e-9 else float("inf")
     return pairs, singles, dev["u3"]
 
 
