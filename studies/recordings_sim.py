@@ -61,6 +61,8 @@ class SensorModel:
         c = len(self.names)
         if m.shape != (c, 2):
             raise ValueError(f"mixing: expected shape ({c}, 2), one row per channel, got {m.shape}")
+        if not np.all(np.isfinite(m)):
+            raise ValueError(f"mixing: expected finite shares, got {self.mixing}")
         for name in ("gains", "offsets", "noise_std"):
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (c,) or not np.all(np.isfinite(v)):
