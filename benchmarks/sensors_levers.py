@@ -21,13 +21,12 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
 
 from studies.runner import run_study  # noqa: E402
-from studies.sensors import COMBINATIONS, SETTINGS  # noqa: E402
+from studies.sensors import COMBINATIONS, SETTINGS, table_two_deviations  # noqa: E402
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 3
 ONLY = sys.argv[2] if len(sys.argv) > 2 else ""
@@ -74,8 +73,7 @@ ROWS = [  # (label, settings overrides)
 
 
 def checks(methods: dict) -> tuple[float, float, float]:
-    mean = {m: np.array(e["weights"]["mean"]) for m, e in methods.items()}
-    dev = {m: float(np.max(np.abs(w - mean["u1+u2+u3"]))) for m, w in mean.items()}
+    dev = table_two_deviations(methods)
     pairs = max(dev[m] for m in ("u1+u2", "u1+u3", "u2+u3"))
     # identical pairs (noise-free sensors) make the ratio infinite, not 1e10
     singles = min(dev["u1"], dev["u2"]) / pairs if pairs > 1e-9 else float("inf")

@@ -195,6 +195,19 @@ def _maccepa(settings: dict, weights) -> dict:
             "plans_converged_maccepa": float(ok)}
 
 
+def table_two_deviations(methods: dict) -> dict | None:
+    """Each channel set's deviation from all three channels: ``max |mean w - mean w_all|``.
+
+    Table II's pattern: every pair within 0.05, the single channels that see one muscle
+    (``u1``, ``u2``) at least twice as far as the worst pair, the mixed ``u3`` close.
+    ``None`` unless all seven sets are in ``methods``.
+    """
+    if not set(COMBINATIONS) <= set(methods):
+        return None
+    mean = {m: np.asarray(methods[m]["weights"]["mean"], dtype=float) for m in COMBINATIONS}
+    return {m: float(np.max(np.abs(w - mean["u1+u2+u3"]))) for m, w in mean.items()}
+
+
 def table(summary: dict) -> str:
     """Table II layout: learnt weights per channel combination, ours beside the paper's."""
     methods = summary["methods"]
@@ -213,6 +226,14 @@ def table(summary: dict) -> str:
                      f"{e['hit_error_maccepa']['mean']:.2f} | "
                      f"{e['impact_velocity_maccepa']['mean']:.2f} | "
                      f"{e['effort_maccepa']['mean']:.3f} |")
+    dev = table_two_deviations(methods)
+    if dev is not None:
+        pairs = ", ".join(f"({m.replace('+', ', ')}) {dev[m]:.3f}"
+                          for m in ("u1+u2", "u1+u3", "u2+u3"))
+        singles = ", ".join(f"{m} {dev[m]:.3f}" for m in ("u1", "u2", "u3"))
+        lines += ["", f"Deviation from all three channels, max |mean w - mean w_(u1, u2, u3)| "
+                      f"(Table II: pairs <= 0.05, u1 and u2 at least 2x the worst pair, u3 "
+                      f"close): pairs {pairs}; single channels {singles}."]
     return "\n".join(lines) + "\n"
 
 

@@ -71,3 +71,28 @@ def test_the_sensor_setting_reaches_the_simulated_recordings():
         # same activations (same seed), gains doubled; the default's noise is 0.02
         np.testing.assert_allclose(b.emg - offsets, 2 * (a.emg - offsets), atol=0.2)
         assert np.std(b.emg - offsets - 2 * (a.emg - offsets)) < 0.06
+
+
+def test_the_table_reports_table_two_deviations_from_all_three_channels():
+    from studies import sensors
+
+    def entry(w):
+        return {"weights": {"mean": w, "std": [0.0] * 3}, "cv_retries": {"mean": 0.0},
+                "hit_error_maccepa": {"mean": 1.0}, "impact_velocity_maccepa": {"mean": 9.0},
+                "effort_maccepa": {"mean": 0.1}}
+    means = {"u1": [0.7, 0.0, 0.3], "u2": [0.5, 0.0, 0.5], "u3": [0.45, 0.05, 0.5],
+             "u1+u2": [0.52, 0.02, 0.46], "u1+u3": [0.5, 0.03, 0.47],
+             "u2+u3": [0.5, 0.06, 0.44], "u1+u2+u3": [0.5, 0.03, 0.47]}
+    methods = {m: entry(w) for m, w in means.items()}
+    dev = sensors.table_two_deviations(methods)
+    assert dev["u1+u2+u3"] == 0.0
+    np.testing.assert_allclose([dev["u1"], dev["u1+u2"], dev["u2+u3"], dev["u3"]],
+                               [0.2, 0.02, 0.03, 0.05])
+    text = sensors.table({"methods": methods, "trials": 1, "seed": 0,
+                          "true_weights": [0.5, 0.03, 0.47]})
+    assert "pairs (u1, u2) 0.020, (u1, u3) 0.000, (u2, u3) 0.030" in text
+    assert "single channels u1 0.200, u2 0.030, u3 0.050" in text
+    del methods["u3"]  # an incomplete study has no Table II line
+    assert sensors.table_two_deviations(methods) is None
+    assert "Deviation from all three" not in sensors.table({"methods": methods, "trials": 1,
+                                                             "seed": 0, "true_weights": [1, 0, 0]})
