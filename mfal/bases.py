@@ -142,14 +142,11 @@ def control_quadratics(monomials, a, b) -> tuple[np.ndarray, np.ndarray, np.ndar
     ``g (C, nu)``, ``c (C,)`` with ``m_c(s) = u^T H_c u + g_c^T u + c_c``.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
-    Hs, gs, cs = _monomial_tensors(monomials, a.shape[0])
-    c = np.einsum("i,kij,j->k", b, Hs, b) + gs @ b + cs
-    if a.ndim == 2:
-        H = np.einsum("npq,pi,qj->nij", Hs, a, a)
-        return H, (2.0 * np.einsum("npq,q->np", Hs, b) + gs) @ a, c
-    H = Hs * a[None, :, None] * a[None, None, :]
-    g = (2.0 * np.einsum("kij,j->ki", Hs, b) + gs) * a[None, :]
-    return H, g, c
+    A = np.diag(a) if a.ndim == 1 else a   # per-control scales: a diagonal map
+    Hs, gs, cs = _monomial_tensors(monomials, A.shape[0])
+    H = np.einsum("npq,pi,qj->nij", Hs, A, A)
+    g = (2.0 * np.einsum("npq,q->np", Hs, b) + gs) @ A
+    return H, g, np.einsum("i,kij,j->k", b, Hs, b) + gs @ b + cs
 
 
 class GraphLaplacian(ValueBasis):

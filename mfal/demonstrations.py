@@ -15,7 +15,7 @@ import numpy as np
 from ocp.features import CostBasis
 
 __all__ = ["Demonstrations", "Transitions", "feature_expectations",
-           "load_demonstrations", "check_array"]
+           "load_demonstrations", "check_array", "check_whole"]
 
 
 def check_array(name: str, value, ndim: int) -> np.ndarray:
@@ -31,6 +31,18 @@ def check_array(name: str, value, ndim: int) -> np.ndarray:
         bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
         raise ValueError(f"{name}: contains {bad} non-finite value(s) (NaN or inf)")
     return arr
+
+
+def check_whole(name: str, value, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (an int or a whole float); ValueError naming
+    ``name`` otherwise."""
+    try:
+        ok = not isinstance(value, bool) and int(value) == value and value >= minimum
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def _check_dt(dt) -> float:

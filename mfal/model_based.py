@@ -18,7 +18,7 @@ from models.plant import Plant
 from ocp.features import CostBasis
 from ocp.problem import OCP, OCPResult
 
-from .demonstrations import Demonstrations
+from .demonstrations import Demonstrations, check_whole
 
 __all__ = ["ModelBasedOracle", "expert_demonstrations", "policy_rollouts", "get_solver"]
 
@@ -46,17 +46,6 @@ def _process_noise(process_noise, nx: int) -> np.ndarray:
     return np.broadcast_to(sigma.ravel(), (nx,))
 
 
-def _whole(name: str, value, minimum: int) -> int:
-    """``value`` as an int >= ``minimum``; ValueError naming ``name`` otherwise."""
-    try:
-        ok = not isinstance(value, bool) and int(value) == value and value >= minimum
-    except (TypeError, ValueError, OverflowError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def policy_rollouts(problem: OCP, plan: OCPResult, rollouts: int, process_noise,
                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Monte Carlo rollouts of a plan's policy on ``problem``'s model.
@@ -70,7 +59,7 @@ def policy_rollouts(problem: OCP, plan: OCPResult, rollouts: int, process_noise,
     plant, N = problem.plant, problem.horizon
     lo, hi = plant.control_bounds
     sigma = _process_noise(process_noise, plant.nx)
-    rollouts = _whole("rollouts", rollouts, 1)
+    rollouts = check_whole("rollouts", rollouts, 1)
     step = problem.step.map(rollouts)
     X = np.empty((rollouts, N + 1, plant.nx))
     U = np.empty((rollouts, N, plant.nu))
@@ -127,9 +116,9 @@ class ModelBasedOracle:
                              integrator, substeps) for x0 in starts]
         self.solve = get_solver(solver)
         self.solver_options = solver_options
-        self.rollouts = _whole("rollouts", rollouts, 1)
+        self.rollouts = check_whole("rollouts", rollouts, 1)
         self.process_noise = _process_noise(process_noise, plant.nx)
-        self.rng = np.random.default_rng(_whole("seed", seed, 0))
+        self.rng = np.random.default_rng(check_whole("seed", seed, 0))
         self.warm_start = warm_start
         self.plans: list[OCPResult | None] = [None] * len(self.problems)
         self.failures = 0

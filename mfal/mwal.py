@@ -37,6 +37,8 @@ from typing import Callable
 
 import numpy as np
 
+from .demonstrations import check_whole
+
 __all__ = ["mwal", "MWALResult", "simplex_weights"]
 
 Oracle = Callable[[np.ndarray], np.ndarray]
@@ -162,21 +164,14 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         raise ValueError(f"tol: must be non-negative and finite, got {tol}")
     if cycle_tol is not None and not (np.isfinite(cycle_tol) and cycle_tol > 0):
         raise ValueError(f"cycle_tol: must be positive and finite (or None), got {cycle_tol}")
-    if isinstance(cycle_window, bool) or not isinstance(cycle_window, (int, float, np.number)) \
-            or not np.isfinite(cycle_window) or int(cycle_window) != cycle_window \
-            or cycle_window < 2:
-        raise ValueError(f"cycle_window: must be an integer >= 2, got {cycle_window!r}")
-    cycle_window = int(cycle_window)
+    cycle_window = check_whole("cycle_window", cycle_window, 2)
     if not (np.isfinite(grow) and grow >= 1):
         raise ValueError(f"grow: must be finite and >= 1, got {grow}")
     if not (0 < shrink <= 1):
         raise ValueError(f"shrink: must be in (0, 1], got {shrink}")
     if step_rule not in ("adaptive", "mwal"):
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
-    if not np.isfinite(max_iterations) or int(max_iterations) != max_iterations \
-            or max_iterations < 1:
-        raise ValueError(f"max_iterations: must be an integer >= 1, got {max_iterations}")
-    max_iterations = int(max_iterations)
+    max_iterations = check_whole("max_iterations", max_iterations, 1)
     w = np.full(n, 1.0 / n) if initial_weights is None else \
         simplex_weights(initial_weights, n, name="initial_weights", positive=True)
     truth = None if true_weights is None else \
