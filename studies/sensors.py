@@ -37,7 +37,8 @@ from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .runner import Study, mwal_record
 
-__all__ = ["STUDY", "SETTINGS", "COMBINATIONS"]
+__all__ = ["STUDY", "SETTINGS", "COMBINATIONS", "table_two_deviations",
+           "table_two_standard_errors"]
 
 CHANNELS = ("u1", "u2", "u3")
 COMBINATIONS = {"+".join(c): c for n in (1, 2, 3) for c in combinations(CHANNELS, n)}
@@ -208,6 +209,35 @@ def table_two_deviations(methods: dict) -> dict | None:
     return {m: float(np.max(np.abs(w - mean["u1+u2+u3"]))) for m, w in mean.items()}
 
 
+def table_two_standard_errors(methods: dict) -> dict | None:
+    """Standard error of each deviation of :func:`table_two_deviations`, paired by trial.
+
+    Every channel set learns from the same recordings in a trial, so the differences
+    ``w_set - w_all`` are taken per trial; the error is that of their mean, ``std / sqrt(n)``
+    (``ddof=1``), for the weight at which the deviation peaks.  ``None`` unless all seven
+    sets are in ``methods`` with their per-trial ``values``; NaN with fewer than two
+    trials that both sets finished.
+    """
+    if not set(COMBINATIONS) <= set(methods) or any(
+            "values" not in methods[m]["weights"] for m in COMBINATIONS):
+        return None
+
+    def per_trial(m):
+        return np.array([np.full(3, np.nan) if w is None else w
+                         for w in methods[m]["weights"]["values"]], dtype=float)
+    ref = per_trial("u1+u2+u3")
+    errors = {}
+    for m in COMBINATIONS:
+        d = per_trial(m) - ref
+        d = d[np.all(np.isfinite(d), axis=1)]
+        if len(d) < 2:
+            errors[m] = float("nan")
+            continue
+        peak = int(np.argmax(np.abs(d.mean(axis=0))))
+        errors[m] = float(d[:, peak].std(ddof=1) / np.sqrt(len(d)))
+    return errors
+
+
 def table(summary: dict) -> str:
     """Table II layout: learnt weights per channel combination, ours beside the paper's."""
     methods = summary["methods"]
@@ -228,12 +258,20 @@ def table(summary: dict) -> str:
                      f"{e['effort_maccepa']['mean']:.3f} |")
     dev = table_two_deviations(methods)
     if dev is not None:
-        pairs = ", ".join(f"({m.replace('+', ', ')}) {dev[m]:.3f}"
+        se = table_two_standard_errors(methods) or {}
+
+        def cell(m):
+            return f"{dev[m]:.3f}" + (f" ± {se[m]:.3f}" if np.isfinite(se.get(m, np.nan))
+                                      else "")
+        pairs = ", ".join(f"({m.replace('+', ', ')}) {cell(m)}"
                           for m in ("u1+u2", "u1+u3", "u2+u3"))
-        singles = ", ".join(f"{m} {dev[m]:.3f}" for m in ("u1", "u2", "u3"))
+        singles = ", ".join(f"{m} {cell(m)}" for m in ("u1", "u2", "u3"))
         lines += ["", f"Deviation from all three channels, max |mean w - mean w_(u1, u2, u3)| "
                       f"(Table II: pairs <= 0.05, u1 and u2 at least 2x the worst pair, u3 "
                       f"close): pairs {pairs}; single channels {singles}."]
+        if se:
+            lines += ["", "± : standard error of the deviation over the trials (paired by "
+                          "trial: every set learns from the same recordings)."]
     return "\n".join(lines) + "\n"
 
 

@@ -96,3 +96,50 @@ def test_the_table_reports_table_two_deviations_from_all_three_channels():
     assert sensors.table_two_deviations(methods) is None
     assert "Deviation from all three" not in sensors.table({"methods": methods, "trials": 1,
                                                              "seed": 0, "true_weights": [1, 0, 0]})
+
+
+def test_table_two_standard_errors_pair_the_trials():
+    from studies import sensors
+    rng = np.random.default_rng(0)
+    base = rng.dirichlet([5, 1, 5], size=4)  # the trials' all-three weights, widely spread
+    shift = {"u1": [0.2, 0.0, -0.2], "u2": [0.0, 0.0, 0.0], "u3": [-0.05, 0.0, 0.05],
+             "u1+u2": [0.01, 0.0, -0.01], "u1+u3": [0.0, 0.0, 0.0],
+             "u2+u3": [0.0, 0.03, -0.03], "u1+u2+u3": [0.0, 0.0, 0.0]}
+    noise = np.array([[0.01, 0, -0.01], [-0.01, 0, 0.01], [0.02, 0, -0.02], [-0.02, 0, 0.02]])
+
+    def entry(values):
+        values = [None if v is None else list(v) for v in values]
+        ok = np.array([v for v in values if v is not None])
+        return {"weights": {"mean": ok.mean(0).tolist(), "std": ok.std(0).tolist(),
+                            "values": values}}
+    methods = {m: entry(base + s + (noise if m == "u1" else 0)) for m, s in shift.items()}
+    se = sensors.table_two_standard_errors(methods)
+    # the trials' own spread cancels in the paired differences
+    assert se["u2"] == 0.0 and se["u1+u3"] == 0.0 and se["u1+u2+u3"] == 0.0
+    np.testing.assert_allclose(se["u3"], 0.0, atol=1e-15)
+    np.testing.assert_allclose(se["u1"], np.std(noise[:, 0], ddof=1) / 2)
+    # a trial a set did not finish is left out of the pairs; one pair left is no error
+    methods["u2"]["weights"]["values"][1] = None
+    assert sensors.table_two_standard_errors(methods)["u2"] == 0.0
+    methods["u2"]["weights"]["values"][2:] = [None, None]
+    assert np.isnan(sensors.table_two_standard_errors(methods)["u2"])
+    del methods["u2"]["weights"]["values"]  # a summary without per-trial values
+    assert sensors.table_two_standard_errors(methods) is None
+
+
+def test_the_table_shows_the_standard_errors_of_the_deviations():
+    from studies import sensors
+
+    def entry(values):
+        return {"weights": {"mean": np.mean(values, 0).tolist(), "std": [0.0] * 3,
+                            "values": values},
+                "cv_retries": {"mean": 0.0}, "hit_error_maccepa": {"mean": 1.0},
+                "impact_velocity_maccepa": {"mean": 9.0}, "effort_maccepa": {"mean": 0.1}}
+    all3 = [[0.5, 0.03, 0.47], [0.6, 0.03, 0.37]]
+    methods = {m: entry(all3) for m in sensors.COMBINATIONS}
+    # d(w1) = 0.2, 0.1: mean 0.15, standard error 0.0707 / sqrt(2)
+    methods["u1"] = entry([[0.7, 0.03, 0.27], [0.7, 0.03, 0.27]])
+    text = sensors.table({"methods": methods, "trials": 2, "seed": 0,
+                          "true_weights": [0.5, 0.03, 0.47]})
+    assert "u1 0.150 ± 0.050" in text
+    assert "(u1, u2) 0.000 ± 0.000" in text
