@@ -35,6 +35,10 @@ against those rollouts.
   actions, LSTDf on another basis (same data) values them, for MWAL and at ``w*``; a
   wrapper here, not in :mod:`mfal`.  Does a more accurate evaluation of the same policy
   lower the weight error?
+- **H. The box of the auxiliary data** (the study's ``auxiliary.state_box``, Halton,
+  the study's basis): how much the sampling region moves the weight error, each edge of
+  the default box ``[-1.6, 1.0] x [-10, 35]`` moved alone, and at the true weights of
+  part E for the box that does best at the default ``w*``.
 
 Run from the repository root: ``python benchmarks/wrist_mf_structure.py [trials] [long]``
 (``long``: trials of the three headline rows, default 50, with the study's seed 0 and
@@ -255,6 +259,19 @@ ROWS += [("G", f"w* = {w}, Halton, 4 x 3 policy, LSTDf on {name}",
          for name, ev in (("the 6 x 6 grid, ridge 2e-2", OLD),
                           ("a 6 x 4 u part, ridge 2e-2",
                            {**NEW, "u_points": [6, 4], "ridge": 2e-2}))]
+def _box(q_lo=-1.6, v_lo=-10.0, q_hi=1.0, v_hi=35.0) -> dict:
+    return {"auxiliary": {"samples": 600, "state_box": [[q_lo, v_lo], [q_hi, v_hi]]}}
+
+
+ROWS += [("H", f"box q in [{b.get('q_lo', -1.6)}, {b.get('q_hi', 1.0)}], qdot in "
+               f"[{b.get('v_lo', -10.0)}, {b.get('v_hi', 35.0)}]",
+          {**HALTON, "settings": _box(**b)})
+         for b in ({"q_lo": -1.7}, {"q_lo": -1.5}, {"q_hi": 0.8}, {"q_hi": 1.2},
+                   {"v_lo": -8.0}, {"v_lo": -12.0}, {"v_hi": 28.0}, {"v_hi": 30.0},
+                   {"v_hi": 32.0}, {"v_hi": 38.0})]
+ROWS += [("H", f"w* = {w}, box qdot in [-10, 32]",
+          {**HALTON, "settings": {**_box(v_hi=32.0), "true_weights": w}})
+         for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])]
 HEADLINE = [next(r for r in ROWS if r[2] == spec)
             for spec in ({"model_free": OLD}, {"model_free": NEW}, HALTON)]
 
