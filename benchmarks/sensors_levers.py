@@ -69,7 +69,8 @@ ROWS = [  # (label, settings overrides)
      {"sensor": {"mixing": [[1.0, 0.05], [0.05, 1.0], [0.75, 0.25]]}}),
     ("  + whitened, sensor noise 0.01 instead of 0.02", {"sensor": {"noise_std": [0.01] * 3}}),
     ("  + whitened, noise-free sensors", {"sensor": {"noise_std": [0.0] * 3}}),
-]
+] + [(f"  + whitened, {n} recorded-action candidates instead of 64",
+      {"model_free": {**SETTINGS["model_free"], "action_candidates": n}}) for n in (16, 256)]
 
 
 def checks(methods: dict) -> tuple[float, float, float]:
