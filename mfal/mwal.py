@@ -39,7 +39,7 @@ import numpy as np
 
 from .demonstrations import check_whole
 
-__all__ = ["mwal", "MWALResult", "simplex_weights"]
+__all__ = ["mwal", "MWALResult", "simplex_weights", "BOUNDARY"]
 
 Oracle = Callable[[np.ndarray], np.ndarray]
 
@@ -62,6 +62,11 @@ class MWALResult:
     iterations : int
     converged : bool
         ``status == "converged"``: the weight change fell below ``tol``.
+    on_boundary : bool
+        Some weight of the estimate is below ``BOUNDARY`` (1e-3): MWAL pushed it to the
+        simplex's edge, as it does when the learner's policies stay worse than the
+        expert's in some feature at every weight it tries.  A diagnostic, not a
+        failure (a true weight may be 0); ``message`` then names the weights.
     status : {"converged", "max_iterations", "oracle_failed"}
         ``"oracle_failed"``: the oracle returned non-finite values; ``weights`` is
         then the last iterate it could evaluate.
@@ -79,6 +84,11 @@ class MWALResult:
     wall_time: float = 0.0
 
     converged = property(lambda self: self.status == "converged")
+    on_boundary = property(lambda self: bool(np.min(self.weights) < BOUNDARY))
+
+
+# a weight this small no longer shapes the cost: the estimate is on the simplex's edge
+BOUNDARY = 1e-3
 
 
 def simplex_weights(weights, n: int, *, name: str = "weights",
@@ -233,6 +243,10 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
                 break
     W = np.array(hist["weights"]) if hist["weights"] else w[None]
     estimate = W.mean(axis=0) if average else w
+    edge = np.flatnonzero(estimate < BOUNDARY)
+    if edge.size:
+        message += (f"; on the simplex's boundary: weight(s) {', '.join(map(str, edge))} "
+                    f"below {BOUNDARY:g}")
     # every key always present (empty when the first oracle call failed)
     history = {key: np.asarray(val, dtype=float).reshape(
                    (len(val), n) if key in ("weights", "values") else (len(val),))

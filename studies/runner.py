@@ -79,9 +79,18 @@ def mwal_record(result, true_weights) -> tuple[dict, dict]:
     metrics = {"weights": result.weights,
                "weight_error": float(np.linalg.norm(result.weights - np.asarray(true_weights))),
                "iterations": result.iterations, "converged": float(result.converged),
-               "oracle_failed": float(result.status == "oracle_failed")}
+               "oracle_failed": float(result.status == "oracle_failed"),
+               "on_boundary": float(result.on_boundary)}
     curves = {"J_MWAL": result.history["J_MWAL"], "weight_error": result.history["weight_error"]}
     return metrics, curves
+
+
+def edge_runs(entry: dict) -> str:
+    """A method's ``"k / n"`` MWAL runs that ended on the simplex's edge (a weight below
+    ``mfal.mwal.BOUNDARY``), from its summary entry; ``"-"`` for a summary without the
+    metric (written before it existed, or a method without MWAL)."""
+    values = [v for v in entry.get("on_boundary", {}).get("values", []) if v is not None]
+    return f"{int(sum(values))} / {len(values)}" if values else "-"
 
 
 def trial_seed(seed: int, trial: int) -> int:

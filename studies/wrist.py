@@ -63,7 +63,7 @@ from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
-from .runner import Study, mwal_record
+from .runner import Study, edge_runs, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
 
@@ -272,6 +272,11 @@ def table(summary: dict) -> str:
     weights = [f"{m}: ({', '.join(f'{v:.3f}' for v in methods[m]['weights']['mean'])})"
                for m in order]
     lines += ["", "Learnt weights (mean): " + "; ".join(weights)]
+    edges = [f"{m} {edge_runs(methods[m])}" for m in order if edge_runs(methods[m]) != "-"]
+    if edges:
+        lines += ["", "MWAL runs that ended on the simplex's edge (a weight below 1e-3, as when no "
+                      "weight makes the learner's policy match the expert in every feature): "
+                  + ", ".join(edges)]
     return "\n".join(lines) + "\n"
 
 

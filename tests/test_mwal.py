@@ -29,6 +29,20 @@ def test_mwal_recovers_known_weights(w_true):
     assert res.history["weights"].shape == (res.iterations, 3)
     assert res.history["weight_error"][-1] < res.history["weight_error"][0]
     assert abs(res.history["J_MWAL"][-1]) < 1e-8
+    assert not res.on_boundary and "boundary" not in res.message
+
+
+def test_an_expert_no_policy_matches_ends_on_the_boundary_and_says_so():
+    """An expert better in feature 0 than any policy: MWAL puts all weight there."""
+    M = np.array([[2.0, 0.3, 0.0], [0.3, 1.0, 0.2], [0.0, 0.2, 0.5]])
+    oracle = ellipse_oracle(np.array([1.0, 2.0, 3.0]), M)
+    best_v0 = oracle(np.array([1.0, 1e-12, 1e-12]))[0]  # the least v0 any policy reaches
+    ve = oracle(np.array([0.5, 0.3, 0.2])) - np.array([0.5, 0.0, 0.0])
+    assert ve[0] < best_v0
+    res = mwal(oracle, ve, max_iterations=500, tol=1e-8)
+    assert res.converged and res.on_boundary
+    assert res.weights[0] > 0.999
+    assert "on the simplex's boundary: weight(s) 1, 2 below 0.001" in res.message
 
 
 def test_printed_sign_diverges_and_corrected_converges():

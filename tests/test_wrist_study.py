@@ -23,7 +23,11 @@ def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations):
         assert np.isfinite(entry[f"cost_{plant}"]["mean"])
         # no plan beats exact transfer under the true weights
         assert entry[f"cost_{plant}"]["mean"] >= exact[f"cost_{plant}"]["mean"] - 1e-6
-    assert method in (tmp_path / "table.md").read_text()
+    text = (tmp_path / "table.md").read_text()
+    assert method in text
+    # each MWAL method's runs on the simplex's edge; exact transfer runs no MWAL
+    edge = f"{method} {int(entry['on_boundary']['mean'])} / 1"
+    assert "simplex's edge" in text and edge in text and "exact 0" not in text
 
 
 def test_study_default_basis_is_the_grid_and_the_laplacian_stays_available():
