@@ -270,7 +270,7 @@ def table(summary: dict) -> str:
         lines += ["", f"Deviation from all three channels, max |mean w - mean w_(u1, u2, u3)| "
                       f"(Table II: pairs <= 0.05, u1 and u2 at least 2x the worst pair, u3 "
                       f"close): pairs {pairs}; single channels {singles}."]
-        if se:
+        if any(np.isfinite(v) for v in se.values()):  # one trial has no standard error
             lines += ["", "± : standard error of the deviation over the trials (paired by "
                           "trial: every set learns from the same recordings)."]
     return "\n".join(lines) + "\n"

@@ -94,6 +94,7 @@ def test_the_table_reports_table_two_deviations_from_all_three_channels():
     assert "single channels u1 0.200, u2 0.030, u3 0.050" in text
     del methods["u3"]  # an incomplete study has no Table II line
     assert sensors.table_two_deviations(methods) is None
+    assert "standard error" not in text  # no per-trial values: no standard errors
     assert "Deviation from all three" not in sensors.table({"methods": methods, "trials": 1,
                                                              "seed": 0, "true_weights": [1, 0, 0]})
 
@@ -153,3 +154,14 @@ def test_the_table_shows_the_standard_errors_of_the_deviations():
     assert f"{sensors.PAPER['u2']} | 1 / 1 |" in text  # a run without the metric is not counted
     assert text.count("| - |") == 5
 
+
+
+def test_one_trial_gives_deviations_without_standard_errors():
+    from studies import sensors
+    entry = {"weights": {"mean": [0.5, 0.03, 0.47], "std": [0.0] * 3,
+                         "values": [[0.5, 0.03, 0.47]]},
+             "cv_retries": {"mean": 0.0}, "hit_error_maccepa": {"mean": 1.0},
+             "impact_velocity_maccepa": {"mean": 9.0}, "effort_maccepa": {"mean": 0.1}}
+    text = sensors.table({"methods": {m: entry for m in sensors.COMBINATIONS}, "trials": 1,
+                          "seed": 0, "true_weights": [0.5, 0.03, 0.47]})
+    assert "(u1, u2) 0.000," in text and "±  " not in text and "standard error" not in text
