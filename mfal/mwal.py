@@ -66,7 +66,9 @@ class MWALResult:
         Some weight of the estimate is below ``BOUNDARY`` (1e-3): MWAL pushed it to the
         simplex's edge, as it does when the learner's policies stay worse than the
         expert's in some feature at every weight it tries.  A diagnostic, not a
-        failure (a true weight may be 0); ``message`` then names the weights.
+        failure (a true weight may be 0); ``message`` then names the weights (``w1`` is
+        the first).  With ``average=True`` it judges the average, which keeps the early
+        iterates' share of every weight.
     status : {"converged", "max_iterations", "oracle_failed"}
         ``"oracle_failed"``: the oracle returned non-finite values; ``weights`` is
         then the last iterate it could evaluate.
@@ -242,10 +244,12 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
                            f"{cycle_window} iterates")
                 break
     W = np.array(hist["weights"]) if hist["weights"] else w[None]
-    estimate = W.mean(axis=0) if average else w
+    # a failed call's weights were never valued: the estimate is the last iterate that was
+    last = W[-1] if status == "oracle_failed" else w
+    estimate = W.mean(axis=0) if average else last
     edge = np.flatnonzero(estimate < BOUNDARY)
     if edge.size:
-        message += (f"; on the simplex's boundary: weight(s) {', '.join(map(str, edge))} "
+        message += (f"; on the simplex's edge: {', '.join(f'w{i + 1}' for i in edge)} "
                     f"below {BOUNDARY:g}")
     # every key always present (empty when the first oracle call failed)
     history = {key: np.asarray(val, dtype=float).reshape(

@@ -33,7 +33,8 @@ import numpy as np
 from .trial_failures import FailedTrials, TrialsFailed, WorkerPoolBroken
 
 __all__ = ["Study", "STUDIES", "TrialsFailed", "WorkerPoolBroken", "get_study", "run_study",
-           "trial_seed", "summarise", "load_trials", "write_json", "mwal_record"]
+           "trial_seed", "summarise", "load_trials", "write_json", "mwal_record",
+           "edge_runs"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
 STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",
@@ -86,9 +87,20 @@ def mwal_record(result, true_weights) -> tuple[dict, dict]:
 
 
 def edge_runs(entry: dict) -> str:
-    """A method's ``"k / n"`` MWAL runs that ended on the simplex's edge (a weight below
-    ``mfal.mwal.BOUNDARY``), from its summary entry; ``"-"`` for a summary without the
-    metric (written before it existed, or a method without MWAL)."""
+    """How many of a method's MWAL runs ended on the simplex's edge.
+
+    Parameters
+    ----------
+    entry : dict
+        The method's entry of ``summary.json`` (``{metric: {"mean", "std", "values"}}``).
+
+    Returns
+    -------
+    str
+        ``"k / n"``: ``k`` of the ``n`` runs that recorded ``on_boundary`` had a weight
+        below ``mfal.mwal.BOUNDARY``; ``"-"`` when none recorded it (a method without
+        MWAL, or trials written before the metric existed).
+    """
     values = [v for v in entry.get("on_boundary", {}).get("values", []) if v is not None]
     return f"{int(sum(values))} / {len(values)}" if values else "-"
 

@@ -214,13 +214,19 @@ def table_two_standard_errors(methods: dict) -> dict | None:
 
     Every channel set learns from the same recordings in a trial, so the differences
     ``w_set - w_all`` are taken per trial; the error is that of their mean, ``std / sqrt(n)``
-    (``ddof=1``), for the weight at which the deviation peaks.  ``None`` unless all seven
-    sets are in ``methods`` with their per-trial ``values``; NaN with fewer than two
-    trials that both sets finished.
+    (``ddof=1``), of the signed difference in the weight at which the deviation peaks
+    (not of the ``max |.|``, which sits above 0 even when the sets agree).  ``values`` are
+    paired by position, trial ``i`` of every set being the same recordings; an unfinished
+    trial is ``None`` and leaves the pair out, so the error may rest on fewer trials than
+    the deviation's means.  ``None`` unless all seven sets are in ``methods`` with
+    per-trial ``values`` of one length; NaN with fewer than two trials that both sets
+    finished.
     """
     if not set(COMBINATIONS) <= set(methods) or any(
             "values" not in methods[m]["weights"] for m in COMBINATIONS):
         return None
+    if len({len(methods[m]["weights"]["values"]) for m in COMBINATIONS}) != 1:
+        return None  # not one trial per position: pairing would mix recordings
 
     def per_trial(m):
         return np.array([np.full(3, np.nan) if w is None else w

@@ -56,7 +56,7 @@ import numpy as np
 
 from mfal import feature_expectations
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
-from mfal.mwal import mwal
+from mfal.mwal import BOUNDARY, mwal
 from ocp import OCP, hitting_basis
 
 from .auxiliary import DESIGNS, auxiliary_transitions
@@ -272,11 +272,11 @@ def table(summary: dict) -> str:
     weights = [f"{m}: ({', '.join(f'{v:.3f}' for v in methods[m]['weights']['mean'])})"
                for m in order]
     lines += ["", "Learnt weights (mean): " + "; ".join(weights)]
-    edges = [f"{m} {edge_runs(methods[m])}" for m in order if edge_runs(methods[m]) != "-"]
+    edges = [f"{m} {e}" for m, e in ((m, edge_runs(methods[m])) for m in order) if e != "-"]
     if edges:
-        lines += ["", "MWAL runs that ended on the simplex's edge (a weight below 1e-3, as when no "
-                      "weight makes the learner's policy match the expert in every feature): "
-                  + ", ".join(edges)]
+        lines += ["", f"MWAL runs that ended on the simplex's edge (a weight below {BOUNDARY:g}, "
+                      "as when no weight makes the learner's policy match the expert in every "
+                      "feature): " + ", ".join(edges)]
     return "\n".join(lines) + "\n"
 
 

@@ -42,7 +42,22 @@ def test_an_expert_no_policy_matches_ends_on_the_boundary_and_says_so():
     res = mwal(oracle, ve, max_iterations=500, tol=1e-8)
     assert res.converged and res.on_boundary
     assert res.weights[0] > 0.999
-    assert "on the simplex's boundary: weight(s) 1, 2 below 0.001" in res.message
+    assert "on the simplex's edge: w2, w3 below 0.001" in res.message
+    # the average keeps the early iterates' share of every weight
+    avg = mwal(oracle, ve, max_iterations=500, tol=1e-8, average=True)
+    assert not avg.on_boundary and avg.weights[0] < 0.999
+
+
+def test_a_failed_oracle_call_returns_the_last_weights_it_valued():
+    calls = []
+
+    def oracle(w):
+        calls.append(w.copy())
+        return np.array([1.0, 0.0]) if len(calls) < 3 else np.array([np.nan, 0.0])
+    res = mwal(oracle, [0.0, 0.0])
+    assert res.status == "oracle_failed" and len(calls) == 3
+    np.testing.assert_array_equal(res.weights, calls[1])
+    np.testing.assert_array_equal(res.weights, res.history["weights"][-1])
 
 
 def test_printed_sign_diverges_and_corrected_converges():

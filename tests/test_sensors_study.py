@@ -124,6 +124,8 @@ def test_table_two_standard_errors_pair_the_trials():
     assert sensors.table_two_standard_errors(methods)["u2"] == 0.0
     methods["u2"]["weights"]["values"][2:] = [None, None]
     assert np.isnan(sensors.table_two_standard_errors(methods)["u2"])
+    methods["u2"]["weights"]["values"] = methods["u2"]["weights"]["values"][:3]
+    assert sensors.table_two_standard_errors(methods) is None  # trials no longer line up
     del methods["u2"]["weights"]["values"]  # a summary without per-trial values
     assert sensors.table_two_standard_errors(methods) is None
 
@@ -155,7 +157,6 @@ def test_the_table_shows_the_standard_errors_of_the_deviations():
     assert text.count("| - |") == 5
 
 
-
 def test_one_trial_gives_deviations_without_standard_errors():
     from studies import sensors
     entry = {"weights": {"mean": [0.5, 0.03, 0.47], "std": [0.0] * 3,
@@ -164,4 +165,4 @@ def test_one_trial_gives_deviations_without_standard_errors():
              "impact_velocity_maccepa": {"mean": 9.0}, "effort_maccepa": {"mean": 0.1}}
     text = sensors.table({"methods": {m: entry for m in sensors.COMBINATIONS}, "trials": 1,
                           "seed": 0, "true_weights": [0.5, 0.03, 0.47]})
-    assert "(u1, u2) 0.000," in text and "±  " not in text and "standard error" not in text
+    assert "(u1, u2) 0.000," in text and "0.000 ±" not in text and "standard error" not in text
