@@ -41,8 +41,8 @@ against those rollouts.
   part E for the box that does best at the default ``w*``.
 
 Run from the repository root: ``python benchmarks/wrist_mf_structure.py [trials] [long]``
-(``long``: trials of the three headline rows, default 50, with the study's seed 0 and
-with seed 1, whose trials no row was chosen on).  Writes
+(``long``: trials of the headline rows, the three bases and part H's best box, default 50,
+with the study's seed 0 and with seed 1, whose trials no row was chosen on).  Writes
 ``benchmarks/results/wrist_mf_structure.md``.
 """
 
@@ -259,6 +259,8 @@ ROWS += [("G", f"w* = {w}, Halton, 4 x 3 policy, LSTDf on {name}",
          for name, ev in (("the 6 x 6 grid, ridge 2e-2", OLD),
                           ("a 6 x 4 u part, ridge 2e-2",
                            {**NEW, "u_points": [6, 4], "ridge": 2e-2}))]
+
+
 def _box(q_lo=-1.6, v_lo=-10.0, q_hi=1.0, v_hi=35.0) -> dict:
     return {"auxiliary": {"samples": 600, "state_box": [[q_lo, v_lo], [q_hi, v_hi]]}}
 
@@ -273,7 +275,8 @@ ROWS += [("H", f"w* = {w}, box qdot in [-10, 32]",
           {**HALTON, "settings": {**_box(v_hi=32.0), "true_weights": w}})
          for w in ([0.45, 0.03, 0.52], [0.6, 0.03, 0.37])]
 HEADLINE = [next(r for r in ROWS if r[2] == spec)
-            for spec in ({"model_free": OLD}, {"model_free": NEW}, HALTON)]
+            for spec in ({"model_free": OLD}, {"model_free": NEW}, HALTON,
+                         {**HALTON, "settings": _box(v_hi=32.0)})]
 
 
 def _row(label: str, results: list) -> str:
