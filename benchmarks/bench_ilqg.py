@@ -13,6 +13,7 @@ after a warm-up solve (compiled functions built and cached first).
 (d) warm vs cold starts along a sequence of nearby weight vectors.
 (e) ablation: the node-wise shift of non-PD ``Q_uu`` on MACCEPA.
 (f) build time of the passes: SX flattening vs gcc (cold and cached on disk).
+(g) compile flags: the reassociating passes against strict IEEE order (same solves).
 """
 
 from __future__ import annotations
@@ -255,6 +256,42 @@ def bench_build():
         out(f"| {label} | {times[0]:.2f} | {times[1]:.2f} | {times[2]:.2f} |")
 
 
+def bench_flags():
+    from ocp import ilqg_build
+
+    out("\n## (g) Compile flags: reassociating passes (the default) vs strict IEEE order\n")
+    strict = ("-O2", "-march=native")
+    out(f"Default `{' '.join(ilqg_build._FLAGS)}` against `{' '.join(strict)}`, each built "
+        f"into its own disk cache, solves alternated, median of {REPEATS} per start.\n")
+    out("| task | plant | speed-up per start | median | max rel. cost diff | iterations |")
+    out("|---|---|---|---|---|---|")
+    flags = {"default": ilqg_build._FLAGS, "strict": strict}
+    for task, (basis, weights) in TASKS.items():
+        for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
+            caches = {k: tempfile.mkdtemp() for k in flags}
+            ratios, diffs, same = [], [], True
+            for q0 in STARTS:
+                problem = hitting_problem(plant, q0, weights, basis)
+                res, times = {}, {k: [] for k in flags}
+                for k in flags:  # the flags are read when a structure is compiled
+                    ilqg_build._FLAGS = flags[k]
+                    res[k] = solve_ilqg(problem, cache_dir=caches[k], **options)
+                ilqg_build._FLAGS = flags["default"]
+                for _ in range(REPEATS):
+                    for k in flags:
+                        t0 = time.perf_counter()
+                        solve_ilqg(problem, cache_dir=caches[k], **options)
+                        times[k].append(time.perf_counter() - t0)
+                ratios.append(statistics.median(times["strict"]) /
+                              statistics.median(times["default"]))
+                diffs.append(abs(res["default"].cost - res["strict"].cost) /
+                             abs(res["strict"].cost))
+                same &= res["default"].iterations == res["strict"].iterations
+            out(f"| {task} | {plant.name} | {', '.join(f'{r:.2f}' for r in ratios)} | "
+                f"{statistics.median(ratios):.2f}x | {max(diffs):.1e} | "
+                f"{'same' if same else 'differ'} |")
+
+
 def main():
     out("# ILQG benchmarks\n")
     out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
@@ -266,6 +303,7 @@ def main():
     bench_warm()
     bench_ablation()
     bench_build()
+    bench_flags()
     os.makedirs(os.path.join(os.path.dirname(__file__), "results"), exist_ok=True)
     with open(os.path.join(os.path.dirname(__file__), "results", "ilqg.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")

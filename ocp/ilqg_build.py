@@ -21,7 +21,7 @@ Weights, ``x0``, the nominal trajectory and the regularisation ``mu`` are
 inputs, so one build serves every weight vector (MWAL never recompiles).
 Functions are built with ``mapaccum`` over one node.  For CasADi's SX virtual
 machine they are expanded to a flat SX graph; when compiled to C with gcc
-(``-O2 -march=native``; one library for the three passes, cached on disk,
+(``-O2 -march=native``, reassociating; one library for the three passes, cached on disk,
 keyed by a hash of the generated code, the flags and the CPU) the backward
 pass is not: its C code then loops over one node function instead of
 unrolling the horizon, which cuts gcc's time 10-15x (MACCEPA: 4 s instead of
@@ -51,8 +51,13 @@ __all__ = ["ILQGFunctions", "build_ilqg"]
 
 # gcc -O2 -march=native (FMA, AVX): on MACCEPA's backward pass 30 against 40 us per call for
 # -O1 (-O1 -march=native 36, -O2 alone 36, -O3 no faster), for 2.7 against 1.5 s of gcc.
+# The passes may reassociate and use reciprocals (the flags of -ffast-math that keep inf and
+# NaN; not -ffast-math itself, whose link step would switch the process to flush-to-zero):
+# solves 1.07-1.23x faster on the hitting tasks, costs within 6e-16, same iterations
+# (benchmarks/results/ilqg.md).  The C loop opts out (ilqg_driver.c).
 # Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
-_FLAGS = ("-O2", "-march=native")
+_FLAGS = ("-O2", "-march=native", "-fassociative-math", "-fno-signed-zeros",
+          "-fno-trapping-math", "-freciprocal-math", "-fno-math-errno")
 _TARGET: list = []  # gcc's resolved -march (once per process)
 # largest rollout (SX instructions, nodes x per node) compiled flat: MACCEPA, N = 25 is 7250
 _FLAT_ROLLOUT_BUDGET = 12000

@@ -10,8 +10,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Python rounds a * b + c twice; gcc would fuse it (FMA) under -march=native */
-#pragma GCC optimize("fp-contract=off")
+/* Python rounds a * b + c twice, in the order written: gcc must neither fuse it (FMA)
+ * under -march=native nor reassociate or take reciprocals as the passes above may */
+#pragma GCC optimize("fp-contract=off", "no-associative-math", "no-reciprocal-math", \
+                     "signed-zeros", "trapping-math", "math-errno")
 
 enum { ILQG_CONVERGED = 1, ILQG_MAX_ITERATIONS = 2, ILQG_NON_FINITE = 3,
        ILQG_MU_MAX_PD = 4, ILQG_MU_MAX_SEARCH = 5, ILQG_EVAL_FAILED = 6, ILQG_NO_MEMORY = 7 };
