@@ -78,9 +78,11 @@ FDDP-style gap closing (crocoddyl's SolverFDDP) equals this DDP from a
 feasible initial rollout, which the solver always starts from.  For
 reference, IPOPT single shooting (controls only) needs 55-63 iterations on
 MACCEPA (notes) where DMS needs 28-44 and this loop 77-92 (study: 21-28, 18-27,
-23-45; wrist (notes): 89-112, 88-181, 78-92).  Per iteration (compiled
-``-O2 -march=native``, quiet machine): MACCEPA about 26 us backward, 5 us per
-rollout; wrist 15 and 3 us; the Python loop about 7 us.
+23-45; wrist (notes): 89-112, 88-181, 78-92).  Per call from Python (compiled with
+the reassociating flags of :mod:`ocp.ilqg_build`, 2026-12-17): MACCEPA (notes) 9.4 us
+backward, 2.1 us per rollout, 3.0 rollouts per iteration; wrist (study) 5.5 and 1.2 us;
+the Python loop adds about 7 us per iteration, the C loop's solve about 0.15 ms in all
+(mostly building the log's dicts).
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations
