@@ -81,8 +81,8 @@ MACCEPA (notes) where DMS needs 28-44 and this loop 77-92 (study: 21-28, 18-27,
 23-45; wrist (notes): 89-112, 88-181, 78-92).  Per call from Python (compiled with
 the reassociating flags of :mod:`ocp.ilqg_build`, 2026-12-17): MACCEPA (notes) 9.4 us
 backward, 2.1 us per rollout, 3.0 rollouts per iteration; wrist (study) 5.5 and 1.2 us;
-the Python loop adds about 7 us per iteration, the C loop's solve about 0.15 ms in all
-(mostly building the log's dicts).
+the Python loop adds about 7 us per iteration; around the C loop a solve spends about
+0.15 ms in Python (0.06 ms of it building the log's dicts).
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations
