@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,33 @@ DRIVER_SOURCE = (Path(__file__).with_name("ilqg_driver.c")).read_text()
 LOG_COLS = 8  # iteration, cost, expected, actual, mu, alpha, accepted, n_fail
 OPTION_ORDER = ("mu_init", "mu_min", "mu_max", "mu_factor", "mu_power", "accept_ratio",
                 "full_step_ratio", "tol", "max_iterations", "pick")
+
+
+class IterationLog(Sequence):
+    """The C loop's log rows, one dict per iteration as the Python loop's list holds.
+
+    The dicts are built when read: building them all cost 0.06 ms of a 1.5 ms solve
+    (notes-scaling MACCEPA, 85 iterations), more than the loop's other Python.
+    """
+
+    def __init__(self, rows: np.ndarray):
+        self._rows = rows
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        it, cost, expected, actual, mu, alpha, accepted, n_fail = self._rows[index].tolist()
+        entry = {"iteration": int(it), "cost": cost, "expected": expected, "actual": actual,
+                 "mu": mu, "alpha": alpha, "accepted": bool(accepted)}
+        if n_fail:
+            entry["note"] = f"Q_uu not PD at {int(n_fail)} nodes"
+        return entry
+
+    def __repr__(self) -> str:
+        return repr(list(self))
 
 
 class NativeLoop:
@@ -89,14 +117,8 @@ def run_native(ws, opt: dict, packed: tuple, native: NativeLoop):
             dst[:] = src
         log = np.empty((n_log, LOG_COLS))
         reason, n_log = run(log)
-    entries = []
-    for it, cost, expected, actual, mu, alpha, accepted, n_fail in log[:n_log].tolist():
-        entry = {"iteration": int(it), "cost": cost, "expected": expected, "actual": actual,
-                 "mu": mu, "alpha": alpha, "accepted": bool(accepted)}
-        if n_fail:
-            entry["note"] = f"Q_uu not PD at {int(n_fail)} nodes"
-        entries.append(entry)
-    return (entries, int(counts[1]), *outcome(reason, opt["mu_max"]))
+    # a copy: the buffer is reused by the next solve of this structure
+    return (IterationLog(log[:n_log].copy()), int(counts[1]), *outcome(reason, opt["mu_max"]))
 
 
 _LOOPS: dict = {}

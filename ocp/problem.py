@@ -123,8 +123,8 @@ class OCPResult:
     K, k : arrays (N, nu, nx), (N, nu), optional
         Feedback gains and feed-forward terms (ILQG only): ``u = u_bar + k + K (x - x_bar)``
         in the last backward pass; the policy is ``u_t = u[t] + K[t] (x - x[t])``.
-    log : list of dict
-        Per-iteration record (solver specific).
+    log : sequence of dict
+        Per-iteration record (solver specific; ILQG's C loop builds each dict when read).
     """
 
     x: np.ndarray

@@ -313,3 +313,19 @@ def test_compiled_passes_keep_subnormals_in_the_process(tmp_path):
     result = solve_ilqg(problem, compile=True, cache_dir=str(tmp_path))
     assert result.success and any(tmp_path.glob("*.so"))
     assert np.array([5e-324])[0] * 1.0 > 0.0  # the smallest subnormal survives
+
+
+def test_the_c_loops_log_reads_as_the_python_loops_list():
+    from ocp.ilqg_native import IterationLog
+    rows = np.array([[1, 2.0, 0.5, 0.4, 0.0, 1.0, 1, 0],
+                     [2, 1.6, np.nan, np.nan, 1e-4, 0.0, 0, 3]])
+    log = IterationLog(rows)
+    first = {"iteration": 1, "cost": 2.0, "expected": 0.5, "actual": 0.4, "mu": 0.0,
+             "alpha": 1.0, "accepted": True}
+    assert len(log) == 2 and log[0] == first and log[-1]["note"] == "Q_uu not PD at 3 nodes"
+    _same_log(log[1:], [log[1]])  # NaN entries: equal as the loops' logs are compared
+    _same_log(log, [first, log[1]])
+    assert list(log)[0] == first and "note" not in log[0]
+    assert type(log[0]["iteration"]) is int and type(log[0]["accepted"]) is bool
+    with pytest.raises(IndexError):
+        log[2]
