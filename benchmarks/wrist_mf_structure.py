@@ -261,13 +261,21 @@ ROWS += [("G", f"w* = {w}, Halton, 4 x 3 policy, LSTDf on {name}",
                            {**NEW, "u_points": [6, 4], "ridge": 2e-2}))]
 
 
-def _box(q_lo=-1.6, v_lo=-10.0, q_hi=1.0, v_hi=35.0) -> dict:
-    return {"auxiliary": {"samples": 600, "state_box": [[q_lo, v_lo], [q_hi, v_hi]]}}
+def _box(**edges) -> dict:
+    """The study's auxiliary settings with edges (``q_lo``, ``v_lo``, ``q_hi``, ``v_hi``) of
+    its state box moved."""
+    (q_lo, v_lo), (q_hi, v_hi) = study.SETTINGS["auxiliary"]["state_box"]
+    e = {"q_lo": q_lo, "v_lo": v_lo, "q_hi": q_hi, "v_hi": v_hi, **edges}
+    box = [[e["q_lo"], e["v_lo"]], [e["q_hi"], e["v_hi"]]]
+    return {"auxiliary": {"samples": study.SETTINGS["auxiliary"]["samples"], "state_box": box}}
 
 
-ROWS += [("H", f"box q in [{b.get('q_lo', -1.6)}, {b.get('q_hi', 1.0)}], qdot in "
-               f"[{b.get('v_lo', -10.0)}, {b.get('v_hi', 35.0)}]",
-          {**HALTON, "settings": _box(**b)})
+def _box_label(settings: dict) -> str:
+    (q_lo, v_lo), (q_hi, v_hi) = settings["auxiliary"]["state_box"]
+    return f"box q in [{q_lo}, {q_hi}], qdot in [{v_lo}, {v_hi}]"
+
+
+ROWS += [("H", _box_label(_box(**b)), {**HALTON, "settings": _box(**b)})
          for b in ({"q_lo": -1.7}, {"q_lo": -1.5}, {"q_hi": 0.8}, {"q_hi": 1.2},
                    {"v_lo": -8.0}, {"v_lo": -12.0}, {"v_hi": 28.0}, {"v_hi": 30.0},
                    {"v_hi": 32.0}, {"v_hi": 38.0})]

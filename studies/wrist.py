@@ -272,7 +272,8 @@ def table(summary: dict) -> str:
     weights = [f"{m}: ({', '.join(f'{v:.3f}' for v in methods[m]['weights']['mean'])})"
                for m in order]
     lines += ["", "Learnt weights (mean): " + "; ".join(weights)]
-    edges = [f"{m} {e}" for m, e in ((m, edge_runs(methods[m])) for m in order) if e != "-"]
+    runs = {m: edge_runs(methods[m]) for m in order}
+    edges = [f"{m} {e}" for m, e in runs.items() if e != "-"]
     if edges:
         lines += ["", f"MWAL runs that ended on the simplex's edge (a weight below {BOUNDARY:g}, "
                       "as when no weight makes the learner's policy match the expert in every "
