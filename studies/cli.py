@@ -115,18 +115,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("plant", choices=PLANTS)
     s.add_argument("--weights", type=float, nargs="+", help="cost weights (basis order)")
     s.add_argument("--q0", type=float, default=0.0, help="start angle [deg] (point mass: q0 [m])")
-    s.add_argument("--solver", default="ilqg", choices=("ilqg", "dms"))
-    s.add_argument("--dt", type=float, default=0.02)
-    s.add_argument("--horizon", type=int, default=25)
-    s.add_argument("--plot", metavar="FILE.png")
+    s.add_argument("--solver", default="ilqg", choices=("ilqg", "dms"), help="default: ilqg")
+    s.add_argument("--dt", type=float, default=0.02, help="control step [s] (default: 0.02)")
+    s.add_argument("--horizon", type=int, default=25, help="control steps N (default: 25)")
+    s.add_argument("--plot", metavar="FILE.png", help="save the trajectory and controls")
     s.set_defaults(func=cmd_solve)
 
     s = sub.add_parser("study", help="run (or resume) a comparison study")
     s.add_argument("name", choices=("lqr", "wrist", "sensors"))
-    s.add_argument("--methods", help="comma-separated method names")
-    s.add_argument("--trials", type=int)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--true-weights", type=float, nargs="+", dest="true_weights")
+    s.add_argument("--methods", help="comma-separated method names (default: the study's)")
+    s.add_argument("--trials", type=int,
+                   help="trials per method (default: 50; sensors: 10)")
+    s.add_argument("--seed", type=int, default=0, help="base seed of the trials (default: 0)")
+    s.add_argument("--true-weights", type=float, nargs="+", dest="true_weights", metavar="W",
+                   help="the expert's weights, scaled to sum to 1 (default: the study's)")
     s.add_argument("--jobs", type=int, help="local worker processes (default: core count)")
     s.add_argument("--scheduler", help="address of a Dask scheduler to run trials on")
     s.add_argument("--out", help="output folder (default: results/<study>)")
@@ -135,10 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("reproduce", help="run every study and write DIR/report.md")
     s.add_argument("--quick", action="store_true", help="few trials (minutes, not an hour)")
-    s.add_argument("--out", default="results")
-    s.add_argument("--jobs", type=int)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--scheduler")
+    s.add_argument("--out", default="results", help="output folder (default: results)")
+    s.add_argument("--jobs", type=int, help="local worker processes (default: core count)")
+    s.add_argument("--seed", type=int, default=0, help="base seed of the trials (default: 0)")
+    s.add_argument("--scheduler", help="address of a Dask scheduler to run trials on")
     s.set_defaults(func=cmd_reproduce)
     return p
 
