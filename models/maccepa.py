@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields
 import casadi as ca
 import numpy as np
 
-from .plant import Plant
+from .plant import Plant, check_parameters
 
 __all__ = ["MaccepaParameters", "maccepa"]
 
@@ -39,9 +39,9 @@ def maccepa(**params) -> Plant:
     if unknown:
         raise ValueError(f"maccepa: unknown parameter(s) {', '.join(unknown)}")
     p = MaccepaParameters(**params)
-    bad = [k for k, v in asdict(p).items() if not np.isfinite(v)]
-    if bad:
-        raise ValueError(f"maccepa: non-finite parameter(s) {', '.join(bad)}")
+    check_parameters("maccepa", asdict(p), non_negative=("damping",),
+                     positive=("inertia", "kappa", "B", "C", "r_d", "servo_bandwidth",
+                               "u1_max", "u2_max"))
     q, qdot, m1, m1dot, m2, m2dot = (ca.SX.sym(n) for n in
                                      ("q", "qdot", "m1", "m1dot", "m2", "m2dot"))
     u = ca.SX.sym("u", 2)

@@ -8,12 +8,34 @@ sequences.  Derivatives of everything here come from CasADi.
 
 from __future__ import annotations
 
+import re
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["Plant", "check_finite"]
+__all__ = ["Plant", "check_finite", "check_parameters", "function_name"]
+
+
+def check_parameters(plant: str, params: dict, positive=(), non_negative=()) -> None:
+    """Refuse non-finite parameters, and signs that make no physical sense, by name."""
+    bad = [k for k, v in params.items() if not np.isfinite(v)]
+    if bad:
+        raise ValueError(f"{plant}: non-finite parameter(s) {', '.join(bad)}")
+    bad = [f"{k} = {params[k]} (must be > 0)" for k in positive if not params[k] > 0]
+    bad += [f"{k} = {params[k]} (must be >= 0)" for k in non_negative if not params[k] >= 0]
+    if bad:
+        raise ValueError(f"{plant}: physically invalid parameter(s): {'; '.join(bad)}")
+
+
+def function_name(label: str) -> str:
+    """A valid CasADi function name from any label (``"my pend-1"`` -> ``"my_pend_1"``).
+
+    CasADi wants a letter first, then letters, digits and single underscores; the
+    label itself stays as given for summaries.
+    """
+    name = re.sub(r"_+", "_", re.sub(r"[^0-9A-Za-z]", "_", str(label))).strip("_")
+    return name if name[:1].isalpha() else f"p_{name}".rstrip("_")
 
 
 def check_finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -50,7 +72,8 @@ class Plant:
     Parameters
     ----------
     name : str
-        Label used in CasADi function names and in summaries.
+        Label used in summaries; CasADi's function names use
+        :func:`function_name` of it (``ident``).
     state, control : casadi.SX
         Column vectors of purely symbolic entries.
     rhs : casadi.SX
@@ -68,24 +91,32 @@ class Plant:
         for field, sym in (("state", state), ("control", control)):
             if not isinstance(sym, ca.SX) or not sym.is_column() or not sym.is_valid_input():
                 raise ValueError(f"{field}: must be a column casadi.SX of pure symbols")
+        if isinstance(rhs, (list, tuple)):
+            rhs = ca.vertcat(*rhs)
         if not isinstance(rhs, ca.SX):
-            rhs = ca.SX(rhs)
+            raise ValueError(f"rhs: expected a casadi.SX column (one vertcat), "
+                             f"got {type(rhs).__name__}")
         if rhs.shape != state.shape:
             raise ValueError(f"rhs: expected shape {state.shape} (like state), got {rhs.shape}")
-        dynamics = ca.Function(f"{name}_rhs", [state, control], [rhs], ["x", "u"], ["xdot"],
-                               {"allow_free": True})
+        symbols = ca.symvar(ca.vertcat(state, control))
+        if len(symbols) != state.numel() + control.numel():
+            raise ValueError("state, control: every entry must be a distinct symbol (a symbol "
+                             "appears twice, or the control reuses a state)")
+        self.name, self.ident = str(name), function_name(name)
+        dynamics = ca.Function(f"{self.ident}_rhs", [state, control], [rhs], ["x", "u"],
+                               ["xdot"], {"allow_free": True})
         if dynamics.has_free():
             free = ", ".join(str(s) for s in dynamics.free_sx())
             raise ValueError(f"rhs: free symbols not in state or control: {free}")
-        self.name = str(name)
         self.state, self.control, self.rhs = state, control, rhs
         self.nx, self.nu = state.numel(), control.numel()
         self.state_names = _names(state_names, state, "state")
         self.control_names = _names(control_names, control, "control")
-        if len(control_bounds) != 2:
-            raise ValueError(f"control_bounds: expected a pair (lo, hi), "
-                             f"got {len(control_bounds)} items")
-        lo, hi = (np.asarray(b, dtype=float) for b in control_bounds)
+        try:
+            lo, hi = (np.asarray(b, dtype=float) for b in control_bounds)
+        except (TypeError, ValueError):  # None, a number, three items, strings
+            raise ValueError(f"control_bounds: expected a pair (lo, hi) of numbers, "
+                             f"got {control_bounds!r}") from None
         for side, b in (("lo", lo), ("hi", hi)):
             if b.size not in (1, self.nu) or b.ndim > 1:
                 raise ValueError(f"control_bounds: {side} must be a scalar or have length "
@@ -125,9 +156,14 @@ class Plant:
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt: must be a positive finite number, got {dt}")
         if method not in ("rk4", "euler"):
-            raise ValueError(f"method: expected 'rk4' or 'euler', got {method!r}")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps: must be a positive integer, got {substeps}")
+            raise ValueError(f"method (an OCP's integrator): expected 'rk4' or 'euler', "
+                             f"got {method!r}")
+        try:
+            integral = int(substeps) == substeps
+        except (TypeError, ValueError, OverflowError):  # None, NaN, inf
+            integral = False
+        if not integral or substeps < 1:
+            raise ValueError(f"substeps: must be a positive integer, got {substeps!r}")
         key = (dt, method, int(substeps))
         if key not in self._discrete:
             x, u = self.state, self.control
@@ -138,7 +174,7 @@ class Plant:
                 h, x_next = dt / substeps, x
                 for _ in range(int(substeps)):
                     x_next = x_next + h * self.dynamics(x_next, u)
-            fn = ca.Function(f"{self.name}_step", [x, u], [x_next], ["x", "u"], ["x_next"])
+            fn = ca.Function(f"{self.ident}_step", [x, u], [x_next], ["x", "u"], ["x_next"])
             self._discrete[key] = fn.expand() if not fn.is_a("SXFunction") else fn
         return self._discrete[key]
 

@@ -10,9 +10,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 import casadi as ca
-import numpy as np
 
-from .plant import Plant
+from .plant import Plant, check_parameters
 
 __all__ = ["WristParameters", "wrist"]
 
@@ -44,9 +43,8 @@ def wrist(damping_scale: float = 1.0, **params) -> Plant:
     if unknown:
         raise ValueError(f"wrist: unknown parameter(s) {', '.join(unknown)}")
     p = WristParameters(damping_scale=damping_scale, **params)
-    bad = [k for k, v in asdict(p).items() if not np.isfinite(v)]
-    if bad:
-        raise ValueError(f"wrist: non-finite parameter(s) {', '.join(bad)}")
+    check_parameters("wrist", asdict(p), positive=("inertia", "moment_arm"),
+                     non_negative=("k0", "b0", "friction", "damping_scale"))
     q, qdot = ca.SX.sym("q"), ca.SX.sym("qdot")
     u = ca.SX.sym("u", 2)
     A = ca.DM([p.moment_arm, -p.moment_arm])

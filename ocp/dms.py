@@ -43,7 +43,7 @@ def _build(problem: OCP, ipopt: dict) -> ca.Function:
     opts = {"expand": True, "print_time": False, "ipopt": ipopt}
     opts["ipopt"].setdefault("sb", "yes")
     try:
-        return ca.nlpsol(f"dms_{plant.name}_{N}", "ipopt", nlp, opts)
+        return ca.nlpsol(f"dms_{plant.ident}_{N}", "ipopt", nlp, opts)
     except RuntimeError as error:  # e.g. "No such IPOPT option: foo"
         reason = re.sub(r"^.*?\.cpp:\d+:\s*", "", str(error).strip().splitlines()[-1])
         raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None

@@ -70,7 +70,7 @@ class CostBasis:
                  scales: Mapping[str, float] | None = None, name: str = "basis"):
         self.terminal = dict(terminal or {})
         self.running = dict(running or {})
-        self.name = name
+        self.name = str(name)  # a label: CasADi's function names do not use it
         self.names = tuple(self.terminal) + tuple(self.running)
         if not self.names:
             raise ValueError("CostBasis: needs at least one terminal or running feature")
@@ -95,7 +95,12 @@ class CostBasis:
 
     def check_weights(self, weights) -> np.ndarray:
         """Validate a weight vector against this basis (length, finiteness)."""
-        w = np.asarray(weights, dtype=float).ravel()
+        try:  # a copy: later edits of the caller's array do not reach the problem
+            w = np.array(weights, dtype=float).ravel()
+            if weights is None:
+                raise TypeError
+        except (TypeError, ValueError):
+            raise ValueError(f"weights: expected {self.size} numbers, got {weights!r}") from None
         if w.size != self.size:
             raise ValueError(f"weights: basis {self.name!r} has {self.size} features "
                              f"{list(self.names)}, got {w.size} weights")
@@ -108,28 +113,42 @@ class CostBasis:
         key = (int(nx), int(nu))
         if key not in self._fns:
             x, u, xd = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("xdot", nx)
-            h = [ca.SX(f(x)) for f in self.terminal.values()]
-            r = [ca.SX(f(x, u, xd)) for f in self.running.values()]
-            for name, e in zip(self.names, h + r):
-                if e.numel() != 1:
-                    raise ValueError(f"feature {name!r}: must be scalar, got shape {e.shape}")
-            hf = ca.Function(f"{self.name}_terminal", [x], [ca.vertcat(*h) if h else ca.SX(0, 1)],
+            h = [self._expression(n, f, key, x) for n, f in self.terminal.items()]
+            r = [self._expression(n, f, key, x, u, xd) for n, f in self.running.items()]
+            hf = ca.Function("basis_terminal", [x], [ca.vertcat(*h) if h else ca.SX(0, 1)],
                              ["x"], ["h"])
-            lf = ca.Function(f"{self.name}_running", [x, u, xd],
+            lf = ca.Function("basis_running", [x, u, xd],
                              [ca.vertcat(*r) if r else ca.SX(0, 1)], ["x", "u", "xdot"], ["l"])
             self._fns[key] = (hf, lf)
         return self._fns[key]
+
+    def _expression(self, name: str, f, sizes: tuple, *args) -> ca.SX:
+        # One feature on symbols of the plant's sizes; a ValueError naming it if it does
+        # not fit them (indexes past nx or nu), is not scalar or has symbols of its own.
+        where = f"basis {self.name!r}, feature {name!r}"
+        try:
+            e = ca.SX(f(*args))
+        except Exception as exc:  # CasADi's slice assertion, an IndexError, a TypeError
+            first = str(exc).strip().splitlines()[-1][:200]
+            raise ValueError(f"{where}: cannot be built for nx={sizes[0]}, nu={sizes[1]} "
+                             f"(does it index a state or control the plant lacks?): "
+                             f"{first}") from None
+        if e.numel() != 1:
+            raise ValueError(f"{where}: must be scalar, got shape {e.shape}")
+        free = [str(v) for v in ca.symvar(e)
+                if not any(ca.depends_on(a, v) for a in args)]
+        if free:
+            raise ValueError(f"{where}: depends on symbols that are not its arguments: "
+                             f"{', '.join(free)}")
+        return e
 
     def _terminal_function(self, nx: int) -> ca.Function:
         # Terminal features alone: running ones may index controls that a dummy nu lacks.
         key = ("terminal", int(nx))
         if key not in self._fns:
             x = ca.SX.sym("x", nx)
-            h = [ca.SX(f(x)) for f in self.terminal.values()]
-            for name, e in zip(self.names, h):
-                if e.numel() != 1:
-                    raise ValueError(f"feature {name!r}: must be scalar, got shape {e.shape}")
-            self._fns[key] = ca.Function(f"{self.name}_terminal", [x],
+            h = [self._expression(n, f, (nx, "-"), x) for n, f in self.terminal.items()]
+            self._fns[key] = ca.Function("basis_terminal", [x],
                                          [ca.vertcat(*h) if h else ca.SX(0, 1)], ["x"], ["h"])
         return self._fns[key]
 
@@ -208,6 +227,8 @@ def hitting_basis(target: float = np.deg2rad(30.0), Z: float = 0.005,
     for name, v in (("target", target), ("Z", Z), ("eps", eps)):
         if not np.isfinite(v):
             raise ValueError(f"{name}: must be finite, got {v}")
+    if not eps > 0:
+        raise ValueError(f"eps: must be positive (the width of the quadratic zone), got {eps}")
     return CostBasis(
         terminal={"accuracy": lambda x: eps_abs(x[0] - target, eps),
                   "velocity": lambda x: -x[1]},

@@ -8,8 +8,9 @@ Functions (:mod:`ocp.ilqg_build`), evaluated on numpy arrays bound to CasADi
 the accept/regularise logic below is a Python loop (:func:`ocp.ilqg_loop.run_loop`) or,
 when the passes are compiled, the same loop in C (:mod:`ocp.ilqg_native`, the default:
 bit-identical iterates, 1.1-1.45x faster solves on the hitting tasks).  ``fused=True`` runs the same
-logic inside CasADi (:mod:`ocp.ilqg_fused`), in chunks of several iterations;
-the MX virtual machine makes that slower than the buffered loop.
+logic inside CasADi (:mod:`ocp.ilqg_fused`), in chunks of several iterations,
+except that it does not apply the converged pass's last step; the MX virtual
+machine makes it slower than the buffered loop.
 
 Line search: the full step ``alpha = 1`` is tried first and accepted when its
 actual decrease is at least ``full_step_ratio`` times the expected decrease
@@ -126,6 +127,9 @@ def _initial_trajectory(problem: OCP, ws: Workspace, initial_guess) -> None:
         if K_prev.shape != (N, nu, nx) or x_prev.shape != (N + 1, nx):
             raise ValueError(f"initial_guess: K {K_prev.shape} / x {x_prev.shape} do not match "
                              f"horizon {N}, nx {nx}, nu {nu}")
+        for name, arr in (("K", K_prev), ("x", x_prev)):
+            if not np.all(np.isfinite(arr)):  # NaN gains would clamp every control to a bound
+                raise ValueError(f"initial_guess: its {name} contains NaN or inf")
         u_prev = initial_controls(problem, initial_guess)
         # column-major (nu, N*nx) with block t = K[t]: flat index i + nu*(j + nx*t)
         ws.rollout(x_prev.ravel(), u_prev.ravel(), np.transpose(K_prev, (0, 2, 1)).ravel())
@@ -205,9 +209,10 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
     Returns
     -------
     OCPResult
-        With ``K`` (N, nu, nx) and ``k`` (N, nu) of the last backward pass
-        about the returned trajectory, and ``log``: one dict per iteration
-        (``iteration, cost, expected, actual, mu, alpha, accepted``).
+        With ``K`` (N, nu, nx) and ``k`` (N, nu) of the last backward pass (about
+        the trajectory before the converged step, see :class:`ocp.OCPResult`),
+        and ``log``: one dict per iteration (``iteration, cost, expected, actual,
+        mu, alpha, accepted``).
     """
     try:
         key = (problem.structure, tuple(sorted(
@@ -231,7 +236,15 @@ def _prepare(problem: OCP, options: dict):
     unknown = sorted(set(options) - set(_DEFAULTS) - set(_BUILD_KEYS))
     if unknown:
         raise ValueError(f"options: unknown ILQG option(s) {', '.join(unknown)}")
+    if problem.plant.nu == 0:
+        raise ValueError(f"plant: {problem.plant.name!r} has no controls (nu = 0); ILQG "
+                         f"optimises controls, and there is nothing to optimise")
     opt = {**_DEFAULTS, **{k: v for k, v in options.items() if k in _DEFAULTS}}
+    for name in ("tol", "mu_max", "accept_ratio", "mu_init", "mu_power", "full_step_ratio",
+                 "mu_min", "mu_factor", "max_iterations"):
+        if not isinstance(opt[name], (int, float, np.integer, np.floating)) \
+                or isinstance(opt[name], bool):
+            raise ValueError(f"{name}: must be a number, got {opt[name]!r}")
     for name in ("tol", "mu_max", "accept_ratio", "mu_init", "mu_power", "full_step_ratio"):
         if not (np.isfinite(opt[name]) and opt[name] >= 0):
             raise ValueError(f"{name}: must be finite and non-negative, got {opt[name]}")
@@ -275,7 +288,8 @@ def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks, native) -> OCP
         log, it, success, message = run_native(ws, opt, native[1], native[0])
     else:
         log, it, success, message = run_loop(ws, opt, alphas)
-    if np.isfinite(ws.cost[0]) and np.all(np.isfinite(ws.X)):  # gains of the last pass
+    if (np.isfinite(ws.cost[0]) and np.all(np.isfinite(ws.X)) and np.all(np.isfinite(ws.K))
+            and np.all(np.isfinite(ws.k))):  # gains of the last pass, if usable
         K = ws.K.reshape((N, nx, nu)).transpose(0, 2, 1).copy()
         k = ws.k.reshape((N, nu)).copy()
     x, u = ws.X.reshape((N + 1, nx)).copy(), ws.U.reshape((N, nu)).copy()

@@ -6,7 +6,10 @@ Levenberg-Marquardt update, written with ``if_else`` so that it runs inside
 CasADi.  ``mapaccum`` chains ``M`` steps into one *chunk*; Python calls chunks of
 growing length (2, 4, 8, ...) until the solve is done, so it pays the call
 overhead once per chunk instead of four times per iteration.  Frozen steps
-after convergence leave the state unchanged.
+after convergence leave the state unchanged.  One difference from the loops: on
+convergence they still apply the last pass's full step (below ``tol``), this
+does not, so its ``u`` can differ from theirs by up to ``|k|`` (4.8e-5 on the
+README's pendulum), and its ``K, k`` are about its own returned trajectory.
 """
 
 from __future__ import annotations

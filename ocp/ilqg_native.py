@@ -31,7 +31,8 @@ class IterationLog(Sequence):
     """The C loop's log rows, one dict per iteration as the Python loop's list holds.
 
     The dicts are built when read: building them all cost 0.06 ms of a 1.5 ms solve
-    (notes-scaling MACCEPA, 85 iterations), more than the loop's other Python.
+    (notes-scaling MACCEPA, 85 iterations), more than the loop's other Python.  It
+    compares equal to a list of the same dicts; ``list(log)`` is that list (for JSON).
     """
 
     def __init__(self, rows: np.ndarray):
@@ -49,6 +50,13 @@ class IterationLog(Sequence):
         if n_fail:
             entry["note"] = f"Q_uu not PD at {int(n_fail)} nodes"
         return entry
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, (IterationLog, list)):
+            return list(self) == list(other)
+        return NotImplemented
+
+    __hash__ = None  # mutable-sequence semantics, as the list it stands for
 
     def __repr__(self) -> str:
         return repr(list(self))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -55,8 +56,13 @@ class OCP:
         if not isinstance(self.basis, CostBasis):
             raise TypeError(f"basis: expected a CostBasis, got {type(self.basis).__name__}")
         set_ = object.__setattr__
-        set_(self, "weights", self.basis.check_weights(self.weights))
-        set_(self, "x0", check_finite("x0", np.ravel(self.x0), (self.plant.nx,)))
+        # copies, read-only: the frozen problem does not change with the caller's arrays
+        weights = self.basis.check_weights(self.weights)
+        x0 = check_finite("x0", np.array(self.x0, dtype=float).ravel(), (self.plant.nx,))
+        for name, arr in (("weights", weights), ("x0", x0)):
+            arr.flags.writeable = False
+            set_(self, name, arr)
+        self.basis.functions(self.plant.nx, self.plant.nu)  # the basis fits the plant
         try:
             integral = int(self.horizon) == self.horizon
         except (TypeError, ValueError, OverflowError):  # NaN, inf, a string
@@ -121,10 +127,15 @@ class OCPResult:
     solve_time : float
         Wall time of the solve [s].
     K, k : arrays (N, nu, nx), (N, nu), optional
-        Feedback gains and feed-forward terms (ILQG only): ``u = u_bar + k + K (x - x_bar)``
-        in the last backward pass; the policy is ``u_t = u[t] + K[t] (x - x[t])``.
+        Feedback gains and feed-forward terms of ILQG's last backward pass:
+        ``u = u_bar + k + K (x - x_bar)`` about the trajectory ``(x_bar, u_bar)`` it was
+        taken at.  On convergence that pass's full step is still applied (its expected
+        decrease is below ``tol``), so ``u`` is ``u_bar + k`` rolled out, and the
+        feedback policy about the returned trajectory is ``u_t = u[t] + K[t] (x - x[t])``
+        to first order in ``k``.  ``None`` from DMS, and when the gains are not finite.
     log : sequence of dict
-        Per-iteration record (solver specific; ILQG's C loop builds each dict when read).
+        Per-iteration record (solver specific; ILQG's C loop builds each dict when read,
+        and ``list(log)`` gives plain dicts).
     """
 
     x: np.ndarray
@@ -137,7 +148,7 @@ class OCPResult:
     solve_time: float
     K: np.ndarray | None = None
     k: np.ndarray | None = None
-    log: list = field(default_factory=list)
+    log: Sequence[dict] = field(default_factory=list)
     solver: str = ""
 
     def __repr__(self) -> str:
@@ -152,7 +163,8 @@ def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
     An array must have shape (N, nu), or (N,) for a single control: any other shape
     of the same size (a transposed (nu, N) guess, a flattened one) would be reshaped
     into a scrambled warm start, so it is a ``ValueError`` naming ``initial_guess``.
-    Infinite bounds count as 0 for the midpoint.  Guesses are clipped to the box.
+    Without a guess each control starts at its box's midpoint, or at its finite bound
+    when the other is infinite (0 when both are).  Guesses are clipped to the box.
     """
     lo, hi = problem.plant.control_bounds
     shape = (problem.horizon, problem.plant.nu)

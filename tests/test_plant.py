@@ -180,9 +180,12 @@ def test_discretize_is_cached_and_sx():
 @pytest.mark.parametrize("kwargs, message", [
     ({"dt": 0.0}, "dt: must be a positive finite number"),
     ({"dt": np.nan}, "dt: must be a positive finite number"),
-    ({"dt": 0.1, "method": "rk45"}, "method: expected 'rk4' or 'euler'"),
+    ({"dt": 0.1, "method": "rk45"}, r"method \(an OCP's integrator\): expected 'rk4' or 'euler'"),
     ({"dt": 0.1, "substeps": 0}, "substeps: must be a positive integer"),
     ({"dt": 0.1, "substeps": 1.5}, "substeps: must be a positive integer"),
+    ({"dt": 0.1, "substeps": float("nan")}, "substeps: must be a positive integer"),
+    ({"dt": 0.1, "substeps": float("inf")}, "substeps: must be a positive integer"),
+    ({"dt": 0.1, "substeps": None}, "substeps: must be a positive integer"),
 ])
 def test_discretize_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
