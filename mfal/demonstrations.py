@@ -7,6 +7,8 @@ Files are ``.npz`` (read with ``allow_pickle=False``) or CSV; nothing is unpickl
 from __future__ import annotations
 
 import csv
+import re
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,28 +94,43 @@ class Demonstrations:
 def load_demonstrations(path) -> Demonstrations:
     """Read demonstrations from ``.npz`` (keys ``x``, ``u``, ``dt``) or CSV.
 
-    CSV columns: ``trajectory, step, x0..x{nx-1}, u0..u{nu-1}``, with a first
-    comment line ``# dt=<seconds>``; a trajectory's last row (step ``N``) has
-    empty controls.
+    CSV columns: ``trajectory, step, x0..x{nx-1}, u0..u{nu-1}`` (in any order, numbered
+    from 0 without gaps), with a first comment line ``# dt=<seconds>``; a trajectory's
+    last row (step ``N``) has empty controls.
     """
     path = Path(path)
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as f:
-            missing = {"x", "u", "dt"} - set(f.files)
-            if missing:
-                raise ValueError(f"{path}: missing array(s) {', '.join(sorted(missing))}")
-            return Demonstrations(f["x"], f["u"], float(f["dt"]))
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                missing = {"x", "u", "dt"} - set(f.files)
+                if missing:
+                    raise ValueError(f"{path}: missing array(s) {', '.join(sorted(missing))}")
+                if f["dt"].shape != ():
+                    raise ValueError(f"{path}: dt: expected one number, got shape "
+                                     f"{f['dt'].shape}")
+                return Demonstrations(f["x"], f["u"], float(f["dt"]))
+        except (OSError, EOFError, zipfile.BadZipFile) as err:
+            raise ValueError(f"{path}: not a readable .npz file ({err or type(err).__name__})"
+                             ) from None
     with open(path, newline="") as fh:
         first = fh.readline().strip()
         if not first.startswith("# dt="):
             raise ValueError(f"{path}: first line must be '# dt=<seconds>', got {first!r}")
-        dt = float(first[5:])
-        rows = list(csv.DictReader(fh))
+        try:
+            dt = float(first[5:])
+        except ValueError:
+            raise ValueError(f"{path}: dt: not a number of seconds: {first[5:]!r}") from None
+        reader = csv.reader(fh)
+        header = [c.strip() for c in next(reader, [])]
+        rows = [dict(zip(header, r)) for r in reader]
     if not rows:
         raise ValueError(f"{path}: no data rows")
-    cols = list(rows[0])
-    xs = [c for c in cols if c.startswith("x")]
-    us = [c for c in cols if c.startswith("u")]
+    xs, us = _numbered(path, header, "x"), _numbered(path, header, "u")
+    missing = [c for c in ("trajectory", "step") if c not in header]
+    other = [c for c in header if c not in ("trajectory", "step", *xs, *us)]
+    if missing or other or len(set(header)) != len(header):
+        raise ValueError(f"{path}: header: expected trajectory, step, x0.., u0.. once each; "
+                         f"missing {missing}, unknown {other}, header {header}")
     trajectories: dict[str, list] = {}
     for r in rows:
         trajectories.setdefault(r["trajectory"], []).append(r)
@@ -131,6 +148,15 @@ def load_demonstrations(path) -> Demonstrations:
         raise ValueError(f"{path}: trajectory {key!r}: non-numeric entry ({exc})") from None
     return Demonstrations(check_array("demonstrations.x", X, 3),
                           check_array("demonstrations.u", U, 3), dt)
+
+
+def _numbered(path, header: list[str], prefix: str) -> list[str]:
+    """The columns ``prefix0, prefix1, ...`` in index order; gaps are an error."""
+    found = sorted((int(c[1:]), c) for c in header if re.fullmatch(prefix + r"\d+", c))
+    if [i for i, _ in found] != list(range(len(found))):
+        raise ValueError(f"{path}: header: columns {prefix}0.. must be numbered from 0 "
+                         f"without gaps or repeats, got {[c for _, c in found]}")
+    return [c for _, c in found]
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,6 +15,7 @@ from .bases import ValueBasis, _check_rows
 
 __all__ = ["GreedyStep", "box_qp_argmin", "candidate_grid"]
 
+
 def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
     """Full grid of ``points_per_dim`` values per control dimension: (n^nu, nu)."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)

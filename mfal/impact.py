@@ -92,9 +92,11 @@ def contact_time(time, angle, guess: float, half_width: int, search: int = 3) ->
     The angle over ``half_width`` samples either side of ``guess`` (fewer where the
     trial ends) is fitted by two cubics that share their value at the contact time
     ``t_c`` (the angle is continuous; its velocity, acceleration and jerk may jump).
-    ``t_c`` minimises the squared residual, searched in each sampling interval within
-    ``search`` samples of ``guess`` (the residual has a kink at every sample, so each
-    interval gets its own bounded scalar minimisation).  The fit is exact for
+    ``t_c`` minimises the squared residual over the ``search`` samples either side of
+    ``guess``: first at the samples, then by a bounded scalar minimisation in each
+    interval next to the two best samples (the residual has a kink at every sample).
+    Times are taken relative to the sample nearest ``guess``, so that an absolute clock
+    (1.7e9 s) does not cost the minimiser its precision.  The fit is exact for
     piecewise-cubic motion: unlike the strongest deceleration of a smoothed velocity it
     does not depend on the accelerations either side.  It is noisier, as it averages
     over its window only: on 20 simulated hits with 0.1 deg angle noise its error is
@@ -119,14 +121,20 @@ def contact_time(time, angle, guess: float, half_width: int, search: int = 3) ->
                          f"impact at {guess:.4g} s; the trial has {i} before and "
                          f"{time.size - 1 - i} after")
     window = slice(max(i - half_width, 0), i + half_width + 1)  # clipped to the trial
-    t, q = time[window], angle[window]
+    t, q = time[window] - time[i], angle[window]
     h = time[i + 1] - time[i]
     scale, offset = half_width * h, q.mean()
-    best_time, best_residual = guess, np.inf
-    for k in range(i - search, i + search):
-        found = minimize_scalar(lambda tc: _kink_residual((t - tc) / scale, q - offset),
-                                bounds=(time[k], time[k + 1]), method="bounded",
-                                options={"xatol": 1e-6 * h})
+
+    def residual(tc):
+        return _kink_residual((t - tc) / scale, q - offset)
+
+    ks = np.arange(i - search, i + search + 1)
+    at_samples = np.array([residual(time[k] - time[i]) for k in ks])
+    intervals = {k + d for k in ks[np.argsort(at_samples)[:2]] for d in (-1, 0)}
+    best_time, best_residual = time[ks[np.argmin(at_samples)]] - time[i], at_samples.min()
+    for k in sorted(intervals & set(range(i - search, i + search))):
+        found = minimize_scalar(residual, bounds=(time[k] - time[i], time[k + 1] - time[i]),
+                                method="bounded", options={"xatol": 1e-6 * h})
         if found.fun < best_residual:
             best_time, best_residual = float(found.x), float(found.fun)
-    return best_time
+    return float(time[i] + best_time)

@@ -15,6 +15,7 @@ from .bases import QuadraticInU, ValueBasis, _check_rows, control_quadratics
 
 __all__ = ["Polynomial"]
 
+
 class Polynomial(ValueBasis):
     """Monomials of the scaled inputs ``z = (x, u)`` in ``[-1, 1]``.
 

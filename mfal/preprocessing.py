@@ -108,8 +108,12 @@ def _impact_times(rec: Recording, smoothing: Smoothing, method: str, target: flo
         raise ValueError(f"impact: method must be 'crossing', 'peak_velocity' or "
                          f"'deceleration', got {method!r}")
     guess = detect_impact(rec.time, q, qd, "deceleration")
+    # the guess is late by up to ~(a_before - a_after) s^2 / dv (detect_impact): 10 ms
+    # for a 1 rad/s drop, so the search spans half a cut-off period, not a few samples
     period = int(np.ceil(rec.sample_rate / smoothing.angle_cutoff))
-    contact = contact_time(rec.time, rec.angle, guess, half_width=max(2 * period, 8))
+    search = max(3, -(-period // 2))
+    contact = contact_time(rec.time, rec.angle, guess, half_width=max(2 * period, search + 5),
+                           search=search)
     if method == "deceleration":
         return contact, contact
     # The maximum velocity before the contact, on the trial smoothed up to the contact:
@@ -132,12 +136,17 @@ def impact_time(recording: Recording, smoothing: Smoothing = Smoothing(),
 
     ``"deceleration"``: the ball's contact, the step in velocity: the strongest
     deceleration of the smoothed velocity refined by :func:`mfal.impact.contact_time`
-    on the raw angle, two angle cut-off periods either side (the strongest deceleration
-    alone is late by ``(a_before - a_after) s^2 / dv``, see :func:`detect_impact`).
+    on the raw angle, two angle cut-off periods either side, searched within half a
+    period of it (the strongest deceleration alone is late by ``(a_before - a_after)
+    s^2 / dv``, see :func:`detect_impact`: 10 ms for a 1 rad/s drop at 50 Hz).
     ``"peak_velocity"``: the largest velocity before that contact, on the angle smoothed
     up to the contact.  It is the contact only if the paddle still accelerates there; a
     paddle slowing before the ball peaks earlier (the simulated expert 23-25 ms early).
     ``"crossing"``: the first upward crossing of ``target`` [rad] by the smoothed angle.
+    All three assume that the hit swings the angle upwards (positive velocity, as the
+    hitting basis's ``velocity = -qdot(T)`` does); record a downward hit with the angle's
+    sign flipped.  Nothing here can tell the swing's direction reliably: after the ball,
+    a braking wrist can turn faster the other way than it hit.
     """
     try:
         q, qd, _ = smoothed_signals(recording.select([]), smoothing)

@@ -17,7 +17,9 @@ users in ``docs/recordings.md``.
 from __future__ import annotations
 
 import csv
+import difflib
 import io
+import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,6 +83,12 @@ class Recording:
                              f"{len(channels)}: {list(channels)}")
         if len(set(channels)) != len(channels):
             raise ValueError(f"{where}: channels: duplicate names in {list(channels)}")
+        odd = [c for c in channels if c in ("time", "angle") or not c or c != c.strip()
+               or any(ch in c for ch in ',"\n\r#')]
+        if odd:  # a file could not give them back
+            raise ValueError(f"{where}: channels: names {odd} are not usable (not 'time' or "
+                             f"'angle', not empty, no surrounding spaces, commas, quotes or "
+                             f"'#')")
         if not (t.size == angle.size == emg.shape[0]):
             raise ValueError(f"{where}: time ({t.size}), angle ({angle.size}) and emg "
                              f"({emg.shape[0]}) must have the same number of samples")
@@ -191,12 +199,25 @@ def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
             if "=" not in entry:
                 raise ValueError(f"{path}: metadata line {i + 1}: expected '# key=value', "
                                  f"got {lines[i]!r}")
-            key, value = entry.split("=", 1)
-            meta[key.strip()] = value.strip()
+            key, value = (part.strip() for part in entry.split("=", 1))
+            if key in meta:
+                raise ValueError(f"{path}: metadata line {i + 1}: key {key!r} given twice")
+            near = difflib.get_close_matches(key, _RESERVED, n=1, cutoff=0.8)
+            if near and near[0] != key:
+                raise ValueError(f"{path}: metadata line {i + 1}: key {key!r} looks like a "
+                                 f"misspelt {near[0]!r}; fix it or choose a distinct name")
+            meta[key] = value
         i += 1
     if i >= len(lines):
         raise ValueError(f"{path}: header: no column header row after the metadata")
     header = [c.strip() for c in next(csv.reader([lines[i]]))]
+    twice = sorted({c for c in header if header.count(c) > 1})
+    if twice:
+        raise ValueError(f"{path}: header: duplicate column(s) {twice}")
+    late = [j + 1 for j in range(i + 1, len(lines)) if lines[j].lstrip().startswith("#")]
+    if late:  # loadtxt would skip them as comments, and their metadata would be lost
+        raise ValueError(f"{path}: line {late[0]}: a '#' line after the header; metadata "
+                         f"goes before it")
     body = "\n".join(lines[i + 1:])
     if not body.strip():
         raise ValueError(f"{path}: data: no sample rows after the header")
@@ -226,8 +247,14 @@ def _read_npz(path: Path) -> dict:
     try:
         with np.load(path, allow_pickle=False) as f:
             stored = {k: f[k] for k in f.files}
-    except (ValueError, TypeError, OSError) as err:  # not an .npz, object arrays, ...
-        raise ValueError(f"{path}: not a readable .npz recording ({err})") from None
+    except (ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile) as err:
+        # not an .npz, an empty or corrupt file, object arrays, ...
+        raise ValueError(f"{path}: not a readable .npz recording ({err or type(err).__name__})"
+                         ) from None
+    for name in ("time", "angle", "emg"):
+        if name in stored and stored[name].dtype.kind not in "biuf":  # text, complex, ...
+            raise ValueError(f"{path}: {name}: expected real numbers, got dtype "
+                             f"{stored[name].dtype}")
     missing = [k for k in _ARRAYS if k not in stored]
     if missing:
         raise ValueError(f"{path}: {', '.join(missing)}: array(s) missing")
@@ -263,10 +290,7 @@ def load_recording(path, channels: Sequence[str] | None = None,
         or irregular time, a wrong sample rate, missing channels, a too short trial.
     """
     path = Path(path)
-    if expected_rate is not None and not (np.isfinite(expected_rate) and expected_rate > 0):
-        raise ValueError(f"expected_rate: must be positive and finite, got {expected_rate}")
-    if min_duration is not None and not (np.isfinite(min_duration) and min_duration >= 0):
-        raise ValueError(f"min_duration: must be non-negative and finite, got {min_duration}")
+    _check_arguments(expected_rate, min_duration)
     if not path.is_file():
         raise ValueError(f"{path}: path: no such file")
     if path.suffix == ".npz":
@@ -282,6 +306,18 @@ def load_recording(path, channels: Sequence[str] | None = None,
     rec = Recording(cols["time"], angle, cols["emg"], tuple(cols["channels"]),
                     meta["sample_rate"], meta["kind"], meta["start_label"], str(path),
                     meta["metadata"])
+    return _checked(rec, channels, expected_rate, min_duration)
+
+
+def _check_arguments(expected_rate, min_duration) -> None:
+    if expected_rate is not None and not (np.isfinite(expected_rate) and expected_rate > 0):
+        raise ValueError(f"expected_rate: must be positive and finite, got {expected_rate}")
+    if min_duration is not None and not (np.isfinite(min_duration) and min_duration >= 0):
+        raise ValueError(f"min_duration: must be non-negative and finite, got {min_duration}")
+
+
+def _checked(rec: Recording, channels, expected_rate, min_duration) -> Recording:
+    path = rec.source
     if expected_rate is not None and abs(rec.sample_rate - expected_rate) > 1e-9 * expected_rate:
         raise ValueError(f"{path}: sample_rate: {rec.sample_rate:g} Hz, expected "
                          f"{expected_rate:g} Hz")
@@ -326,7 +362,8 @@ def load_recordings(source, channels: Sequence[str] | None = None,
     """Load every trial of a directory (``*.csv``, ``*.npz``, sorted by name) or of a list of paths.
 
     ``kind`` keeps only demonstrations or only babbling; the other arguments are those
-    of :func:`load_recording`, applied to every file.
+    of :func:`load_recording`, applied to every file of that kind (every file is still
+    read and validated as a recording).
     """
     if isinstance(source, (str, Path)) and Path(source).is_dir():
         paths = sorted(p for p in Path(source).iterdir() if p.suffix in (".csv", ".npz"))
@@ -338,8 +375,12 @@ def load_recordings(source, channels: Sequence[str] | None = None,
         paths = [Path(p) for p in _as_list(source)]
     if kind is not None and kind not in KINDS:
         raise ValueError(f"kind: must be one of {KINDS}, got {kind!r}")
-    recs = [load_recording(p, channels, expected_rate, min_duration) for p in paths]
-    return [r for r in recs if kind is None or r.kind == kind]
+    _check_arguments(expected_rate, min_duration)
+    if kind is None:
+        return [load_recording(p, channels, expected_rate, min_duration) for p in paths]
+    # the kind first: files of the other kind may hold other channels or be shorter
+    recs = [load_recording(p) for p in paths]
+    return [_checked(r, channels, expected_rate, min_duration) for r in recs if r.kind == kind]
 
 
 def _as_list(source: Iterable) -> list:
