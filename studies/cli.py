@@ -35,6 +35,8 @@ def cmd_solve(args) -> int:
 
     default_w = [0.8, 0.2] if args.plant == "point-mass" else [0.6, 0.02, 0.38]
     try:
+        if args.plot is not None:
+            _check_plot_path(args.plot)
         problem = _plant_problem(args.plant, args.weights or default_w, args.q0, args.dt,
                                  args.horizon)
     except ValueError as exc:
@@ -56,8 +58,32 @@ def cmd_solve(args) -> int:
               f"qdot(T) = {result.x[-1, 1]:.2f} rad/s")
     if args.plot:
         from .report import plot_solution
-        print(f"plot: {plot_solution(problem, result, args.plot)}")
+        try:
+            print(f"plot: {plot_solution(problem, result, args.plot)}")
+        except OSError as err:  # checked up front, but a folder may still refuse the file
+            print(f"error: plot: cannot write {args.plot!r} ({err})", file=sys.stderr)
+            return 2
     return 0 if result.success else 1
+
+
+def _check_plot_path(path: str) -> None:
+    """Refuse a plot path before the solve, not after it (matplotlib picks by suffix)."""
+    import matplotlib.pyplot as plt
+
+    target = Path(path)
+    formats = plt.gcf().canvas.get_supported_filetypes()
+    plt.close("all")
+    if target.suffix.lstrip(".").lower() not in formats:
+        raise ValueError(f"plot: {path!r} needs a figure suffix, one of "
+                         f"{', '.join('.' + f for f in sorted(formats))}")
+    if not target.resolve().parent.is_dir():
+        raise ValueError(f"plot: folder {str(target.parent)!r} does not exist")
+
+
+def _interrupted(out) -> int:
+    print(f"interrupted; the finished trials are saved under {out}/trials, and the same "
+          f"command resumes from them", file=sys.stderr)
+    return 130
 
 
 def _run_failure_code(exc: Exception) -> int:
@@ -77,6 +103,10 @@ def cmd_study(args) -> int:
     settings = {}
     if args.true_weights:
         settings["true_weights"] = args.true_weights
+    for option, value in (("--methods", args.methods), ("--out", args.out)):
+        if value is not None and not value.strip():
+            print(f"error: {option}: empty; leave it out for the default", file=sys.stderr)
+            return 2
     spec = get_study(args.name)
     out = args.out or f"results/{args.name}"
     t0 = time.perf_counter()
@@ -88,6 +118,8 @@ def cmd_study(args) -> int:
                             settings=settings, progress=not args.quiet)
     except (ValueError, TrialsFailed) as exc:
         return _run_failure_code(exc)
+    except KeyboardInterrupt:
+        return _interrupted(out)
     print((Path(out) / "table.md").read_text() if (Path(out) / "table.md").exists()
           else json.dumps(summary["methods"], indent=1))
     print(f"summary: {Path(out) / 'summary.json'} ({time.perf_counter() - t0:.1f} s)")
@@ -103,6 +135,8 @@ def cmd_reproduce(args) -> int:
                            scheduler=args.scheduler)
     except (ValueError, TrialsFailed) as exc:
         return _run_failure_code(exc)
+    except KeyboardInterrupt:
+        return _interrupted(f"{args.out}/<study>")
     print(f"report: {report}")
     return 0
 

@@ -36,7 +36,10 @@ def reproduce(out: str | Path = "results", quick: bool = False, jobs: int | None
               seed: int = 0, scheduler: str | None = None) -> Path:
     """Run the studies (``quick``: few trials) and write ``out/report.md``."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"out: cannot use {str(out)!r} as the output folder ({err})") from None
     sections = []
     for name, (full, few) in REPRODUCTION.items():
         try:

@@ -190,8 +190,22 @@ def _client(scheduler: str):
         raise RuntimeError("--scheduler needs dask.distributed: pip install -e '.[dist]'") from exc
     try:
         return Client(scheduler)  # dask's default connection timeout (30 s)
-    except OSError as err:  # TimeoutError is an OSError
+    except (OSError, ValueError) as err:  # TimeoutError is an OSError; a bad address
         raise ValueError(f"scheduler: cannot connect to {scheduler}: {err}") from err
+
+
+def _read_record(path: Path, keys: tuple[str, ...]) -> dict:
+    """A saved JSON record, or a ValueError naming the file and how to recover."""
+    try:
+        record = json.loads(path.read_text())
+        missing = [k for k in keys if k not in record]
+    except (ValueError, TypeError) as err:  # truncated or edited by hand
+        missing, record = [f"unreadable JSON ({err})"], None
+    if missing:
+        redo = ("delete it to run that trial again" if path.name != "study.json"
+                else "choose another --out, or restore it")
+        raise ValueError(f"{path}: not a valid record (missing {', '.join(missing)}); {redo}")
+    return record
 
 
 def _outcome(result: Callable[[], dict]) -> tuple[dict | None, Exception | None]:
@@ -245,7 +259,13 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         The summary.
     """
     spec = get_study(study) if isinstance(study, str) else study
-    methods = list(methods or spec.default_methods)
+    methods = list(spec.default_methods if methods is None else methods)
+    if not methods:
+        raise ValueError(f"methods: none given; known for study {spec.name!r}: "
+                         f"{', '.join(spec.methods)}")
+    twice = sorted({m for m in methods if methods.count(m) > 1})
+    if twice:  # each trial would run, and be counted, once per mention
+        raise ValueError(f"methods: {', '.join(twice)} given more than once")
     unknown = [m for m in methods if m not in spec.methods]
     if unknown:
         raise ValueError(f"methods: unknown for study {spec.name!r}: {', '.join(unknown)}; "
@@ -254,19 +274,26 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     # checked before study.json is written: a bad seed is no failed trial to rerun
     seed = _count("seed", seed, 0)
     jobs = (os.cpu_count() or 1) if jobs is None else _count("jobs", jobs, 1)
-    cfg = _jsonable({**spec.settings, **(settings or {})})
-    if "true_weights" in cfg:
+    merged = {**spec.settings, **(settings or {})}
+    if "true_weights" in merged:  # checked before JSON turns inf into null
         from mfal.mwal import simplex_weights
 
-        n = len(spec.settings.get("true_weights", cfg["true_weights"]))
-        cfg["true_weights"] = simplex_weights(cfg["true_weights"], n, name="true_weights").tolist()
+        n = len(spec.settings.get("true_weights", merged["true_weights"]))
+        w = simplex_weights(merged["true_weights"], n, name="true_weights")
+        # 12 digits: (5, 0.3, 4.7) is the study of (0.5, 0.03, 0.47), not 0.47000000000000003
+        merged["true_weights"] = [float(f"{v:.12g}") for v in w]
+    cfg = _jsonable(merged)
     if spec.check is not None:
         spec.check(cfg)
     out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"out: cannot use {str(out)!r} as the output folder ({err})") from None
     identity = {"study": spec.name, "seed": seed, "settings": cfg}
     ident_path = out / "study.json"
     if ident_path.exists():
-        if json.loads(ident_path.read_text()) != identity:
+        if _read_record(ident_path, ("study", "seed", "settings")) != identity:
             raise ValueError(f"out: {out} holds a study with other settings or seed; "
                              "choose another --out or delete it")
     else:
@@ -277,7 +304,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         for t in range(1 if m in spec.seed_independent else int(trials)):
             path = out / "trials" / m / f"{t:04d}.json"
             if path.exists():
-                records[m].append(json.loads(path.read_text()))
+                records[m].append(_read_record(path, ("method", "trial", "metrics")))
             else:
                 todo.append((m, t))
 
@@ -323,11 +350,17 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
             with ProcessPoolExecutor(max_workers=jobs,
                                      mp_context=mp.get_context("spawn")) as pool:
                 futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
-                for fut in as_completed(futures):
-                    # exception(), not result(): the pool's one BrokenProcessPool, raised
-                    # once per pending trial, would grow a traceback per trial
-                    error = fut.exception()
-                    finish(futures[fut], fut.result() if error is None else None, error)
+                try:
+                    for fut in as_completed(futures):
+                        # exception(), not result(): the pool's one BrokenProcessPool, raised
+                        # once per pending trial, would grow a traceback per trial
+                        error = fut.exception()
+                        finish(futures[fut], fut.result() if error is None else None, error)
+                except KeyboardInterrupt:  # stop now: the pool's exit would run the queue,
+                    pool.shutdown(wait=False, cancel_futures=True)  # and the interpreter's
+                    for worker in mp.active_children():           # wait for running trials
+                        worker.terminate()
+                    raise
     if failed:
         raise failed.error(len(todo), sum(map(len, records.values())), out / "trials")
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)

@@ -91,7 +91,8 @@ class FailedTrials:
             parts.append(f"{_trials(len(unsaved), 'finished')} could not be saved ("
                          + listing(unsaved, lambda m, t, p, e: f"{m} trial {t}: {p}: {_reason(e)}")
                          + ")")
-        message = (f"{'; '.join(parts)}; no summary is written; {_trials(saved, 'finished')} "
+        message = (f"{'; '.join(parts)}; no new summary is written (a summary.json already "
+                   f"there is an earlier run's); {_trials(saved, 'finished')} "
                    f"{'is' if saved == 1 else 'are'} saved under {trials_dir} and a rerun "
                    "resumes from them")
         lost = sorted([*raised, *broken, *((m, t, e) for m, t, _, e in unsaved)],

@@ -124,8 +124,8 @@ def test_multi_line_errors_give_a_one_line_message_and_keep_the_full_text(tmp_pa
     message = str(info.value)
     assert "\n" not in message
     assert message == (f"2 of 5 trials failed (a trial 1: ValueError: bad draw {draws[1]:.3f}; "
-                       f"a trial 4: ValueError: bad draw {draws[4]:.3f}); no summary is "
-                       f"written; 3 finished trials are saved under {tmp_path / 'trials'} and "
+                       f"a trial 4: ValueError: bad draw {draws[4]:.3f}); no new summary is "
+                       f"written (a summary.json already there is an earlier run's); 3 finished trials are saved under {tmp_path / 'trials'} and "
                        "a rerun resumes from them")
     full = [(m, t, str(e)) for m, t, e in info.value.failures]
     assert full == [("a", t, f"bad draw {draws[t]:.3f}\nsecond line of the message\nthird line")
@@ -185,7 +185,8 @@ def test_a_trial_that_cannot_be_written_stops_no_other(tmp_path, monkeypatch, jo
         run_study(study, trials=5, out=tmp_path / "o", jobs=jobs, progress=False)
     assert str(info.value) == (
         f"1 finished trial could not be saved (a trial 2: {bad}: OSError: [Errno 28] No space "
-        f"left on device: '{bad}'); no summary is written; 4 finished trials are saved under "
+        f"left on device: '{bad}'); no new summary is written (a summary.json already "
+        f"there is an earlier run's); 4 finished trials are saved under "
         f"{tmp_path / 'o' / 'trials'} and a rerun resumes from them")
     assert [(m, t, p, e.errno) for m, t, p, e in info.value.unsaved] == [("a", 2, bad, 28)]
     assert [(m, t) for m, t, _ in info.value.failures] == [("a", 2)]

@@ -1,0 +1,112 @@
+"""Running studies as a user does: options refused by name, corrupt files, Ctrl-C."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from studies.cli import main
+from studies.runner import STUDIES, Study, run_study
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _draw(settings, rng):
+    time.sleep(settings["sleep"])
+    return {"metrics": {"weight_error": float(rng.random())}}
+
+
+USER = Study(name="user", settings={"true_weights": [0.5, 0.03, 0.47], "sleep": 0.0},
+             methods={"a": _draw, "b": _draw}, default_methods=("a", "b"),
+             table=lambda s: f"user {s['trials']}\n")
+STUDIES["user"] = "test_study_inputs:USER"
+
+
+def run(tmp_path, **kw):
+    return run_study("user", **{"trials": 2, "out": tmp_path / "s", "jobs": 1,
+                                "progress": False, **kw})
+
+
+@pytest.mark.parametrize("methods, message", [
+    (["a", "a"], "methods: a given more than once"),
+    ([], "methods: none given"),
+])
+def test_methods_repeated_or_none(tmp_path, methods, message):
+    with pytest.raises(ValueError, match=message):
+        run(tmp_path, methods=methods)
+
+
+@pytest.mark.parametrize("option", ["--methods=", "--out="])
+def test_cli_refuses_an_empty_option(tmp_path, option, capsys):
+    assert main(["study", "lqr", "--trials", "1", option]) == 2
+    assert f"{option[:-1]}: empty" in capsys.readouterr().err
+
+
+def test_out_that_is_a_file(tmp_path):
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(ValueError, match="out: cannot use .* as the output folder"):
+        run(tmp_path, out=tmp_path / "afile")
+
+
+@pytest.mark.parametrize("content", ["", '{"method": "a", "trial": 1}'])
+def test_a_corrupt_trial_file_is_named_with_the_remedy(tmp_path, content):
+    run(tmp_path)
+    bad = tmp_path / "s" / "trials" / "a" / "0001.json"
+    bad.write_text(content)
+    with pytest.raises(ValueError, match=r"0001.json: not a valid record .*delete it"):
+        run(tmp_path)
+    bad.unlink()
+    assert len(run(tmp_path)["methods"]["a"]["weight_error"]["values"]) == 2
+
+
+def test_true_weights_that_differ_by_scale_are_one_study(tmp_path):
+    first = run(tmp_path, settings={"true_weights": [0.5, 0.03, 0.47]})
+    again = run(tmp_path, settings={"true_weights": [5, 0.3, 4.7]})  # no "other settings"
+    assert again["settings"]["true_weights"] == [0.5, 0.03, 0.47] == first["settings"][
+        "true_weights"]
+
+
+def test_infinite_true_weights_are_reported_as_given(tmp_path):
+    with pytest.raises(ValueError, match=r"got \[inf, 1.0, 1.0\]"):
+        run(tmp_path, settings={"true_weights": [float("inf"), 1, 1]})
+
+
+def test_bad_plot_paths_are_refused_before_the_solve(tmp_path, capsys):
+    assert main(["solve", "point-mass", "--plot", str(tmp_path / "plot")]) == 2
+    assert "needs a figure suffix" in capsys.readouterr().err
+    assert main(["solve", "point-mass", "--plot", str(tmp_path / "no" / "p.png")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_sigint_to_the_parent_stops_a_pooled_run_at_once(tmp_path):
+    out = tmp_path / "s"
+    code = (f"import signal, sys; sys.path[:0] = [{str(ROOT / 'tests')!r}, {str(ROOT)!r}]\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "from studies.runner import run_study\n"
+            "import test_study_inputs\n"
+            "if __name__ == '__main__':\n"
+            "    try:\n"
+            f"        run_study('user', trials=40, out={str(out)!r}, jobs=2, progress=False,\n"
+            "                  settings={'sleep': 1.0})\n"
+            "    except KeyboardInterrupt:\n"
+            "        sys.exit(130)\n")
+    script = tmp_path / "run.py"
+    script.write_text(code)
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT)
+    t0 = time.time()
+    while len(list(out.glob("trials/*/*.json"))) < 2:
+        assert time.time() - t0 < 60 and proc.poll() is None
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGINT)
+    t_kill = time.time()
+    assert proc.wait(timeout=60) == 130
+    assert time.time() - t_kill < 10  # the other 78 trials would take 39 s on two workers
+    done = len(list(out.glob("trials/*/*.json")))
+    assert 2 <= done < 30
+    for path in out.glob("trials/*/*.json"):
+        assert "metrics" in json.loads(path.read_text())
