@@ -125,8 +125,9 @@ def test_multi_line_errors_give_a_one_line_message_and_keep_the_full_text(tmp_pa
     assert "\n" not in message
     assert message == (f"2 of 5 trials failed (a trial 1: ValueError: bad draw {draws[1]:.3f}; "
                        f"a trial 4: ValueError: bad draw {draws[4]:.3f}); no new summary is "
-                       f"written (a summary.json already there is an earlier run's); 3 finished trials are saved under {tmp_path / 'trials'} and "
-                       "a rerun resumes from them")
+                       f"written (a summary.json already there is an earlier run's); 3 "
+                       f"finished trials are saved under {tmp_path / 'trials'} and a rerun "
+                       "resumes from them")
     full = [(m, t, str(e)) for m, t, e in info.value.failures]
     assert full == [("a", t, f"bad draw {draws[t]:.3f}\nsecond line of the message\nthird line")
                     for t in (1, 4)]
