@@ -357,6 +357,9 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
             raise ValueError(f"{name}: must be a positive integer, got {v}")
     if second_order not in (False, True, "rhs"):
         raise ValueError(f"second_order: expected False, True or 'rhs', got {second_order!r}")
+    for name, v in (("compile", compile), ("expand", expand), ("node_shift", node_shift)):
+        if not (isinstance(v, (bool, np.bool_)) or (v is None and name != "node_shift")):
+            raise ValueError(f"{name}: expected True or False, got {v!r}")
     automatic = compile is None
     compile = shutil.which("gcc") is not None if automatic else bool(compile)
     opts = {"hessian": hessian, "second_order": second_order,

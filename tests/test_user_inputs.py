@@ -140,3 +140,9 @@ def test_the_c_loops_log_equals_the_python_loops_list():
     assert native.log == python.log and python.log == native.log
     assert json.loads(json.dumps(list(native.log)))[0]["iteration"] == 1
     assert native.log != python.log[:-1]
+
+
+@pytest.mark.parametrize("option", ["compile", "expand", "node_shift"])
+def test_boolean_build_options_are_not_taken_as_truthy(option):
+    with pytest.raises(ValueError, match=f"{option}: expected True or False, got 'yes'"):
+        solve_ilqg(problem(), **{option: "yes"})
