@@ -99,16 +99,18 @@ def load_demonstrations(path) -> Demonstrations:
     last row (step ``N``) has empty controls.
     """
     path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: path: no such file")
     if path.suffix == ".npz":
         try:
             with np.load(path, allow_pickle=False) as f:
                 missing = {"x", "u", "dt"} - set(f.files)
                 if missing:
                     raise ValueError(f"{path}: missing array(s) {', '.join(sorted(missing))}")
-                if f["dt"].shape != ():
+                if f["dt"].size != 1:
                     raise ValueError(f"{path}: dt: expected one number, got shape "
                                      f"{f['dt'].shape}")
-                return Demonstrations(f["x"], f["u"], float(f["dt"]))
+                return Demonstrations(f["x"], f["u"], float(f["dt"].ravel()[0]))
         except (OSError, EOFError, zipfile.BadZipFile) as err:
             raise ValueError(f"{path}: not a readable .npz file ({err or type(err).__name__})"
                              ) from None
@@ -122,7 +124,20 @@ def load_demonstrations(path) -> Demonstrations:
             raise ValueError(f"{path}: dt: not a number of seconds: {first[5:]!r}") from None
         reader = csv.reader(fh)
         header = [c.strip() for c in next(reader, [])]
-        rows = [dict(zip(header, r)) for r in reader]
+        while header and not header[-1]:  # a trailing comma
+            header.pop()
+        rows = []
+        for r in reader:
+            cells = [c.strip() for c in r]
+            while len(cells) > len(header) and not cells[-1]:
+                cells.pop()
+            if not any(cells):  # blank lines, as csv.DictReader skips them
+                continue
+            if len(cells) > len(header):
+                raise ValueError(f"{path}: line {reader.line_num + 1}: {len(cells)} values, "
+                                 f"the header names {len(header)} columns")
+            # a short row leaves its last cells empty: fine for a trajectory's final controls
+            rows.append(dict(zip(header, cells + [""] * (len(header) - len(cells)))))
     if not rows:
         raise ValueError(f"{path}: no data rows")
     xs, us = _numbered(path, header, "x"), _numbered(path, header, "u")

@@ -111,7 +111,9 @@ def _impact_times(rec: Recording, smoothing: Smoothing, method: str, target: flo
     # the guess is late by up to ~(a_before - a_after) s^2 / dv (detect_impact): 10 ms
     # for a 1 rad/s drop, so the search spans half a cut-off period, not a few samples
     period = int(np.ceil(rec.sample_rate / smoothing.angle_cutoff))
-    search = max(3, -(-period // 2))
+    i = int(np.argmin(np.abs(rec.time - guess)))
+    room = min(i, rec.time.size - 1 - i) - 4  # each split keeps a cubic's 4 samples a side
+    search = max(3, min(-(-period // 2), room))  # a trial cut soon after the ball: narrower
     contact = contact_time(rec.time, rec.angle, guess, half_width=max(2 * period, search + 5),
                            search=search)
     if method == "deceleration":
@@ -137,8 +139,10 @@ def impact_time(recording: Recording, smoothing: Smoothing = Smoothing(),
     ``"deceleration"``: the ball's contact, the step in velocity: the strongest
     deceleration of the smoothed velocity refined by :func:`mfal.impact.contact_time`
     on the raw angle, two angle cut-off periods either side, searched within half a
-    period of it (the strongest deceleration alone is late by ``(a_before - a_after)
-    s^2 / dv``, see :func:`detect_impact`: 10 ms for a 1 rad/s drop at 50 Hz).
+    period of it, or at least 3 samples (the strongest deceleration alone is late by
+    ``(a_before - a_after) s^2 / dv``, see :func:`detect_impact`: 10 ms for a 1 rad/s
+    drop at 50 Hz).  A trial that ends sooner after the estimate is searched as far as
+    it reaches; one with fewer than 7 samples after it is refused.
     ``"peak_velocity"``: the largest velocity before that contact, on the angle smoothed
     up to the contact.  It is the contact only if the paddle still accelerates there; a
     paddle slowing before the ball peaks earlier (the simulated expert 23-25 ms early).

@@ -17,8 +17,8 @@ users in ``docs/recordings.md``.
 from __future__ import annotations
 
 import csv
-import difflib
 import io
+import re
 import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -83,12 +83,10 @@ class Recording:
                              f"{len(channels)}: {list(channels)}")
         if len(set(channels)) != len(channels):
             raise ValueError(f"{where}: channels: duplicate names in {list(channels)}")
-        odd = [c for c in channels if c in ("time", "angle") or not c or c != c.strip()
-               or any(ch in c for ch in ',"\n\r#')]
-        if odd:  # a file could not give them back
-            raise ValueError(f"{where}: channels: names {odd} are not usable (not 'time' or "
-                             f"'angle', not empty, no surrounding spaces, commas, quotes or "
-                             f"'#')")
+        odd = [c for c in channels if c in ("time", "angle") or not c.strip()]
+        if odd:  # the columns of a file could not tell them apart
+            raise ValueError(f"{where}: channels: names {odd} are not usable (the time and "
+                             f"angle columns have those names; a name must not be empty)")
         if not (t.size == angle.size == emg.shape[0]):
             raise ValueError(f"{where}: time ({t.size}), angle ({angle.size}) and emg "
                              f"({emg.shape[0]}) must have the same number of samples")
@@ -103,10 +101,11 @@ class Recording:
         if not (np.isfinite(rate) and rate > 0):
             raise ValueError(f"{where}: sample_rate: must be positive and finite, got {rate}")
         _check_clock(where, t, rate)
-        clash = sorted(set(map(str, self.metadata)) & set(_RESERVED))
-        if clash:  # in a file they would override the trial's own fields on reload
-            raise ValueError(f"{where}: metadata: keys {clash} are reserved for the recording's "
-                             f"own fields; pass those as arguments or rename the keys")
+        clash = sorted(k for k in map(str, self.metadata) if _reserved_variant(k))
+        if clash:  # in a file they would override the trial's own fields, or look misspelt
+            raise ValueError(f"{where}: metadata: keys {clash} are (variants of) the reserved "
+                             f"{sorted({_reserved_variant(k) for k in clash})}; pass those as "
+                             f"arguments or rename the keys")
         set_ = object.__setattr__
         for name, value in (("time", t), ("angle", angle), ("emg", emg), ("channels", channels),
                             ("sample_rate", rate), ("start_label", label),
@@ -128,6 +127,14 @@ class Recording:
         cols = [self.channels.index(c) for c in channels]
         return Recording(self.time, self.angle, self.emg[:, cols], channels, self.sample_rate,
                          self.kind, self.start_label, self.source, self.metadata)
+
+
+def _reserved_variant(key: str) -> str | None:
+    """The reserved key that ``key`` is, up to case, ``-``/space for ``_`` and a plural s."""
+    def norm(k):
+        k = re.sub(r"[-\s]+", "_", k.strip().lower())
+        return k[:-1] if k.endswith("s") else k
+    return next((r for r in _RESERVED if norm(r) == norm(key)), None)
 
 
 def label_key(label) -> float | str:
@@ -202,10 +209,10 @@ def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
             key, value = (part.strip() for part in entry.split("=", 1))
             if key in meta:
                 raise ValueError(f"{path}: metadata line {i + 1}: key {key!r} given twice")
-            near = difflib.get_close_matches(key, _RESERVED, n=1, cutoff=0.8)
-            if near and near[0] != key:
+            near = _reserved_variant(key)
+            if near and near != key:
                 raise ValueError(f"{path}: metadata line {i + 1}: key {key!r} looks like a "
-                                 f"misspelt {near[0]!r}; fix it or choose a distinct name")
+                                 f"misspelt {near!r}; fix it or choose a distinct name")
             meta[key] = value
         i += 1
     if i >= len(lines):
@@ -344,6 +351,11 @@ def save_recording(recording: Recording, path) -> Path:
         for key, value in meta.items():
             if any(ch in str(key) + str(value) for ch in "\n\r") or "=" in str(key):
                 raise ValueError(f"metadata: key {key!r} or its value cannot be written to CSV")
+        odd = [c for c in recording.channels
+               if c != c.strip() or any(ch in c for ch in ',"\n\r')]
+        if odd:  # the header would split or strip them
+            raise ValueError(f"{path}: channels: names {odd} cannot be written to CSV (commas, "
+                             f"quotes, line breaks or surrounding spaces); write .npz")
         data = np.column_stack([recording.time, recording.angle, recording.emg])
         head = "".join(f"# {k}={v}\n" for k, v in meta.items())
         head += ",".join(("time", "angle") + recording.channels) + "\n"

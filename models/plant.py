@@ -94,8 +94,11 @@ class Plant:
         if isinstance(rhs, (list, tuple)):
             rhs = ca.vertcat(*rhs)
         if not isinstance(rhs, ca.SX):
-            raise ValueError(f"rhs: expected a casadi.SX column (one vertcat), "
-                             f"got {type(rhs).__name__}")
+            try:  # a DM, a numpy array (of numbers or of SX entries)
+                rhs = ca.SX(rhs)
+            except Exception:
+                raise ValueError(f"rhs: expected a casadi.SX column (one vertcat), "
+                                 f"got {type(rhs).__name__}") from None
         if rhs.shape != state.shape:
             raise ValueError(f"rhs: expected shape {state.shape} (like state), got {rhs.shape}")
         symbols = ca.symvar(ca.vertcat(state, control))

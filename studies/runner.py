@@ -275,6 +275,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     seed = _count("seed", seed, 0)
     jobs = (os.cpu_count() or 1) if jobs is None else _count("jobs", jobs, 1)
     merged = {**spec.settings, **(settings or {})}
+    unrounded = None
     if "true_weights" in merged:  # checked before JSON turns inf into null
         from mfal.mwal import simplex_weights
 
@@ -282,6 +283,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
         w = simplex_weights(merged["true_weights"], n, name="true_weights")
         # 12 digits: (5, 0.3, 4.7) is the study of (0.5, 0.03, 0.47), not 0.47000000000000003
         merged["true_weights"] = [float(f"{v:.12g}") for v in w]
+        unrounded = w.tolist()
     cfg = _jsonable(merged)
     if spec.check is not None:
         spec.check(cfg)
@@ -293,7 +295,12 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     identity = {"study": spec.name, "seed": seed, "settings": cfg}
     ident_path = out / "study.json"
     if ident_path.exists():
-        if _read_record(ident_path, ("study", "seed", "settings")) != identity:
+        stored = _read_record(ident_path, ("study", "seed", "settings"))
+        # a folder written before the rounding holds the unrounded weights: its own study
+        older = {**identity, "settings": {**cfg, "true_weights": unrounded}}
+        if unrounded is not None and stored == older:
+            cfg = stored["settings"]
+        elif stored != identity:
             raise ValueError(f"out: {out} holds a study with other settings or seed; "
                              "choose another --out or delete it")
     else:
@@ -347,6 +354,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
                 finish(task, *_outcome(lambda a=a: execute_trial(*a)))
         else:
             import multiprocessing as mp
+            theirs = set(mp.active_children())  # the caller's own processes are left alone
             with ProcessPoolExecutor(max_workers=jobs,
                                      mp_context=mp.get_context("spawn")) as pool:
                 futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
@@ -358,8 +366,8 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
                         finish(futures[fut], fut.result() if error is None else None, error)
                 except KeyboardInterrupt:  # stop now: the pool's exit would run the queue,
                     pool.shutdown(wait=False, cancel_futures=True)  # and the interpreter's
-                    for worker in mp.active_children():           # wait for running trials
-                        worker.terminate()
+                    for worker in set(mp.active_children()) - theirs:  # wait for the
+                        worker.terminate()                               # running trials
                     raise
     if failed:
         raise failed.error(len(todo), sum(map(len, records.values())), out / "trials")

@@ -62,11 +62,40 @@ def test_csv_headers_and_metadata_that_would_lose_data(tmp_path, text, message):
         load_recording(write(tmp_path / "r.csv", text))
 
 
-@pytest.mark.parametrize("name", ["time", "angle", "a,b", " u1", "", 'say "hi"'])
-def test_channel_names_that_cannot_round_trip_are_refused(name):
+@pytest.mark.parametrize("name", ["time", "angle", "", "  "])
+def test_channel_names_no_file_can_hold_are_refused(name):
     t = np.arange(10) / 500
     with pytest.raises(ValueError, match="channels: names .* are not usable"):
         Recording(t, 0 * t, np.ones((10, 1)), (name,), 500, "babbling")
+
+
+@pytest.mark.parametrize("name", ["a,b", " u1", 'say "hi"'])
+def test_channel_names_csv_cannot_hold_go_to_npz(tmp_path, name):
+    t = np.arange(10) / 500
+    rec = Recording(t, 0 * t, np.ones((10, 1)), (name,), 500, "babbling")
+    with pytest.raises(ValueError, match="cannot be written to CSV"):
+        save_recording(rec, tmp_path / "r.csv")
+    assert load_recording(save_recording(rec, tmp_path / "r.npz")).channels == (name,)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_names_and_keys_that_only_resemble_reserved_ones_round_trip(tmp_path, suffix):
+    t = np.arange(10) / 500
+    meta = {"emg_sample_rate": "2000", "sample_date": "2026-12-17", "sample_rate_hz": "500"}
+    rec = Recording(t, 0 * t, np.ones((10, 1)), ("EMG #1",), 500, "babbling", metadata=meta)
+    back = load_recording(save_recording(rec, tmp_path / f"r{suffix}"))
+    assert back.channels == ("EMG #1",) and back.metadata == meta
+    with pytest.raises(ValueError, match=r"variants of\) the reserved \['angle_unit'\]"):
+        Recording(t, 0 * t, np.ones((10, 1)), ("u1",), 500, "babbling",
+                  metadata={"Angle-Units": "deg"})
+
+
+def test_a_trial_cut_soon_after_the_ball_is_searched_as_far_as_it_reaches():
+    rec = hit(500)
+    keep = rec.time <= T_CONTACT + 0.02  # 10 samples after the contact
+    short = Recording(rec.time[keep], rec.angle[keep], rec.emg[keep], rec.channels, 500,
+                      "demonstration", "-20")
+    assert abs(impact_time(short) - T_CONTACT) < 1e-6
 
 
 @pytest.mark.parametrize("content, message", [
@@ -102,6 +131,17 @@ def test_loading_one_kind_does_not_judge_the_other(tmp_path):
         load_recordings(tmp_path, kind="babbling", min_duration=-1.0)
 
 
+@pytest.mark.parametrize("text", [
+    "# dt=0.02\ntrajectory,step,x0,u0\n0,0,1,1\n0,1,1,\n\n",           # a trailing blank line
+    "# dt=0.02\ntrajectory,step,x0,u0\n0,0,1,1\n\n0,1,1,\n",           # one in between
+    "# dt=0.02\ntrajectory,step,x0,u0\n0,0,1,1\n0,1,1\n",               # no empty final cell
+    "# dt=0.02\ntrajectory,step,x0,u0,\n0,0,1,1,\n0,1,1,,\n",           # trailing commas
+])
+def test_demonstration_csv_layouts_that_read(tmp_path, text):
+    d = load_demonstrations(write(tmp_path / "d.csv", text))
+    assert d.x.tolist() == [[[1.0], [1.0]]] and d.u.tolist() == [[[1.0]]]
+
+
 def test_demonstration_csv_columns_by_index_not_by_order(tmp_path):
     text = "# dt=0.02\ntrajectory,step,x1,x0,u0\n0,0,10,20,1\n0,1,11,21,\n"
     d = load_demonstrations(write(tmp_path / "d.csv", text))
@@ -114,6 +154,8 @@ def test_demonstration_csv_columns_by_index_not_by_order(tmp_path):
     ("# dt=0.02\ntrajectory,step,x0,x0,u0\n0,0,1,2,1\n0,1,1,2,\n", "without gaps or repeats"),
     ("# dt=0.02\ntrajectory,x0,u0\n0,1,1\n0,1,\n", r"missing \['step'\]"),
     ("# dt=20ms\ntrajectory,step,x0,u0\n0,0,1,1\n0,1,1,\n", "dt: not a number of seconds"),
+    ("# dt=0.02\ntrajectory,step,x0,u0\n0,0,1,1,7\n0,1,1,\n", "line 3: 5 values, the header"),
+    ("# dt=0.02\ntrajectory,step,x0,u0\n0,0,1\n0,1,1,\n", "non-numeric entry"),
 ])
 def test_bad_demonstration_csv(tmp_path, text, message):
     with pytest.raises(ValueError, match=message):

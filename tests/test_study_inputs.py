@@ -1,7 +1,9 @@
 """Running studies as a user does: options refused by name, corrupt files, Ctrl-C."""
 
 import json
+import multiprocessing as mp
 import os
+import threading
 import signal
 import subprocess
 import sys
@@ -25,6 +27,8 @@ USER = Study(name="user", settings={"true_weights": [0.5, 0.03, 0.47], "sleep": 
              methods={"a": _draw, "b": _draw}, default_methods=("a", "b"),
              table=lambda s: f"user {s['trials']}\n")
 STUDIES["user"] = "test_study_inputs:USER"
+POOLED = Study(name="pooled", settings={"sleep": 1.0}, methods={"a": _draw, "b": _draw},
+               default_methods=("a", "b"))  # unregistered: sent whole to the workers
 
 
 def run(tmp_path, **kw):
@@ -110,3 +114,37 @@ def test_sigint_to_the_parent_stops_a_pooled_run_at_once(tmp_path):
     assert 2 <= done < 30
     for path in out.glob("trials/*/*.json"):
         assert "metrics" in json.loads(path.read_text())
+
+
+def test_a_folder_from_before_the_rounding_resumes(tmp_path):
+    third = 1 / 3  # stored unrounded by the runner before the 12-digit rounding
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "study.json").write_text(json.dumps(
+        {"study": "user", "seed": 0, "settings": {**USER.settings,
+                                                  "true_weights": [third] * 3}}))
+    summary = run(tmp_path, settings={"true_weights": [1, 1, 1]})
+    assert summary["settings"]["true_weights"] == [third] * 3
+
+
+def _idle(seconds):
+    time.sleep(seconds)
+
+
+def test_ctrl_c_in_a_pooled_run_leaves_the_callers_processes(tmp_path):
+    mine = mp.get_context("spawn").Process(target=_idle, args=(30,))
+    mine.start()
+    out = tmp_path / "s"
+
+    def interrupt():
+        while len(list(out.glob("trials/*/*.json"))) < 2:
+            time.sleep(0.05)
+        signal.raise_signal(signal.SIGINT)
+    threading.Thread(target=interrupt, daemon=True).start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_study(POOLED, trials=40, out=out, jobs=2, progress=False)
+        mine.join(timeout=1.0)  # a terminated process would be gone by now
+        assert mine.is_alive() and mine.exitcode is None
+    finally:
+        mine.terminate()

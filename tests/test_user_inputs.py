@@ -91,6 +91,8 @@ def test_plant_refusals_name_the_field():
         Plant("p", ca.vertcat(q, qdot), q, ca.vertcat(qdot, q), (-1, 1))
     with pytest.raises(ValueError, match="rhs: expected a casadi.SX column"):
         Plant("p", ca.vertcat(q, qdot), u, "qdot, u", (-1, 1))
+    for constant in (ca.DM.zeros(2), np.zeros(2), np.array([qdot, u], dtype=object)):
+        assert Plant("p", ca.vertcat(q, qdot), u, constant, (-1, 1)).rhs.shape == (2, 1)
     listed = Plant("p", ca.vertcat(q, qdot), u, [qdot, u - qdot], (-1, 1))  # a list is vertcat
     assert np.allclose(listed.simulate([0, 0], [[1.0]], 0.1)[-1], [0.004837, 0.095163],
                        atol=1e-6)
