@@ -1,9 +1,7 @@
 """Running studies as a user does: options refused by name, corrupt files, Ctrl-C."""
 
 import json
-import multiprocessing as mp
 import os
-import threading
 import signal
 import subprocess
 import sys
@@ -87,18 +85,26 @@ def test_bad_plot_paths_are_refused_before_the_solve(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_sigint_to_the_parent_stops_a_pooled_run_at_once(tmp_path):
+def test_sigint_to_the_parent_stops_a_pooled_run_at_once_and_only_its_workers(tmp_path):
     out = tmp_path / "s"
-    code = (f"import signal, sys; sys.path[:0] = [{str(ROOT / 'tests')!r}, {str(ROOT)!r}]\n"
+    # the child also runs a process of its own, which the interrupt must leave alone
+    code = (f"import signal, sys, time; sys.path[:0] = [{str(ROOT / 'tests')!r}, "
+            f"{str(ROOT)!r}]\n"
             "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "import multiprocessing as mp\n"
             "from studies.runner import run_study\n"
             "import test_study_inputs\n"
             "if __name__ == '__main__':\n"
+            "    mine = mp.get_context('spawn').Process(target=time.sleep, args=(60,))\n"
+            "    mine.start()\n"
             "    try:\n"
             f"        run_study('user', trials=40, out={str(out)!r}, jobs=2, progress=False,\n"
             "                  settings={'sleep': 1.0})\n"
             "    except KeyboardInterrupt:\n"
-            "        sys.exit(130)\n")
+            "        mine.join(timeout=1.0)  # a terminated process would be gone by now\n"
+            "        alive = mine.is_alive()\n"
+            "        mine.terminate()\n"
+            "        sys.exit(130 if alive else 3)\n")
     script = tmp_path / "run.py"
     script.write_text(code)
     proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT)
@@ -108,7 +114,7 @@ def test_sigint_to_the_parent_stops_a_pooled_run_at_once(tmp_path):
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGINT)
     t_kill = time.time()
-    assert proc.wait(timeout=60) == 130
+    assert proc.wait(timeout=60) == 130  # 3: the child's own process was terminated too
     assert time.time() - t_kill < 10  # the other 78 trials would take 39 s on two workers
     done = len(list(out.glob("trials/*/*.json")))
     assert 2 <= done < 30
@@ -126,25 +132,3 @@ def test_a_folder_from_before_the_rounding_resumes(tmp_path):
     summary = run(tmp_path, settings={"true_weights": [1, 1, 1]})
     assert summary["settings"]["true_weights"] == [third] * 3
 
-
-def _idle(seconds):
-    time.sleep(seconds)
-
-
-def test_ctrl_c_in_a_pooled_run_leaves_the_callers_processes(tmp_path):
-    mine = mp.get_context("spawn").Process(target=_idle, args=(30,))
-    mine.start()
-    out = tmp_path / "s"
-
-    def interrupt():
-        while len(list(out.glob("trials/*/*.json"))) < 2:
-            time.sleep(0.05)
-        signal.raise_signal(signal.SIGINT)
-    threading.Thread(target=interrupt, daemon=True).start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            run_study(POOLED, trials=40, out=out, jobs=2, progress=False)
-        mine.join(timeout=1.0)  # a terminated process would be gone by now
-        assert mine.is_alive() and mine.exitcode is None
-    finally:
-        mine.terminate()
