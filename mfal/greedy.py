@@ -38,9 +38,10 @@ def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
     ``H`` is indefinite.  Raises ``ValueError`` when unbounded below.
     """
     P, nu = g.shape
-    lower, upper = np.broadcast_to(lower, (nu,)), np.broadcast_to(upper, (nu,))
+    lower, upper = _check_box(lower, upper, nu)
     if nu == 2 and np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)):
         return _box_qp_2d(H, g, c, lower, upper)
+    H = 0.5 * (H + np.swapaxes(H, 1, 2))  # u^T H u reads only the symmetric part
     best_u, best_q = np.full((P, nu), np.nan), np.full(P, np.inf)
     scale = np.maximum(np.abs(H).reshape(P, -1).max(axis=1), 1e-300)
     for faces in np.ndindex(*(3,) * nu):  # 0 free, 1 at lower, 2 at upper
@@ -57,6 +58,10 @@ def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
             rhs = -(g[:, free] + 2.0 * np.einsum("pij,pj->pi", H[:, free][:, :, fixed],
                                                  u[:, fixed]))
             ok, sol = _stationary_point(Hff, rhs, scale)
+            if not ok.all():  # a flat direction: bounded below only if the slope is 0 there
+                rest = ~ok
+                ok_s, sol_s = _singular_stationary_point(Hff[rest], rhs[rest], scale[rest])
+                ok[rest], sol[rest] = ok_s, sol_s
             ok &= _inside(sol, lower[free], upper[free])
             u[:, free] = np.clip(sol, lower[free], upper[free])
         q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
@@ -157,6 +162,33 @@ def _stationary_point(Hff, rhs, scale) -> tuple[np.ndarray, np.ndarray]:
     return ok, sol
 
 
+def _singular_stationary_point(Hff, rhs, scale) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``Hff`` is positive semi-definite and singular: the least-norm solution of
+    ``2 Hff u = rhs`` when it is consistent (the quadratic is then bounded below on the
+    face, flat along the null space), else ``ok = False``."""
+    w, V = np.linalg.eigh(0.5 * (Hff + np.swapaxes(Hff, 1, 2)))
+    tiny = 1e-12 * scale[:, None]
+    psd = w[:, 0] > -tiny[:, 0]
+    inv = np.where(w > tiny, 0.5 / np.where(w > tiny, w, 1.0), 0.0)
+    coef = np.einsum("pji,pj->pi", V, rhs)
+    sol = np.einsum("pij,pj->pi", V, inv * coef)
+    # consistent: rhs has no part along the null space, up to rounding
+    null_part = np.where(w > tiny, 0.0, coef)
+    size = np.abs(rhs).max(axis=1) + scale * np.abs(sol).max(axis=1) + 1e-300
+    ok = psd & (np.abs(null_part).max(axis=1) <= 1e-9 * size)
+    return ok, sol
+
+
+def _check_box(lower, upper, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """The control box as two (nu,) arrays; NaN or ``lo > hi`` is a ValueError."""
+    lower = np.broadcast_to(np.asarray(lower, float), (nu,))
+    upper = np.broadcast_to(np.asarray(upper, float), (nu,))
+    if np.isnan(lower).any() or np.isnan(upper).any() or np.any(lower > upper):
+        raise ValueError(f"control_bounds: need lo <= hi without NaN, got {lower.tolist()}, "
+                         f"{upper.tolist()}")
+    return lower, upper
+
+
 class GreedyStep:
     """``argmin_u phi(x, u)^T theta`` over the control box at a fixed set of states.
 
@@ -190,8 +222,7 @@ class GreedyStep:
                  refine: int = 2, closed_form: bool | None = None, support=None,
                  support_radius: float | None = None):
         self.basis, self.states = basis, np.asarray(states, float)
-        self.lower = np.atleast_1d(np.asarray(lower, float))
-        self.upper = np.atleast_1d(np.asarray(upper, float))
+        self.lower, self.upper = _check_box(lower, upper, np.atleast_1d(lower).size)
         self.nu = self.lower.size
         self.closed_form = basis.quadratic_in_u if closed_form is None else bool(closed_form)
         self.actions = None

@@ -34,6 +34,13 @@ __all__ = ["GreedyPolicy", "GreedyStep", "LSPIf", "box_qp_argmin", "candidate_gr
 _MAX_CONDITION = 1e12
 
 
+def _check_finite_costs(running, terminal) -> None:
+    for name, arr in (("running_cost", running), ("terminal_cost", terminal)):
+        if not np.all(np.isfinite(arr)):
+            bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
+            raise ValueError(f"{name}: contains {bad} non-finite value(s) (NaN or inf)")
+
+
 @dataclass
 class GreedyPolicy:
     """Result of LSPIf: time-indexed ``theta_t`` and the greedy actions it takes on the data.
@@ -98,7 +105,8 @@ class LSPIf:
         the support is the samples' ``(x, u)``).
     cross_fit : bool
         Double estimation (van Hasselt 2010) against the optimism of the greedy
-        backup: the samples are split in two folds with their own ``theta^f_t``;
+        backup: the samples are split in two folds (even and odd rows, so the result
+        depends on the samples' order) with their own ``theta^f_t``;
         a fold's backup takes the action its own fit selects but values it with the
         other fold's fit, so selection and evaluation errors are independent.
         The policy is greedy in the folds' mean ``theta_t``: after the backups its
@@ -124,8 +132,15 @@ class LSPIf:
             raise ValueError(f"transitions: x, u, x_next need equal rows, got {x.shape[0]}, "
                              f"{u.shape[0]}, {x_next.shape[0]}")
         start_states = _check_rows("start_states", start_states, x.shape[1])
-        if int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon: must be a positive integer, got {horizon}")
+        for name, arr in (("x", x), ("start_states", start_states)):
+            if arr.shape[0] == 0:
+                raise ValueError(f"{name}: no rows; LSPIf needs transitions and start states")
+        try:
+            integral = int(horizon) == horizon and not isinstance(horizon, bool)
+        except (TypeError, ValueError, OverflowError):
+            integral = False
+        if not integral or horizon < 1:
+            raise ValueError(f"horizon: must be a positive integer, got {horizon!r}")
         try:
             lo, hi = (np.broadcast_to(np.asarray(b, float), (u.shape[1],)).copy()
                       for b in control_bounds)
@@ -211,6 +226,7 @@ class LSPIf:
         if j.shape != (M,) or h.shape != (M,):
             raise ValueError(f"costs: expected ({M},) running and terminal costs, got {j.shape}, "
                              f"{h.shape}")
+        _check_finite_costs(j, h)
         F = len(self.fold_rows)
         other = [F - 1 - f for f in range(F)]  # with one fold, its own fit
         th = np.empty((F, N, self.basis.size))
@@ -275,6 +291,7 @@ class LSPIf:
         if R.ndim != 2 or R.shape[0] != M or Hc.shape != R.shape:
             raise ValueError(f"costs: expected matching (M={M}, F) running and terminal arrays, "
                              f"got {R.shape}, {Hc.shape}")
+        _check_finite_costs(R, Hc)
         self._check_policy(policy)
         F = len(self.fold_rows)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))
@@ -312,6 +329,16 @@ class LSPIf:
                               and not np.array_equal(starts, self.start_states)):
             raise ValueError("policy: its start actions belong to other start states than this "
                              "LSPIf's")
+        if step is not None and step is not self.greedy_next and step.basis is not self.basis:
+            # an equal basis (built alike) is fine: compared on some of the samples
+            rows = slice(0, 16)
+            mine, theirs = self.Phi[rows], step.basis(self.x[rows], self.u[rows])
+            if mine.shape != theirs.shape or not np.allclose(mine, theirs, rtol=1e-12,
+                                                             atol=1e-12):
+                raise ValueError("policy: made with another basis than this LSPIf's (its "
+                                 "features and factored form would be read with this theta); "
+                                 "make it with this LSPIf's optimise, or pass its actions to "
+                                 "fixed_policy")
 
     def _next_values(self, policy: GreedyPolicy, t: int, theta, rows) -> np.ndarray:
         """``phi(xbar_m, pi(xbar_m))^T theta`` for the samples ``rows``, from the policy's
@@ -343,6 +370,9 @@ class LSPIf:
 
     def act(self, policy: GreedyPolicy, t: int, states) -> np.ndarray:
         """``pi_t(x)`` at arbitrary states (K, nx) -> (K, nu), e.g. for rollouts."""
+        N = self.horizon
+        if not (isinstance(t, (int, np.integer)) and not isinstance(t, bool) and 0 <= t < N):
+            raise ValueError(f"t: must be an integer step in 0..{N - 1}, got {t!r}")
         step = GreedyStep(self.basis, _check_rows("states", states, self.x.shape[1]),
                           self.lower, self.upper, **self.greedy_options)
         return step(policy.theta[t])[0]

@@ -86,6 +86,11 @@ class ModelFreeOracle:
             raise ValueError(f"value_basis: takes {value_basis.n_inputs} inputs but transitions "
                              f"have nx + nu = {transitions.nx + transitions.nu}")
         start_states = _check_rows("start_states", start_states, transitions.nx)
+        if transitions.M == 0:
+            raise ValueError("transitions: no samples (M = 0)")
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) \
+                or horizon < 1:
+            raise ValueError(f"horizon: must be a positive integer, got {horizon!r}")
         self.transitions, self.cost_basis, self.value_basis = transitions, cost_basis, value_basis
         self.start_states, self.horizon = start_states, int(horizon)
         self.running_costs, self.terminal_costs = self._costs(transitions)
