@@ -48,6 +48,9 @@ def _check_scale(scale, n: int | None) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("scale: expected a pair (lo, hi) of per-dimension bounds") from None
     lo, hi = np.atleast_1d(np.asarray(lo, float)), np.atleast_1d(np.asarray(hi, float))
     if n is not None:
+        if lo.ndim != 1 or hi.ndim != 1 or lo.size not in (1, n) or hi.size not in (1, n):
+            raise ValueError(f"scale: expected lo and hi of length {n} (or scalars), got "
+                             f"shapes {lo.shape}, {hi.shape}")
         lo, hi = np.broadcast_to(lo, (n,)).copy(), np.broadcast_to(hi, (n,)).copy()
     if lo.shape != hi.shape or lo.ndim != 1:
         raise ValueError(f"scale: lo and hi must be 1-D of equal length, "
@@ -327,6 +330,9 @@ class Stacked(ValueBasis):
     def __init__(self, *bases: ValueBasis):
         if len(bases) < 1:
             raise ValueError("Stacked: needs at least one basis")
+        odd = [type(b).__name__ for b in bases if not isinstance(b, ValueBasis)]
+        if odd:
+            raise ValueError(f"Stacked: every part must be a ValueBasis, got {', '.join(odd)}")
         n = {b.n_inputs for b in bases}
         if len(n) != 1:
             raise ValueError(f"Stacked: bases take different input sizes {sorted(n)}")

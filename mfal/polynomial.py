@@ -41,9 +41,14 @@ class Polynomial(ValueBasis):
 
     def __init__(self, nx: int, nu: int, *, monomials: Sequence[Sequence[int]] | None = None,
                  degree: int | None = None, max_u_degree: int | None = None, scale=None):
+        if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                   for v in (nx, nu)) or nx < 1 or nu < 0:
+            # nu = 0: a state basis, e.g. inside QuadraticInControls
+            raise ValueError(f"nx, nu: need integers nx >= 1 and nu >= 0, got {nx!r}, {nu!r}")
         nx, nu = int(nx), int(nu)
-        if nx < 1 or nu < 0:  # nu = 0: a state basis, e.g. inside QuadraticInControls
-            raise ValueError(f"nx, nu: need nx >= 1 and nu >= 0, got {nx}, {nu}")
+        if max_u_degree is not None and (int(max_u_degree) != max_u_degree
+                                         or max_u_degree < 0):
+            raise ValueError(f"max_u_degree: must be a non-negative integer, got {max_u_degree}")
         if (monomials is None) == (degree is None):
             raise ValueError("Polynomial: give exactly one of monomials or degree")
         if monomials is None:

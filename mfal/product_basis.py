@@ -54,6 +54,9 @@ class GaussianGrid(ValueBasis):
     def __init__(self, scale, points=6, width: float = 1.0, *, linear: bool = True):
         lo, hi = _check_scale(scale, None)
         super().__init__(lo.size, (lo, hi))
+        if np.ndim(points) > 1 or np.size(points) not in (1, self.n_inputs):
+            raise ValueError(f"points: expected one count or {self.n_inputs} (one per "
+                             f"dimension of the box), got {points}")
         pts = np.broadcast_to(np.asarray(points), (self.n_inputs,))
         if np.any(pts != np.round(pts)) or np.any(pts < 2):
             raise ValueError(f"points: need integers >= 2 per dimension, got {points}")

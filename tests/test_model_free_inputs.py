@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mfal import Transitions
-from mfal.bases import Polynomial
+from mfal.bases import Polynomial, Stacked
 from mfal.channels import control_whitening
 from mfal.lspi import GreedyStep, LSPIf, box_qp_argmin
 from mfal.model_free import ModelFreeOracle
@@ -106,3 +106,16 @@ def test_empty_data_and_a_bad_horizon_are_named():
     with pytest.raises(ValueError, match="horizon: must be a positive integer, got 'abc'"):
         ModelFreeOracle(data, quadratic_basis(), Polynomial(2, 1, degree=2), np.zeros((1, 2)),
                         "abc", (-1, 1))
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Polynomial(1.5, 1, degree=2), "nx, nu: need integers"),
+    (lambda: Polynomial(2, 1, degree=2, max_u_degree=-1), "max_u_degree: must be a non-negative"),
+    (lambda: Polynomial(2, 1, degree=2, scale=([-1, -1], [1, 1])), "scale: expected lo and hi of "
+                                                                     "length 3"),
+    (lambda: GaussianGrid(([-1, -1], [1, 1]), points=[3, 3, 3]), "points: expected one count or 2"),
+    (lambda: Stacked(Polynomial(2, 1, degree=2), "x"), "every part must be a ValueBasis"),
+])
+def test_bases_refuse_bad_arguments_by_name(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
