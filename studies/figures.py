@@ -34,14 +34,16 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
     starts = s["starts_deg"]
     for j, m in enumerate(methods):
         ax = axes[0, j]
-        ax.axhspan(target - ball_deg, target + ball_deg, color="0.85", label="ball")
+        ax.axhspan(target - ball_deg, target + ball_deg, color="0.85",
+                   label=f"ball: {target:g} ± {ball_deg:.1f} deg")
         first = trials.get(m, [{}])[0].get("curves", {}).get("plans", {}).get(plant)
         if first is not None:
             for k, q in enumerate(np.asarray(first)):
-                ax.plot(t, q, color=plt.cm.viridis(k / max(len(first) - 1, 1)), lw=1.4)
-        ax.axvline(t[-1], color="k", lw=0.6, ls=":")
+                ax.plot(t, q, color=plt.cm.viridis(k / max(len(first) - 1, 1)), lw=1.4,
+                        label=f"q0 = {starts[k]:g} deg" if k < len(starts) else None)
+        ax.axvline(t[-1], color="k", lw=0.6, ls=":", label="T (impact)")
         err = entries[m][f"hit_error_{plant}"]["mean"]
-        ax.set_title(f"{m}\nhit error {err:.2f} deg", fontsize=9)
+        ax.set_title(f"{m}\nmean hit error {err:.2f} deg", fontsize=9)
         ax.set_xlabel("time [s]")
         if j == 0:
             ax.set_ylabel("joint angle [deg]")
@@ -59,14 +61,17 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
         ax3.set_ylim(-1, 1)
         ax3.axis("off")
         if j == 0:
-            ax3.set_title("effort (circle area)", fontsize=9, loc="left")
+            ax3.set_title("effort (circle area, relative to the largest here)", fontsize=9,
+                          loc="left")
     lims = [a.get_ylim() for a in axes[0]]
     for a in axes[0]:
         a.set_ylim(min(lo for lo, _ in lims), max(hi for _, hi in lims))
     fig.suptitle(f"Plans under the learnt weights on the {plant} model "
                  f"(starts {starts} deg)\ntrajectories: first trial; "
                  "bars and circles: mean over trials")
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))  # the legend below the panels hides no line
     path = out / f"transfer_{plant}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -86,16 +91,25 @@ def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
         return None
     Ms = sorted(entries)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    paper = {"value_error": [45.27, 19.61, 18.84], "weight_error": [10.29, 4.47, 3.62]}
+    from .lqr import PAPER_TABLE  # here: the lqr module imports this one
+
+    cells = [[[float(v) for v in PAPER_TABLE[f"mf_laplacian_{M}"][i].split(" ± ")]
+              for M in (300, 600, 900)] for i in (0, 1)]  # (value, weight) x M x (mean, sd)
+    paper = {k: [c[0] for c in cells[i]] for i, k in enumerate(("value_error", "weight_error"))}
+    paper_sd = {k: [c[1] for c in cells[i]]
+                for i, k in enumerate(("value_error", "weight_error"))}
     for ax, key in zip(axes, ("value_error", "weight_error")):
         mean = np.array([1e3 * entries[M][key]["mean"] for M in Ms])
         std = np.array([1e3 * entries[M][key]["std"] for M in Ms])
         lower = np.minimum(std, 0.9 * mean)           # log axis: keep bars positive
         ax.errorbar(Ms, mean, yerr=[lower, std], marker="o", capsize=4, label="this toolkit")
-        ax.plot([300, 600, 900], paper[key], "s--", color="0.5", label="paper")
+        p_mean, p_sd = np.array(paper[key]), np.array(paper_sd[key])
+        ax.errorbar([300, 600, 900], p_mean, yerr=[np.minimum(p_sd, 0.9 * p_mean), p_sd],
+                    fmt="s--", color="0.5", capsize=3, label="paper (mean, s.d.)")
         refs = [f"{ref} {1e3 * summary['methods'][ref][key]['mean']:.1e}"
                 for ref in ("mb_correct", "mf_poly") if ref in summary["methods"]]
-        ax.plot([], [], " ", label="; ".join(refs))
+        if refs:
+            ax.plot([], [], " ", label="this toolkit: " + "; ".join(refs))
         ax.set_xlabel("auxiliary samples M")
         ax.set_ylabel(f"{key.replace('_', ' ')} x 1e-3")
         ax.set_yscale("log")

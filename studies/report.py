@@ -21,23 +21,28 @@ def plot_solution(problem, result, path, title: str | None = None) -> Path:
     ax = axes[0]
     for i, name in enumerate(plant.state_names[:2]):
         scale, unit = (180 / np.pi, "deg") if i == 0 else (1.0, "rad/s")
-        (ax if i == 0 else ax.twinx()).plot(t, result.x[:, i] * scale,
-                                            color=f"C{i}", label=f"{name} [{unit}]")
+        side = ax if i == 0 else ax.twinx()
+        side.plot(t, result.x[:, i] * scale, color=f"C{i}")
+        side.set_ylabel(f"{name} [{unit}]", color=f"C{i}")  # each axis in its line's colour
+        side.tick_params(axis="y", colors=f"C{i}")
     ax.set_xlabel("time [s]")
     ax.set_title("state")
-    fig.legend(loc="upper left", fontsize=8)
     ax = axes[1]
     for j, name in enumerate(plant.control_names):
         ax.step(t[:-1], result.u[:, j], where="post", label=name)
     ax.set_xlabel("time [s]")
+    ax.set_ylabel("control (the plant's units)")
     ax.set_title("control")
     ax.legend(fontsize=8)
     ax = axes[2]
     contrib = problem.weights * result.features
-    ax.bar(basis.names, contrib, color=["C2" if c <= 0 else "C3" for c in contrib])
+    bars = ax.bar(basis.names, contrib, color=["C2" if c <= 0 else "C3" for c in contrib])
+    ax.bar_label(bars, fmt="%.3g", fontsize=8)  # a near-zero term still shows its value
     ax.axhline(0, color="k", lw=0.5)
-    ax.set_title(f"w_i xi_i (cost {result.cost:.4g})")
-    fig.suptitle(title or f"{plant.name}: {result.solver} {result.message}")
+    ax.set_ylabel("w_i xi_i")
+    ax.set_title(f"cost terms (cost {result.cost:.4g})")
+    status = f"{result.solver}: {result.message}"
+    fig.suptitle(f"{title} ({status})" if title else f"{plant.name}, {status}")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -53,7 +58,8 @@ def plot_learning_curves(curves: dict[str, list[dict]], path, title: str = "") -
     ``weight_error`` sequences (trials may stop at different iterations; a
     finished trial is held at its last value).
     """
-    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(8.5, 6), sharex=True)
+    styles = ("-", "--", "-.", ":")
     for c, (method, trials) in enumerate(curves.items()):
         for ax, key in zip(axes, ("J_MWAL", "weight_error")):
             seqs = [np.asarray(tr[key], float) for tr in trials if tr.get(key)]
@@ -63,17 +69,20 @@ def plot_learning_curves(curves: dict[str, list[dict]], path, title: str = "") -
             M = np.array([np.pad(s, (0, L - len(s)), mode="edge") for s in seqs])
             it = np.arange(1, L + 1)
             y = np.abs(M) if key == "J_MWAL" else M
-            ax.plot(it, np.median(y, axis=0), color=f"C{c}", label=method)
+            ax.plot(it, np.median(y, axis=0), color=f"C{c}", ls=styles[c % len(styles)],
+                    lw=1.6, label=method)
             ax.fill_between(it, np.percentile(y, 10, axis=0), np.percentile(y, 90, axis=0),
-                            color=f"C{c}", alpha=0.2)
+                            color=f"C{c}", alpha=0.12)
     axes[0].set_ylabel("|J_MWAL| = |w.(v - ve)|")
     axes[1].set_ylabel("||w - w*||")
     for ax in axes:
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    axes[1].set_xlabel("MWAL iteration")
-    axes[0].legend(fontsize=8)
-    axes[0].set_title(title or "learning curves (median, 10-90% band)")
+    axes[1].set_xlabel("MWAL iteration (the last point: the estimate returned)")
+    axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    what = "median over trials, 10-90 % band; a finished trial is held at its last value"
+    axes[0].set_title(f"{title}\n({what})" if title else f"learning curves ({what})",
+                      fontsize=10)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
@@ -88,7 +97,9 @@ def write_report(out, sections: list[tuple[str, str, list]]) -> Path:
              "Mori, Howard & Vijayakumar, *Model-Free Apprenticeship Learning for Transfer of "
              "Human Impedance Behaviour* (Humanoids 2011).", ""]
     for title, table_md, figures in sections:
-        lines += [f"## {title}", "", table_md, ""]
+        body = "\n".join("##" + ln if ln.startswith("# ") else ln
+                         for ln in table_md.splitlines())  # H1 of a table -> H3
+        lines += [f"## {title}", "", body, ""]
         for fig in figures:
             rel = Path(fig).resolve().relative_to(out.resolve())
             lines += [f"![{rel.stem}]({rel.as_posix()})", ""]

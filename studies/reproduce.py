@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .plants import MACCEPA_ILQG_OPTIONS
 from .report import plot_solution, write_report
 from .runner import get_study, run_study
 
@@ -26,7 +27,7 @@ def _solution_figures(out: Path) -> list[Path]:
                             ("maccepa", models.maccepa(),
                              [np.deg2rad(-20), 0, np.deg2rad(-20), 0, 0, 0])):
         problem = ocp.OCP(plant, basis, w, x0, 0.02, 25)
-        result = ocp.solve_ilqg(problem)
+        result = ocp.solve_ilqg(problem, **(MACCEPA_ILQG_OPTIONS if name == "maccepa" else {}))
         figs.append(plot_solution(problem, result, out / f"solve_{name}.png",
                                   title=f"{name}: hitting task, w = {w}, q0 = -20 deg"))
     return figs
@@ -52,5 +53,8 @@ def reproduce(out: str | Path = "results", quick: bool = False, jobs: int | None
                   scheduler=scheduler)
         figs = [study_out / f for f in json.loads((study_out / "figures.json").read_text())]
         sections.append((f"{name} study", (study_out / "table.md").read_text(), figs))
-    sections.append(("Hitting task solved on both plants", "", _solution_figures(out)))
+    sections.append(("Hitting task solved on both plants",
+                     "A demonstration of the solvers, not a result: the hitting task of notes.md "
+                     "(eps 0.01, Z 0.005) with fixed weights w = (0.6, 0.02, 0.38), from q0 = "
+                     "-20 deg, solved by ILQG on each plant.", _solution_figures(out)))
     return write_report(out, sections)

@@ -34,7 +34,7 @@ from .trial_failures import FailedTrials, TrialsFailed, WorkerPoolBroken
 
 __all__ = ["Study", "STUDIES", "TrialsFailed", "WorkerPoolBroken", "get_study", "run_study",
            "trial_seed", "summarise", "load_trials", "write_json", "mwal_record",
-           "edge_runs"]
+           "edge_runs", "capped_runs"]
 
 # name -> "module:attribute" of a Study; imported lazily so the CLI starts fast.
 STUDIES = {"lqr": "studies.lqr:STUDY", "wrist": "studies.wrist:STUDY",
@@ -82,7 +82,9 @@ def mwal_record(result, true_weights) -> tuple[dict, dict]:
                "iterations": result.iterations, "converged": float(result.converged),
                "oracle_failed": float(result.status == "oracle_failed"),
                "on_boundary": float(result.on_boundary)}
-    curves = {"J_MWAL": result.history["J_MWAL"], "weight_error": result.history["weight_error"]}
+    # the history is valued before each update; its last point is the estimate returned
+    curves = {"J_MWAL": result.history["J_MWAL"],
+              "weight_error": np.append(result.history["weight_error"], metrics["weight_error"])}
     return metrics, curves
 
 
@@ -103,6 +105,16 @@ def edge_runs(entry: dict) -> str:
     """
     values = [v for v in entry.get("on_boundary", {}).get("values", []) if v is not None]
     return f"{int(sum(values))} / {len(values)}" if values else "-"
+
+
+def capped_runs(entry: dict) -> str:
+    """How many of a method's MWAL runs stopped at the iteration cap, not converged.
+
+    ``"k / n"`` over the runs that recorded ``converged``; ``"-"`` for a method without
+    MWAL.  Such a run's weights are its last iterate, not a fixed point.
+    """
+    values = [v for v in entry.get("converged", {}).get("values", []) if v is not None]
+    return f"{sum(1 for v in values if not v)} / {len(values)}" if values else "-"
 
 
 def trial_seed(seed: int, trial: int) -> int:

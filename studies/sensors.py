@@ -35,7 +35,7 @@ from ocp import OCP, hitting_basis
 from .mf_setup import TDScore, model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
-from .runner import Study, edge_runs, mwal_record
+from .runner import Study, capped_runs, edge_runs, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "COMBINATIONS", "table_two_deviations",
            "table_two_standard_errors"]
@@ -250,16 +250,17 @@ def table(summary: dict) -> str:
     lines = [f"# Sensor-placement study (Table II), {summary['trials']} trials, "
              f"seed {summary['seed']}, true weights {summary['true_weights']}", "",
              "| EMG signals | w1 | w2 | w3 | paper (w1, w2, w3) | runs on the simplex's edge | "
-             "CV retries (3 channels) | MACCEPA hit error [deg] | impact velocity [rad/s] | "
-             "effort |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "runs at the iteration cap | CV retries (3 channels) | MACCEPA hit error [deg] | "
+             "MACCEPA impact velocity [rad/s] | MACCEPA effort |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in COMBINATIONS:
         if name not in methods:
             continue
         e = methods[name]
         w = [f"{m:.2f} ± {s:.2f}" for m, s in zip(e["weights"]["mean"], e["weights"]["std"])]
         lines.append(f"| ({name.replace('+', ', ')}) | " + " | ".join(w) +
-                     f" | {PAPER[name]} | {edge_runs(e)} | {e['cv_retries']['mean']:.1f} | "
+                     f" | {PAPER[name]} | {edge_runs(e)} | {capped_runs(e)} | "
+                     f"{e['cv_retries']['mean']:.1f} | "
                      f"{e['hit_error_maccepa']['mean']:.2f} | "
                      f"{e['impact_velocity_maccepa']['mean']:.2f} | "
                      f"{e['effort_maccepa']['mean']:.3f} |")

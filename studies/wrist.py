@@ -63,7 +63,7 @@ from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
-from .runner import Study, edge_runs, mwal_record
+from .runner import Study, capped_runs, edge_runs, mwal_record
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
 
@@ -278,6 +278,10 @@ def table(summary: dict) -> str:
         lines += ["", f"MWAL runs that ended on the simplex's edge (a weight below {BOUNDARY:g}, "
                       "as when no weight makes the learner's policy match the expert in every "
                       "feature): " + ", ".join(edges)]
+    capped = [f"{m} {c}" for m in order if (c := capped_runs(methods[m])) != "-"]
+    if capped:
+        lines += ["", "MWAL runs stopped at the iteration cap, not converged (their weights "
+                      "are the last iterate): " + ", ".join(capped)]
     return "\n".join(lines) + "\n"
 
 

@@ -147,14 +147,19 @@ def test_the_table_shows_the_standard_errors_of_the_deviations():
     assert "u1 0.150 ± 0.050" in text
     assert "(u1, u2) 0.000 ± 0.000" in text
     # runs that ended on the simplex's edge; "-" for a summary from before the metric
-    assert "| (u3) | 0.55 ± 0.00 |" in text and text.count("| - |") == 7
+    # both run counts "-": edge and iteration cap unrecorded
+    assert "| (u3) | 0.55 ± 0.00 |" in text and text.count("| - | - |") == 7
     methods["u3"]["on_boundary"] = {"mean": 0.5, "values": [1.0, 0.0]}
     methods["u2"]["on_boundary"] = {"mean": 1.0, "values": [1.0, None]}
     text = sensors.table({"methods": methods, "trials": 2, "seed": 0,
                           "true_weights": [0.5, 0.03, 0.47]})
     assert f"{sensors.PAPER['u3']} | 1 / 2 |" in text
     assert f"{sensors.PAPER['u2']} | 1 / 1 |" in text  # a run without the metric is not counted
-    assert text.count("| - |") == 5
+    assert text.count("| - | - |") == 5
+    methods["u1"]["converged"] = {"mean": 0.5, "values": [1.0, 0.0]}
+    text = sensors.table({"methods": methods, "trials": 2, "seed": 0,
+                          "true_weights": [0.5, 0.03, 0.47]})
+    assert f"{sensors.PAPER['u1']} | - | 1 / 2 |" in text  # one of two runs at the cap
 
 
 def test_one_trial_gives_deviations_without_standard_errors():

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from studies.cli import main
@@ -132,3 +133,21 @@ def test_a_folder_from_before_the_rounding_resumes(tmp_path):
     summary = run(tmp_path, settings={"true_weights": [1, 1, 1]})
     assert summary["settings"]["true_weights"] == [third] * 3
 
+
+
+def test_the_weight_error_curve_ends_at_the_reported_estimate():
+    from mfal.mwal import mwal
+    from studies.runner import mwal_record
+
+    w_true = np.array([0.5, 0.2, 0.3])
+    result = mwal(lambda w: w - w_true, np.zeros(3), max_iterations=5, true_weights=w_true)
+    metrics, curves = mwal_record(result, w_true)
+    assert len(curves["weight_error"]) == len(result.history["weight_error"]) + 1
+    assert curves["weight_error"][-1] == metrics["weight_error"]
+
+
+def test_report_tables_sit_under_their_section(tmp_path):
+    from studies.report import write_report
+
+    text = write_report(tmp_path, [("wrist study", "# Wrist study\n\n| a |\n", [])]).read_text()
+    assert "## wrist study\n\n### Wrist study\n" in text and "\n# Wrist" not in text
