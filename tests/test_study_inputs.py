@@ -134,7 +134,6 @@ def test_a_folder_from_before_the_rounding_resumes(tmp_path):
     assert summary["settings"]["true_weights"] == [third] * 3
 
 
-
 def test_the_weight_error_curve_ends_at_the_reported_estimate():
     from mfal.mwal import mwal
     from studies.runner import mwal_record
