@@ -74,6 +74,7 @@ def main(repeats: int = 3) -> str:
         t, res_lap = _mf_run(s, s["auxiliary"]["samples"], r, "model_free_laplacian")
         lap_t.append(t)
         its["lap"].append(res_lap.iterations)
+
     def row(label, ts, it):  # medians over the repeats (data draws differ per repeat)
         per = np.median(np.array(ts) / np.array(it)) * 1e3
         return (f"| {label} | {np.median(ts):.2f} | {np.median(it):.0f} | {per:.1f} | "
