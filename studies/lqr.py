@@ -225,7 +225,8 @@ def table(summary: dict) -> str:
     methods = summary["methods"]
     lines = [f"# LQR study (Table I), {summary['trials']} trials, seed {summary['seed']}, "
              f"true weights {summary['true_weights']}", "",
-             "Values are (mean ± s.d.) x 1e-3; paper in brackets.", "",
+             "Values are (mean ± s.d. over trials, population s.d.) x 1e-3; the paper's "
+             "beside them; model-based methods are one seed-independent run.", "",
              "| method | ‖v̂ − v*‖ | paper | ‖ŵ − w*‖ | paper | iterations |",
              "|---|---|---|---|---|---|"]
     for name, entry in methods.items():

@@ -256,7 +256,9 @@ def table(summary: dict) -> str:
     rule = "|---|" + "---|" * len(order)
     lines = [f"# Wrist study (Fig. 3a), {summary['trials']} trials, seed {summary['seed']}, "
              f"true weights {summary['true_weights']}", "",
-             "Mean ± s.d. over trials; the paper's value in brackets (its task scaling differs).",
+             "Mean ± s.d. over trials (population s.d.; exact, mb_correct and mb_incorrect "
+             "use no random data and run once); the paper's value in brackets (its task "
+             "scaling differs).",
              "", head, rule]
     rows = [("weight error ‖ŵ − w*‖", "weight_error"), ("cost, human", "cost_human"),
             ("cost, MACCEPA", "cost_maccepa")]
