@@ -86,13 +86,13 @@ SETTINGS = {
     "mwal": {"max_iterations": 150, "tol": 1e-6, "cycle_tol": 1e-3},
     # auxiliary data: M (x, u) in this box, one step of the true wrist each; it covers the
     # expert's wind-up to q = -1.38 rad and the hit at 27 rad/s.  A scrambled Halton design
-    # spreads them more evenly than independent draws: MF weight error 0.063 against 0.100
+    # spreads them more evenly than independent draws: MF weight error 0.063 against 0.099
     # (50 trials; benchmarks/results/wrist_mf_structure.md, part F)
     "auxiliary": {"samples": 600, "state_box": [[-1.6, -10.0], [1.0, 35.0]],
                   "design": "halton"},
     # a 6 x 6 state grid for the value part, a coarser 4 x 3 (q x qdot) one for the terms in
     # (u, u u^T), closed-form greedy step (benchmarks/results/wrist_mf_structure.md: weight
-    # error 0.100 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials, uniform draws)
+    # error 0.099 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials, uniform draws)
     "model_free": {"basis": "quadratic_grid", "points": 6, "u_points": [4, 3], "width": 1.0,
                    "ridge": 1e-2},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
