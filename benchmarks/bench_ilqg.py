@@ -296,7 +296,8 @@ def main():
     out("# ILQG benchmarks\n")
     out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
         f"with other jobs, timings noisy), Python {platform.python_version()}, "
-        f"CasADi {ca.__version__}. Medians of {REPEATS} solves after a warm-up.\n")
+        f"CasADi {ca.__version__}. Medians of {REPEATS} solves after a warm-up "
+        f"({3 * REPEATS} in (b); (d) times single solves).\n")
     bench_hitting()
     bench_crocoddyl()
     bench_scaling()
