@@ -12,7 +12,8 @@ import numpy as np  # noqa: E402
 
 from .runner import load_trials  # noqa: E402
 
-__all__ = ["plot_transfer", "plot_lqr_error_vs_samples", "wrist_figures", "lqr_figures"]
+__all__ = ["plot_transfer", "plot_lqr_error_vs_samples", "wrist_figures", "lqr_figures",
+           "sensor_figures"]
 
 ORDER = ("exact", "mb_correct", "mb_incorrect", "mf")
 
@@ -24,7 +25,8 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
     methods += [m for m in summary["methods"] if m not in methods]
     trials = load_trials(out)
     s = summary["settings"]
-    t = np.arange(s["horizon"] + 1) * s["dt"]
+    horizon = s["horizon"] if "horizon" in s else round(s["duration"] / s["dt"])
+    t = np.arange(horizon + 1) * s["dt"]
     target = s["target_deg"]
     fig, axes = plt.subplots(3, len(methods), figsize=(3.2 * len(methods), 7.5),
                              gridspec_kw={"height_ratios": [3, 1.3, 1.3]}, squeeze=False)
@@ -81,6 +83,12 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
 def wrist_figures(summary: dict, out: Path) -> list[Path]:
     ball = np.rad2deg(summary["settings"]["eps"])
     return [plot_transfer(summary, Path(out), p, ball) for p in ("human", "maccepa")]
+
+
+def sensor_figures(summary: dict, out: Path) -> list[Path]:
+    """Fig. 4(d): MACCEPA's plans under each channel set's learnt weights."""
+    ball = np.rad2deg(summary["settings"]["eps"])
+    return [plot_transfer(summary, Path(out), "maccepa", ball)]
 
 
 def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:

@@ -33,6 +33,7 @@ from mfal.recordings import load_recordings
 from ocp import OCP, hitting_basis
 
 from .mf_setup import TDScore, model_free_oracle
+from .figures import sensor_figures
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .runner import Study, capped_runs, edge_runs, mwal_record
@@ -169,31 +170,33 @@ def _method(channels: tuple):
         result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
                       **settings["mwal"])
         metrics, curves = mwal_record(result, settings["true_weights"])
+        transfer, plans = _maccepa(settings, result.weights)
         metrics.update(cv_retries=retries, cv_accepted=float(accepted), cv_td_error=cv_score,
-                       td_error=td_error, **_maccepa(settings, result.weights))
-        return {"metrics": metrics, "curves": curves}
+                       td_error=td_error, **transfer)
+        return {"metrics": metrics, "curves": {**curves, "plans": {"maccepa": plans}}}
     method.__doc__ = f"Model-free MWAL from recordings with EMG channels {'+'.join(channels)}."
     return method
 
 
-def _maccepa(settings: dict, weights) -> dict:
-    """Plan MACCEPA under ``weights`` (Fig. 4d); behaviour and true-weight cost."""
+def _maccepa(settings: dict, weights) -> tuple[dict, np.ndarray]:
+    """Plan MACCEPA under ``weights`` (Fig. 4d): behaviour and true-weight cost, and the
+    planned angles (starts, N + 1) [deg] for the figure."""
     basis, solve = _basis(settings), get_solver(settings["solver"])
     horizon = round(settings["duration"] / settings["dt"])
-    xis, q_end, ok = [], [], True
+    xis, qs, ok = [], [], True
     for q in settings["starts_deg"]:
         q0 = np.deg2rad(q)
         r = solve(OCP(maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
                       horizon), **settings["maccepa_solver_options"].get(settings["solver"], {}))
         ok &= r.success
         xis.append(r.features)
-        q_end.append(np.rad2deg(r.x[-1, 0]))
-    xis = np.array(xis)
-    return {"hit_error_maccepa": float(np.mean(np.abs(np.array(q_end) - settings["target_deg"]))),
+        qs.append(np.rad2deg(r.x[:, 0]))
+    xis, qs = np.array(xis), np.array(qs)
+    return {"hit_error_maccepa": float(np.mean(np.abs(qs[:, -1] - settings["target_deg"]))),
             "impact_velocity_maccepa": float(np.mean(-xis[:, 1])),
             "effort_maccepa": float(np.mean(xis[:, 2])),
             "cost_maccepa": float(np.mean(xis @ np.asarray(settings["true_weights"]))),
-            "plans_converged_maccepa": float(ok)}
+            "plans_converged_maccepa": float(ok)}, qs
 
 
 def table_two_deviations(methods: dict) -> dict | None:
@@ -320,6 +323,7 @@ STUDY = Study(
     methods={name: _method(ch) for name, ch in COMBINATIONS.items()},
     default_methods=tuple(COMBINATIONS),
     table=table,
+    figures=sensor_figures,
     extra={"trials": 10},
     check=check_settings,
 )

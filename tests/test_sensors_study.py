@@ -18,6 +18,14 @@ def test_sensor_study_runs_from_files_and_records_table_two(tmp_path):
     assert np.isfinite(entry["td_error"]["mean"])
     assert entry["hit_error_maccepa"]["mean"] < 90
     assert "(u1, u2)" in (tmp_path / "table.md").read_text()
+    # Fig. 4(d): the plans behind the hit error, one per start, ending where it says
+    import json
+    plans = np.array(json.loads(next(tmp_path.glob("trials/u1+u2/*.json")).read_text())
+                     ["curves"]["plans"]["maccepa"])
+    assert plans.shape == (5, 13)  # 5 starts, N + 1 = 0.24 s / 0.02 s + 1
+    target = summary["settings"]["target_deg"]
+    assert np.isclose(np.mean(np.abs(plans[:, -1] - target)), entry["hit_error_maccepa"]["mean"])
+    assert (tmp_path / "transfer_maccepa.png").stat().st_size > 10_000
 
 
 def test_every_channel_set_of_a_trial_learns_from_one_validated_subsample(tmp_path):
