@@ -1,6 +1,8 @@
 """The sensor-placement study end to end: simulated files -> loader -> preprocessing ->
 cross-validated subsample -> model-free MWAL -> MACCEPA plans, through the runner."""
 
+import json
+
 import numpy as np
 
 from studies.runner import run_study
@@ -19,7 +21,6 @@ def test_sensor_study_runs_from_files_and_records_table_two(tmp_path):
     assert entry["hit_error_maccepa"]["mean"] < 90
     assert "(u1, u2)" in (tmp_path / "table.md").read_text()
     # Fig. 4(d): the plans behind the hit error, one per start, ending where it says
-    import json
     plans = np.array(json.loads(next(tmp_path.glob("trials/u1+u2/*.json")).read_text())
                      ["curves"]["plans"]["maccepa"])
     assert plans.shape == (5, 13)  # 5 starts, N + 1 = 0.24 s / 0.02 s + 1
