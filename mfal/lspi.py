@@ -26,19 +26,13 @@ import numpy as np
 import scipy.linalg
 
 from .bases import ValueBasis, _check_rows
-from .greedy import GreedyStep, box_qp_argmin, candidate_grid
+from .demonstrations import check_array
+from .greedy import GreedyStep, _check_box, box_qp_argmin, candidate_grid
 
 __all__ = ["GreedyPolicy", "GreedyStep", "LSPIf", "box_qp_argmin", "candidate_grid"]
 
 # Largest accepted condition number of A: beyond it theta has lost 12 of 16 digits
 _MAX_CONDITION = 1e12
-
-
-def _check_finite_costs(running, terminal) -> None:
-    for name, arr in (("running_cost", running), ("terminal_cost", terminal)):
-        if not np.all(np.isfinite(arr)):
-            bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
-            raise ValueError(f"{name}: contains {bad} non-finite value(s) (NaN or inf)")
 
 
 @dataclass
@@ -147,8 +141,7 @@ class LSPIf:
         except (TypeError, ValueError):
             raise ValueError(f"control_bounds: expected a pair (lo, hi), each a scalar or "
                              f"{u.shape[1]} values, got {control_bounds!r}") from None
-        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
-            raise ValueError(f"control_bounds: need lo <= hi without NaN, got {lo}, {hi}")
+        lo, hi = _check_box(lo, hi, u.shape[1])
         ridge = basis.default_ridge if ridge is None else ridge
         for name, value in (("ridge", ridge), ("evaluation_ridge", evaluation_ridge)):
             if value is not None and not (np.isfinite(value) and value >= 0):
@@ -226,7 +219,8 @@ class LSPIf:
         if j.shape != (M,) or h.shape != (M,):
             raise ValueError(f"costs: expected ({M},) running and terminal costs, got {j.shape}, "
                              f"{h.shape}")
-        _check_finite_costs(j, h)
+        check_array("running_cost", j, 1)
+        check_array("terminal_cost", h, 1)
         F = len(self.fold_rows)
         other = [F - 1 - f for f in range(F)]  # with one fold, its own fit
         th = np.empty((F, N, self.basis.size))
@@ -291,7 +285,8 @@ class LSPIf:
         if R.ndim != 2 or R.shape[0] != M or Hc.shape != R.shape:
             raise ValueError(f"costs: expected matching (M={M}, F) running and terminal arrays, "
                              f"got {R.shape}, {Hc.shape}")
-        _check_finite_costs(R, Hc)
+        check_array("running_cost", R, 2)
+        check_array("terminal_cost", Hc, 2)
         self._check_policy(policy)
         F = len(self.fold_rows)
         theta = np.empty((F, N, self.basis.size, R.shape[1]))

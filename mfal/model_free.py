@@ -88,17 +88,15 @@ class ModelFreeOracle:
         start_states = _check_rows("start_states", start_states, transitions.nx)
         if transitions.M == 0:
             raise ValueError("transitions: no samples (M = 0)")
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) \
-                or horizon < 1:
-            raise ValueError(f"horizon: must be a positive integer, got {horizon!r}")
-        self.transitions, self.cost_basis, self.value_basis = transitions, cost_basis, value_basis
-        self.start_states, self.horizon = start_states, int(horizon)
-        self.running_costs, self.terminal_costs = self._costs(transitions)
+        # LSPIf first: it checks the horizon and the bounds before any cost is computed
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
                           start_states, horizon, control_bounds, ridge=ridge,
                           candidates=candidates, refine=refine, support_radius=support_radius,
                           cross_fit=cross_fit, clip_values=clip_values,
                           evaluation_ridge=evaluation_ridge)
+        self.transitions, self.cost_basis, self.value_basis = transitions, cost_basis, value_basis
+        self.start_states, self.horizon = start_states, int(horizon)
+        self.running_costs, self.terminal_costs = self._costs(transitions)
         self.holdout = None
         if holdout is not None:
             if not isinstance(holdout, Transitions) or holdout.dt != transitions.dt:

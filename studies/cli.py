@@ -68,11 +68,10 @@ def cmd_solve(args) -> int:
 
 def _check_plot_path(path: str) -> None:
     """Refuse a plot path before the solve, not after it (matplotlib picks by suffix)."""
-    import matplotlib.pyplot as plt
+    from matplotlib.backend_bases import FigureCanvasBase
 
     target = Path(path)
-    formats = plt.gcf().canvas.get_supported_filetypes()
-    plt.close("all")
+    formats = FigureCanvasBase.get_supported_filetypes()
     if target.suffix.lstrip(".").lower() not in formats:
         raise ValueError(f"plot: {path!r} needs a figure suffix, one of "
                          f"{', '.join('.' + f for f in sorted(formats))}")

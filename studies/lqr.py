@@ -29,7 +29,8 @@ from ocp import quadratic_basis
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import lqr_figures
 from .plants import point_mass
-from .runner import Study, mwal_record
+from .records import mwal_record
+from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
 

@@ -36,7 +36,8 @@ from .mf_setup import TDScore, model_free_oracle
 from .figures import sensor_figures
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
-from .runner import Study, capped_runs, edge_runs, mwal_record
+from .records import capped_runs, edge_runs, mwal_record
+from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "COMBINATIONS", "table_two_deviations",
            "table_two_standard_errors"]

@@ -63,7 +63,8 @@ from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
-from .runner import Study, capped_runs, edge_runs, mwal_record
+from .records import capped_runs, edge_runs, mwal_record
+from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
 

@@ -1,0 +1,119 @@
+"""Reading the two recording encodings (CSV with ``# key=value`` metadata, ``.npz``
+without pickle) into columns and metadata, before :class:`mfal.recordings.Recording`
+validates them.  The format is described in :mod:`mfal.recordings`."""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+_RESERVED = ("sample_rate", "kind", "start_label", "angle_unit")
+_ARRAYS = ("time", "angle", "emg", "channels")  # the .npz array names
+
+
+def _reserved_variant(key: str) -> str | None:
+    """The reserved key that ``key`` is, up to case, ``-``/space for ``_`` and a plural s."""
+    def norm(k):
+        k = re.sub(r"[-\s]+", "_", k.strip().lower())
+        return k[:-1] if k.endswith("s") else k
+    return next((r for r in _RESERVED if norm(r) == norm(key)), None)
+
+
+def _metadata(where: str, meta: dict) -> dict:
+    for key in ("sample_rate", "kind"):
+        if key not in meta:
+            raise ValueError(f"{where}: {key}: missing from the metadata")
+    try:
+        rate = float(meta["sample_rate"])
+    except ValueError:
+        raise ValueError(f"{where}: sample_rate: not a number: {meta['sample_rate']!r}") from None
+    unit = meta.get("angle_unit", "rad")
+    if unit not in ("rad", "deg"):
+        raise ValueError(f"{where}: angle_unit: must be 'rad' or 'deg', got {unit!r}")
+    extra = {k: v for k, v in meta.items() if k not in _RESERVED}
+    return {"sample_rate": rate, "kind": meta["kind"], "start_label": meta.get("start_label", ""),
+            "unit": unit, "metadata": extra}
+
+
+def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
+    text = path.read_text()
+    lines = text.splitlines()
+    meta, i = {}, 0
+    while i < len(lines) and lines[i].startswith("#"):
+        entry = lines[i][1:].strip()
+        if entry:
+            if "=" not in entry:
+                raise ValueError(f"{path}: metadata line {i + 1}: expected '# key=value', "
+                                 f"got {lines[i]!r}")
+            key, value = (part.strip() for part in entry.split("=", 1))
+            if key in meta:
+                raise ValueError(f"{path}: metadata line {i + 1}: key {key!r} given twice")
+            near = _reserved_variant(key)
+            if near and near != key:
+                raise ValueError(f"{path}: metadata line {i + 1}: key {key!r} looks like a "
+                                 f"misspelt {near!r}; fix it or choose a distinct name")
+            meta[key] = value
+        i += 1
+    if i >= len(lines):
+        raise ValueError(f"{path}: header: no column header row after the metadata")
+    header = [c.strip() for c in next(csv.reader([lines[i]]))]
+    twice = sorted({c for c in header if header.count(c) > 1})
+    if twice:
+        raise ValueError(f"{path}: header: duplicate column(s) {twice}")
+    late = [j + 1 for j in range(i + 1, len(lines)) if lines[j].lstrip().startswith("#")]
+    if late:  # loadtxt would skip them as comments, and their metadata would be lost
+        raise ValueError(f"{path}: line {late[0]}: a '#' line after the header; metadata "
+                         f"goes before it")
+    body = "\n".join(lines[i + 1:])
+    if not body.strip():
+        raise ValueError(f"{path}: data: no sample rows after the header")
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+    except ValueError as err:
+        raise ValueError(f"{path}: data: unreadable row ({err})") from None
+    if data.size == 0:
+        raise ValueError(f"{path}: data: no sample rows after the header")
+    if data.shape[1] != len(header):
+        raise ValueError(f"{path}: data: rows have {data.shape[1]} values, the header names "
+                         f"{len(header)} columns")
+    return meta, header, data
+
+
+def _from_columns(where: str, meta: dict, header: list[str], data: np.ndarray) -> dict:
+    for col in ("time", "angle"):
+        if col not in header:
+            raise ValueError(f"{where}: {col}: column missing (header: {header})")
+    channels = [c for c in header if c not in ("time", "angle")]
+    return {"time": data[:, header.index("time")], "angle": data[:, header.index("angle")],
+            "emg": data[:, [header.index(c) for c in channels]].reshape(len(data), len(channels)),
+            "channels": channels, "meta": meta}
+
+
+def _read_npz(path: Path) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            stored = {k: f[k] for k in f.files}
+    except (ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile) as err:
+        # not an .npz, an empty or corrupt file, object arrays, ...
+        raise ValueError(f"{path}: not a readable .npz recording ({err or type(err).__name__})"
+                         ) from None
+    for name in ("time", "angle", "emg"):
+        if name in stored and stored[name].dtype.kind not in "biuf":  # text, complex, ...
+            raise ValueError(f"{path}: {name}: expected real numbers, got dtype "
+                             f"{stored[name].dtype}")
+    missing = [k for k in _ARRAYS if k not in stored]
+    if missing:
+        raise ValueError(f"{path}: {', '.join(missing)}: array(s) missing")
+    return {**{k: stored[k] for k in ("time", "angle", "emg")},
+            "channels": [_text(c) for c in np.atleast_1d(stored["channels"])],
+            "meta": {k: _text(v[()]) for k, v in stored.items() if k not in _ARRAYS}}
+
+
+def _text(value) -> str:
+    """A stored string (bytes are decoded, not written as ``"b'...'"``)."""
+    return value.decode() if isinstance(value, (bytes, np.bytes_)) else str(value)
