@@ -21,6 +21,8 @@ import importlib
 import json
 import operator
 import os
+import signal
+import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import ExitStack
@@ -255,7 +257,16 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     cfg = _jsonable(merged)
     if spec.check is not None:
         spec.check(cfg)
-    out = Path(out)
+    with ExitStack() as cleanup:  # the client and the bar close however the run ends
+        # connect first, so that a bad address leaves no output folder behind and a
+        # failure prints one clean line
+        client = cleanup.enter_context(_client(scheduler)) if scheduler else None
+        return _run(spec, methods, trials, seed, Path(out), jobs, client, cfg, unrounded,
+                    progress, cleanup)
+
+
+def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progress, cleanup):
+    """The body of :func:`run_study` once its arguments are checked and the client is up."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -304,39 +315,11 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     registered = spec.name in STUDIES and get_study(spec.name) is spec
     args = [(spec.name if registered else spec, m, t, seed, cfg) for m, t in todo]
     bar = None
-    with ExitStack() as cleanup:  # the client and the bar close however the run ends
-        # connect before the progress bar starts, so that a failure prints one clean line
-        client = cleanup.enter_context(_client(scheduler)) if scheduler else None
-        if progress and todo:
-            from tqdm import tqdm
-            bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
-            cleanup.callback(bar.close)
-        if client is not None:
-            from distributed import as_completed as dask_completed
-            futures = {client.submit(execute_trial, *a, pure=False): task
-                       for a, task in zip(args, todo)}
-            for fut in dask_completed(list(futures)):
-                finish(futures[fut], *_outcome(fut.result))
-        elif jobs == 1 or len(args) <= 1:
-            for a, task in zip(args, todo):
-                finish(task, *_outcome(lambda a=a: execute_trial(*a)))
-        else:
-            import multiprocessing as mp
-            theirs = set(mp.active_children())  # the caller's own processes are left alone
-            with ProcessPoolExecutor(max_workers=jobs,
-                                     mp_context=mp.get_context("spawn")) as pool:
-                futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
-                try:
-                    for fut in as_completed(futures):
-                        # exception(), not result(): the pool's one BrokenProcessPool, raised
-                        # once per pending trial, would grow a traceback per trial
-                        error = fut.exception()
-                        finish(futures[fut], fut.result() if error is None else None, error)
-                except KeyboardInterrupt:  # stop now: the pool's exit would run the queue,
-                    pool.shutdown(wait=False, cancel_futures=True)  # and the interpreter's
-                    for worker in set(mp.active_children()) - theirs:  # wait for the
-                        worker.terminate()                               # running trials
-                    raise
+    if progress and todo:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
+        cleanup.callback(bar.close)
+    _execute(args, todo, client, jobs, finish)
     if failed:
         raise failed.error(len(todo), sum(map(len, records.values())), out / "trials")
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
@@ -346,6 +329,55 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     write_json(out / "summary.json", summary)
     write_outputs(spec, summary, out, records)
     return summary
+
+
+def _end_with_parent(parent: int) -> None:
+    """Pool-worker initializer: on Linux, die with the study's process.
+
+    A parent killed by SIGKILL cannot stop its pool; without this its idle workers lived on,
+    re-parented. ``PR_SET_PDEATHSIG`` sends them SIGTERM instead. Elsewhere a no-op.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # no prctl in this libc: keep the old behaviour
+        return
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _execute(args: list, todo: list, client, jobs: int, finish: Callable) -> None:
+    """Run the trials on the Dask ``client``, in-process, or on a local spawn pool,
+    handing each outcome to ``finish(task, record, error)`` as it completes."""
+    if client is not None:
+        from distributed import as_completed as dask_completed
+        futures = {client.submit(execute_trial, *a, pure=False): task
+                   for a, task in zip(args, todo)}
+        for fut in dask_completed(list(futures)):
+            finish(futures[fut], *_outcome(fut.result))
+    elif jobs == 1 or len(args) <= 1:
+        for a, task in zip(args, todo):
+            finish(task, *_outcome(lambda a=a: execute_trial(*a)))
+    else:
+        import multiprocessing as mp
+        theirs = set(mp.active_children())  # the caller's own processes are left alone
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                                 initializer=_end_with_parent, initargs=(os.getpid(),)) as pool:
+            futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
+            try:
+                for fut in as_completed(futures):
+                    # exception(), not result(): the pool's one BrokenProcessPool, raised
+                    # once per pending trial, would grow a traceback per trial
+                    error = fut.exception()
+                    finish(futures[fut], fut.result() if error is None else None, error)
+            except KeyboardInterrupt:  # stop now: the pool's exit would run the queue,
+                pool.shutdown(wait=False, cancel_futures=True)  # and the interpreter's
+                for worker in set(mp.active_children()) - theirs:  # wait for the
+                    worker.terminate()                               # running trials
+                raise
 
 
 def write_outputs(spec: Study, summary: dict, out: Path,

@@ -56,6 +56,8 @@ def test_unreachable_scheduler_is_one_line_naming_scheduler(tmp_path, capsys, mo
     assert line == (f"error: scheduler: cannot connect to {address}: "
                     f"Timed out trying to connect to {address} after 30 s")
     assert calls == [address, address]
+    # connected before anything is written: no output folder to clean up
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
 def test_reproduce_into_a_folder_holding_another_seed_exits_2(tmp_path, capsys):

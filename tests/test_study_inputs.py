@@ -86,6 +86,18 @@ def test_bad_plot_paths_are_refused_before_the_solve(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def _start_after_two_trials(tmp_path, code: str, out: Path) -> subprocess.Popen:
+    """Run ``code`` as a script; return once two of its trials are saved under ``out``."""
+    script = tmp_path / "run.py"
+    script.write_text(code)
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT)
+    t0 = time.time()
+    while len(list(out.glob("trials/*/*.json"))) < 2:
+        assert time.time() - t0 < 60 and proc.poll() is None
+        time.sleep(0.05)
+    return proc
+
+
 def test_sigint_to_the_parent_stops_a_pooled_run_at_once_and_only_its_workers(tmp_path):
     out = tmp_path / "s"
     # the child also runs a process of its own, which the interrupt must leave alone
@@ -106,13 +118,7 @@ def test_sigint_to_the_parent_stops_a_pooled_run_at_once_and_only_its_workers(tm
             "        alive = mine.is_alive()\n"
             "        mine.terminate()\n"
             "        sys.exit(130 if alive else 3)\n")
-    script = tmp_path / "run.py"
-    script.write_text(code)
-    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT)
-    t0 = time.time()
-    while len(list(out.glob("trials/*/*.json"))) < 2:
-        assert time.time() - t0 < 60 and proc.poll() is None
-        time.sleep(0.05)
+    proc = _start_after_two_trials(tmp_path, code, out)
     os.kill(proc.pid, signal.SIGINT)
     t_kill = time.time()
     assert proc.wait(timeout=60) == 130  # 3: the child's own process was terminated too
@@ -121,6 +127,50 @@ def test_sigint_to_the_parent_stops_a_pooled_run_at_once_and_only_its_workers(tm
     assert 2 <= done < 30
     for path in out.glob("trials/*/*.json"):
         assert "metrics" in json.loads(path.read_text())
+
+
+def _pool_workers(parent: int) -> set[int]:
+    """Live spawn workers whose parent is ``parent`` (from /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == parent and fields[0] != "Z" and b"spawn_main" in cmd:
+            found.add(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_sigkill_to_the_parent_leaves_no_pool_workers(tmp_path):
+    out = tmp_path / "s"
+    code = (f"import sys; sys.path[:0] = [{str(ROOT / 'tests')!r}, {str(ROOT)!r}]\n"
+            "from studies.runner import run_study\n"
+            "import test_study_inputs\n"
+            "if __name__ == '__main__':\n"
+            f"    run_study('user', trials=40, out={str(out)!r}, jobs=2, progress=False,\n"
+            "              settings={'sleep': 1.0})\n")
+    proc = _start_after_two_trials(tmp_path, code, out)
+    workers = _pool_workers(proc.pid)
+    assert len(workers) == 2
+    proc.kill()
+    proc.wait(timeout=10)
+    t_kill = time.time()
+    while any(map(_alive, workers)) and time.time() - t_kill < 10:
+        time.sleep(0.05)
+    left = [pid for pid in workers if _alive(pid)]
+    for pid in left:  # do not leak them into the rest of the run
+        os.kill(pid, signal.SIGKILL)
+    assert not left
 
 
 def test_a_folder_from_before_the_rounding_resumes(tmp_path):
