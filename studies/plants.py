@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
+
 import models
 from models.plant import Plant
+from ocp import OCP
 
-__all__ = ["wrist", "maccepa", "point_mass", "MACCEPA_ILQG_OPTIONS"]
+__all__ = ["wrist", "maccepa", "point_mass", "MACCEPA_ILQG_OPTIONS", "planned_behaviour"]
 
 # ILQG options for MACCEPA plans.  Its servo dynamics need the second-order terms of
 # the dynamics: without them the hitting task stops unconverged at 200 iterations,
@@ -34,3 +37,27 @@ def maccepa() -> Plant:
 @functools.lru_cache(maxsize=None)
 def point_mass(mass: float, input_scale: float = 1.0) -> Plant:
     return models.point_mass(mass, input_scale)
+
+
+def planned_behaviour(plant: Plant, basis, weights, starts, dt: float, horizon: int, solve,
+                      options: dict, true_weights, target_deg: float,
+                      label: str) -> tuple[dict, np.ndarray]:
+    """Plan ``plant`` under ``weights`` from each start; score the plans (Fig. 3d/e, 4d).
+
+    Returns the metrics ``cost_<label>`` (under ``true_weights``), ``hit_error_<label>``
+    [deg], ``impact_velocity_<label>`` [rad/s], ``effort_<label>`` and
+    ``plans_converged_<label>``, means over the starts, and the planned angles
+    (starts, N + 1) [deg].
+    """
+    xis, qs, ok = [], [], True
+    for x0 in starts:
+        r = solve(OCP(plant, basis, weights, x0, dt, horizon), **options)
+        ok &= r.success
+        xis.append(r.features)
+        qs.append(np.rad2deg(r.x[:, 0]))
+    xis, qs = np.array(xis), np.array(qs)
+    return {f"cost_{label}": float(np.mean(xis @ np.asarray(true_weights))),
+            f"hit_error_{label}": float(np.mean(np.abs(qs[:, -1] - target_deg))),
+            f"impact_velocity_{label}": float(np.mean(-xis[:, 1])),
+            f"effort_{label}": float(np.mean(xis[:, 2])),
+            f"plans_converged_{label}": float(ok)}, qs

@@ -30,11 +30,11 @@ from mfal.model_based import get_solver
 from mfal.mwal import mwal
 from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import load_recordings
-from ocp import OCP, hitting_basis
+from ocp import hitting_basis
 
 from .mf_setup import TDScore, model_free_oracle
 from .figures import sensor_figures
-from .plants import MACCEPA_ILQG_OPTIONS, maccepa
+from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .records import capped_runs, edge_runs, mwal_record
 from .runner import Study
@@ -182,22 +182,12 @@ def _method(channels: tuple):
 def _maccepa(settings: dict, weights) -> tuple[dict, np.ndarray]:
     """Plan MACCEPA under ``weights`` (Fig. 4d): behaviour and true-weight cost, and the
     planned angles (starts, N + 1) [deg] for the figure."""
-    basis, solve = _basis(settings), get_solver(settings["solver"])
-    horizon = round(settings["duration"] / settings["dt"])
-    xis, qs, ok = [], [], True
-    for q in settings["starts_deg"]:
-        q0 = np.deg2rad(q)
-        r = solve(OCP(maccepa(), basis, weights, [q0, 0, q0, 0, 0, 0], settings["dt"],
-                      horizon), **settings["maccepa_solver_options"].get(settings["solver"], {}))
-        ok &= r.success
-        xis.append(r.features)
-        qs.append(np.rad2deg(r.x[:, 0]))
-    xis, qs = np.array(xis), np.array(qs)
-    return {"hit_error_maccepa": float(np.mean(np.abs(qs[:, -1] - settings["target_deg"]))),
-            "impact_velocity_maccepa": float(np.mean(-xis[:, 1])),
-            "effort_maccepa": float(np.mean(xis[:, 2])),
-            "cost_maccepa": float(np.mean(xis @ np.asarray(settings["true_weights"]))),
-            "plans_converged_maccepa": float(ok)}, qs
+    starts = [[np.deg2rad(q), 0, np.deg2rad(q), 0, 0, 0] for q in settings["starts_deg"]]
+    return planned_behaviour(maccepa(), _basis(settings), weights, starts, settings["dt"],
+                             round(settings["duration"] / settings["dt"]),
+                             get_solver(settings["solver"]),
+                             settings["maccepa_solver_options"].get(settings["solver"], {}),
+                             settings["true_weights"], settings["target_deg"], "maccepa")
 
 
 def table_two_deviations(methods: dict) -> dict | None:

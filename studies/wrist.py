@@ -57,12 +57,12 @@ import numpy as np
 from mfal import feature_expectations
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.mwal import BOUNDARY, mwal
-from ocp import OCP, hitting_basis
+from ocp import hitting_basis
 
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
-from .plants import MACCEPA_ILQG_OPTIONS, maccepa, wrist
+from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour, wrist
 from .records import capped_runs, edge_runs, mwal_record
 from .runner import Study
 
@@ -157,26 +157,15 @@ def transfer_metrics(settings: dict, weights) -> tuple[dict, dict]:
     trajectories (deg) for the figures.
     """
     basis, solve = basis_from(settings), get_solver(settings["solver"])
-    w_true = np.asarray(settings["true_weights"])
-    target = settings["target_deg"]
-    metrics, plans = {}, {}
     maccepa_opts = settings.get("maccepa_solver_options", {}).get(settings["solver"], {})
+    metrics, plans = {}, {}
     for name, plant, starts, opts in (
             ("human", wrist(), wrist_starts(settings), {}),
             ("maccepa", maccepa(), maccepa_starts(settings), maccepa_opts)):
-        xis, qs, ok = [], [], True
-        for x0 in starts:
-            r = solve(OCP(plant, basis, weights, x0, settings["dt"], settings["horizon"]), **opts)
-            ok &= r.success
-            xis.append(r.features)
-            qs.append(np.rad2deg(r.x[:, 0]))
-        xis, qs = np.array(xis), np.array(qs)
-        metrics[f"cost_{name}"] = float(np.mean(xis @ w_true))
-        metrics[f"hit_error_{name}"] = float(np.mean(np.abs(qs[:, -1] - target)))
-        metrics[f"impact_velocity_{name}"] = float(np.mean(-xis[:, 1]))
-        metrics[f"effort_{name}"] = float(np.mean(xis[:, 2]))
-        metrics[f"plans_converged_{name}"] = float(ok)
-        plans[name] = qs
+        m, plans[name] = planned_behaviour(plant, basis, weights, starts, settings["dt"],
+                                           settings["horizon"], solve, opts,
+                                           settings["true_weights"], settings["target_deg"], name)
+        metrics.update(m)
     return metrics, plans
 
 
