@@ -257,15 +257,15 @@ def bench_build():
 
 
 def bench_flags():
-    from ocp import ilqg_build
+    from ocp import ilqg_gcc
 
     out("\n## (g) Compile flags: reassociating passes (the default) vs strict IEEE order\n")
     strict = ("-O2", "-march=native")
-    out(f"Default `{' '.join(ilqg_build._FLAGS)}` against `{' '.join(strict)}`, each built "
+    out(f"Default `{' '.join(ilqg_gcc.FLAGS)}` against `{' '.join(strict)}`, each built "
         f"into its own disk cache, solves alternated, median of {REPEATS} per start.\n")
     out("| task | plant | speed-up per start | median | max rel. cost diff | iterations |")
     out("|---|---|---|---|---|---|")
-    flags = {"default": ilqg_build._FLAGS, "strict": strict}
+    flags = {"default": ilqg_gcc.FLAGS, "strict": strict}
     for task, (basis, weights) in TASKS.items():
         for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
             caches = {k: tempfile.mkdtemp() for k in flags}
@@ -274,9 +274,9 @@ def bench_flags():
                 problem = hitting_problem(plant, q0, weights, basis)
                 res, times = {}, {k: [] for k in flags}
                 for k in flags:  # the flags are read when a structure is compiled
-                    ilqg_build._FLAGS = flags[k]
+                    ilqg_gcc.FLAGS = flags[k]
                     res[k] = solve_ilqg(problem, cache_dir=caches[k], **options)
-                ilqg_build._FLAGS = flags["default"]
+                ilqg_gcc.FLAGS = flags["default"]
                 for _ in range(REPEATS):
                     for k in flags:
                         t0 = time.perf_counter()

@@ -32,11 +32,8 @@ rollout is flattened when it has at most ``_FLAT_ROLLOUT_BUDGET`` instructions
 
 from __future__ import annotations
 
-import hashlib
-import os
 import shutil
 import subprocess
-import tempfile
 import threading
 import warnings
 from dataclasses import dataclass
@@ -45,33 +42,13 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_boxqp import box_qp, cholesky, cholesky_solve, clamp
-from .ilqg_native import DRIVER_SOURCE
+from .ilqg_gcc import compile_library as _compile  # a module global: tests patch it
+from .ilqg_gcc import default_cache_dir, gcc_failure
 
 __all__ = ["ILQGFunctions", "build_ilqg"]
 
-# gcc -O2 -march=native (FMA, AVX): on MACCEPA's backward pass 30 against 40 us per call for
-# -O1 (-O1 -march=native 36, -O2 alone 36, -O3 no faster), for 2.7 against 1.5 s of gcc.
-# The passes may reassociate and use reciprocals (the flags of -ffast-math that keep inf and
-# NaN; not -ffast-math itself, whose link step would switch the process to flush-to-zero):
-# solves 1.07-1.25x faster on the hitting tasks, costs within 6e-16, same iterations
-# (benchmarks/results/ilqg.md).  The C loop opts out (ilqg_driver.c).
-# Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
-_FLAGS = ("-O2", "-march=native", "-fassociative-math", "-fno-signed-zeros",
-          "-fno-trapping-math", "-freciprocal-math", "-fno-math-errno")
-_TARGET: list = []  # gcc's resolved -march (once per process)
 # largest rollout (SX instructions, nodes x per node) compiled flat: MACCEPA, N = 25 is 7250
 _FLAT_ROLLOUT_BUDGET = 12000
-
-
-def _native_target() -> str:
-    """The CPU ``-march=native`` resolves to (e.g. "cooperlake"), for the cache key."""
-    if not _TARGET:
-        out = subprocess.run(["gcc", "-march=native", "-Q", "--help=target"], check=True,
-                             capture_output=True, text=True).stdout
-        _TARGET.append(next((line.split()[1] for line in out.splitlines()
-                             if line.split()[:1] == ["-march="] and len(line.split()) > 1),
-                            "unknown"))
-    return _TARGET[0]
 
 
 @dataclass(frozen=True)
@@ -254,62 +231,8 @@ def _flatten(fn: ca.Function, opts) -> ca.Function:
     return ca.Function(fn.name(), ins, ca.cse(fn.call(ins)), fn.name_in(), fn.name_out())
 
 
-def _compile(fns: list, cache_dir: str) -> tuple[list, str]:
-    """Compile ``fns`` into one shared library with gcc, cached on disk by a hash of the C code.
-
-    One library: the line search's map over the rollout shares the rollout's code, so
-    gcc compiles it once.  The C loop (:mod:`ocp.ilqg_native`) is appended to it.
-    Returns the external functions and the library's path.
-    """
-    os.makedirs(cache_dir, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator("ilqg_passes.c", {"with_header": False})
-        for fn in fns:
-            cg.add(fn)
-        with open(cg.generate(tmp + os.sep)) as fh:
-            code = fh.read() + "\n" + DRIVER_SOURCE
-    key = "\n".join([*_FLAGS, _native_target(), code])
-    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    lib = os.path.join(cache_dir, f"ilqg_passes_{digest}.so")
-    if not os.path.exists(lib):
-        # unique source and library names (mkstemp): processes and threads building the same
-        # key at once must not write into or delete each other's files; the rename is atomic
-        fd, c_file = tempfile.mkstemp(prefix=f"ilqg_passes_{digest}.", suffix=".c",
-                                      dir=cache_dir)
-        tmp_lib = f"{c_file[:-2]}.so.tmp"
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(code)
-            subprocess.run(["gcc", *_FLAGS, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
-                           check=True, capture_output=True)
-            try:
-                os.replace(tmp_lib, lib)
-            except OSError:
-                if not os.path.exists(lib):  # else another builder installed it
-                    raise
-        finally:
-            for leftover in (c_file, tmp_lib):
-                if os.path.exists(leftover):
-                    os.remove(leftover)
-    return [ca.external(fn.name(), lib) for fn in fns], lib
-
-
-def default_cache_dir() -> str:
-    """Where compiled libraries go: ``$MFAL_CACHE`` or ``~/.cache/mfal/ilqg``."""
-    return os.environ.get("MFAL_CACHE", os.path.join(os.path.expanduser("~"), ".cache",
-                                                     "mfal", "ilqg"))
-
-
 _CACHE: dict = {}
 _BUILD_LOCK = threading.Lock()  # one build at a time: threads of one structure build it once
-
-
-def _gcc_failure(error: Exception) -> str:
-    """The error and the last lines of gcc's stderr (the cause), for messages."""
-    stderr = getattr(error, "stderr", None) or b""
-    text = stderr.decode(errors="replace") if isinstance(stderr, bytes) else str(stderr)
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
-    return f"{error}" + (f"; gcc: {' | '.join(lines[-5:])}" if lines else "")
 
 
 def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | str = False,
@@ -392,8 +315,8 @@ def _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir
             fns, library = _compile(fns, cache_dir or default_cache_dir())
     except (OSError, subprocess.CalledProcessError) as error:
         if not automatic:
-            raise RuntimeError(f"compile: gcc failed ({_gcc_failure(error)})") from error
-        warnings.warn(f"compile: gcc failed ({_gcc_failure(error)}); using the SX virtual "
+            raise RuntimeError(f"compile: gcc failed ({gcc_failure(error)})") from error
+        warnings.warn(f"compile: gcc failed ({gcc_failure(error)}); using the SX virtual "
                       f"machine")
         fns = [_flatten(fn, {"expand": expand is None or expand}) for fn in fns]
         key = fallback

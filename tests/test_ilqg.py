@@ -307,8 +307,8 @@ def test_compiled_by_default_when_gcc_exists_else_sx(monkeypatch):
 def test_compiled_passes_keep_subnormals_in_the_process(tmp_path):
     """The passes reassociate, but a library linked with -ffast-math would switch the
     whole process (numpy, scipy) to flush-to-zero when loaded."""
-    from ocp.ilqg_build import _FLAGS
-    assert not {"-ffast-math", "-Ofast", "-funsafe-math-optimizations"} & set(_FLAGS)
+    from ocp.ilqg_gcc import FLAGS
+    assert not {"-ffast-math", "-Ofast", "-funsafe-math-optimizations"} & set(FLAGS)
     problem = OCP(point_mass(), quadratic_basis(), [1.0, 0.1], [1.0, 0.0], 0.05, 7)
     result = solve_ilqg(problem, compile=True, cache_dir=str(tmp_path))
     assert result.success and any(tmp_path.glob("*.so"))

@@ -15,6 +15,7 @@ from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
 from test_model_free_lqr import STATE_BOX, U_BOX, Z_BOX, laplacian_oracle
 
 import ocp.ilqg_build as build
+import ocp.ilqg_gcc as ilqg_gcc
 from mfal.bases import Polynomial
 from mfal.greedy import GreedyStep
 from mfal.lspi import LSPIf
@@ -191,7 +192,7 @@ def _passes(problem):
 def test_two_threads_compiling_one_library_do_not_collide(tmp_path, monkeypatch):
     problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, 3)
     fns = _passes(problem)
-    build._native_target()
+    ilqg_gcc.native_target()
     real_run = subprocess.run
     start, done = threading.Barrier(2, timeout=60), threading.Barrier(2, timeout=60)
 
@@ -209,7 +210,7 @@ def test_two_threads_compiling_one_library_do_not_collide(tmp_path, monkeypatch)
 
     def compile_once():
         try:
-            libraries.append(build._compile(fns, str(tmp_path))[1])
+            libraries.append(ilqg_gcc.compile_library(fns, str(tmp_path))[1])
         except Exception as error:  # the old per-pid names: FileNotFoundError in one thread
             errors.append(error)
 
