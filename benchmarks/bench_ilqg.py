@@ -59,6 +59,22 @@ def median_time(solve, repeats=REPEATS):
     return statistics.median(times), result
 
 
+def interleaved_medians(solves, repeats=REPEATS):
+    """Median time and last result of each solve, timed in turn within each round.
+
+    The peers alternate (A, B, C, A, B, C, ...) rather than run in blocks, so that a busy
+    spell of the shared machine slows every peer of a round alike.
+    """
+    results = [solve() for solve in solves]  # warm-up: builds and caches compiled functions
+    times = [[] for _ in solves]
+    for _ in range(repeats):
+        for i, solve in enumerate(solves):
+            t0 = time.perf_counter()
+            results[i] = solve()
+            times[i].append(time.perf_counter() - t0)
+    return [(statistics.median(t), r) for t, r in zip(times, results)]
+
+
 def hitting_problem(plant, q0, weights=W_HIT, basis=None):
     x0 = [q0, 0.0] if plant.nx == 2 else [q0, 0.0, q0, 0.0, 0.0, 0.0]
     return OCP(plant, basis or hitting_basis(), weights, x0, 0.02, 25)
@@ -85,10 +101,10 @@ def bench_hitting():
             build = time.perf_counter() - t0
             for q0 in STARTS:
                 problem = hitting_problem(plant, q0, weights, basis)
-                t_dms, dms = median_time(lambda p=problem: solve_dms(p))
-                t_c, ilqg = median_time(lambda p=problem, o=options: solve_ilqg(p, **o))
-                t_sx, ilqg_sx = median_time(lambda p=problem, o=options:
-                                            solve_ilqg(p, compile=False, **o))
+                (t_dms, dms), (t_c, ilqg), (t_sx, ilqg_sx) = interleaved_medians([
+                    lambda p=problem: solve_dms(p),
+                    lambda p=problem, o=options: solve_ilqg(p, **o),
+                    lambda p=problem, o=options: solve_ilqg(p, compile=False, **o)])
                 # C rounds differently from the SX VM: iteration counts may differ slightly
                 its = (f"{ilqg.iterations}" if ilqg_sx.iterations == ilqg.iterations
                        else f"{ilqg.iterations} (SX {ilqg_sx.iterations})")
@@ -144,15 +160,17 @@ def bench_crocoddyl():
         ddp.solve([], [], 100)
         return ddp
 
-    t_c, _ = median_time(croc, REPEATS * 3)
+    variants = (("ILQG fused chunks, SX VM", {"fused": True, "compile": False}),
+                ("ILQG fused chunks, compiled C", {"fused": True}),
+                ("ILQG buffered loop, SX VM", {"compile": False}),
+                ("ILQG buffered loop, compiled C (default)", {}))
+    (t_c, _), *timed = interleaved_medians(
+        [croc] + [lambda o=options: solve_ilqg(problem, **o) for _, options in variants],
+        REPEATS * 3)
     out("| solver | cost | iterations | median solve [ms] | ratio to crocoddyl |")
     out("|---|---|---|---|---|")
     out(f"| crocoddyl SolverDDP | {ddp.cost:.10f} | {ddp.iter} | {t_c * 1e3:.3f} | 1 |")
-    for label, options in (("ILQG fused chunks, SX VM", {"fused": True, "compile": False}),
-                           ("ILQG fused chunks, compiled C", {"fused": True}),
-                           ("ILQG buffered loop, SX VM", {"compile": False}),
-                           ("ILQG buffered loop, compiled C (default)", {})):
-        t_i, res = median_time(lambda o=options: solve_ilqg(problem, **o), REPEATS * 3)
+    for (label, _), (t_i, res) in zip(variants, timed):
         rel = abs(res.cost - ddp.cost) / abs(ddp.cost)
         u_err = np.abs(res.u - np.array(ddp.us)).max()
         out(f"| {label} | {res.cost:.10f} | {res.iterations} | {t_i * 1e3:.3f} | "
@@ -224,8 +242,9 @@ def bench_ablation():
     times = ([], [])
     for q0 in STARTS:
         problem = hitting_problem(maccepa(), q0)
-        t_on, on = median_time(lambda p=problem: solve_ilqg(p, **base))
-        t_off, off = median_time(lambda p=problem: solve_ilqg(p, node_shift=False, **base))
+        (t_on, on), (t_off, off) = interleaved_medians([
+            lambda p=problem: solve_ilqg(p, **base),
+            lambda p=problem: solve_ilqg(p, node_shift=False, **base)])
         times[0].append(t_on), times[1].append(t_off)
         failed = sum("note" in entry for entry in off.log)
         out(f"| {np.rad2deg(q0):.0f} | {on.iterations} | {off.iterations} | {failed} | "
@@ -297,7 +316,8 @@ def main():
     out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
         f"with other jobs, timings noisy), Python {platform.python_version()}, "
         f"CasADi {ca.__version__}. Medians of {REPEATS} solves after a warm-up "
-        f"({3 * REPEATS} in (b); (d) times single solves).\n")
+        f"({3 * REPEATS} in (b); (d) times single solves); in (a), (b) and (e) the peers "
+        "are timed in turn, round by round, not in blocks.\n")
     bench_hitting()
     bench_crocoddyl()
     bench_scaling()
