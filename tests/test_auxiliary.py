@@ -25,11 +25,11 @@ def test_auxiliary_data_is_seeded_and_follows_the_plant():
 
 def test_auxiliary_bad_input():
     rng = np.random.default_rng(0)
-    with pytest.raises(ValueError, match="control_box"):
+    with pytest.raises(ValueError, match="^control_box:"):
         auxiliary_transitions(point_mass(), 0.02, 5, rng, state_box=([0, 0], [1, 1]))
-    with pytest.raises(ValueError, match="state_box"):
+    with pytest.raises(ValueError, match="^state_box:"):
         auxiliary_transitions(wrist(), 0.02, 5, rng, state_box=([0, 0, 0], [1, 1]))
-    with pytest.raises(ValueError, match="samples"):
+    with pytest.raises(ValueError, match="^samples:"):
         auxiliary_transitions(wrist(), 0.02, 0, rng, state_box=([0, 0], [1, 1]))
 
 
@@ -38,26 +38,26 @@ def test_oracle_bad_input():
     data = auxiliary_transitions(wrist(), 0.02, 60, rng, state_box=([-0.5, -10], [1.0, 30]))
     lap = GraphLaplacian(10, k=5, reference=40, rng=rng, scale=([-0.5, -10, 0, 0], [1, 30, 1, 1]))
     starts = np.zeros((2, 2))
-    with pytest.raises(ValueError, match="value_basis: takes 3 inputs"):
+    with pytest.raises(ValueError, match="^value_basis: takes 3 inputs"):
         ModelFreeOracle(data, hitting_basis(), Polynomial.paper_lqr(), starts, 5, ([0, 0], [1, 1]))
-    with pytest.raises(ValueError, match="start_states: expected 2 columns"):
+    with pytest.raises(ValueError, match="^start_states: expected 2 columns"):
         ModelFreeOracle(data, hitting_basis(), lap, np.zeros((2, 3)), 5, ([0, 0], [1, 1]))
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(ValueError, match=r"^transitions\.x_next: contains 2 non\-finite"):
         Transitions(data.x, data.u, np.where(np.arange(60)[:, None] == 3, np.nan, data.x_next),
                     0.02)
     oracle = ModelFreeOracle(data, hitting_basis(), lap, starts, 5, ([0, 0], [1, 1]))
-    with pytest.raises(ValueError, match="weights: basis 'hitting' has 3 features"):
+    with pytest.raises(ValueError, match="^weights: basis 'hitting' has 3 features"):
         oracle([0.5, 0.5])
-    with pytest.raises(ValueError, match="has not been called"):
+    with pytest.raises(ValueError, match="^action: the oracle has not been called"):
         oracle.action(0, starts)
     v = oracle([0.6, 0.02, 0.38])
     assert v.shape == (3,) and np.all(np.isfinite(v)) and oracle.calls == 1
     assert oracle.action(4, starts).shape == (2, 2)
-    with pytest.raises(ValueError, match="t: must be in"):
+    with pytest.raises(ValueError, match="^t: must be in"):
         oracle.action(1.7, starts)  # not truncated to pi_1
-    with pytest.raises(TypeError, match="value_basis: expected a ValueBasis"):
+    with pytest.raises(TypeError, match="^value_basis: expected a ValueBasis"):
         ModelFreeOracle(data, hitting_basis(), None, starts, 5, ([0, 0], [1, 1]))
-    with pytest.raises(ValueError, match="finite control bounds"):
+    with pytest.raises(ValueError, match="^control_bounds: a candidate search needs finite"):
         ModelFreeOracle(data, quadratic_basis(), lap, starts, 5, (-np.inf, np.inf))
 
 
@@ -76,6 +76,6 @@ def test_halton_design_is_seeded_inside_the_box_and_covers_it_more_evenly():
     iid = auxiliary_transitions(plant, 0.02, 256, np.random.default_rng(3), state_box=box)
     z_iid = (np.hstack([iid.x, iid.u]) - lo) / (hi - lo)
     assert qmc.discrepancy(z) < 0.5 * qmc.discrepancy(z_iid)
-    with pytest.raises(ValueError, match="design"):
+    with pytest.raises(ValueError, match="^design:"):
         auxiliary_transitions(plant, 0.02, 8, np.random.default_rng(0), state_box=box,
                               design="sobol")

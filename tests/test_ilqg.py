@@ -53,6 +53,7 @@ def test_point_mass_matches_dms():
     ilqg, dms = solve_ilqg(problem), solve_dms(problem)
     assert ilqg.success and dms.success
     assert ilqg.cost == pytest.approx(dms.cost, rel=1e-8)
+    np.testing.assert_allclose(ilqg.u, dms.u, rtol=0, atol=1e-8)  # measured 2e-16
     x, _, xi = problem.evaluate(ilqg.u)  # the reported trajectory is the true rollout
     np.testing.assert_allclose(ilqg.x, x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ilqg.features, xi, rtol=1e-10)
@@ -80,7 +81,11 @@ def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
         problem = _hitting(plant, q0)
         ilqg, dms = solve_ilqg(problem, **options), solve_dms(problem)
         assert ilqg.success, (np.rad2deg(q0), ilqg.message)
-        assert ilqg.cost <= dms.cost + 1e-4 * abs(dms.cost), (np.rad2deg(q0), ilqg.cost, dms.cost)
+        # the same optimum: costs within 4e-10 and joint angles within 2e-5 rad measured
+        # (MACCEPA's motor velocity differs by up to 0.017 along a direction the cost barely sees)
+        assert abs(ilqg.cost - dms.cost) <= 1e-8 * abs(dms.cost), (np.rad2deg(q0), ilqg.cost,
+                                                                    dms.cost)
+        assert np.abs(ilqg.x[:, 0] - dms.x[:, 0]).max() < 1e-4
         assert np.all(ilqg.u >= lo) and np.all(ilqg.u <= hi)
         assert ilqg.K.shape == (25, plant.nu, plant.nx) and ilqg.k.shape == (25, plant.nu)
         cost = problem.evaluate(ilqg.u)[1]

@@ -57,7 +57,7 @@ def test_box_qp_extreme_scales_and_non_finite_input():
 
 
 def test_box_qp_unbounded_raises():
-    with pytest.raises(ValueError, match="unbounded below"):
+    with pytest.raises(ValueError, match=r"^greedy step: phi\(x, u\)\^T theta is unbounded below"):
         box_qp_argmin(-np.ones((1, 1, 1)), np.zeros((1, 1)), np.zeros(1), -np.inf, np.inf)
 
 
@@ -102,20 +102,20 @@ def test_lstdf_matrix_rhs_equals_columnwise_solves():
 def test_lspi_errors():
     with pytest.raises(ValueError, match="singular"):
         _problem(M=4, ridge=0.0)
-    with pytest.raises(ValueError, match="horizon"):
+    with pytest.raises(ValueError, match="^horizon:"):
         LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)), np.zeros((5, 1)),
               np.zeros((1, 1)), 0, (-1, 1))
-    with pytest.raises(ValueError, match="x_next: expected 1 columns"):
+    with pytest.raises(ValueError, match="^x_next: expected 1 columns"):
         LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)), np.zeros((5, 2)),
               np.zeros((1, 1)), 2, (-1, 1))
     for bounds in ((-1, 1, 2), None, ([0, 1], [1, 2])):   # not a pair; wrong size for nu = 1
-        with pytest.raises(ValueError, match="control_bounds"):
+        with pytest.raises(ValueError, match="^control_bounds:"):
             LSPIf(Polynomial(1, 1, degree=2), np.zeros((5, 1)), np.zeros((5, 1)),
                   np.zeros((5, 1)), np.zeros((1, 1)), 2, bounds)
     lspi = _problem()
-    with pytest.raises(ValueError, match="costs"):
+    with pytest.raises(ValueError, match="^costs:"):
         lspi.optimise(np.zeros(29), np.zeros(30))
-    with pytest.raises(ValueError, match="finite control bounds"):
+    with pytest.raises(ValueError, match="^control_bounds: a candidate search needs finite"):
         GreedyStep(Polynomial(1, 1, degree=3), np.zeros((2, 1)), -np.inf, np.inf)
 
 
@@ -137,7 +137,7 @@ def test_support_radius_keeps_greedy_actions_near_the_data():
                          support_radius=0.15)
     u = refined(theta)[0]
     assert np.all(u <= 0.15 + 1e-12) and np.any(u > held(theta)[0] + 1e-6)
-    with pytest.raises(ValueError, match="support"):
+    with pytest.raises(ValueError, match="^support:"):
         GreedyStep(basis, states, lo, hi, support_radius=0.1)
 
 
@@ -178,5 +178,5 @@ def test_evaluation_ridge_changes_lstdf_only():
     v_base, _ = base.evaluate(p_base, R, H)
     np.testing.assert_allclose(v_split, v_other, rtol=1e-12)
     assert np.max(np.abs(v_split - v_base)) > 1e-4  # the ridge matters at this size
-    with pytest.raises(ValueError, match="evaluation_ridge"):
+    with pytest.raises(ValueError, match="^evaluation_ridge:"):
         _problem(evaluation_ridge=-1.0)

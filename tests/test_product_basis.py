@@ -9,7 +9,7 @@ from mfal.lspi import GreedyStep, LSPIf, candidate_grid
 from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
 from models import point_mass, wrist
-from ocp import hitting_basis, quadratic_basis
+from ocp import OCP, hitting_basis, quadratic_basis, solve_ilqg
 from studies.auxiliary import auxiliary_transitions
 
 BOX = ([-1.0, -5.0], [2.0, 5.0])
@@ -69,9 +69,16 @@ def test_any_state_basis_can_be_used():
     lap = GraphLaplacian(8, k=6, kernel_width=0.5, reference=40, rng=rng, scale=BOX)
     basis = QuadraticInControls(lap, 2, control_scale=UBOX)
     x, u = rng.uniform(*BOX, (10, 2)), rng.uniform(*UBOX, (10, 2))
-    assert basis(x, u).shape == (10, 48)
-    H, g, c = basis.u_quadratic_form(x).coefficients(np.ones(48))
-    assert H.shape == (10, 2, 2) and g.shape == (10, 2) and c.shape == (10,)
+    none = np.zeros((10, 0))
+    psi = lap(x, none)  # 8 state features
+    grid = QuadraticInControls(GaussianGrid(BOX, 2), 2, control_scale=UBOX)
+    m = grid(x, u).reshape(10, -1, 6)[:, 0] / grid.state_basis(x, none)[:, :1]  # (1, u, uu')
+    np.testing.assert_allclose(basis(x, u), np.einsum("ps,pc->psc", psi, m).reshape(10, 48),
+                               rtol=1e-10, atol=1e-12)
+    theta = rng.normal(size=48)
+    H, g, c = basis.u_quadratic_form(x).coefficients(theta)
+    q = np.einsum("pi,pij,pj->p", u, H, u) + np.einsum("pi,pi->p", g, u) + c
+    np.testing.assert_allclose(q, basis(x, u) @ theta, rtol=1e-10, atol=1e-10)
 
 
 def test_a_stacked_state_basis_gives_the_product_of_its_parts():
@@ -116,24 +123,24 @@ def test_a_separate_control_state_basis_carries_only_the_u_terms():
                                penalise_trend=False)
     S = fine.size
     assert free.unpenalised == (0, 1, 2) + tuple(S + s * 5 + c for s in range(3) for c in range(5))
-    with pytest.raises(ValueError, match="control_state_basis"):
+    with pytest.raises(ValueError, match="^control_state_basis:"):
         QuadraticInControls(fine, 2, control_state_basis=GaussianGrid(([-1, -1], [1, 1]), 2))
-    with pytest.raises(ValueError, match="control_state_basis"):
+    with pytest.raises(ValueError, match="^control_state_basis:"):
         QuadraticInControls(fine, 2, control_state_basis="grid")
 
 
 def test_bad_input_names_the_field():
-    with pytest.raises(ValueError, match="points"):
+    with pytest.raises(ValueError, match="^points:"):
         GaussianGrid(BOX, 1)
-    with pytest.raises(ValueError, match="width"):
+    with pytest.raises(ValueError, match="^width:"):
         GaussianGrid(BOX, 3, width=0.0)
-    with pytest.raises(ValueError, match="scale"):
+    with pytest.raises(ValueError, match="^scale:"):
         GaussianGrid(([0, 1], [0, 2]), 3)
-    with pytest.raises(ValueError, match="state_basis"):
+    with pytest.raises(ValueError, match="^state_basis:"):
         QuadraticInControls("grid", 2)
-    with pytest.raises(ValueError, match="nu"):
+    with pytest.raises(ValueError, match="^nu:"):
         QuadraticInControls(GaussianGrid(BOX, 3), 0)
-    with pytest.raises(ValueError, match="basis inputs"):
+    with pytest.raises(ValueError, match="^basis inputs:"):
         _basis()(np.zeros((3, 2)), np.zeros((3, 1)))
 
 
@@ -151,8 +158,11 @@ def test_exact_on_lqr_with_a_quadratic_state_basis():
 
 
 def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
-    """On the wrist, the greedy policy of the default setting is close to optimal and its
-    LSTDf estimate is close to its own Monte Carlo value (range-normalised)."""
+    """On the wrist (eps 0.1, a 6 x 6 grid for both parts, uniform draws), the greedy policy
+    costs within 15 % of the optimum (measured 11 %: -0.431 against DMS's -0.486), and its
+    LSTDf value is within 3 % of its own Monte Carlo value (measured 0.8 %), each feature
+    within 0.2 of its range (measured 0.14, 0.005, 0.09: accuracy is the worst, 0.094
+    against 0.024; the value error that issue 6 measures)."""
     plant, basis = wrist(), hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
     starts = np.array([[np.deg2rad(q), 0.0] for q in (-20, -10, 0, 10, 20)])
     rng = np.random.default_rng(0)
@@ -171,7 +181,11 @@ def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
         us.append(u)
     mc = basis.evaluate(np.stack(xs, 1), np.stack(us, 1), 0.02).mean(axis=0)
     err = np.abs(v - mc) / basis.scales
-    assert np.mean(err) < 0.15, (v, mc)
+    assert np.all(err < 0.2), (v, mc)
+    assert abs(w @ v - w @ mc) < 0.03 * abs(w @ mc), (v, mc)
+    optimum = np.mean([solve_ilqg(OCP(plant, basis, w, x0, 0.02, 25)).features
+                       for x0 in starts], axis=0)
+    assert w @ mc <= 0.85 * (w @ optimum), (mc, optimum)  # costs are negative
     hit = np.rad2deg(xs[-1][:, 0])
     assert np.all(np.abs(hit - 30.0) < 10.0) and np.all(xs[-1][:, 1] > 15.0), xs[-1]
 
@@ -292,8 +306,8 @@ def test_study_options_give_the_control_grid_its_own_width_and_trend():
     assert own.state_basis.width == 1.0 and own.state_basis.linear  # the value grid unchanged
     # no linear terms: 2 fewer state functions, each times nu + nu (nu + 1) / 2 = 5 monomials
     assert default.size - own.size == 2 * 5
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.raises(ValueError, match="^model_free: unknown option"):
         basis(u_wdith=1.5)
-    with pytest.raises(ValueError, match="give u_points too"):
+    with pytest.raises(ValueError, match="^model_free: u_width and u_linear configure"):
         model_free_oracle(data, hitting_basis(), starts, 5,
                           {"basis": "quadratic_grid", "u_width": 1.5}, np.random.default_rng(0))

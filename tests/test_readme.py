@@ -1,11 +1,15 @@
 """The README's Python code blocks run as written, so the user's door never rots."""
 
 import re
+import shlex
 from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+from studies.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
 
@@ -18,7 +22,58 @@ def test_readme_block_runs(index):
     exec(compile(BLOCKS[index], f"README.md[block {index}]", "exec"), {"__name__": "readme"})
 
 
-def test_readme_quick_start_commands():
-    text = README.read_text()
-    assert 'pip install -e ".[dev]" && mfal reproduce --quick' in text
-    assert 'pip install -e ".[dev]" && pytest' in text
+def _quick_start() -> list[str]:
+    section = README.read_text().split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    return [b.strip() for b in re.findall(r"```bash\n(.*?)```", section, flags=re.S)]
+
+
+def test_readme_quick_start_commands_are_what_ci_and_the_cli_run():
+    main_job, tests = _quick_start()
+    assert main_job == 'pip install -e ".[dev]" && mfal reproduce --quick'
+    assert tests == 'pip install -e ".[dev]" && pytest'
+    # CI runs the README's test command (quietly)
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert 'pip install -e ".[dev]" && pytest -q' in ci
+    # the entry point is installed under the name the README uses, and parses the command
+    assert 'mfal = "studies.cli:main"' in (ROOT / "pyproject.toml").read_text()
+    args = build_parser().parse_args(shlex.split(main_job.split("&& ", 1)[1])[1:])
+    assert args.command == "reproduce" and args.quick and args.out == "results"
+
+
+def _synopsis() -> list[list[str]]:
+    """The README's CLI synopsis, one token list per command (continuation lines joined)."""
+    section = README.read_text().split("## Command line", 1)[1]
+    text = re.search(r"```text\n(.*?)```", section, flags=re.S).group(1)
+    commands: list[list[str]] = []
+    for line in text.splitlines():
+        tokens = re.findall(r"--[a-z0-9-]+|\{[a-z,-]+\}|^mfal \w+", line.strip())
+        if line.startswith("mfal "):
+            commands.append(tokens)
+        elif commands:
+            commands[-1] += tokens
+    return commands
+
+
+def test_readme_cli_synopsis_matches_the_parser():
+    parser = build_parser()
+    subparsers = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    commands = _synopsis()
+    assert [c[0].split()[1] for c in commands] == list(subparsers.choices)
+    for tokens in commands:
+        sub = subparsers.choices[tokens[0].split()[1]]
+        flags = {o for a in sub._actions for o in a.option_strings} - {"-h", "--help"}
+        documented = {t for t in tokens[1:] if t.startswith("--")}
+        assert documented == flags, (tokens[0], documented ^ flags)
+        positional = [a for a in sub._actions if not a.option_strings]
+        for choice in (t for t in tokens[1:] if t.startswith("{")):
+            assert any(set(choice[1:-1].split(",")) == set(a.choices) for a in positional)
+
+
+@pytest.mark.slow  # about 80 s on 2 cores: CI skips it; run with -m slow
+def test_readme_main_job_writes_the_report(tmp_path):
+    assert main(["reproduce", "--quick", "--out", str(tmp_path)]) == 0
+    report = (tmp_path / "report.md").read_text()
+    figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
+    assert len(figures) >= 4
+    for name in figures:
+        assert (tmp_path / name).stat().st_size > 10_000, name

@@ -18,7 +18,8 @@ def test_sensor_study_runs_from_files_and_records_table_two(tmp_path):
     assert w.shape == (3,) and np.all(w > 0) and abs(w.sum() - 1) < 1e-9
     assert entry["cv_retries"]["mean"] in (0, 1)
     assert np.isfinite(entry["td_error"]["mean"])
-    assert entry["hit_error_maccepa"]["mean"] < 90
+    # the learnt weights' MACCEPA plans hit (1.7 deg measured; 34.9 deg under (0, 0.5, 0.5))
+    assert entry["hit_error_maccepa"]["mean"] < 5.0
     assert "(u1, u2)" in (tmp_path / "table.md").read_text()
     # Fig. 4(d): the plans behind the hit error, one per start, ending where it says
     plans = np.array(json.loads(next(tmp_path.glob("trials/u1+u2/*.json")).read_text())

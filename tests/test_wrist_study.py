@@ -7,8 +7,12 @@ from studies.runner import run_study
 from studies.wrist import SETTINGS
 
 
-@pytest.mark.parametrize("method, iterations", [("mf", 150), ("mf_laplacian", 4)])
-def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations):
+# measured at seed 1: mf 0.062 from w*, plans within 0.8 % (wrist) and 0.2 % (MACCEPA) of
+# exact transfer's cost; mf_laplacian after 4 MWAL iterations 2.5 % and 0.9 %
+@pytest.mark.parametrize("method, iterations, max_error, cost_gap", [
+    ("mf", 150, 0.15, 0.02), ("mf_laplacian", 4, None, 0.05)])
+def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations, max_error,
+                                               cost_gap):
     summary = run_study("wrist", methods=["exact", method], trials=1, seed=1, out=tmp_path,
                         jobs=1, progress=False,
                         settings={"mwal": {"max_iterations": iterations, "tol": 1e-6}})
@@ -17,12 +21,15 @@ def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations):
     assert w.shape == (3,) and np.all(w > 0) and abs(w.sum() - 1) < 1e-9
     assert np.max(np.abs(w - 1 / 3)) > 0.05            # MWAL moved off the uniform start
     assert entry["iterations"]["mean"] <= iterations
+    if max_error is not None:
+        assert entry["weight_error"]["mean"] < max_error
     # its learning curve is recorded per iteration (Fig. 3c)
     assert (tmp_path / "learning_curves.png").exists()
     for plant in ("human", "maccepa"):
         assert np.isfinite(entry[f"cost_{plant}"]["mean"])
         # no plan beats exact transfer under the true weights
-        assert entry[f"cost_{plant}"]["mean"] >= exact[f"cost_{plant}"]["mean"] - 1e-6
+        cost, best = entry[f"cost_{plant}"]["mean"], exact[f"cost_{plant}"]["mean"]
+        assert best - 1e-6 <= cost <= best + cost_gap * abs(best)
     text = (tmp_path / "table.md").read_text()
     assert method in text
     # each MWAL method's runs on the simplex's edge; exact transfer runs no MWAL
