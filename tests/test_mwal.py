@@ -137,8 +137,9 @@ def test_cycle_tol_lets_smooth_runs_and_slow_drift_finish(step_rule):
 LQR = dict(dt=0.02, horizon=2, starts=[[q, 0.0] for q in range(-3, 4)])
 
 
-@pytest.mark.parametrize("w_true", [[0.8, 0.2], [0.4, 0.6]])
-def test_model_based_lqr_correct_and_incorrect(w_true):
+# measured weight errors of the wrong model (input_scale 0.8): 0.0514 and 0.1129
+@pytest.mark.parametrize("w_true, wrong_error", [([0.8, 0.2], 0.0514), ([0.4, 0.6], 0.1129)])
+def test_model_based_lqr_correct_and_incorrect(w_true, wrong_error):
     basis = ocp.quadratic_basis()
     demos = expert_demonstrations(models.point_mass(), basis, w_true, LQR["starts"],
                                   LQR["dt"], LQR["horizon"], solver="dms")
@@ -146,11 +147,14 @@ def test_model_based_lqr_correct_and_incorrect(w_true):
     right = ModelBasedOracle(models.point_mass(), basis, demos.start_states, 0.02, 2,
                              solver="dms")
     res = mwal(right, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
-    assert np.linalg.norm(res.weights - w_true) < 1e-3
+    assert np.linalg.norm(res.weights - w_true) < 2e-9   # measured 5.7e-10 and 6.5e-10
     wrong = ModelBasedOracle(models.point_mass(input_scale=0.8), basis, demos.start_states,
                              0.02, 2, solver="dms")
     res_wrong = mwal(wrong, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
-    assert np.linalg.norm(res_wrong.weights - w_true) >= 0.02
+    # a model whose force is 20 % too weak over-weights accuracy (measured w1 = 0.836 and
+    # 0.480); its weight error is bounded 1.5x either side of the measured one
+    assert wrong_error / 1.5 < np.linalg.norm(res_wrong.weights - w_true) < 1.5 * wrong_error
+    assert res_wrong.weights[0] > w_true[0]
     assert right.failures == 0 and right.calls == res.iterations
 
 
@@ -160,20 +164,44 @@ def test_monte_carlo_rollouts_match_plan_without_noise_and_spread_with_noise():
     plan = ocp.solve_dms(problem)
     X, U = policy_rollouts(problem, plan, 4, 0.0, np.random.default_rng(0))
     np.testing.assert_allclose(X, np.broadcast_to(plan.x, X.shape), atol=1e-12)
-    Xn, _ = policy_rollouts(problem, plan, 200, 0.01, np.random.default_rng(0))
-    assert 0.005 < Xn[:, -1, 0].std() < 0.05
-    Xm, _ = policy_rollouts(problem, plan, 200, 0.01, np.random.default_rng(0))
+    Xn, _ = policy_rollouts(problem, plan, 2000, 0.01, np.random.default_rng(0))
+    # open loop (DMS has no gains), noise sigma = 0.01 per state after each step:
+    # q_2 = ... + (w_0q + dt w_0qdot) + w_1q, qdot_2 = ... + w_0qdot + w_1qdot.
+    # 2000 rollouts: a 1.6 % standard error; measured +0.9 % and -0.2 % (seed 0), at most
+    # 3.1 % over seeds 0-19
+    assert Xn[:, -1, 0].std() == pytest.approx(0.01 * np.sqrt(2 + 0.02**2), rel=0.05)
+    assert Xn[:, -1, 1].std() == pytest.approx(0.01 * np.sqrt(2), rel=0.05)
+    Xm, _ = policy_rollouts(problem, plan, 2000, 0.01, np.random.default_rng(0))
     np.testing.assert_array_equal(Xn, Xm)          # seeded
 
 
-def test_expert_demonstrations_noise_is_seeded():
-    basis = ocp.quadratic_basis()
-    kw = dict(solver="dms", sensor_noise=0.01)
-    a = expert_demonstrations(models.point_mass(), basis, [0.8, 0.2], LQR["starts"][:2], 0.02, 2,
-                              rng=np.random.default_rng(3), **kw)
-    b = expert_demonstrations(models.point_mass(), basis, [0.8, 0.2], LQR["starts"][:2], 0.02, 2,
-                              rng=np.random.default_rng(3), **kw)
-    np.testing.assert_array_equal(a.x, b.x)
+def test_expert_demonstrations_noise_is_seeded_and_has_the_documented_law():
+    """``sensor_noise`` adds i.i.d. N(0, sigma^2) to every recorded state (the start state
+    too) and control, and not to the dynamics: the noise-free plan plus white noise."""
+    basis, sigma = ocp.quadratic_basis(), 0.01
+    args = (models.point_mass(), basis, [0.8, 0.2], LQR["starts"], 0.02, 20)
+
+    def demos(seed, noise=sigma):
+        return expert_demonstrations(*args, solver="dms", sensor_noise=noise,
+                                     rng=np.random.default_rng(seed))
+    a, b, c, clean = demos(3), demos(3), demos(4), demos(3, 0.0)
+    np.testing.assert_array_equal(a.x, b.x)                      # seeded
+    np.testing.assert_array_equal(a.u, b.u)
+    assert np.all(a.x != c.x) and np.all(a.u != c.u)              # another seed, other noise
+    plan = ocp.solve_dms(ocp.OCP(*args[:3], LQR["starts"][1], *args[4:]))
+    np.testing.assert_allclose(clean.x[1], plan.x, rtol=0, atol=1e-12)  # no noise: the plan
+    np.testing.assert_allclose(clean.u[1], plan.u, rtol=0, atol=1e-12)
+    dx, du = a.x - clean.x, a.u - clean.u                         # 294 and 140 draws
+    assert np.all(dx[:, 0] != 0)                                  # start states are noisy too
+    # measured over seeds 0-7: std of dx 0.0092-0.0102, of du 0.0090-0.0103 (seed 3:
+    # 0.01006, 0.01004); the relative standard errors are 4 % and 6 %
+    assert np.std(dx) == pytest.approx(sigma, rel=0.2)
+    assert np.std(du) == pytest.approx(sigma, rel=0.2)
+    assert abs(dx.mean()) < 4 * sigma / np.sqrt(dx.size)          # measured < 2.4 SE
+    # white, not fed through the dynamics (which would integrate it): successive errors are
+    # uncorrelated (measured |r| <= 0.15 over seeds 0-7, standard error 0.06)
+    r = np.corrcoef(dx[:, 1:].ravel(), dx[:, :-1].ravel())[0, 1]
+    assert abs(r) < 0.3
 
 
 def test_mwal_rejects_non_integer_iterations_and_empty_values():
