@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+import scipy.linalg
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from scipy.spatial.distance import cdist
 
 from mfal.bases import GraphLaplacian, Polynomial
 
@@ -29,6 +31,117 @@ def test_nystrom_reproduces_eigenvectors_at_nodes(seed, L, nz, k, width, n, cons
     if constant:
         assert np.all(phi[:, 0] == 1.0)
 
+
+
+# ------------------------------------------------ GraphLaplacian against its documented rule
+# Everything below is rebuilt from the docstrings of mfal/bases.py with numpy/scipy only:
+# nodes = the reference scaled to [-1, 1]; r_i = distance to node i's k-th nearest other
+# node (an off-node point: to its (k+1)-th nearest node); w_ij = exp(-d^2/2s^2) -
+# exp(-R^2/2s^2) for d <= R = max(r_i, r_j), else 0; S = D^-1/2 W D^-1/2, mu its largest
+# eigenvalues; eigenvectors of unit RMS over the nodes; Nystrom
+# phi_e(z) = (1/mu_e) sum_j w_j(z) v_je / sqrt(d(z) d_j).
+
+def _scaled(raw, lo, hi):
+    return 2.0 * (raw - lo) / (hi - lo) - 1.0
+
+
+def _rule_weights(z, nodes, k, s, r_nodes):
+    """Edge rule of points ``z`` (P, nz) to the nodes, dense (P, L)."""
+    D2 = cdist(z, nodes, "sqeuclidean")
+    r_z = np.sqrt(np.sort(D2, axis=1)[:, k])  # column 0 is the point itself at a node
+    R2 = np.maximum(r_z[:, None], r_nodes[None]) ** 2
+    return np.where(D2 <= R2, np.exp(-D2 / (2 * s**2)) - np.exp(-R2 / (2 * s**2)), 0.0)
+
+
+def _reference_laplacian(raw, lo, hi, k, s, n):
+    nodes = _scaled(raw, lo, hi)
+    r = np.sqrt(np.sort(cdist(nodes, nodes, "sqeuclidean"), axis=1)[:, k])
+    W = _rule_weights(nodes, nodes, k, s, r)
+    d = W.sum(axis=1)
+    mu, V = scipy.linalg.eigh(W / np.sqrt(np.outer(d, d)))
+    mu, V = mu[::-1][:n], V[:, ::-1][:, :n] * np.sqrt(len(nodes))  # largest first, unit RMS
+    return dict(nodes=nodes, r=r, W=W, d=d, mu=mu, V=V)
+
+
+def _reference_nystrom(ref, z_raw, lo, hi, k, s, V):
+    Wz = _rule_weights(_scaled(z_raw, lo, hi), ref["nodes"], k, s, ref["r"])
+    dz = Wz.sum(axis=1)
+    assert np.all(dz > 0)  # the test points all reach some node
+    return (Wz / np.sqrt(dz)[:, None] / np.sqrt(ref["d"])[None]) @ V / ref["mu"]
+
+
+# (L, nz, k, kernel_width, n, seed, atol of eigenvectors and features).  Measured worst
+# |error| over dense and kd-tree weights: 1.2e-13, 2.3e-12 at the nodes and 6.6e-12 off
+# them (n = 60 includes an eigen-gap of 3.7e-5, the LQR tests' basis), 1.5e-13; the
+# weights agree to 2.2e-16 and mu to 8.9e-16 (one rounding).
+RULE_CASES = [(100, 3, 8, 0.4, 12, 3, 3e-13), (125, 3, 30, 0.6, 60, 0, 1.5e-11),
+              (150, 2, 10, 0.3, 20, 5, 4e-13)]
+
+
+@pytest.mark.parametrize("dense", [True, False])
+@pytest.mark.parametrize("L, nz, k, width, n, seed, atol", RULE_CASES)
+def test_laplacian_matches_an_independent_build_from_its_documented_rule(
+        L, nz, k, width, n, seed, atol, dense):
+    rng = np.random.default_rng(seed)
+    lo, hi = -rng.uniform(0.5, 3, nz), rng.uniform(0.5, 3, nz)
+    raw = rng.uniform(lo, hi, (L, nz))
+    basis = GraphLaplacian(n, k=k, kernel_width=width, reference=raw, scale=(lo, hi),
+                           constant=True, dense=dense)
+    ref = _reference_laplacian(raw, lo, hi, k, width, n)
+    np.testing.assert_allclose(basis.nodes, ref["nodes"], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(basis.weights_matrix.toarray(), ref["W"], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(basis.mu, ref["mu"], rtol=0, atol=3e-15)
+    np.testing.assert_allclose(basis.eigenvalues, 1.0 - ref["mu"], rtol=0, atol=3e-15)
+    np.testing.assert_allclose(np.sqrt(np.mean(basis.eigenvectors**2, axis=0)), 1.0,
+                               rtol=1e-12)
+    sign = np.sign(np.sum(ref["V"] * basis.eigenvectors, axis=0))  # eigh's sign is arbitrary
+    np.testing.assert_allclose(basis.eigenvectors * sign, ref["V"], rtol=0, atol=atol)
+    # features at the nodes and at points inside and up to 10 % outside the box
+    z = np.vstack([raw, lo + (hi - lo) * rng.uniform(-0.1, 1.1, (200, nz))])
+    phi = basis(z[:, :1], z[:, 1:])
+    assert np.all(phi[:, 0] == 1.0)
+    np.testing.assert_allclose(phi[:L, 1:] * sign, ref["V"], rtol=0, atol=atol)
+    np.testing.assert_allclose(phi[L:, 1:] * sign,
+                               _reference_nystrom(ref, z[L:], lo, hi, k, width, ref["V"]),
+                               rtol=0, atol=atol)
+
+
+
+def test_laplacian_above_2000_nodes_has_the_rule_s_top_eigenpairs():
+    # L > 2000 takes the sparse eigensolver (eigsh, random start: results vary per run).
+    # Its pairs must be eigenpairs of the independently built S, orthonormal up to the
+    # unit-RMS scale, and the n largest: the inertia of S - c I (LDL^T, Sylvester's law)
+    # just below mu_n counts exactly n eigenvalues above c.  Measured worst over 6 runs of
+    # both weight paths: residual 3.8e-14, V^T V / L - I 1.2e-14, weights 1.1e-16,
+    # off-node features 3.6e-15; the top gaps are >= 3.5e-5 (distinct: vectors pinned).
+    L, k, width, n = 2001, 10, 0.3, 6
+    rng = np.random.default_rng(11)
+    lo, hi = -np.ones(2), np.ones(2)
+    raw = rng.uniform(lo, hi, (L, 2))
+    nodes = _scaled(raw, lo, hi)
+    r = np.sqrt(np.sort(cdist(nodes, nodes, "sqeuclidean"), axis=1)[:, k])
+    W = _rule_weights(nodes, nodes, k, width, r)
+    d = W.sum(axis=1)
+    S = W / np.sqrt(np.outer(d, d))
+    z = rng.uniform(-1.1, 1.1, (300, 2))
+    mus = []
+    for dense in (True, False):
+        basis = GraphLaplacian(n, k=k, kernel_width=width, reference=raw, scale=(lo, hi),
+                               dense=dense)
+        V, mu = basis.eigenvectors, basis.mu
+        np.testing.assert_allclose(basis.weights_matrix.toarray(), W, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(S @ V, V * mu, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(V.T @ V / L, np.eye(n), rtol=0, atol=3e-14)
+        assert np.all(np.diff(mu) < 0) and mu[0] == pytest.approx(1.0, abs=1.5e-14)
+        ref = dict(nodes=nodes, r=r, d=d, mu=mu)
+        np.testing.assert_allclose(basis(z[:, :1], z[:, 1:]),
+                                   _reference_nystrom(ref, z, lo, hi, k, width, V),
+                                   rtol=0, atol=1e-14)
+        mus.append(mu)
+    np.testing.assert_allclose(mus[0], mus[1], rtol=0, atol=3e-14)  # measured 1.5e-14
+    _, D, _ = scipy.linalg.ldl(S - (mus[0][-1] - 1e-7) * np.eye(L))  # D: 1x1 and 2x2 blocks
+    inertia = scipy.linalg.eigvalsh_tridiagonal(np.diag(D).copy(), np.diag(D, -1).copy())
+    assert np.sum(inertia > 0) == n
 
 def test_laplacian_eigenpairs_and_continuity():
     rng = np.random.default_rng(3)

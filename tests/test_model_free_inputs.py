@@ -45,7 +45,12 @@ def test_a_non_symmetric_hessian_is_read_by_its_symmetric_part():
     g, c, lo, hi = np.array([[1.0, -1, 0.5]]), np.zeros(1), -np.ones(3), np.ones(3)
     u, q = box_qp_argmin(H, g, c, lo, hi)
     u_s, q_s = box_qp_argmin(0.5 * (H + H.transpose(0, 2, 1)), g, c, lo, hi)
-    np.testing.assert_allclose(u, u_s) and np.testing.assert_allclose(q, -0.4375)
+    # the symmetric part diag(2, 1, 1) with g = (1, -1, 0.5): interior minimiser
+    # u_i = -g_i / (2 H_ii) = (-1/4, 1/2, -1/4), value -sum g_i^2 / (4 H_ii) = -7/16
+    np.testing.assert_allclose(u, [[-0.25, 0.5, -0.25]], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(q, [-0.4375], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(u, u_s, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(q, q_s, rtol=1e-12, atol=0)
 
 
 @pytest.mark.parametrize("lo, hi", [(1.0, -1.0), (np.nan, 1.0)])

@@ -147,7 +147,8 @@ def test_model_based_lqr_correct_and_incorrect(w_true, wrong_error):
     right = ModelBasedOracle(models.point_mass(), basis, demos.start_states, 0.02, 2,
                              solver="dms")
     res = mwal(right, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
-    assert np.linalg.norm(res.weights - w_true) < 2e-9   # measured 5.7e-10 and 6.5e-10
+    # measured 5.7e-10 and 6.5e-10; MWAL stops on round-off, which varies by CPU
+    assert np.linalg.norm(res.weights - w_true) < 1e-8
     wrong = ModelBasedOracle(models.point_mass(input_scale=0.8), basis, demos.start_states,
                              0.02, 2, solver="dms")
     res_wrong = mwal(wrong, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
