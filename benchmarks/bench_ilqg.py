@@ -84,41 +84,50 @@ def bench_hitting():
     out("## (a) Hitting task, N = 25: ILQG vs DMS (IPOPT)\n")
     out("ILQG options: wrist defaults; MACCEPA `second_order='rhs'`. Default = the passes "
         "compiled with gcc (on-disk cache; build time below); 'SX' = `compile=False`, "
-        "CasADi's SX virtual machine. Task scaling 'study' = studies/wrist.py (eps 0.15, "
+        "CasADi's SX virtual machine. DMS (`solve_dms`, the default) evaluates its NLP in "
+        "CasADi's virtual machine; 'DMS JIT' = `solve_dms(compile=True)`, the NLP's functions "
+        "compiled by gcc (IPOPT's own linear algebra is native in both). The speed-up "
+        "columns are DMS over ILQG, DMS JIT over ILQG, and DMS over ILQG SX (both in the VM). "
+        "Task scaling 'study' = studies/wrist.py (eps 0.15, "
         "Z 0.01, w = (0.5, 0.03, 0.47)); 'notes' = notes.md (eps 0.01, Z 0.005, "
         "w = (0.6, 0.02, 0.38)).\n")
     out("| task | plant | q0 [deg] | DMS cost | ILQG cost | rel. diff | DMS it | ILQG it | "
-        "DMS [ms] | ILQG [ms] | ILQG SX [ms] | speed-up | speed-up SX |")
-    out("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        "DMS [ms] | DMS JIT [ms] | ILQG [ms] | ILQG SX [ms] | speed-up | vs JIT | "
+        "speed-up SX |")
+    out("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios = {}
     for task, (basis, weights) in TASKS.items():
         for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
             name = f"{task} {plant.name}"
-            ratios[name] = ([], [])
+            ratios[name] = ([], [], [])
             t0 = time.perf_counter()  # a fresh disk cache: the true gcc cost, once per structure
             solve_ilqg(hitting_problem(plant, 0.0, weights, basis), cache_dir=tempfile.mkdtemp(),
                        **options)
             build = time.perf_counter() - t0
             for q0 in STARTS:
                 problem = hitting_problem(plant, q0, weights, basis)
-                (t_dms, dms), (t_c, ilqg), (t_sx, ilqg_sx) = interleaved_medians([
+                (t_dms, dms), (t_jit, _), (t_c, ilqg), (t_sx, ilqg_sx) = interleaved_medians([
                     lambda p=problem: solve_dms(p),
+                    lambda p=problem: solve_dms(p, compile=True),
                     lambda p=problem, o=options: solve_ilqg(p, **o),
                     lambda p=problem, o=options: solve_ilqg(p, compile=False, **o)])
                 # C rounds differently from the SX VM: iteration counts may differ slightly
                 its = (f"{ilqg.iterations}" if ilqg_sx.iterations == ilqg.iterations
                        else f"{ilqg.iterations} (SX {ilqg_sx.iterations})")
                 ratios[name][0].append(t_dms / t_c)
-                ratios[name][1].append(t_dms / t_sx)
+                ratios[name][1].append(t_jit / t_c)
+                ratios[name][2].append(t_dms / t_sx)
                 out(f"| {task} | {plant.name} | {np.rad2deg(q0):.0f} | {dms.cost:.6f} | "
                     f"{ilqg.cost:.6f} | {(ilqg.cost - dms.cost) / abs(dms.cost):+.1e} | "
-                    f"{dms.iterations} | {its} | {t_dms * 1e3:.1f} | {t_c * 1e3:.1f} | "
-                    f"{t_sx * 1e3:.1f} | {t_dms / t_c:.1f}x | {t_dms / t_sx:.1f}x |")
+                    f"{dms.iterations} | {its} | {t_dms * 1e3:.1f} | {t_jit * 1e3:.1f} | "
+                    f"{t_c * 1e3:.1f} | {t_sx * 1e3:.1f} | {t_dms / t_c:.1f}x | "
+                    f"{t_jit / t_c:.1f}x | {t_dms / t_sx:.1f}x |")
             ratios[name] += (build,)
-    for name, (rc, r, build) in ratios.items():
-        out(f"\n{name}: median speed-up {statistics.median(rc):.1f}x (default, compiled C; "
-            f"cold build incl. gcc {build:.1f} s once per structure, then cached on disk), "
-            f"{statistics.median(r):.1f}x (SX virtual machine) -- target >= 20x")
+    for name, (rc, rj, r, build) in ratios.items():
+        out(f"\n{name}: median speed-up {statistics.median(rc):.1f}x over DMS (default, compiled "
+            f"C; cold build incl. gcc {build:.1f} s once per structure, then cached on disk), "
+            f"{statistics.median(rj):.1f}x over DMS with its NLP compiled, "
+            f"{statistics.median(r):.1f}x (both in the SX virtual machine) -- target >= 20x")
 
 
 def lqr_pair(nx=4, nu=2, horizon=100, dt=0.01, seed=0):
@@ -326,7 +335,9 @@ def main():
     bench_build()
     bench_flags()
     os.makedirs(os.path.join(os.path.dirname(__file__), "results"), exist_ok=True)
-    with open(os.path.join(os.path.dirname(__file__), "results", "ilqg.md"), "w") as fh:
+    # a --quick run must not overwrite the kept full table
+    name = "ilqg_quick.md" if QUICK else "ilqg.md"
+    with open(os.path.join(os.path.dirname(__file__), "results", name), "w") as fh:
         fh.write("\n".join(lines) + "\n")
 
 

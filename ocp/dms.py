@@ -26,7 +26,13 @@ _BUILD_LOCK = threading.Lock()  # one build at a time (shared plant/basis caches
 _DEFAULT_IPOPT = {"tol": 1e-10, "max_iter": 3000, "print_level": 0}
 
 
-def _build(problem: OCP, ipopt: dict) -> ca.Function:
+# the NLP's functions compiled by gcc through CasADi's JIT: ~25 % faster solves (IPOPT's own
+# linear algebra is most of the rest), for 6-15 s of gcc per structure, not cached on disk
+_JIT = {"jit": True, "compiler": "shell",
+        "jit_options": {"flags": ["-O2", "-march=native"], "verbose": False}}
+
+
+def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
     plant, basis, N = problem.plant, problem.basis, problem.horizon
     nx, nu, dt = plant.nx, plant.nu, problem.dt
     X = ca.SX.sym("X", nx, N + 1)
@@ -40,7 +46,7 @@ def _build(problem: OCP, ipopt: dict) -> ca.Function:
     defects = ca.vertcat(X[:, 0] - x0, ca.vec(X[:, 1:] - step(X[:, :-1], U)))
     nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": ca.vertcat(w, x0),
            "f": ca.dot(w, xi), "g": defects}
-    opts = {"expand": True, "print_time": False, "ipopt": ipopt}
+    opts = {"expand": True, "print_time": False, "ipopt": ipopt, **(_JIT if compile else {})}
     opts["ipopt"].setdefault("sb", "yes")
     try:
         return ca.nlpsol(f"dms_{plant.ident}_{N}", "ipopt", nlp, opts)
@@ -49,17 +55,18 @@ def _build(problem: OCP, ipopt: dict) -> ca.Function:
         raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None
 
 
-def _solver(problem: OCP, ipopt: dict) -> ca.Function:
+def _solver(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
     """This thread's IPOPT solver for the structure of ``problem`` and ``ipopt`` (built once)."""
-    key = (problem.structure, tuple(sorted((k, repr(v)) for k, v in ipopt.items())))
+    key = (problem.structure, tuple(sorted((k, repr(v)) for k, v in ipopt.items())), compile)
     cache = _LOCAL.__dict__.setdefault("solvers", {})
     if key not in cache:
         with _BUILD_LOCK:
-            cache[key] = _build(problem, dict(ipopt))
+            cache[key] = _build(problem, dict(ipopt), compile)
     return cache[key]
 
 
-def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult:
+def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
+              **ipopt_options) -> OCPResult:
     """Solve ``problem`` by direct multiple shooting with IPOPT.
 
     Parameters
@@ -68,6 +75,11 @@ def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult
     initial_guess : OCPResult or array (N, nu), optional
         Controls to start from; the states are their rollout.  Default: the
         midpoint of the control box.
+    compile : bool
+        Compile the NLP's functions with gcc (CasADi's JIT) instead of running them in
+        CasADi's virtual machine: about 25 % faster solves on the hitting tasks, after
+        6-15 s of gcc once per problem structure and thread (not cached on disk).
+        Off by default: the build costs more than most studies' solves save.
     **ipopt_options
         Passed to IPOPT (defaults: ``tol=1e-10``, ``max_iter=3000``, silent); an
         option IPOPT refuses is a ``ValueError`` naming ``ipopt_options``.
@@ -80,7 +92,9 @@ def solve_dms(problem: OCP, *, initial_guess=None, **ipopt_options) -> OCPResult
         ``x`` is the rollout of the optimal ``u``; ``success`` and ``message``
         are IPOPT's.
     """
-    solver = _solver(problem, {**_DEFAULT_IPOPT, **ipopt_options})
+    if not isinstance(compile, (bool, np.bool_)):
+        raise ValueError(f"compile: expected True or False, got {compile!r}")
+    solver = _solver(problem, {**_DEFAULT_IPOPT, **ipopt_options}, bool(compile))
     plant, N = problem.plant, problem.horizon
     u0 = initial_controls(problem, initial_guess)
     x_guess = problem.rollout(u0)

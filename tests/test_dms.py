@@ -6,6 +6,8 @@ finite-horizon discrete Riccati recursion; (3) the hitting task (eq. 17) on the 
 and on MACCEPA; (4) the solver cache; (5) the result type, failures and bounds.
 """
 
+import shutil
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -149,9 +151,9 @@ def test_solver_is_built_once_per_structure(monkeypatch):
     builds = []
     original = ocp.dms._build
 
-    def counting_build(problem, ipopt):
+    def counting_build(problem, ipopt, compile=False):
         builds.append(problem.structure)
-        return original(problem, ipopt)
+        return original(problem, ipopt, compile)
 
     monkeypatch.setattr(ocp.dms, "_build", counting_build)
     plant, dt = point_mass(0.07), 0.02
@@ -262,3 +264,14 @@ def test_ocp_bad_arguments(changes, error, message):
     args.update(changes)
     with pytest.raises(error, match=message):
         OCP(**args)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="the JIT needs gcc")
+def test_compiled_nlp_gives_the_same_solution():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.3, 0.7], [-2.0, 1.0], 0.02, 40)
+    vm, jit = solve_dms(problem), solve_dms(problem, compile=True)
+    assert jit.success and jit.iterations == vm.iterations
+    np.testing.assert_allclose(jit.u, vm.u, rtol=0, atol=1e-12)
+    assert jit.cost == pytest.approx(vm.cost, rel=1e-12)
+    with pytest.raises(ValueError, match="^compile: expected True or False"):
+        solve_dms(problem, compile="yes")
