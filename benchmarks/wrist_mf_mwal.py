@@ -68,13 +68,14 @@ def header() -> list[str]:
             f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, "
             "<= 150 iterations, ranges (0.5, 30, 1); w* = "
             f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
-            "Time = oracle construction + whole MWAL run.", "",
+            "Time = oracle construction + whole MWAL run. The expert's values are the DMS "
+            "optima at each row's own dt and horizon.", "",
             "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
             "| iterations (median) |", "|---|---|---|---|---|---|"]
 
 
 def main() -> None:
-    ve = wc.optimal_values()
+    experts = {}  # the expert's values per (dt, horizon): its optima at the learner's steps
     lines = header()
     out = ROOT / "results" / "wrist_mf_mwal.md"
     kept = kept_rows(out, lines) if ONLY else None
@@ -83,7 +84,9 @@ def main() -> None:
             if kept is not None:
                 lines.append(kept[i])
             continue
-        rows = [trial(s, bopt, oopt, dt, horizon, ve) for s in range(TRIALS)]
+        if (dt, horizon) not in experts:
+            experts[dt, horizon] = wc.optimal_values(dt=dt, horizon=horizon)
+        rows = [trial(s, bopt, oopt, dt, horizon, experts[dt, horizon]) for s in range(TRIALS)]
         err = np.array([r[1] for r in rows])
         line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
                 f"| {np.round(np.mean([r[0] for r in rows], axis=0), 3).tolist()} "

@@ -5,7 +5,9 @@ of the graph's reference samples), build the oracle from M = 600 transitions and
 compare, range-normalised (ranges 0.5, 30, 1) and averaged over the 3 features:
 
 - ``err``: the oracle's ``v(w*)`` against ``v*``, the features of the DMS optima on
-  the true wrist (what MWAL needs; Table I's ``||v - v*||``);
+  the true wrist at the row's own dt and horizon (what MWAL needs; Table I's
+  ``||v - v*||``; a dt 0.05 row scored against the dt 0.02 optima would count the
+  change of discretisation, 0.05 of range, as oracle error);
 - ``mc``: the oracle's greedy policy rolled out on the true wrist against ``v*``
   (how good the policy is; ground truth available in simulation only);
 - ``td``: held-out relative TD error on 150 further transitions (the paper's
@@ -13,7 +15,8 @@ compare, range-normalised (ranges 0.5, 30, 1) and averaged over the 3 features:
   the median (the "resample when the TD error is large" remedy).
 
 Run from the repository root: ``python benchmarks/wrist_value_accuracy.py [draws] [prefix]``;
-with a label prefix only those settings run, and the other rows of the last full run are kept.
+with a label prefix only those settings run, and the other rows of the last run are kept if
+that run had as many draws (else the partial run is refused: one table, one draw count).
 Writes ``benchmarks/results/wrist_value_accuracy.md`` at ``MFAL_WRIST_EPS=0.1`` (the full
 table), ``wrist_value_accuracy_eps<E>.md`` at other task scalings (the study's 0.15 by default).
 """
@@ -139,14 +142,23 @@ def error_structure(rows, vstar) -> list[str]:
 
 
 def main() -> None:
-    vstar = wc.optimal_values()
+    optima = {}  # v* per (dt, horizon)
+
+    def v_star(dt, horizon):
+        if (dt, horizon) not in optima:
+            optima[dt, horizon] = wc.optimal_values(dt=dt, horizon=horizon)
+        return optima[dt, horizon]
+
+    vstar = v_star(wc.DT, wc.HORIZON)
     lines = ["# Wrist: accuracy of the model-free value oracle (issue 6)", "",
              f"M = 600 uniform transitions in the state box {wc.STATE_BOX} x [0, 1]^2 unless "
              f"stated, L = 125 uniform "
              f"reference samples, 11x11 candidate actions, no refinement unless stated; "
              f"{DRAWS} draws per row (seeds 0..{DRAWS - 1}). "
              f"Task scaling eps = {wc.EPS:g} (`MFAL_WRIST_EPS`). "
-             f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02). "
+             f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02; "
+             "each row is scored against the optima at its own dt and horizon). "
+             "`call [ms]` is the median oracle call of the run that wrote the row. "
              "Errors are |.|/range with ranges (0.5, 30, 1), averaged over the 3 features; "
              "target <= 0.05.", "",
              "| setting | err v(w*) vs v*: mean +- sd | median | per feature (mean) "
@@ -160,6 +172,9 @@ def main() -> None:
     kept = {}  # a partial run keeps the other settings' rows of the last full run
     if ONLY and out.exists():
         old = out.read_text().splitlines()
+        if f"{DRAWS} draws per row" not in old[2]:
+            raise SystemExit(f"{out.name} was written with another number of draws; run all "
+                             f"rows, or give that number")
         marker = [i for i, line in enumerate(old) if line.startswith("## Error structure")]
         structure = [""] + old[marker[0]:] if marker else []
         kept = {line.split(" | ")[0][2:]: line for line in old
@@ -170,9 +185,10 @@ def main() -> None:
                 lines.append(kept[label])
             continue
         rows = [draw(s, bopt, oopt, dt, N, box) for s in range(DRAWS)]
-        err = np.array([normalised(r[0], vstar) for r in rows])
-        per = np.mean([np.abs(r[0] - vstar) / wc.RANGES for r in rows], axis=0)
-        mc = np.array([normalised(r[1], vstar) for r in rows])
+        ref = v_star(dt, N)
+        err = np.array([normalised(r[0], ref) for r in rows])
+        per = np.mean([np.abs(r[0] - ref) / wc.RANGES for r in rows], axis=0)
+        mc = np.array([normalised(r[1], ref) for r in rows])
         td = np.array([r[2] for r in rows])
         low = err[td <= np.median(td)]
         corr = float(np.corrcoef(td, err)[0, 1])
