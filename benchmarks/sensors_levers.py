@@ -94,7 +94,11 @@ def main() -> None:
             "| u3 vs all | time [s] |", "|---" * (len(COMBINATIONS) + 5) + "|"]
     kept = {}
     if ONLY and out.exists():
-        kept = {line.split(" | ")[0][2:]: line for line in out.read_text().splitlines()
+        old = out.read_text().splitlines()
+        if old[2] != head[2]:  # the kept rows must share the header's trial count
+            raise SystemExit(f"{out.name} was written with other settings or trial count; "
+                             "run all rows, or give the same number of trials")
+        kept = {line.split(" | ")[0][2:]: line for line in old
                 if line.startswith("| ") and not line.startswith("| setting")}
     lines = list(head)
     for label, overrides in ROWS:

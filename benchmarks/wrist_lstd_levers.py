@@ -1,8 +1,8 @@
 """Issue 6: where LSTDf's error on the wrist builds up, and two levers aimed at it.
 
-For each of ``DRAWS`` draws of M = 600 auxiliary transitions (the study's default
-oracle: 6 x 6 Gaussian state grid times (1, u, u u^T), ridge 2e-2), LSPIf at ``w*``
-gives a greedy policy; it is rolled out on the true wrist (Monte Carlo, simulation
+For each of ``DRAWS`` draws of M = 600 auxiliary transitions (the study's oracle
+before 2026-12-14: 6 x 6 Gaussian state grid times (1, u, u u^T), ridge 2e-2), LSPIf at
+``w*`` gives a greedy policy; it is rolled out on the true wrist (Monte Carlo, simulation
 only) and its LSTDf values are compared with those rollouts.
 
 1. **Along the path.** The one-step Bellman residual of the fitted effort values on
@@ -129,7 +129,8 @@ def main() -> None:
         v0.append(e)
     v, mc, resid = np.array(v), np.array(mc), np.array(resid)
     lines = ["# Wrist: LSTDf's error along the policy's path, and two levers (issue 6)", "",
-             f"{DRAWS} draws of M = 600 (seeds 0..{DRAWS - 1}), the study's default oracle at "
+             f"{DRAWS} draws of M = 600 (seeds 0..{DRAWS - 1}), the study's oracle before "
+             "2026-12-14 (6 x 6 grid for both parts, ridge 2e-2, uniform draws) at "
              f"w* = {wc.W_STAR.tolist()}, eps = {wc.EPS:g}. `vs v*`: range-normalised error of "
              "v(w*) against the DMS optima (mean over features); `LSTDf - MC`: signed, "
              "range-normalised, against rollouts of the same greedy policy on the true wrist "

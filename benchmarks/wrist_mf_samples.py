@@ -1,7 +1,7 @@
 """Issue 6: MF-MWAL's weight error on the wrist against the number of auxiliary samples M.
 
-The wrist study's MF method (6 x 6 state grid x (1, u, u u^T), the study's box and
-MWAL settings, trial seeds of ``mfal study wrist --seed 0``) with M uniform
+The wrist study's MF method before 2026-12-14 (6 x 6 state grid x (1, u, u u^T), its box and
+MWAL settings then, trial seeds of ``mfal study wrist --seed 0``) with M uniform
 transitions, for two ridge rules:
 
 - ``fixed``: the study's relative ridge 2e-2 (of ``trace(A) / size``, so its weight
@@ -50,7 +50,9 @@ def main() -> None:
     out = Report(ROOT / "results" / "wrist_mf_samples.md")
     out("# Wrist: MF-MWAL weight error against the number of auxiliary samples (issue 6)\n")
     out(f"{TRIALS} trials per row (seeds of `mfal study wrist --seed 0`), the study's MF "
-        "settings except M and the ridge. Target <= 0.05 at M = 600 (paper 0.033 +- 0.021).\n")
+        "settings before 2026-12-14 (6 x 6 grid for both parts, uniform draws, MWAL "
+        "without `cycle_tol`) "
+        "except M and the ridge. Target <= 0.05 at M = 600 (paper 0.033 +- 0.021).\n")
     out("| M | ridge rule | ridge | weight error: mean +- sd | median | mean weights | "
         "run [s], median |")
     out("|---|---|---|---|---|---|---|")

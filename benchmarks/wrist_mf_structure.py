@@ -19,7 +19,7 @@ against those rollouts.
   towards "no change of value" and the small ``u``-dependence is not fitted beside the
   whole value.  A subclass of :class:`mfal.lspi.LSPIf` here, not in :mod:`mfal`.
 - **C. The effort scale ``Z`` of the task** (a task-scaling lever, with the study's
-  default basis).
+  basis before 2026-12-14, ``OLD``).
 - **D. The demonstrations' own transitions added to the auxiliary data.**  That uses
   more than the oracle may (its contract: transitions, ``CostBasis``, start states);
   a diagnostic of where data helps.

@@ -4,7 +4,8 @@ The model-free oracle does two things at each ``w``: LSPIf finds a greedy policy
 (Algorithm 3 step 5) and LSTDf evaluates it (step 6).  This script separates
 them by evaluating the *same* greedy policy three ways:
 
-- ``LSTDf``: the oracle as shipped (the study's 6 x 6 state grid x (1, u, u u^T));
+- ``LSTDf``: the study's oracle before 2026-12-14 (6 x 6 state grid x (1, u, u u^T), ridge 2e-2,
+  uniform draws, MWAL without ``cycle_tol``);
 - ``true``: rollouts on the true wrist (simulation only; the exact value of the policy);
 - ``local-linear``: rollouts through a locally weighted linear regression (tricube
   weights, ``k`` nearest recorded transitions in the data box) of the recorded
@@ -179,12 +180,12 @@ def part_c(out) -> None:
 def part_b(out) -> None:
     S, demos, _, _ = wc.study_case()
     wt = np.array(S["true_weights"])
-    errors = {"LSTDf (study default)": [], "true": [], "local-linear": []}
+    errors = {"LSTDf (study, before 2026-12-14)": [], "true": [], "local-linear": []}
     times = {k: [] for k in errors}
     for trial in range(TRIALS):
         plant, data, orc = wc.study_trial(trial, model_free=wc.STUDY_MF_BEFORE)
         K = len(demos.start_states)
-        oracles = {"LSTDf (study default)": orc,
+        oracles = {"LSTDf (study, before 2026-12-14)": orc,
                    "true": PolicyRollout(orc, true_step(plant, S["dt"], K), S["dt"]),
                    "local-linear": PolicyRollout(orc, local_linear_step(data), S["dt"])}
         for name, o in oracles.items():
@@ -193,8 +194,9 @@ def part_b(out) -> None:
             times[name].append(time.perf_counter() - t0)
             errors[name].append(float(np.linalg.norm(r.weights - wt)))
     out(f"## B. MF-MWAL weight error, {TRIALS} trials of the wrist study's MF method\n")
-    out("The study's settings and trial seeds (seed 0); only the oracle's evaluation "
-        "step differs.  Target <= 0.05 (paper 0.033 +- 0.021).\n")
+    out("The study's settings before 2026-12-14 (6 x 6 grid for both parts, ridge 2e-2, uniform "
+        "draws, MWAL without `cycle_tol`) and trial seeds (seed 0); only the oracle's "
+        "evaluation step differs.  Target <= 0.05 (paper 0.033 +- 0.021).\n")
     out("| evaluation | weight error: mean +- sd | median | run [s], median |")
     out("|---|---|---|---|")
     for name, e in errors.items():
