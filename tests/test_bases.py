@@ -1,4 +1,5 @@
-"""Value bases: Nystrom reproduces the graph's eigenvectors; polynomial forms; bad input."""
+"""Value bases: the graph Laplacian against an independent rebuild from its documented rule;
+Nystrom reproduces the eigenvectors; polynomial forms; bad input."""
 
 import numpy as np
 import pytest
@@ -32,7 +33,6 @@ def test_nystrom_reproduces_eigenvectors_at_nodes(seed, L, nz, k, width, n, cons
         assert np.all(phi[:, 0] == 1.0)
 
 
-
 # ------------------------------------------------ GraphLaplacian against its documented rule
 # Everything below is rebuilt from the docstrings of mfal/bases.py with numpy/scipy only:
 # nodes = the reference scaled to [-1, 1]; r_i = distance to node i's k-th nearest other
@@ -60,7 +60,7 @@ def _reference_laplacian(raw, lo, hi, k, s, n):
     d = W.sum(axis=1)
     mu, V = scipy.linalg.eigh(W / np.sqrt(np.outer(d, d)))
     mu, V = mu[::-1][:n], V[:, ::-1][:, :n] * np.sqrt(len(nodes))  # largest first, unit RMS
-    return dict(nodes=nodes, r=r, W=W, d=d, mu=mu, V=V)
+    return {"nodes": nodes, "r": r, "W": W, "d": d, "mu": mu, "V": V}
 
 
 def _reference_nystrom(ref, z_raw, lo, hi, k, s, V):
@@ -106,7 +106,6 @@ def test_laplacian_matches_an_independent_build_from_its_documented_rule(
                                rtol=0, atol=atol)
 
 
-
 def test_laplacian_above_2000_nodes_has_the_rule_s_top_eigenpairs():
     # L > 2000 takes the sparse eigensolver (eigsh, random start: results vary per run).
     # Its pairs must be eigenpairs of the independently built S, orthonormal up to the
@@ -133,7 +132,7 @@ def test_laplacian_above_2000_nodes_has_the_rule_s_top_eigenpairs():
         np.testing.assert_allclose(S @ V, V * mu, rtol=0, atol=1e-13)
         np.testing.assert_allclose(V.T @ V / L, np.eye(n), rtol=0, atol=3e-14)
         assert np.all(np.diff(mu) < 0) and mu[0] == pytest.approx(1.0, abs=1.5e-14)
-        ref = dict(nodes=nodes, r=r, d=d, mu=mu)
+        ref = {"nodes": nodes, "r": r, "d": d, "mu": mu}
         np.testing.assert_allclose(basis(z[:, :1], z[:, 1:]),
                                    _reference_nystrom(ref, z, lo, hi, k, width, V),
                                    rtol=0, atol=1e-14)
@@ -142,6 +141,7 @@ def test_laplacian_above_2000_nodes_has_the_rule_s_top_eigenpairs():
     _, D, _ = scipy.linalg.ldl(S - (mus[0][-1] - 1e-7) * np.eye(L))  # D: 1x1 and 2x2 blocks
     inertia = scipy.linalg.eigvalsh_tridiagonal(np.diag(D).copy(), np.diag(D, -1).copy())
     assert np.sum(inertia > 0) == n
+
 
 def test_laplacian_eigenpairs_and_continuity():
     rng = np.random.default_rng(3)

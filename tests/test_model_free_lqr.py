@@ -37,8 +37,9 @@ def laplacian_oracle(seed=0, samples=900, **options):
                                  state_box=STATE_BOX, control_box=U_BOX)
     basis = GraphLaplacian(60, k=30, kernel_width=0.6, reference=125, rng=rng, scale=Z_BOX,
                            constant=True)
+    options = {"candidates": 41, "refine": 1, **options}  # greedy search: LSPIf only
     return ModelFreeOracle(data, quadratic_basis(), basis, START_STATES, HORIZON, U_BOX,
-                           candidates=41, refine=1, **options)
+                           **options)
 
 
 @pytest.mark.parametrize("w", [(0.8, 0.2), (0.5, 0.5), (0.3, 0.7), (0.95, 0.05)])
@@ -65,29 +66,67 @@ def test_polynomial_lstd_matches_monte_carlo_of_greedy_policy():
     np.testing.assert_allclose(v, mc, rtol=1e-8)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_laplacian_lstd_of_fixed_policy_matches_monte_carlo(seed):
-    # LSTDf of the Riccati policy from 900 samples with 61 graph features, against
-    # its exact rollouts; over 6 seeds the error is 0.18 +- 0.35 (state, value 3.95)
-    # and -0.02 +- 0.015 (control, value 0.10): no bias, ~9% scatter.  Plain LSTDf: the
-    # clipping safeguard (on by default for this basis) moves the control value by up to 35%.
-    oracle = laplacian_oracle(seed, clip_values=False)
+LSTD_SEEDS = range(60)
+
+
+def test_laplacian_lstd_of_fixed_policy_matches_monte_carlo():
+    # LSTDf of the Riccati policy from 900 samples with 61 graph features, against its
+    # exact rollouts (values 3.95 state, 0.101 control), over 60 draws of the samples and
+    # the 125 nodes.  Relative errors measured per draw: state -0.022 +- 0.18 (mean +- std),
+    # control -0.150 +- 0.20, so standard errors of the means 0.024 and 0.026; worst
+    # draws 0.63 and 0.59.  The state value is unbiased, the control value is biased low
+    # by 15 %: the projection error of this basis, not noise (20 node draws at 5000
+    # samples instead of 900: the control error changes by +0.02 +- 0.03).  The bounds
+    # are the measured means +- ~2.4 standard errors; inflating the running cost by 15 %
+    # moves the control mean by +0.11 (to -0.04) and fails.  Plain LSTDf: the clipping
+    # safeguard (on by default for this basis) moves the control value by up to 35 %.
     gains = riccati_gains(np.array([0.8, 0.2]))
-    policy = oracle.lspi.fixed_policy(lambda t, x: -x @ gains[t].T)
-    values, _ = oracle.lspi.evaluate(policy, oracle.running_costs, oracle.terminal_costs)
     mc = riccati_values(np.array([0.8, 0.2]))
-    np.testing.assert_allclose(values.mean(axis=0), mc, rtol=0.25)
+    errors = []
+    for seed in LSTD_SEEDS:  # no greedy search needed for a fixed policy: 2 candidates
+        oracle = laplacian_oracle(seed, clip_values=False, candidates=2, refine=0)
+        policy = oracle.lspi.fixed_policy(lambda t, x: -x @ gains[t].T)
+        values, _ = oracle.lspi.evaluate(policy, oracle.running_costs, oracle.terminal_costs)
+        errors.append(values.mean(axis=0) / mc - 1.0)
+    state, control = np.mean(errors, axis=0)
+    assert abs(state) < 0.06, state
+    assert -0.21 < control < -0.09, control
+    assert np.max(np.abs(errors)) < 1.0, np.max(np.abs(errors), axis=0)
 
 
-def test_laplacian_greedy_values_are_optimistic_against_monte_carlo():
+@pytest.fixture(scope="module")
+def greedy_laplacian_runs():
+    """Seeds 0-9 of the greedy oracle at w = (0.8, 0.2): (w.v, w.mc of its rollouts)."""
+    w, runs = np.array([0.8, 0.2]), []
+    for seed in range(10):
+        oracle = laplacian_oracle(seed)
+        v = oracle(w)
+        mc = rollout_features(START_STATES, oracle.action).mean(axis=0)
+        runs.append((w @ v, w @ mc))
+    return np.array(runs)
+
+
+def test_laplacian_greedy_values_are_optimistic_against_monte_carlo(greedy_laplacian_runs):
     # The greedy argmin over a fitted Q picks its negative errors: LSTDf of the greedy
     # policy underestimates the cost that rolling that policy out on the plant incurs.
-    oracle = laplacian_oracle()
-    v = oracle((0.8, 0.2))
-    mc = rollout_features(START_STATES, lambda t, x: oracle.action(t, x)).mean(axis=0)
+    # Measured w.v / w.mc over seeds 0-9: 0.18 to 0.46, mean 0.37 (seed 0: 1.38 / 3.54).
+    predicted, actual = greedy_laplacian_runs.T
+    assert np.all(predicted < actual)
+    ratio = predicted / actual
+    assert np.all(ratio > 0.1) and np.mean(ratio) > 0.2, ratio
+
+
+def test_laplacian_greedy_policy_is_near_optimal(greedy_laplacian_runs):
+    # Its true cost against the Riccati optimum 3.178, measured over seeds 0-9: 1.081 to
+    # 1.190 times it, mean 1.121.  Bounds: about 1.7-1.8x the measured excess.  Over two
+    # steps of 0.02 s control barely matters: u = 0 costs 1.007 times the optimum, so this
+    # cannot show that the policy beats doing nothing (it does not); it does catch a
+    # reversed (1.47) or doubled (1.41) Riccati gain.
     w = np.array([0.8, 0.2])
-    assert w @ v < w @ mc
-    assert w @ mc >= w @ riccati_values(w) - 1e-12  # no policy beats the optimum
+    optimum = w @ riccati_values(w)
+    quality = greedy_laplacian_runs[:, 1] / optimum
+    assert np.all(quality >= 1.0 - 1e-12)  # no policy beats the optimum
+    assert np.all(quality < 1.35) and np.mean(quality) < 1.2, quality
 
 
 def test_holdout_td_error_is_zero_for_exact_basis():

@@ -11,7 +11,7 @@ import threading
 import casadi as ca
 import numpy as np
 import pytest
-from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values
+from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values, rollout_features
 from test_model_free_lqr import STATE_BOX, U_BOX, Z_BOX, laplacian_oracle
 
 import ocp.ilqg_build as build
@@ -177,7 +177,13 @@ def test_cross_fit_values_the_policy_greedy_in_the_mean_theta():
     same_policy = lspi.fixed_policy(lambda t, states: lspi.act(policy, t, states))
     reference, _ = lspi.evaluate(same_policy, oracle.running_costs, oracle.terminal_costs)
     np.testing.assert_allclose(v, reference.mean(axis=0), rtol=1e-12)  # was 3.6 % apart
-    np.testing.assert_allclose(v, [1.74806379, 0.42470817], rtol=1e-6)
+    # against the plant: rolling the policy out costs w.mc = 3.506 (1.103 times the Riccati
+    # optimum 3.178) and LSTDf predicts w.v = 1.483 (0.423 of it; seeds 0-9: 0.11 to 0.50,
+    # cross-fitting or not): optimistic still.  Bounds about 2x the measured excess.
+    mc = rollout_features(START_STATES, lambda t, x: oracle.action(t, x)).mean(axis=0)
+    optimum = W_LQR @ riccati_values(W_LQR)
+    assert 0.2 * (W_LQR @ mc) < W_LQR @ v < W_LQR @ mc
+    assert optimum <= W_LQR @ mc < 1.2 * optimum
 
 
 # ---------------------------------------------------------------- 5, 6. the compile cache
