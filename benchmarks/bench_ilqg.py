@@ -60,15 +60,19 @@ def median_time(solve, repeats=REPEATS):
 
 
 def interleaved_medians(solves, repeats=REPEATS):
-    """Median time and last result of each solve, timed in turn within each round.
+    """Median time and last result of each solve, the peers timed in turn in each round.
 
     The peers alternate (A, B, C, A, B, C, ...) rather than run in blocks, so that a busy
-    spell of the shared machine slows every peer of a round alike.
+    spell of the shared machine slows every peer of a round alike.  Each timed solve
+    follows an untimed one of the same solver: the CPU caches then hold that solver's code
+    and data, as in a run of repeated solves (MWAL).  Timed straight after IPOPT, an ILQG
+    solve took 0.1-0.2 ms longer (12-25 % on these tasks; DMS's times did not move).
     """
     results = [solve() for solve in solves]  # warm-up: builds and caches compiled functions
     times = [[] for _ in solves]
     for _ in range(repeats):
         for i, solve in enumerate(solves):
+            solve()  # refill the caches after the other peers' solves
             t0 = time.perf_counter()
             results[i] = solve()
             times[i].append(time.perf_counter() - t0)

@@ -203,9 +203,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         MACCEPA hitting task needs True or "rhs", "rhs" is faster), ``box_iterations``,
         ``box_line_search``, ``expand`` (not ``compile``), ``node_shift`` (True),
         ``compile`` (default: True when ``gcc`` is on the PATH; C code
-        cached on disk; solves 7-12x faster than the SX ones on the hitting tasks, a
-        cold build of 0.7-1.7 s against 0.2-0.7 s for flattening the SX graph, 0.02-0.08 s
-        from the disk cache; ``bench_ilqg.md`` (a), (f); False: CasADi's SX virtual
+        cached on disk; solves 7-10x faster than the SX ones on the hitting tasks, a
+        cold build of 0.7-1.8 s against 0.2-0.7 s for flattening the SX graph, 0.02-0.08 s
+        from the disk cache; ``benchmarks/results/ilqg.md`` (a), (f); False: CasADi's SX virtual
         machine), ``cache_dir``.
 
     Returns

@@ -261,9 +261,10 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         flattened for C too).
     compile : bool, optional
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
-        Default: when ``gcc`` is on the PATH (a cold build then takes 1.8-5.1 s
-        against 1.0-3.3 s for the flattened SX graph, a cached one 0.1-0.25 s,
-        and solves run 3-6x faster); if that automatic compile fails, the SX
+        Default: when ``gcc`` is on the PATH (a cold build then takes 0.7-1.8 s
+        against 0.2-0.7 s for the flattened SX graph, a cached one 0.02-0.08 s,
+        and solves run 7-10x faster; ``benchmarks/results/ilqg.md`` (a), (f), 2026-12-17);
+        if that automatic compile fails, the SX
         passes are used with a warning (and kept for later automatic builds, but
         never for ``compile=True``, which raises ``RuntimeError`` with gcc's message).
     n_alphas : int
