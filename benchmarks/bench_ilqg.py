@@ -192,24 +192,22 @@ def bench_crocoddyl():
         f"{u_err:.1e}. Time ratio target <= 1.5 (goal 1.0).")
 
 
-def time_per_iteration(problem, **options):
-    res = solve_ilqg(problem, **options)
-    t, res = median_time(lambda: solve_ilqg(problem, **options))
-    passes = len(res.log) + 1  # backward passes; each accepted iteration adds 2 rollouts
-    return t / max(res.iterations, 1), res, passes
-
-
 def bench_scaling():
     out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting, q0 = -20 deg, default "
         "compiled C)\n")
-    out("| N | iterations | solve [ms] | per iteration [us] |")
-    out("|---|---|---|---|")
+    out("`marginal` = (solve of 30 iterations - solve of 1) / 29: the per-solve overhead "
+        "(the first rollout, set-up, the result) taken out; `mean` = solve / iterations.\n")
+    out("| N | iterations | solve [ms] | marginal per iteration [us] | mean per iteration [us] |")
+    out("|---|---|---|---|---|")
     plant = wrist()
     for N in (25, 50, 100, 200):
         problem = OCP(plant, hitting_basis(), W_HIT, [STARTS[0], 0.0], 0.5 / N, N)
-        per_it, res, _ = time_per_iteration(problem, max_iterations=30)
-        out(f"| {N} | {res.iterations} | {per_it * res.iterations * 1e3:.1f} | "
-            f"{per_it * 1e6:.0f} |")
+        (t1, one), (t30, res) = interleaved_medians([
+            lambda p=problem: solve_ilqg(p, max_iterations=1),
+            lambda p=problem: solve_ilqg(p, max_iterations=30)])
+        marginal = (t30 - t1) / (res.iterations - one.iterations)
+        out(f"| {N} | {res.iterations} | {t30 * 1e3:.1f} | {marginal * 1e6:.0f} | "
+            f"{t30 / res.iterations * 1e6:.0f} |")
     out("\n### vs state size (random LQR, nu = 2, N = 100, one iteration + convergence check)\n")
     out("| nx | solve [ms] |")
     out("|---|---|")
