@@ -4,6 +4,7 @@ import re
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from studies.cli import build_parser, main
@@ -20,6 +21,24 @@ def test_readme_has_python_examples():
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_block_runs(index):
     exec(compile(BLOCKS[index], f"README.md[block {index}]", "exec"), {"__name__": "readme"})
+
+
+def test_recordings_guide_runs_in_order_on_simulated_files(tmp_path, monkeypatch):
+    """docs/recordings.md's examples, one namespace, on the simulated experiment in data/."""
+    from studies.recordings_sim import write_simulated_recordings
+
+    guide = ROOT / "docs" / "recordings.md"
+    blocks = re.findall(r"```python\n(.*?)```", guide.read_text(), flags=re.S)
+    assert len(blocks) == 4
+    monkeypatch.chdir(tmp_path)
+    write_simulated_recordings("data/", seed=0)
+    scope = {"__name__": "guide"}
+    for i, block in enumerate(blocks):
+        exec(compile(block, f"docs/recordings.md[block {i}]", "exec"), scope)
+    assert scope["eD"].x.shape[0] == 5 and scope["labels"] == ["10", "0", "-10", "-20", "-30"]
+    result = scope["result"]
+    assert len(result.train_index) == 900 and len(result.test_index) == 200
+    assert 0 <= result.retries <= 5 and np.isfinite(result.score)
 
 
 def _quick_start() -> list[str]:
