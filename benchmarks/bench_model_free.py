@@ -63,7 +63,8 @@ def main() -> None:
     lines = ["# Model-free oracle cost (`benchmarks/bench_model_free.py`)", "",
              f"One oracle call = LSPIf under `w` + LSTDf of its greedy policy for every feature. "
              f"Median of {REPEATS} calls after construction (construction = basis at samples, "
-             "Cholesky of A, candidate features at the next/start states). 2-core machine, "
+             "Cholesky of A, candidate features at the next/start states; `setup` is one "
+             "construction, timed once, so it is noisier than `call`). 2-core machine, "
              "shared with other jobs.", "",
              "| case | setup [ms] | call [ms] |", "|---|---|---|"]
     w_lqr = np.array([0.8, 0.2])
