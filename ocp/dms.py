@@ -10,7 +10,10 @@ corrupts its memory and kills the process (SIGSEGV/SIGABRT), so each thread
 
 from __future__ import annotations
 
+import atexit
 import re
+import shutil
+import tempfile
 import threading
 import time
 
@@ -27,9 +30,27 @@ _DEFAULT_IPOPT = {"tol": 1e-10, "max_iter": 3000, "print_level": 0}
 
 
 # the NLP's functions compiled by gcc through CasADi's JIT: ~25 % faster solves (IPOPT's own
-# linear algebra is most of the rest), for 6-15 s of gcc per structure, not cached on disk
-_JIT = {"jit": True, "compiler": "shell",
-        "jit_options": {"flags": ["-O2", "-march=native"], "verbose": False}}
+# linear algebra is most of the rest), for 6-15 s of gcc per structure, not cached on disk;
+# its files go to one temporary folder per process (CasADi's default is the working folder)
+_JIT_DIR: list = []
+
+
+def _remove_jit_dir() -> None:
+    """At exit: free this thread's solvers (CasADi deletes its files as it frees them),
+    then the folder."""
+    _LOCAL.__dict__.pop("solvers", None)
+    shutil.rmtree(_JIT_DIR[0], ignore_errors=True)
+
+
+def _jit_options() -> dict:
+    if shutil.which("gcc") is None:
+        raise RuntimeError("compile: solve_dms(compile=True) needs gcc on the PATH")
+    if not _JIT_DIR:
+        _JIT_DIR.append(tempfile.mkdtemp(prefix="mfal_dms_jit_"))
+        atexit.register(_remove_jit_dir)
+    return {"jit": True, "compiler": "shell",
+            "jit_options": {"flags": ["-O2", "-march=native"], "verbose": False,
+                            "directory": _JIT_DIR[0] + "/"}}
 
 
 def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
@@ -46,12 +67,15 @@ def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
     defects = ca.vertcat(X[:, 0] - x0, ca.vec(X[:, 1:] - step(X[:, :-1], U)))
     nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": ca.vertcat(w, x0),
            "f": ca.dot(w, xi), "g": defects}
-    opts = {"expand": True, "print_time": False, "ipopt": ipopt, **(_JIT if compile else {})}
+    opts = {"expand": True, "print_time": False, "ipopt": ipopt,
+            **(_jit_options() if compile else {})}
     opts["ipopt"].setdefault("sb", "yes")
     try:
         return ca.nlpsol(f"dms_{plant.ident}_{N}", "ipopt", nlp, opts)
     except RuntimeError as error:  # e.g. "No such IPOPT option: foo"
         reason = re.sub(r"^.*?\.cpp:\d+:\s*", "", str(error).strip().splitlines()[-1])
+        if compile and "Compilation failed" in str(error):
+            raise RuntimeError(f"compile: gcc failed ({reason})") from None
         raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None
 
 
@@ -78,8 +102,10 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
     compile : bool
         Compile the NLP's functions with gcc (CasADi's JIT) instead of running them in
         CasADi's virtual machine: about 25 % faster solves on the hitting tasks, after
-        6-15 s of gcc once per problem structure and thread (not cached on disk).
-        Off by default: the build costs more than most studies' solves save.
+        6-15 s of gcc once per problem structure and thread (not cached on disk; its
+        files go to a temporary folder removed at exit).  Off by default: the build
+        costs more than most studies' solves save.  Without gcc, or if gcc fails, a
+        ``RuntimeError`` starting ``compile:``.
     **ipopt_options
         Passed to IPOPT (defaults: ``tol=1e-10``, ``max_iter=3000``, silent); an
         option IPOPT refuses is a ``ValueError`` naming ``ipopt_options``.

@@ -275,3 +275,11 @@ def test_compiled_nlp_gives_the_same_solution():
     assert jit.cost == pytest.approx(vm.cost, rel=1e-12)
     with pytest.raises(ValueError, match="^compile: expected True or False"):
         solve_dms(problem, compile="yes")
+
+
+def test_compile_without_gcc_is_a_named_error(monkeypatch):
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.3, 0.7], [-2.0, 1.0], 0.02, 40)
+    monkeypatch.setattr(ocp.dms.shutil, "which", lambda name: None)
+    monkeypatch.setattr(ocp.dms._LOCAL, "solvers", {})  # not a solver built earlier
+    with pytest.raises(RuntimeError, match="^compile: solve_dms\\(compile=True\\) needs gcc"):
+        solve_dms(problem, compile=True)
