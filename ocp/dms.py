@@ -10,16 +10,16 @@ corrupts its memory and kills the process (SIGSEGV/SIGABRT), so each thread
 
 from __future__ import annotations
 
-import atexit
 import re
 import shutil
-import tempfile
+import subprocess
 import threading
 import time
 
 import casadi as ca
 import numpy as np
 
+from .ilqg_gcc import build_library, default_cache_dir, gcc_failure, generated_code
 from .problem import OCP, OCPResult, initial_controls
 
 __all__ = ["solve_dms"]
@@ -29,28 +29,29 @@ _BUILD_LOCK = threading.Lock()  # one build at a time (shared plant/basis caches
 _DEFAULT_IPOPT = {"tol": 1e-10, "max_iter": 3000, "print_level": 0}
 
 
-# the NLP's functions compiled by gcc through CasADi's JIT: ~25 % faster solves (IPOPT's own
-# linear algebra is most of the rest), for 6-15 s of gcc per structure, not cached on disk;
-# its files go to one temporary folder per process (CasADi's default is the working folder)
-_JIT_DIR: list = []
+def _compiled(solver: ca.Function, opts: dict) -> ca.Function:
+    """``solver``'s NLP functions compiled to C by gcc, for IPOPT.
 
-
-def _remove_jit_dir() -> None:
-    """At exit: free this thread's solvers (CasADi deletes its files as it frees them),
-    then the folder."""
-    _LOCAL.__dict__.pop("solvers", None)
-    shutil.rmtree(_JIT_DIR[0], ignore_errors=True)
-
-
-def _jit_options() -> dict:
+    The oracle and its derivatives are generated as CasADi code in a temporary folder and
+    built into a library on disk (:func:`ocp.ilqg_gcc.build_library`, cached by a hash of
+    the code, like ILQG's passes; 6-15 s of gcc once per structure), which ``nlpsol``
+    loads.  CasADi's own JIT would leave its C sources in the working folder.
+    """
     if shutil.which("gcc") is None:
         raise RuntimeError("compile: solve_dms(compile=True) needs gcc on the PATH")
-    if not _JIT_DIR:
-        _JIT_DIR.append(tempfile.mkdtemp(prefix="mfal_dms_jit_"))
-        atexit.register(_remove_jit_dir)
-    return {"jit": True, "compiler": "shell",
-            "jit_options": {"flags": ["-O2", "-march=native"], "verbose": False,
-                            "directory": _JIT_DIR[0] + "/"}}
+
+    def named(name, fn):  # nlpsol finds the library's functions by these names
+        ins = fn.mx_in()
+        return ca.Function(name, ins, fn.call(ins), fn.name_in(), fn.name_out())
+
+    fns = [named("nlp", solver.oracle())] + [named(n, solver.get_function(n))
+                                             for n in solver.get_function()]
+    try:
+        lib = build_library(generated_code(fns, "dms_nlp"), default_cache_dir(), "dms_nlp",
+                            flags=("-O2", "-march=native"))
+    except (OSError, subprocess.CalledProcessError) as error:
+        raise RuntimeError(f"compile: gcc failed ({gcc_failure(error)})") from error
+    return ca.nlpsol(solver.name(), "ipopt", lib, opts)
 
 
 def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
@@ -67,16 +68,15 @@ def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
     defects = ca.vertcat(X[:, 0] - x0, ca.vec(X[:, 1:] - step(X[:, :-1], U)))
     nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": ca.vertcat(w, x0),
            "f": ca.dot(w, xi), "g": defects}
-    opts = {"expand": True, "print_time": False, "ipopt": ipopt,
-            **(_jit_options() if compile else {})}
+    opts = {"expand": True, "print_time": False, "ipopt": ipopt}
     opts["ipopt"].setdefault("sb", "yes")
     try:
-        return ca.nlpsol(f"dms_{plant.ident}_{N}", "ipopt", nlp, opts)
+        solver = ca.nlpsol(f"dms_{plant.ident}_{N}", "ipopt", nlp, opts)
     except RuntimeError as error:  # e.g. "No such IPOPT option: foo"
         reason = re.sub(r"^.*?\.cpp:\d+:\s*", "", str(error).strip().splitlines()[-1])
-        if compile and "Compilation failed" in str(error):
-            raise RuntimeError(f"compile: gcc failed ({reason})") from None
         raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None
+    return _compiled(solver, {k: v for k, v in opts.items() if k != "expand"}) if compile \
+        else solver
 
 
 def _solver(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
@@ -100,11 +100,11 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
         Controls to start from; the states are their rollout.  Default: the
         midpoint of the control box.
     compile : bool
-        Compile the NLP's functions with gcc (CasADi's JIT) instead of running them in
-        CasADi's virtual machine: about 25 % faster solves on the hitting tasks, after
-        6-15 s of gcc once per problem structure and thread (not cached on disk; its
-        files go to a temporary folder removed at exit).  Off by default: the build
-        costs more than most studies' solves save.  Without gcc, or if gcc fails, a
+        Compile the NLP's functions to C with gcc instead of running them in CasADi's
+        virtual machine: 20-25 % faster solves on the hitting tasks (medians per task;
+        3-27 % per start), after 6-15 s of gcc once per problem structure, cached on
+        disk like ILQG's passes (``$MFAL_CACHE``).  Off by default: few studies solve
+        enough to repay the first build.  Without gcc, or if gcc fails, a
         ``RuntimeError`` starting ``compile:``.
     **ipopt_options
         Passed to IPOPT (defaults: ``tol=1e-10``, ``max_iter=3000``, silent); an

@@ -2,7 +2,8 @@
 
 :func:`compile_library` turns CasADi Functions (and the C loop of
 :mod:`ocp.ilqg_native`) into one shared library, cached on disk under a hash of
-the generated code, the flags and the CPU.
+the generated code, the flags and the CPU.  :func:`build_library` is the cache itself;
+``solve_dms(compile=True)`` builds its NLP with it too.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ import casadi as ca
 
 from .ilqg_native import DRIVER_SOURCE
 
-__all__ = ["FLAGS", "compile_library", "default_cache_dir", "gcc_failure", "native_target"]
+__all__ = ["FLAGS", "build_library", "compile_library", "default_cache_dir", "gcc_failure",
+           "generated_code", "native_target"]
 
 # gcc -O2 -march=native (FMA, AVX): on MACCEPA's backward pass 30 against 40 us per call for
 # -O1 (-O1 -march=native 36, -O2 alone 36, -O3 no faster), for 2.7 against 1.5 s of gcc.
@@ -28,6 +30,8 @@ __all__ = ["FLAGS", "compile_library", "default_cache_dir", "gcc_failure", "nati
 FLAGS = ("-O2", "-march=native", "-fassociative-math", "-fno-signed-zeros",
          "-fno-trapping-math", "-freciprocal-math", "-fno-math-errno")
 TARGET: list = []  # gcc's resolved -march (once per process)
+
+
 def native_target() -> str:
     """The CPU ``-march=native`` resolves to (e.g. "cooperlake"), for the cache key."""
     if not TARGET:
@@ -39,33 +43,34 @@ def native_target() -> str:
     return TARGET[0]
 
 
-def compile_library(fns: list, cache_dir: str) -> tuple[list, str]:
-    """Compile ``fns`` into one shared library with gcc, cached on disk by a hash of the C code.
-
-    One library: the line search's map over the rollout shares the rollout's code, so
-    gcc compiles it once.  The C loop (:mod:`ocp.ilqg_native`) is appended to it.
-    Returns the external functions and the library's path.
-    """
-    os.makedirs(cache_dir, exist_ok=True)
+def generated_code(fns: list, name: str) -> str:
+    """The C code of ``fns`` (one CasADi code generator, no header), generated in a
+    temporary folder, not the working one."""
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator("ilqg_passes.c", {"with_header": False})
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         for fn in fns:
             cg.add(fn)
         with open(cg.generate(tmp + os.sep)) as fh:
-            code = fh.read() + "\n" + DRIVER_SOURCE
-    key = "\n".join([*FLAGS, native_target(), code])
+            return fh.read()
+
+
+def build_library(code: str, cache_dir: str, name: str, flags=None) -> str:
+    """Compile ``code`` into a shared library with gcc, cached on disk by a hash of the code,
+    the flags and the CPU; returns its path.  ``flags`` default to :data:`FLAGS`."""
+    flags = FLAGS if flags is None else tuple(flags)
+    os.makedirs(cache_dir, exist_ok=True)
+    key = "\n".join([*flags, native_target(), code])
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    lib = os.path.join(cache_dir, f"ilqg_passes_{digest}.so")
+    lib = os.path.join(cache_dir, f"{name}_{digest}.so")
     if not os.path.exists(lib):
         # unique source and library names (mkstemp): processes and threads building the same
         # key at once must not write into or delete each other's files; the rename is atomic
-        fd, c_file = tempfile.mkstemp(prefix=f"ilqg_passes_{digest}.", suffix=".c",
-                                      dir=cache_dir)
+        fd, c_file = tempfile.mkstemp(prefix=f"{name}_{digest}.", suffix=".c", dir=cache_dir)
         tmp_lib = f"{c_file[:-2]}.so.tmp"
         try:
             with os.fdopen(fd, "w") as fh:
                 fh.write(code)
-            subprocess.run(["gcc", *FLAGS, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
+            subprocess.run(["gcc", *flags, "-fPIC", "-shared", c_file, "-o", tmp_lib, "-lm"],
                            check=True, capture_output=True)
             try:
                 os.replace(tmp_lib, lib)
@@ -76,6 +81,18 @@ def compile_library(fns: list, cache_dir: str) -> tuple[list, str]:
             for leftover in (c_file, tmp_lib):
                 if os.path.exists(leftover):
                     os.remove(leftover)
+    return lib
+
+
+def compile_library(fns: list, cache_dir: str) -> tuple[list, str]:
+    """Compile ILQG's passes ``fns`` into one shared library (:func:`build_library`).
+
+    One library: the line search's map over the rollout shares the rollout's code, so
+    gcc compiles it once.  The C loop (:mod:`ocp.ilqg_native`) is appended to it.
+    Returns the external functions and the library's path.
+    """
+    code = generated_code(fns, "ilqg_passes") + "\n" + DRIVER_SOURCE
+    lib = build_library(code, cache_dir, "ilqg_passes")
     return [ca.external(fn.name(), lib) for fn in fns], lib
 
 

@@ -277,6 +277,18 @@ def test_compiled_nlp_gives_the_same_solution():
         solve_dms(problem, compile="yes")
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="compiling needs gcc")
+def test_compiled_nlp_reaches_the_same_wrist_optimum_and_writes_nothing_here(tmp_path,
+                                                                           monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the library goes to the disk cache, nothing to the cwd
+    problem = OCP(wrist(), hitting_basis(), [0.6, 0.02, 0.38], [0.0, 0.0], 0.02, 25)
+    vm, compiled = solve_dms(problem), solve_dms(problem, compile=True)
+    assert compiled.success  # its iterations may differ from the VM's (rounding)
+    assert compiled.cost == pytest.approx(vm.cost, rel=1e-10)
+    np.testing.assert_allclose(compiled.u, vm.u, rtol=0, atol=1e-6)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_compile_without_gcc_is_a_named_error(monkeypatch):
     problem = OCP(point_mass(0.05), quadratic_basis(), [0.3, 0.7], [-2.0, 1.0], 0.02, 40)
     monkeypatch.setattr(ocp.dms.shutil, "which", lambda name: None)
