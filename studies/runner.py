@@ -21,17 +21,15 @@ import importlib
 import json
 import operator
 import os
-import signal
-import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import ExitStack
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from .executors import run_trials
 from .records import capped_runs, edge_runs, mwal_record
 from .trial_failures import FailedTrials, TrialsFailed, WorkerPoolBroken
 
@@ -178,14 +176,6 @@ def _read_record(path: Path, keys: tuple[str, ...]) -> dict:
     return record
 
 
-def _outcome(result: Callable[[], dict]) -> tuple[dict | None, Exception | None]:
-    """``(record, None)`` from a trial's result getter, or ``(None, the error it raised)``."""
-    try:
-        return result(), None
-    except Exception as exc:  # one trial's failure must not discard the others' work
-        return None, exc
-
-
 def _count(name: str, value, minimum: int) -> int:
     """``value`` as an int >= ``minimum``; ValueError naming ``name`` otherwise."""
     try:
@@ -257,15 +247,14 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     cfg = _jsonable(merged)
     if spec.check is not None:
         spec.check(cfg)
-    with ExitStack() as cleanup:  # the client and the bar close however the run ends
-        # connect first, so that a bad address leaves no output folder behind and a
-        # failure prints one clean line
-        client = cleanup.enter_context(_client(scheduler)) if scheduler else None
+    # connect first, so that a bad address leaves no output folder behind and a failure
+    # prints one clean line; the client closes however the run ends
+    with _client(scheduler) if scheduler else nullcontext() as client:
         return _run(spec, methods, trials, seed, Path(out), jobs, client, cfg, unrounded,
-                    progress, cleanup)
+                    progress)
 
 
-def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progress, cleanup):
+def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progress):
     """The body of :func:`run_study` once its arguments are checked and the client is up."""
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -314,12 +303,13 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
     # a registered study travels by name; any other Study object travels whole
     registered = spec.name in STUDIES and get_study(spec.name) is spec
     args = [(spec.name if registered else spec, m, t, seed, cfg) for m, t in todo]
-    bar = None
     if progress and todo:
         from tqdm import tqdm
-        bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
-        cleanup.callback(bar.close)
-    _execute(args, todo, client, jobs, finish)
+        progress_bar = tqdm(total=len(todo), desc=f"{spec.name} study", unit="trial")
+    else:
+        progress_bar = nullcontext()
+    with progress_bar as bar:  # closed before the summary and the figures
+        run_trials(execute_trial, args, todo, client, jobs, finish)
     if failed:
         raise failed.error(len(todo), sum(map(len, records.values())), out / "trials")
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
@@ -329,55 +319,6 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
     write_json(out / "summary.json", summary)
     write_outputs(spec, summary, out, records)
     return summary
-
-
-def _end_with_parent(parent: int) -> None:
-    """Pool-worker initializer: on Linux, die with the study's process.
-
-    A parent killed by SIGKILL cannot stop its pool; without this its idle workers lived on,
-    re-parented. ``PR_SET_PDEATHSIG`` sends them SIGTERM instead. Elsewhere a no-op.
-    """
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # no prctl in this libc: keep the old behaviour
-        return
-    if os.getppid() != parent:  # the parent died before prctl took effect
-        os._exit(1)
-
-
-def _execute(args: list, todo: list, client, jobs: int, finish: Callable) -> None:
-    """Run the trials on the Dask ``client``, in-process, or on a local spawn pool,
-    handing each outcome to ``finish(task, record, error)`` as it completes."""
-    if client is not None:
-        from distributed import as_completed as dask_completed
-        futures = {client.submit(execute_trial, *a, pure=False): task
-                   for a, task in zip(args, todo)}
-        for fut in dask_completed(list(futures)):
-            finish(futures[fut], *_outcome(fut.result))
-    elif jobs == 1 or len(args) <= 1:
-        for a, task in zip(args, todo):
-            finish(task, *_outcome(lambda a=a: execute_trial(*a)))
-    else:
-        import multiprocessing as mp
-        theirs = set(mp.active_children())  # the caller's own processes are left alone
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                 initializer=_end_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
-            try:
-                for fut in as_completed(futures):
-                    # exception(), not result(): the pool's one BrokenProcessPool, raised
-                    # once per pending trial, would grow a traceback per trial
-                    error = fut.exception()
-                    finish(futures[fut], fut.result() if error is None else None, error)
-            except KeyboardInterrupt:  # stop now: the pool's exit would run the queue,
-                pool.shutdown(wait=False, cancel_futures=True)  # and the interpreter's
-                for worker in set(mp.active_children()) - theirs:  # wait for the
-                    worker.terminate()                               # running trials
-                raise
 
 
 def write_outputs(spec: Study, summary: dict, out: Path,
