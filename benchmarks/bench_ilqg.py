@@ -195,8 +195,9 @@ def bench_crocoddyl():
 def bench_scaling():
     out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting, q0 = -20 deg, default "
         "compiled C)\n")
-    out("`marginal` = (solve of 30 iterations - solve of 1) / 29: the per-solve overhead "
-        "(the first rollout, set-up, the result) taken out; `mean` = solve / iterations.\n")
+    out("`marginal` = (solve of up to 30 iterations - solve of 1) / (the difference in "
+        "iterations): the per-solve overhead (the first rollout, set-up, the result) taken "
+        "out; `mean` = solve / iterations.\n")
     out("| N | iterations | solve [ms] | marginal per iteration [us] | mean per iteration [us] |")
     out("|---|---|---|---|---|")
     plant = wrist()
@@ -205,9 +206,10 @@ def bench_scaling():
         (t1, one), (t30, res) = interleaved_medians([
             lambda p=problem: solve_ilqg(p, max_iterations=1),
             lambda p=problem: solve_ilqg(p, max_iterations=30)])
-        marginal = (t30 - t1) / (res.iterations - one.iterations)
-        out(f"| {N} | {res.iterations} | {t30 * 1e3:.1f} | {marginal * 1e6:.0f} | "
-            f"{t30 / res.iterations * 1e6:.0f} |")
+        extra = res.iterations - one.iterations
+        marginal = f"{(t30 - t1) / extra * 1e6:.0f}" if extra > 0 else "-"
+        out(f"| {N} | {res.iterations} | {t30 * 1e3:.1f} | {marginal} | "
+            f"{t30 / max(res.iterations, 1) * 1e6:.0f} |")
     out("\n### vs state size (random LQR, nu = 2, N = 100, one iteration + convergence check)\n")
     out("| nx | solve [ms] |")
     out("|---|---|")
@@ -327,7 +329,7 @@ def main():
     out(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared "
         f"with other jobs, timings noisy), Python {platform.python_version()}, "
         f"CasADi {ca.__version__}. Medians of {REPEATS} solves after a warm-up "
-        f"({3 * REPEATS} in (b); (d) times single solves); in (a), (b) and (e) the peers "
+        f"({3 * REPEATS} in (b); (d) times single solves); in (a), (b), (c) and (e) the peers "
         "are timed in turn, round by round, not in blocks.\n")
     bench_hitting()
     bench_crocoddyl()

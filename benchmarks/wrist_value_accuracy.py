@@ -172,7 +172,7 @@ def main() -> None:
     kept = {}  # a partial run keeps the other settings' rows of the last full run
     if ONLY and out.exists():
         old = out.read_text().splitlines()
-        if f"{DRAWS} draws per row" not in old[2]:
+        if f"; {DRAWS} draws per row" not in old[2]:  # not "120 draws" for 20
             raise SystemExit(f"{out.name} was written with another number of draws; run all "
                              f"rows, or give that number")
         marker = [i for i, line in enumerate(old) if line.startswith("## Error structure")]

@@ -72,14 +72,15 @@ LSTD_SEEDS = range(60)
 def test_laplacian_lstd_of_fixed_policy_matches_monte_carlo():
     # LSTDf of the Riccati policy from 900 samples with 61 graph features, against its
     # exact rollouts (values 3.95 state, 0.101 control), over 60 draws of the samples and
-    # the 125 nodes.  Relative errors measured per draw: state -0.022 +- 0.18 (mean +- std),
-    # control -0.150 +- 0.20, so standard errors of the means 0.024 and 0.026; worst
-    # draws 0.63 and 0.59.  The state value is unbiased, the control value is biased low
-    # by 15 %: the projection error of this basis, not noise (20 node draws at 5000
-    # samples instead of 900: the control error changes by +0.02 +- 0.03).  The bounds
-    # are the measured means +- ~2.4 standard errors; inflating the running cost by 15 %
-    # moves the control mean by +0.11 (to -0.04) and fails.  Plain LSTDf: the clipping
-    # safeguard (on by default for this basis) moves the control value by up to 35 %.
+    # the 125 nodes.  Pooled over 720 draws (a review, seed blocks of 60) the relative
+    # errors are state -0.038 and control -0.19 (std 0.18 and 0.20 per draw): both
+    # values are biased low, the projection error of this basis, not noise (20 node draws
+    # at 5000 samples instead of 900: the control error changes by +0.02 +- 0.03).  Block
+    # means ranged -0.103..+0.003 (state) and -0.234..-0.135 (control); the bounds are the
+    # pooled means +- 3.5 standard errors of a 60-draw mean (0.08).  Inflating the running
+    # cost by 15 % moves the control mean by +0.11 and fails.  Worst single draw seen:
+    # 0.99.  Plain LSTDf: the clipping safeguard (on by default for this basis) moves the
+    # control value by up to 35 %.
     gains = riccati_gains(np.array([0.8, 0.2]))
     mc = riccati_values(np.array([0.8, 0.2]))
     errors = []
@@ -89,9 +90,9 @@ def test_laplacian_lstd_of_fixed_policy_matches_monte_carlo():
         values, _ = oracle.lspi.evaluate(policy, oracle.running_costs, oracle.terminal_costs)
         errors.append(values.mean(axis=0) / mc - 1.0)
     state, control = np.mean(errors, axis=0)
-    assert abs(state) < 0.06, state
-    assert -0.21 < control < -0.09, control
-    assert np.max(np.abs(errors)) < 1.0, np.max(np.abs(errors), axis=0)
+    assert -0.12 < state < 0.04, state
+    assert -0.27 < control < -0.11, control
+    assert np.max(np.abs(errors)) < 1.5, np.max(np.abs(errors), axis=0)
 
 
 @pytest.fixture(scope="module")

@@ -178,12 +178,13 @@ def test_cross_fit_values_the_policy_greedy_in_the_mean_theta():
     reference, _ = lspi.evaluate(same_policy, oracle.running_costs, oracle.terminal_costs)
     np.testing.assert_allclose(v, reference.mean(axis=0), rtol=1e-12)  # was 3.6 % apart
     # against the plant: rolling the policy out costs w.mc = 3.506 (1.103 times the Riccati
-    # optimum 3.178) and LSTDf predicts w.v = 1.483 (0.423 of it; seeds 0-9: 0.11 to 0.50,
-    # cross-fitting or not): optimistic still.  Bounds about 2x the measured excess.
+    # optimum 3.178) and LSTDf predicts w.v = 1.483 (0.423 of it; seeds 0-19: 0.106 to 0.50,
+    # the policy 1.08-1.23 times the optimum, cross-fitting or not): optimistic still.
+    # Bounds beyond the worst seed seen, not fitted to this one.
     mc = rollout_features(START_STATES, lambda t, x: oracle.action(t, x)).mean(axis=0)
     optimum = W_LQR @ riccati_values(W_LQR)
-    assert 0.2 * (W_LQR @ mc) < W_LQR @ v < W_LQR @ mc
-    assert optimum <= W_LQR @ mc < 1.2 * optimum
+    assert 0.05 * (W_LQR @ mc) < W_LQR @ v < W_LQR @ mc
+    assert optimum <= W_LQR @ mc < 1.35 * optimum
 
 
 # ---------------------------------------------------------------- 5, 6. the compile cache
