@@ -101,8 +101,9 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
         midpoint of the control box.
     compile : bool
         Compile the NLP's functions to C with gcc instead of running them in CasADi's
-        virtual machine: 20-25 % faster solves on the hitting tasks (medians per task;
-        3-27 % per start), after 6-15 s of gcc once per problem structure, cached on
+        virtual machine: about 1.3x faster solves on the hitting tasks (medians per task
+        1.26-1.37x; 0.84-1.76x per start, whose iterations differ by rounding), after
+        6-15 s of gcc once per problem structure, cached on
         disk like ILQG's passes (``$MFAL_CACHE``).  Off by default: few studies solve
         enough to repay the first build.  Without gcc, or if gcc fails, a
         ``RuntimeError`` starting ``compile:``.
