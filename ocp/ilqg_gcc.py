@@ -24,7 +24,7 @@ __all__ = ["FLAGS", "build_library", "compile_library", "default_cache_dir", "gc
 # -O1 (-O1 -march=native 36, -O2 alone 36, -O3 no faster), for 2.7 against 1.5 s of gcc.
 # The passes may reassociate and use reciprocals (the flags of -ffast-math that keep inf and
 # NaN; not -ffast-math itself, whose link step would switch the process to flush-to-zero):
-# solves 1.07-1.25x faster on the hitting tasks, costs within 6e-16, same iterations
+# solves 1.04-1.27x faster on the hitting tasks, costs within 6e-16, same iterations
 # (benchmarks/results/ilqg.md).  The C loop opts out (ilqg_driver.c).
 # Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
 FLAGS = ("-O2", "-march=native", "-fassociative-math", "-fno-signed-zeros",
