@@ -1,5 +1,7 @@
 """The `mfal` command: solve with a plot, clear errors, study wiring."""
 
+import re
+
 import pytest
 
 from studies.cli import main
@@ -15,7 +17,12 @@ def test_solve_prints_summary_and_draws_plot(tmp_path, capsys):
 
 def test_solve_maccepa_with_ilqg_converges(capsys):
     assert main(["solve", "maccepa", "--q0", "0"]) == 0
-    assert "success=True" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "success=True" in out
+    # the plan hits the ball: q(T) within 1 deg of the 30 deg target, at the cost DMS reaches
+    q_final = float(re.search(r"q\(T\) = (-?[\d.]+) deg", out).group(1))
+    assert abs(q_final - 30.0) < 1.0
+    assert "cost = -0.289918" in out
 
 
 def test_solve_rejects_wrong_number_of_weights(capsys):
