@@ -62,8 +62,10 @@ lands > 1e-4 above DMS in 20 of 36 solves against 5, and MACCEPA needs 8-17 %
 more iterations under any of full, terminal-only or (0.3, 1) scaled majorants);
 on MACCEPA the exact cost Hessian (``hessian="exact"``, with ``second_order`` "rhs"
 or True): study 21-33 iterations instead of 22-48, notes 59-118 instead of 77-92;
-line-search grids of 5 or 12 step lengths.  Also measured without a gain (same
-rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
+line-search grids of 5 or 12 step lengths; a quadratic interpolation of the step
+after a rejected full step, tried before the shorter grid steps (2.1-2.6 rollouts per
+iteration instead of 2.5-3.4, but 1.2-2.8x the iterations, 2026-12-17).  Also measured
+without a gain (same rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
 ``mu_factor`` 1.3 / 2.5 (MACCEPA within +-10 %, no row better on all starts);
 dropping the ``mu_min`` floor once the expected decrease is below 1e-6 or 1e-5
 of the cost (the linear tail: 1-5 iterations fewer on MACCEPA (notes), up to
