@@ -64,7 +64,9 @@ on MACCEPA the exact cost Hessian (``hessian="exact"``, with ``second_order`` "r
 or True): study 21-33 iterations instead of 22-48, notes 59-118 instead of 77-92;
 line-search grids of 5 or 12 step lengths; a quadratic interpolation of the step
 after a rejected full step, tried before the shorter grid steps (2.1-2.6 rollouts per
-iteration instead of 2.5-3.4, but 1.2-2.8x the iterations, 2026-12-17).  Also measured
+iteration instead of 2.5-3.4, but 1.2-2.8x the iterations, 2026-12-17); starting the
+scan one grid step above the last accepted short step (0.3-0.4 fewer rollouts per
+iteration, 3-17 % more iterations; on MACCEPA (notes) 5 % more rollouts).  Also measured
 without a gain (same rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
 ``mu_factor`` 1.3 / 2.5 (MACCEPA within +-10 %, no row better on all starts);
 dropping the ``mu_min`` floor once the expected decrease is below 1e-6 or 1e-5
