@@ -15,7 +15,8 @@ import models
 from models.plant import Plant
 from ocp import OCP
 
-__all__ = ["wrist", "maccepa", "point_mass", "MACCEPA_ILQG_OPTIONS", "planned_behaviour"]
+__all__ = ["wrist", "maccepa", "point_mass", "MACCEPA_ILQG_OPTIONS", "planned_behaviour",
+           "wrist_starts", "maccepa_starts"]
 
 # ILQG options for MACCEPA plans.  Its servo dynamics need the second-order terms of
 # the dynamics: without them the hitting task stops unconverged at 200 iterations,
@@ -37,6 +38,18 @@ def maccepa() -> Plant:
 @functools.lru_cache(maxsize=None)
 def point_mass(mass: float, input_scale: float = 1.0) -> Plant:
     return models.point_mass(mass, input_scale)
+
+
+def wrist_starts(settings: dict) -> np.ndarray:
+    """The wrist's start states ``(q, qdot)`` at rest, from ``settings["starts_deg"]``."""
+    return np.array([[np.deg2rad(q), 0.0] for q in settings["starts_deg"]])
+
+
+def maccepa_starts(settings: dict) -> np.ndarray:
+    """MACCEPA's start states at rest (joint and motors at the same angle), from
+    ``settings["starts_deg"]``."""
+    return np.array([[np.deg2rad(q), 0.0, np.deg2rad(q), 0.0, 0.0, 0.0]
+                     for q in settings["starts_deg"]])
 
 
 def planned_behaviour(plant: Plant, basis, weights, starts, dt: float, horizon: int, solve,

@@ -34,7 +34,7 @@ from ocp import hitting_basis
 
 from .mf_setup import TDScore, model_free_oracle
 from .figures import sensor_figures
-from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour
+from .plants import MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_behaviour
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .records import capped_runs, edge_runs, mwal_record
 from .runner import Study
@@ -182,9 +182,8 @@ def _method(channels: tuple):
 def _maccepa(settings: dict, weights) -> tuple[dict, np.ndarray]:
     """Plan MACCEPA under ``weights`` (Fig. 4d): behaviour and true-weight cost, and the
     planned angles (starts, N + 1) [deg] for the figure."""
-    starts = [[np.deg2rad(q), 0, np.deg2rad(q), 0, 0, 0] for q in settings["starts_deg"]]
-    return planned_behaviour(maccepa(), _basis(settings), weights, starts, settings["dt"],
-                             round(settings["duration"] / settings["dt"]),
+    return planned_behaviour(maccepa(), _basis(settings), weights, maccepa_starts(settings),
+                             settings["dt"], round(settings["duration"] / settings["dt"]),
                              get_solver(settings["solver"]),
                              settings["maccepa_solver_options"].get(settings["solver"], {}),
                              settings["true_weights"], settings["target_deg"], "maccepa")

@@ -62,7 +62,8 @@ from ocp import hitting_basis
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
 from .mf_setup import model_free_oracle
-from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour, wrist
+from .plants import (MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_behaviour,
+                     wrist, wrist_starts)
 from .records import capped_runs, edge_runs, mwal_record
 from .runner import Study
 
@@ -128,15 +129,6 @@ def check_settings(settings: dict) -> None:
     if design(settings) not in DESIGNS:
         raise ValueError(f"auxiliary.design: must be one of {', '.join(DESIGNS)}, "
                          f"got {design(settings)!r}")
-
-
-def wrist_starts(settings: dict) -> np.ndarray:
-    return np.array([[np.deg2rad(q), 0.0] for q in settings["starts_deg"]])
-
-
-def maccepa_starts(settings: dict) -> np.ndarray:
-    return np.array([[np.deg2rad(q), 0.0, np.deg2rad(q), 0.0, 0.0, 0.0]
-                     for q in settings["starts_deg"]])
 
 
 @functools.lru_cache(maxsize=4)
