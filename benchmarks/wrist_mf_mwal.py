@@ -75,7 +75,6 @@ def header() -> list[str]:
 
 
 def main() -> None:
-    experts = {}  # the expert's values per (dt, horizon): its optima at the learner's steps
     lines = header()
     out = ROOT / "results" / "wrist_mf_mwal.md"
     kept = kept_rows(out, lines) if ONLY else None
@@ -84,9 +83,9 @@ def main() -> None:
             if kept is not None:
                 lines.append(kept[i])
             continue
-        if (dt, horizon) not in experts:
-            experts[dt, horizon] = wc.optimal_values(dt=dt, horizon=horizon)
-        rows = [trial(s, bopt, oopt, dt, horizon, experts[dt, horizon]) for s in range(TRIALS)]
+        # the expert's values: its optima at the learner's steps (cached in wrist_case)
+        ve = wc.optimal_values(dt=dt, horizon=horizon)
+        rows = [trial(s, bopt, oopt, dt, horizon, ve) for s in range(TRIALS)]
         err = np.array([r[1] for r in rows])
         line = (f"| {label} | {err.mean():.3f} +- {err.std():.3f} | {np.median(err):.3f} "
                 f"| {np.round(np.mean([r[0] for r in rows], axis=0), 3).tolist()} "

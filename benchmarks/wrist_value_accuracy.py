@@ -142,14 +142,7 @@ def error_structure(rows, vstar) -> list[str]:
 
 
 def main() -> None:
-    optima = {}  # v* per (dt, horizon)
-
-    def v_star(dt, horizon):
-        if (dt, horizon) not in optima:
-            optima[dt, horizon] = wc.optimal_values(dt=dt, horizon=horizon)
-        return optima[dt, horizon]
-
-    vstar = v_star(wc.DT, wc.HORIZON)
+    vstar = wc.optimal_values(dt=wc.DT, horizon=wc.HORIZON)  # cached per (dt, horizon)
     lines = ["# Wrist: accuracy of the model-free value oracle (issue 6)", "",
              f"M = 600 uniform transitions in the state box {wc.STATE_BOX} x [0, 1]^2 unless "
              f"stated, L = 125 uniform "
@@ -185,7 +178,7 @@ def main() -> None:
                 lines.append(kept[label])
             continue
         rows = [draw(s, bopt, oopt, dt, N, box) for s in range(DRAWS)]
-        ref = v_star(dt, N)
+        ref = wc.optimal_values(dt=dt, horizon=N)
         err = np.array([normalised(r[0], ref) for r in rows])
         per = np.mean([np.abs(r[0] - ref) / wc.RANGES for r in rows], axis=0)
         mc = np.array([normalised(r[1], ref) for r in rows])
