@@ -10,7 +10,7 @@ the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
   Gaussian grid of states for the value and a 4 x 3 one for the terms in ``u``
   (:class:`mfal.product_basis.QuadraticInControls`);
 - ``mf_laplacian``: the same with the paper's graph-Laplacian basis over ``(x, u)``
-  (not run by default: it is less accurate and slower, see the README);
+  (not run by default: it is less accurate and slower, see docs/evidence.md);
 - ``exact``: no learning, the true weights (the "exact transfer" column).
 
 Each learnt ``w`` then drives an ILQG plan on the true wrist (does it predict

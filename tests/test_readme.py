@@ -96,3 +96,23 @@ def test_readme_main_job_writes_the_report(tmp_path):
     assert len(figures) >= 4
     for name in figures:
         assert (tmp_path / name).stat().st_size > 10_000, name
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a markdown heading: lower case, punctuation dropped, spaces to '-'."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/evidence.md", "docs/recordings.md"])
+def test_local_links_resolve(doc):
+    """Every relative link of the user's docs names an existing file, and its #anchor a heading."""
+    path = ROOT / doc
+    links = re.findall(r"\]\(([^)\s]+)\)", path.read_text())
+    local = [link for link in links if not re.match(r"[a-z]+://", link)]
+    for link in local:
+        target, _, anchor = link.partition("#")
+        file = (path.parent / target).resolve() if target else path
+        assert file.is_file(), f"{doc}: link {link!r}: no file {file}"
+        if anchor:
+            headings = re.findall(r"^#+ (.+)$", file.read_text(), flags=re.M)
+            assert anchor in {_anchor(h) for h in headings}, f"{doc}: link {link!r}: no heading"
