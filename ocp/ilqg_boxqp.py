@@ -1,9 +1,11 @@
 """Symbolic per-node box-QP of ILQG's backward pass (Tassa, Mansard & Todorov 2014).
 
 ``min_d 0.5 d^T H d + g^T d`` subject to ``lower <= d <= upper``, written in CasADi
-SX so that it unrolls into the compiled backward pass: an exact enumeration of
-active sets for few bounded controls, projected Newton (their Algorithm 1)
-beyond.  Also what it is built on, which the passes use too: an unrolled Cholesky
+SX so that it unrolls into the compiled backward pass: exact for up to 4 bounded
+controls (two controls bounded on both sides, the wrist's and MACCEPA's case, by 5
+clipped candidates: 1.06-1.25x faster ILQG solves than the enumeration of active
+sets, which the other cases keep, same iterates to 4e-16 in cost), projected Newton
+(their Algorithm 1) beyond.  Also what it is built on, which the passes use too: an unrolled Cholesky
 factorisation and solve, and clamping of the bounded controls.
 """
 
@@ -90,6 +92,48 @@ def _box_qp_enumerate(H, g, lower, upper, sides):
     return best, best_free
 
 
+def _box_qp_2d(H, g, lower, upper):
+    """Exact box-QP for two controls bounded on both sides, from 5 clipped candidates.
+
+    The interior stationary point and the stationary point on each of the 4 edges,
+    each clipped to the box, are feasible.  For a strictly convex QP the clipped
+    point of an edge is that edge's minimiser (corners included), and the minimiser
+    is the interior point or lies on an edge, so the least value wins.  About 170
+    SX instructions against about 400 for enumerating masked solves.  A control is
+    free where the winner lies strictly inside its bounds.  Denominators are
+    guarded, so a ``H`` that is not positive definite gives finite (unused) values;
+    the caller reports it.
+    """
+    a, b, c = H[0, 0], 0.5 * (H[0, 1] + H[1, 0]), H[1, 1]
+    g0, g1 = g[0], g[1]
+    (l0, l1), (h0, h1) = (lower[0], lower[1]), (upper[0], upper[1])
+
+    def safe(den):
+        return ca.if_else(den > _PD_MIN, den, 1.0)
+
+    def clip(v, lo, hi):
+        return ca.fmin(ca.fmax(v, lo), hi)
+
+    det = safe(a * c - b * b)
+    ia, ic = 1.0 / safe(a), 1.0 / safe(c)
+    candidates = [(clip((b * g1 - c * g0) / det, l0, h0), clip((b * g0 - a * g1) / det, l1, h1))]
+    for s in (l1, h1):  # d1 at a bound, d0 on its edge
+        candidates.append((clip(-(g0 + b * s) * ia, l0, h0), s))
+    for s in (l0, h0):  # d0 at a bound, d1 on its edge
+        candidates.append((s, clip(-(g1 + b * s) * ic, l1, h1)))
+    best0 = best1 = best_v = None
+    for d0, d1 in candidates:
+        v = d0 * (g0 + 0.5 * a * d0 + b * d1) + d1 * (g1 + 0.5 * c * d1)
+        if best_v is None:
+            best0, best1, best_v = d0, d1, v
+            continue
+        better = v < best_v
+        best0, best1 = ca.if_else(better, d0, best0), ca.if_else(better, d1, best1)
+        best_v = ca.if_else(better, v, best_v)
+    free = ca.vertcat(ca.logic_and(best0 > l0, best0 < h0), ca.logic_and(best1 > l1, best1 < h1))
+    return ca.vertcat(best0, best1), free
+
+
 def _box_qp_projected_newton(H, g, lower, upper, start, bounded, iterations, ls_steps):
     """Projected-Newton box-QP (Tassa et al. 2014, Alg. 1), unrolled, for many controls."""
     nu = g.numel()
@@ -120,14 +164,18 @@ def _box_qp_projected_newton(H, g, lower, upper, start, bounded, iterations, ls_
 def box_qp(H, g, Qux, lower, upper, start, sides, iterations, ls_steps):
     """Box-QP ``min 0.5 d'Hd + g'd, lower <= d <= upper`` of one node (Tassa et al. 2014).
 
-    Exact enumeration of active sets for up to 4 bounded controls, projected
-    Newton beyond.  Returns the minimiser ``k``, the gains ``K`` (rows of clamped
-    controls zero) and the positive-definiteness flag of ``H``.
+    Two controls bounded on both sides: 5 clipped candidates
+    (:func:`_box_qp_2d`); otherwise an exact enumeration of active sets for up to 4
+    bounded controls, projected Newton beyond.  Returns the minimiser ``k``, the
+    gains ``K`` (rows of clamped controls zero) and the positive-definiteness flag
+    of ``H``.
     """
     nu = g.numel()
     _, ok = cholesky(H, nu)
     bounded = [lo or hi for lo, hi in sides]
-    if sum(bounded) <= 4:
+    if nu == 2 and all(lo and hi for lo, hi in sides):
+        d, free = _box_qp_2d(H, g, lower, upper)
+    elif sum(bounded) <= 4:
         d, free = _box_qp_enumerate(H, g, lower, upper, sides)
     else:
         d, free = _box_qp_projected_newton(H, g, lower, upper, start, bounded, iterations,

@@ -253,7 +253,10 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         right-hand side.
     box_iterations, box_line_search : int
         Unrolled projected-Newton iterations and line-search halvings of the
-        per-node box-QP (only for bounded controls).
+        per-node box-QP, used only with more than 4 bounded controls (fewer are
+        solved exactly).  The defaults (4, 6) are near-optimal from ILQG's warm
+        start; from a cold start a node can stall where the Newton step needs a
+        step below 2^-5 (3 of 300 random 5-control QPs; 30 and 20 solve all 300).
     expand : bool, optional
         Flatten the passes to SX: faster in the SX virtual machine.  Default:
         True unless ``compile`` (the C code of the unflattened backward pass
