@@ -5,8 +5,8 @@ SX so that it unrolls into the compiled backward pass: exact for up to 4 bounded
 controls (two controls bounded on both sides, the wrist's and MACCEPA's case, by 5
 clipped candidates: 1.06-1.25x faster ILQG solves than the enumeration of active
 sets, which the other cases keep, same iterates to 4e-16 in cost), projected Newton
-(their Algorithm 1) beyond.  Also what it is built on, which the passes use too: an unrolled Cholesky
-factorisation and solve, and clamping of the bounded controls.
+(their Algorithm 1) beyond.  Also what it is built on, which the passes use too: an
+unrolled Cholesky factorisation and solve, and clamping of the bounded controls.
 """
 
 from __future__ import annotations

@@ -103,7 +103,9 @@ def _backward_node(problem, opts) -> ca.Function:
     x, u, k_prev = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("k_prev", nu)
     w, mu = ca.SX.sym("w", basis.size), ca.SX.sym("mu")
     w_run = w[basis.n_terminal:]
-    Vxx_s = 0.5 * (Vxx + Vxx.T)
+    # Vxx is symmetric (mirrored by the node before, a Hessian at T): read its upper
+    # triangle, not 0.5 (Vxx + Vxx') (72 instructions; the same where it is symmetric)
+    Vxx_s = _mirror(lambda i, j: Vxx[i, j], nx)
     _, cz, czz, fz = _node_derivatives(problem.step, plant.dynamics, basis, dt, opts["hessian"],
                                        opts["second_order"], x, u, w_run, Vx)
     fx, fu = fz[:, :nx], fz[:, nx:]
@@ -116,6 +118,7 @@ def _backward_node(problem, opts) -> ca.Function:
     Quu = Qzz[nx:, nx:]
     Quu = 0.5 * (Quu + Quu.T)
     H = Quu + mu * ca.SX.eye(nu)  # Levenberg-Marquardt on the control Hessian
+    delta = mu  # H - Quu = delta I
     if opts["node_shift"]:
         # where Q_uu + mu I is not positive definite, shift that node alone by a Gershgorin
         # bound (then it is), instead of failing the whole pass and raising mu everywhere
@@ -125,6 +128,7 @@ def _backward_node(problem, opts) -> ca.Function:
         scale = 1.0 + sum(ca.fabs(H[i, i]) for i in range(nu))
         shift = ca.fmax(0.0, 1e-6 * scale - ca.mmin(ca.vertcat(*radius)))
         H = ca.if_else(pd, H, H + shift * ca.SX.eye(nu))
+        delta = mu + ca.if_else(pd, 0.0, shift)
     if any(lo or hi for lo, hi in sides):
         k, K, ok = box_qp(H, Qu, Qux, ca.DM(lo) - u, ca.DM(hi) - u, k_prev, sides,
                            opts["box_iterations"], opts["box_line_search"])
@@ -134,10 +138,11 @@ def _backward_node(problem, opts) -> ca.Function:
         k, K = sol[:, 0], sol[:, 1:]
     # Tassa et al.'s value update Qx + K'Quu k + K'Qu + Qux'k (and its Hessian), factored
     Vx_new = Qx + ca.mtimes(K.T, ca.mtimes(Quu, k) + Qu) + ca.mtimes(Qux.T, k)
-    # Qxx + K'(Quu K + Qux) + Qux' K is symmetric: its upper triangle, mirrored
-    MK = ca.mtimes(Quu, K) + Qux
-    Vxx_new = _mirror(lambda i, j: Qxx[i, j] + ca.dot(K[:, i], MK[:, j])
-                      + ca.dot(Qux[:, i], K[:, j]), nx)
+    # Qxx + K'(Quu K + Qux) + Qux' K, with K = -H_ff^-1 Qux_f on the free controls and 0 on
+    # the clamped ones, is Qxx + (Qux - delta K)' K: symmetric, its upper triangle mirrored
+    # (MACCEPA's node: 90 instructions fewer)
+    QK = Qux - delta * K
+    Vxx_new = _mirror(lambda i, j: Qxx[i, j] + ca.dot(QK[:, i], K[:, j]), nx)
     dV = ca.vertcat(ca.dot(k, Qu), 0.5 * ca.bilin(Quu, k, k))
     return ca.Function("ilqg_backward_node", [Vx, Vxx, x, u, k_prev, w, mu],
                        [Vx_new, Vxx_new, K, k, dV, 1 - ok])
