@@ -85,7 +85,9 @@ reference, IPOPT single shooting (controls only) needs 55-63 iterations on
 MACCEPA (notes) where DMS needs 28-44 and this loop 77-92 (study: 21-28, 18-27,
 23-45; wrist (notes): 89-112, 88-181, 78-92).  Per call from Python (compiled with
 the reassociating flags of :mod:`ocp.ilqg_build`, 2026-12-17): MACCEPA (notes) 9.4 us
-backward, 2.1 us per rollout, 3.0 rollouts per iteration; wrist (study) 5.5 and 1.2 us;
+backward, 2.1 us per rollout, 3.0 rollouts per iteration; wrist (study) 5.5 and 1.2 us
+(MACCEPA's backward later 6.6 us: the 5-candidate box-QP of :mod:`ocp.ilqg_boxqp`, a
+cheaper value-Hessian update and the library's in-place sweep);
 the Python loop adds about 7 us per iteration; around the C loop a solve spends about
 0.15 ms in Python (0.06 ms of it building the log's dicts).
 

@@ -25,9 +25,13 @@ machine they are expanded to a flat SX graph; when compiled to C with gcc
 keyed by a hash of the generated code, the flags and the CPU) the backward
 pass is not: its C code then loops over one node function instead of
 unrolling the horizon, which cuts gcc's time 10-15x (MACCEPA: 4 s instead of
-45-70 s) at some run time (MACCEPA, -O1: 43 against 36 us per pass).  The small
-rollout is flattened when it has at most ``_FLAT_ROLLOUT_BUDGET`` instructions
-(25-35 % faster, 1-3 s of gcc).
+45-70 s) at some run time (MACCEPA, -O1: 43 against 36 us per pass).  The library
+also exports the terminal and node functions, and its own backward sweep
+(``ilqg_sweep``, :mod:`ocp.ilqg_native`) calls them on the arrays in place: the same
+outputs without the MX wrapper's reversals and copies (1.7 of the wrapper's 8 us on
+MACCEPA; solves 1.09-1.11x faster), which both loops use.  The small rollout is
+flattened when it has at most ``_FLAT_ROLLOUT_BUDGET`` instructions (25-35 % faster,
+1-3 s of gcc).
 """
 
 from __future__ import annotations
@@ -144,8 +148,9 @@ def _backward_node(problem, opts) -> ca.Function:
     QK = Qux - delta * K
     Vxx_new = _mirror(lambda i, j: Qxx[i, j] + ca.dot(QK[:, i], K[:, j]), nx)
     dV = ca.vertcat(ca.dot(k, Qu), 0.5 * ca.bilin(Quu, k, k))
+    # dense outputs: the C sweep (ocp/ilqg_driver.c) writes them straight into its arrays
     return ca.Function("ilqg_backward_node", [Vx, Vxx, x, u, k_prev, w, mu],
-                       [Vx_new, Vxx_new, K, k, dV, 1 - ok])
+                       [ca.densify(v) for v in (Vx_new, Vxx_new, K, k, dV, 1 - ok)])
 
 
 def _mirror(entry, n: int) -> ca.SX:
@@ -162,14 +167,23 @@ def _symmetric_product(F: ca.SX, SF: ca.SX) -> ca.SX:
     return _mirror(lambda i, j: ca.dot(F[:, i], SF[:, j]), F.shape[1])
 
 
-def _build_backward(problem, opts) -> ca.Function:
-    basis, N = problem.basis, problem.horizon
-    nx, nu = problem.plant.nx, problem.plant.nu
+def _backward_parts(problem, opts) -> tuple[ca.Function, ca.Function]:
+    """The terminal value's derivatives ``(x_N, w) -> (Vx, Vxx)`` and the node function,
+    both with dense outputs."""
+    basis, nx, nu = problem.basis, problem.plant.nx, problem.plant.nu
     hf, _ = basis.functions(nx, nu)
     xs, ws = ca.SX.sym("xN", nx), ca.SX.sym("w", basis.size)
     h = ca.dot(ws[:basis.n_terminal], hf(xs)) if basis.n_terminal else ca.SX(0)
-    terminal = ca.Function("ilqg_terminal", [xs, ws], [ca.gradient(h, xs), ca.hessian(h, xs)[0]])
-    node = _backward_node(problem, opts).mapaccum("ilqg_backward_sweep", N, 2, {})
+    terminal = ca.Function("ilqg_terminal", [xs, ws], [ca.densify(ca.gradient(h, xs)),
+                                                       ca.densify(ca.hessian(h, xs)[0])])
+    return terminal, _backward_node(problem, opts)
+
+
+def _build_backward(problem, opts, parts=None) -> ca.Function:
+    basis, N = problem.basis, problem.horizon
+    nx, nu = problem.plant.nx, problem.plant.nu
+    terminal, node = parts or _backward_parts(problem, opts)
+    node = node.mapaccum("ilqg_backward_sweep", N, 2, {})
     X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
     k_prev, w, mu = ca.MX.sym("k_prev", nu, N), ca.MX.sym("w", basis.size), ca.MX.sym("mu")
     rev = list(range(N - 1, -1, -1))
@@ -315,13 +329,17 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
 def _build_into_cache(problem, opts, key, fallback, automatic, expand, cache_dir, n_alphas):
     """Build the passes of :func:`build_ilqg`, store them under ``key`` (or ``fallback``
     when an automatic compile failed) and return them."""
-    fns = [_build_backward(problem, opts), _build_forward(problem, opts)]
+    parts = _backward_parts(problem, opts)
+    fns = [_build_backward(problem, opts, parts), _build_forward(problem, opts)]
     if n_alphas:
         fns.append(_build_line_search(fns[1], n_alphas, opts))
     library = None
     try:
         if opts["compile"]:
-            fns, library = _compile(fns, cache_dir or default_cache_dir())
+            # the terminal and node functions are exported too: the library's own backward
+            # sweep (ilqg_sweep, ocp/ilqg_driver.c) calls them in place
+            compiled, library = _compile(fns + list(parts), cache_dir or default_cache_dir())
+            fns = compiled[:len(fns)]
     except (OSError, subprocess.CalledProcessError) as error:
         if not automatic:
             raise RuntimeError(f"compile: gcc failed ({gcc_failure(error)})") from error

@@ -42,6 +42,82 @@ static void ilqg_log(double* log, int capacity, int* n, double it, double cost, 
   (*n)++;  /* counted even when the log is full: the caller sees the truncation */
 }
 
+/* The backward pass of ilqg_backward (same outputs: K, k, status), without its MX
+   wrapper's copies: the terminal and node functions read and write the arrays in place,
+   t = N-1 .. 0, the value's gradient and Hessian alternating between two buffers V
+   (2 (nx + nx^2) doubles).  The wrapper's reversals, slices and repmats cost 1.7 of its
+   8 us on MACCEPA.  status = (dV1, dV2, n_fail, 0 or NaN if a gain is not finite). */
+static int ilqg_sweep_run(const double* X, const double* U, const double* k_prev,
+                          const double* w, const double* mu, double* K, double* k,
+                          double* status, ilqg_work* wk, double* V) {
+  const casadi_int nx = ilqg_backward_node_sparsity_in(0)[0];
+  const casadi_int nu = ilqg_backward_node_sparsity_in(3)[0];
+  const casadi_int N = ilqg_backward_sparsity_in(1)[1];
+  double* Vx[2] = {V, V + nx + nx * nx};
+  double* Vxx[2] = {V + nx, V + 2 * nx + nx * nx};
+  double dV[2], fail, dv1 = 0.0, dv2 = 0.0, n_fail = 0.0, finite = 0.0;
+  int cur = 0;
+  wk->arg[0] = X + N * nx; wk->arg[1] = w;
+  wk->res[0] = Vx[0]; wk->res[1] = Vxx[0];
+  if (ilqg_terminal(wk->arg, wk->res, wk->iw, wk->w, 0)) return 1;
+  for (casadi_int t = N - 1; t >= 0; --t) {
+    wk->arg[0] = Vx[cur]; wk->arg[1] = Vxx[cur]; wk->arg[2] = X + t * nx;
+    wk->arg[3] = U + t * nu; wk->arg[4] = k_prev + t * nu; wk->arg[5] = w; wk->arg[6] = mu;
+    wk->res[0] = Vx[1 - cur]; wk->res[1] = Vxx[1 - cur]; wk->res[2] = K + t * nu * nx;
+    wk->res[3] = k + t * nu; wk->res[4] = dV; wk->res[5] = &fail;
+    if (ilqg_backward_node(wk->arg, wk->res, wk->iw, wk->w, 0)) return 1;
+    dv1 += dV[0]; dv2 += dV[1]; n_fail += fail;
+    cur = 1 - cur;
+  }
+  for (casadi_int i = 0; i < N * nu * nx; ++i) finite += K[i] - K[i];
+  for (casadi_int i = 0; i < N * nu; ++i) finite += k[i] - k[i];
+  status[0] = dv1; status[1] = dv2; status[2] = n_fail; status[3] = finite;
+  return 0;
+}
+
+/* work arrays for the passes (the largest of their needs); 0 when out of memory */
+static int ilqg_work_alloc(ilqg_work* wk) {
+  casadi_int sz[4][4];
+  ilqg_backward_node_work(&sz[0][0], &sz[0][1], &sz[0][2], &sz[0][3]);
+  ilqg_terminal_work(&sz[1][0], &sz[1][1], &sz[1][2], &sz[1][3]);
+  ilqg_forward_work(&sz[2][0], &sz[2][1], &sz[2][2], &sz[2][3]);
+  ilqg_backward_work(&sz[3][0], &sz[3][1], &sz[3][2], &sz[3][3]);
+  casadi_int m[4] = {0, 0, 0, 0};
+  for (int f = 0; f < 4; ++f)
+    for (int j = 0; j < 4; ++j) m[j] = sz[f][j] > m[j] ? sz[f][j] : m[j];
+  wk->arg = (const casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(m[0] + 1));
+  wk->res = (casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(m[1] + 1));
+  wk->iw = (casadi_int*)malloc(sizeof(casadi_int) * (size_t)(m[2] + 1));
+  wk->w = (casadi_real*)malloc(sizeof(casadi_real) * (size_t)(m[3] + 1));
+  if (!wk->arg || !wk->res || !wk->iw || !wk->w) {
+    free(wk->arg); free(wk->res); free(wk->iw); free(wk->w);
+    return 0;
+  }
+  return 1;
+}
+
+static void ilqg_work_free(ilqg_work* wk) {
+  free(wk->arg); free(wk->res); free(wk->iw); free(wk->w);
+}
+
+static double* ilqg_value_buffer(void) {
+  const casadi_int nx = ilqg_backward_node_sparsity_in(0)[0];
+  return (double*)malloc(sizeof(double) * (size_t)(2 * (nx + nx * nx)));
+}
+
+/* ilqg_sweep_run for the Python loop: p = X, U, k_prev, w, mu, K, k, status.
+   Returns 0, 1 if a pass failed, ILQG_NO_MEMORY. */
+CASADI_SYMBOL_EXPORT int ilqg_sweep(double** p) {
+  ilqg_work wk;
+  if (!ilqg_work_alloc(&wk)) return ILQG_NO_MEMORY;
+  double* V = ilqg_value_buffer();
+  if (!V) { ilqg_work_free(&wk); return ILQG_NO_MEMORY; }
+  int flag = ilqg_sweep_run(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], &wk, V);
+  free(V);
+  ilqg_work_free(&wk);
+  return flag;
+}
+
 /* nominal := candidate slot */
 static void ilqg_accept(double* X, double* U, double* xi, double* cost, const double* Xs,
                         const double* Us, const double* xis, const double* costs,
@@ -66,21 +142,11 @@ CASADI_SYMBOL_EXPORT int ilqg_run(double** p, const long long* n, double* log, i
   const long long nX = n[0], nU = n[1], nw = n[2];
   const int n_alphas = (int)n[3];
   int* n_log = counts;
-  casadi_int a1, r1, i1, w1, a2, r2, i2, w2;
-  ilqg_backward_work(&a1, &r1, &i1, &w1);
-  ilqg_forward_work(&a2, &r2, &i2, &w2);
-  casadi_int na = a1 > a2 ? a1 : a2, nr = r1 > r2 ? r1 : r2;
-  casadi_int ni = i1 > i2 ? i1 : i2, nwk = w1 > w2 ? w1 : w2;
   ilqg_work wk;
-  wk.arg = (const casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(na + 1));
-  wk.res = (casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(nr + 1));
-  wk.iw = (casadi_int*)malloc(sizeof(casadi_int) * (size_t)(ni + 1));
-  wk.w = (casadi_real*)malloc(sizeof(casadi_real) * (size_t)(nwk + 1));
-  if (!wk.arg || !wk.res || !wk.iw || !wk.w) {
-    free(wk.arg); free(wk.res); free(wk.iw); free(wk.w);
-    return ILQG_NO_MEMORY;
-  }
-  int mem_b = ilqg_backward_checkout(), mem_f = ilqg_forward_checkout();
+  if (!ilqg_work_alloc(&wk)) return ILQG_NO_MEMORY;
+  double* V = ilqg_value_buffer();
+  if (!V) { ilqg_work_free(&wk); return ILQG_NO_MEMORY; }
+  int mem_f = ilqg_forward_checkout();
   double mu = opt[O_MU_INIT], delta = 1.0, f = opt[O_MU_FACTOR], mu_buf = 0.0, alpha_buf = 0.0;
   const double mu_min = opt[O_MU_MIN], mu_max = opt[O_MU_MAX], tol = opt[O_TOL];
   const double full_ratio = opt[O_FULL_STEP_RATIO], ratio = opt[O_ACCEPT_RATIO];
@@ -98,10 +164,7 @@ CASADI_SYMBOL_EXPORT int ilqg_run(double** p, const long long* n, double* log, i
   memset(k_prev, 0, sizeof(double) * nU);
   double c0 = cost[0];
 
-#define BACKWARD()                                                                  \
-  (wk.arg[0] = X, wk.arg[1] = U, wk.arg[2] = k_prev, wk.arg[3] = w, wk.arg[4] = &mu_buf, \
-   wk.res[0] = K, wk.res[1] = k, wk.res[2] = status,                                 \
-   ilqg_backward(wk.arg, wk.res, wk.iw, wk.w, mem_b))
+#define BACKWARD() ilqg_sweep_run(X, U, k_prev, w, &mu_buf, K, k, status, &wk, V)
 #define FORWARD(s)                                                                  \
   (wk.arg[0] = x0, wk.arg[1] = X, wk.arg[2] = U, wk.arg[3] = K, wk.arg[4] = k,       \
    wk.arg[5] = &alpha_buf, wk.arg[6] = w, wk.res[0] = slot_X[s], wk.res[1] = slot_U[s], \
@@ -194,9 +257,9 @@ CASADI_SYMBOL_EXPORT int ilqg_run(double** p, const long long* n, double* log, i
   }
 #undef BACKWARD
 #undef FORWARD
-  ilqg_backward_release(mem_b);
   ilqg_forward_release(mem_f);
-  free(wk.arg); free(wk.res); free(wk.iw); free(wk.w);
+  free(V);
+  ilqg_work_free(&wk);
   counts[1] = it;
   return reason;
 }

@@ -87,8 +87,11 @@ def build_library(code: str, cache_dir: str, name: str, flags=None) -> str:
 def compile_library(fns: list, cache_dir: str) -> tuple[list, str]:
     """Compile ILQG's passes ``fns`` into one shared library (:func:`build_library`).
 
-    One library: the line search's map over the rollout shares the rollout's code, so
-    gcc compiles it once.  The C loop (:mod:`ocp.ilqg_native`) is appended to it.
+    ``fns``: ``ilqg_backward``, ``ilqg_forward`` (and the fused loop's line search), then
+    ``ilqg_terminal`` and ``ilqg_backward_node``, which the library's own backward sweep
+    calls in place (:func:`ocp.ilqg_build._backward_parts`).  One library: the line
+    search's map over the rollout shares the rollout's code, so gcc compiles it once.
+    The C loop and sweep (:mod:`ocp.ilqg_native`) are appended to it.
     Returns the external functions and the library's path.
     """
     code = generated_code(fns, "ilqg_passes") + "\n" + DRIVER_SOURCE

@@ -61,8 +61,12 @@ class Workspace:
         self.forward_alt = _bind(fns.forward, inputs, [self.Xa, self.Ua, self.xia, self.costa],
                                  self._keep)
         self.slots = ((self.forward, self.costc), (self.forward_alt, self.costa))
-        self.backward = _bind(fns.backward, [self.X, self.U, self.k_prev, self.w, self.mu],
-                              [self.K, self.k, self.status], self._keep)
+        arrays = [self.X, self.U, self.k_prev, self.w, self.mu, self.K, self.k, self.status]
+        if getattr(fns, "library", None):  # compiled: the library's in-place sweep, as the C loop
+            from .ilqg_native import bound_sweep
+            self.backward = bound_sweep(fns.library, arrays, self._keep)
+        else:
+            self.backward = _bind(fns.backward, arrays[:5], arrays[5:], self._keep)
 
     # slice assignment, not np.copyto: 0.6 against 2 us per call, 4 calls per iteration
     def accept(self, slot: int = 0):

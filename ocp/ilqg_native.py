@@ -2,10 +2,12 @@
 
 The driver is compiled into the same library as the passes (:mod:`ocp.ilqg_build`)
 and runs :func:`ocp.ilqg_loop.run_loop`'s logic without returning to Python
-between passes: on the study's wrist task that is 14 us of Python per iteration
-(against 17 us for the backward pass and 3 us per rollout) and about 40 us per
+between passes: on the study's wrist task that was 14 us of Python per iteration
+(against 17 us for the backward pass and 3 us per rollout then) and about 40 us per
 solve.  The numpy arrays of the :class:`~ocp.ilqg_loop.Workspace` are passed by
-pointer, so the results land where the Python loop leaves them.
+pointer, so the results land where the Python loop leaves them.  The library's
+backward sweep (``ilqg_sweep``: the node function called in place over the horizon)
+serves both loops: :func:`bound_sweep` binds it for the Python one.
 """
 
 from __future__ import annotations
@@ -17,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .ilqg_loop import outcome
+from .ilqg_loop import NO_MEMORY, outcome
 
-__all__ = ["DRIVER_SOURCE", "NativeLoop", "native_loop", "pack_options", "run_native"]
+__all__ = ["DRIVER_SOURCE", "NativeLoop", "bound_sweep", "native_loop", "pack_options",
+           "run_native"]
 
 DRIVER_SOURCE = (Path(__file__).with_name("ilqg_driver.c")).read_text()
 LOG_COLS = 8  # iteration, cost, expected, actual, mu, alpha, accepted, n_fail
@@ -63,7 +66,7 @@ class IterationLog(Sequence):
 
 
 class NativeLoop:
-    """``ilqg_run`` of a compiled library."""
+    """``ilqg_run`` and ``ilqg_sweep`` of a compiled library."""
 
     def __init__(self, library: str):
         self.library = library
@@ -72,6 +75,26 @@ class NativeLoop:
         self.run.restype = ctypes.c_int
         self.run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
                              ctypes.c_void_p]
+        self.sweep = self._dll.ilqg_sweep
+        self.sweep.restype = ctypes.c_int
+        self.sweep.argtypes = [ctypes.c_void_p]
+
+
+def bound_sweep(library: str, arrays: list, keep: list):
+    """The library's backward sweep on ``arrays`` (X, U, k_prev, w, mu, K, k, status), as a
+    call without arguments: what the C loop runs, for the Python loop (the same iterates)."""
+    sweep = native_loop(library).sweep
+    table = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
+    keep.extend([table, *arrays])
+    address, status = ctypes.addressof(table), arrays[-1]
+
+    def backward():
+        code = sweep(address)
+        if code == NO_MEMORY:
+            raise MemoryError("ILQG backward sweep: out of memory")
+        if code:  # a pass failed: the loop sees a non-finite status
+            status[:] = np.nan
+    return backward
 
 
 def pack_options(opt: dict, alphas: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:

@@ -173,6 +173,35 @@ def test_c_loop_reproduces_the_python_loop_exactly(case, monkeypatch):
         assert len(c_loop.log) > 100 and not c_loop.success
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="the sweep is in the compiled library")
+@pytest.mark.parametrize("case", ["maccepa", "failed passes"])
+def test_the_librarys_sweep_is_the_backward_pass_as_defined_in_casadi(case):
+    """ilqg_sweep (the node function in place over the horizon) gives the MX backward's outputs
+    about a nominal trajectory mid-solve, failed nodes included."""
+    from ocp.ilqg_build import build_ilqg
+    from ocp.ilqg_loop import Workspace
+
+    if case == "maccepa":
+        problem, options, mu = _hitting(maccepa(), STARTS[3]), {"second_order": "rhs"}, 1e-3
+    else:
+        problem, options, mu = _double_well(), {"node_shift": False}, 0.0
+    start = solve_ilqg(problem, max_iterations=4, **options)
+    fns = build_ilqg(problem, **options)
+    assert fns.library
+    ws = Workspace(fns, problem.basis.size)
+    N, nu = problem.horizon, problem.plant.nu
+    ws.X[:], ws.U[:], ws.w[:], ws.mu[0] = start.x.ravel(), start.u.ravel(), problem.weights, mu
+    ws.k_prev[:] = np.linspace(-0.1, 0.1, nu * N)
+    ws.backward()
+    K, k, status = fns.backward(ca.DM(start.x.T), ca.DM(start.u.T),
+                                ca.DM(ws.k_prev.reshape(N, nu).T), ca.DM(problem.weights), mu)
+    np.testing.assert_allclose(ws.K, np.asarray(K).ravel(order="F"), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ws.k, np.asarray(k).ravel(order="F"), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ws.status, np.asarray(status).ravel(), rtol=1e-12, atol=1e-14)
+    if case == "failed passes":
+        assert ws.status[2] > 0  # nodes where Q_uu is not positive definite, counted alike
+
+
 def test_warm_start_cuts_iterations_and_stays_in_bounds():
     plant = wrist()
     base = solve_ilqg(_hitting(plant, STARTS[1]))

@@ -192,7 +192,9 @@ def test_cross_fit_values_the_policy_greedy_in_the_mean_theta():
 def _passes(problem):
     opts = {"hessian": "gauss-newton", "second_order": False, "box_iterations": 4,
             "box_line_search": 6, "expand": False, "node_shift": True, "compile": True}
-    return [build._build_backward(problem, opts), build._build_forward(problem, opts)]
+    parts = build._backward_parts(problem, opts)  # the library's sweep calls them
+    return [build._build_backward(problem, opts, parts), build._build_forward(problem, opts),
+            *parts]
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
