@@ -291,37 +291,50 @@ def bench_build():
 def bench_flags():
     from ocp import ilqg_gcc
 
-    out("\n## (g) Compile flags: reassociating passes (the default) vs strict IEEE order\n")
-    strict = ("-O2", "-march=native")
-    out(f"Default `{' '.join(ilqg_gcc.FLAGS)}` against `{' '.join(strict)}`, each built "
-        f"into its own disk cache, solves alternated, median of {REPEATS} per start.\n")
-    out("| task | plant | speed-up per start | median | max rel. cost diff | iterations |")
-    out("|---|---|---|---|---|---|")
-    flags = {"default": ilqg_gcc.FLAGS, "strict": strict}
+    out("\n## (g) Compile flags: the default against strict IEEE order and against "
+        "interposable helpers\n")
+    default = ilqg_gcc.FLAGS
+    variants = {  # each without one part of the default
+        "strict IEEE order": ("-O2", "-march=native", "-fno-semantic-interposition"),
+        "interposable helpers": tuple(f for f in default if f != "-fno-semantic-interposition")}
+    out(f"Default `{' '.join(default)}`; 'strict IEEE order' = "
+        f"`{' '.join(variants['strict IEEE order'])}` (no reassociation or reciprocals); "
+        "'interposable helpers' = the default without `-fno-semantic-interposition` (CasADi's "
+        "global helpers such as `casadi_sq` called through the PLT). Each built into its own "
+        f"disk cache, solves alternated, median of {REPEATS} per start; speed-up = the "
+        "variant's time over the default's.\n")
+    out("| task | plant | against | speed-up per start | median | max rel. cost diff | "
+        "iterations |")
+    out("|---|---|---|---|---|---|---|")
+    flags = {"default": default, **variants}
     for task, (basis, weights) in TASKS.items():
         for plant, options in ((wrist(), {}), (maccepa(), {"second_order": "rhs"})):
             caches = {k: tempfile.mkdtemp() for k in flags}
-            ratios, diffs, same = [], [], True
+            ratios = {k: [] for k in variants}
+            diffs = {k: [] for k in variants}
+            same = dict.fromkeys(variants, True)
             for q0 in STARTS:
                 problem = hitting_problem(plant, q0, weights, basis)
                 res, times = {}, {k: [] for k in flags}
                 for k in flags:  # the flags are read when a structure is compiled
                     ilqg_gcc.FLAGS = flags[k]
                     res[k] = solve_ilqg(problem, cache_dir=caches[k], **options)
-                ilqg_gcc.FLAGS = flags["default"]
+                ilqg_gcc.FLAGS = default
                 for _ in range(REPEATS):
                     for k in flags:
                         t0 = time.perf_counter()
                         solve_ilqg(problem, cache_dir=caches[k], **options)
                         times[k].append(time.perf_counter() - t0)
-                ratios.append(statistics.median(times["strict"]) /
-                              statistics.median(times["default"]))
-                diffs.append(abs(res["default"].cost - res["strict"].cost) /
-                             abs(res["strict"].cost))
-                same &= res["default"].iterations == res["strict"].iterations
-            out(f"| {task} | {plant.name} | {', '.join(f'{r:.2f}' for r in ratios)} | "
-                f"{statistics.median(ratios):.2f}x | {max(diffs):.1e} | "
-                f"{'same' if same else 'differ'} |")
+                for k in variants:
+                    ratios[k].append(statistics.median(times[k]) /
+                                     statistics.median(times["default"]))
+                    diffs[k].append(abs(res["default"].cost - res[k].cost) / abs(res[k].cost))
+                    same[k] &= res["default"].iterations == res[k].iterations
+            for k in variants:
+                out(f"| {task} | {plant.name} | {k} | "
+                    f"{', '.join(f'{r:.2f}' for r in ratios[k])} | "
+                    f"{statistics.median(ratios[k]):.2f}x | {max(diffs[k]):.1e} | "
+                    f"{'same' if same[k] else 'differ'} |")
 
 
 def main():

@@ -26,9 +26,12 @@ __all__ = ["FLAGS", "build_library", "compile_library", "default_cache_dir", "gc
 # NaN; not -ffast-math itself, whose link step would switch the process to flush-to-zero):
 # solves 1.04-1.27x faster on the hitting tasks, costs within 6e-16, same iterations
 # (benchmarks/results/ilqg.md).  The C loop opts out (ilqg_driver.c).
+# -fno-semantic-interposition: CasADi's helpers (casadi_sq, casadi_copy) are global symbols,
+# which -fPIC calls through the PLT, one call per square; without interposition gcc inlines
+# them: solves 1.04-1.20x faster, same iterations (an interleaved A/B, 2026-12-17).
 # Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
-FLAGS = ("-O2", "-march=native", "-fassociative-math", "-fno-signed-zeros",
-         "-fno-trapping-math", "-freciprocal-math", "-fno-math-errno")
+FLAGS = ("-O2", "-march=native", "-fno-semantic-interposition", "-fassociative-math",
+         "-fno-signed-zeros", "-fno-trapping-math", "-freciprocal-math", "-fno-math-errno")
 TARGET: list = []  # gcc's resolved -march (once per process)
 
 
