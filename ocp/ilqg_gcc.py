@@ -28,7 +28,8 @@ __all__ = ["FLAGS", "build_library", "compile_library", "default_cache_dir", "gc
 # (benchmarks/results/ilqg.md).  The C loop opts out (ilqg_driver.c).
 # -fno-semantic-interposition: CasADi's helpers (casadi_sq, casadi_copy) are global symbols,
 # which -fPIC calls through the PLT, one call per square; without interposition gcc inlines
-# them: solves 1.04-1.20x faster, same iterations (an interleaved A/B, 2026-12-17).
+# them: solves 1.02-1.07x faster (medians per task, benchmarks/results/ilqg.md (g)), same
+# iterations.
 # Native code runs only on this CPU: the flags and gcc's resolved target are in the cache key.
 FLAGS = ("-O2", "-march=native", "-fno-semantic-interposition", "-fassociative-math",
          "-fno-signed-zeros", "-fno-trapping-math", "-freciprocal-math", "-fno-math-errno")
