@@ -56,7 +56,8 @@ MFAL_EXPORT void mfal_box_qp_2d(const double* H, const double* g, const double* 
       if (isnan(Q)) Q = INFINITY;
       if (k == 0 || Q < best_q) { best = k; best_q = Q; }
     }
-    if (!isfinite(a + b + d + g0 + g1 + cc)) {
+    if (!(isfinite(H[4 * p]) && isfinite(H[4 * p + 1]) && isfinite(H[4 * p + 2]) &&
+          isfinite(H[4 * p + 3]) && isfinite(g0) && isfinite(g1) && isfinite(cc))) {
       u[2 * p] = u[2 * p + 1] = q[p] = NAN;
     } else {
       u[2 * p] = U0[best];

@@ -122,10 +122,12 @@ def _box_qp_2d(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
         # a stationary point whose 1 / den overflowed (subnormal or inf - inf) is NaN: it must
         # not win the argmin; the corners stay finite for finite inputs
         Q[np.isnan(Q)] = np.inf
-        # any non-finite coefficient makes this sum non-finite: no minimum to report
-        bad = ~np.isfinite(a + b + d + g0 + g1 + c)
     flat = np.argmin(Q, axis=0) * P + np.arange(P)  # the best candidate's flat index
     u, q = np.stack([np.take(U0, flat), np.take(U1, flat)], axis=1), np.take(Q, flat)
+    # a row with a non-finite coefficient has no minimum to report (each one tested: a sum
+    # of them would also flag huge finite ones whose sum overflows)
+    bad = ~(np.isfinite(H.reshape(P, 4)).all(axis=1) & np.isfinite(g).all(axis=1)
+            & np.isfinite(c))
     if bad.any():
         u[bad], q[bad] = np.nan, np.nan
     return u, q

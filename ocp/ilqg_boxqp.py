@@ -100,9 +100,9 @@ def _box_qp_2d(H, g, lower, upper):
     point of an edge is that edge's minimiser (corners included), and the minimiser
     is the interior point or lies on an edge, so the least value wins.  About 170
     SX instructions against about 400 for enumerating masked solves.  A control is
-    free where the winner lies strictly inside its bounds.  Denominators are
-    guarded, so a ``H`` that is not positive definite gives finite (unused) values;
-    the caller reports it.
+    clamped where the winner is at its bound with the gradient pushing outwards.
+    Denominators are guarded as :func:`cholesky` tests its pivots, so an ``H`` that
+    is not positive definite gives finite (unused) values; the caller reports it.
     """
     a, b, c = H[0, 0], 0.5 * (H[0, 1] + H[1, 0]), H[1, 1]
     g0, g1 = g[0], g[1]
@@ -114,8 +114,11 @@ def _box_qp_2d(H, g, lower, upper):
     def clip(v, lo, hi):
         return ca.fmin(ca.fmax(v, lo), hi)
 
-    det = safe(a * c - b * b)
     ia, ic = 1.0 / safe(a), 1.0 / safe(c)
+    # a c - b^2 as the product of the Cholesky pivots a and c - b^2 / a, each guarded as
+    # cholesky() tests them: a guard on a c - b^2 itself would replace a small but
+    # positive-definite determinant (H = 1e-6 I) by 1 and misplace the interior point
+    det = safe(a) * safe(c - b * b * ia)
     candidates = [(clip((b * g1 - c * g0) / det, l0, h0), clip((b * g0 - a * g1) / det, l1, h1))]
     for s in (l1, h1):  # d1 at a bound, d0 on its edge
         candidates.append((clip(-(g0 + b * s) * ia, l0, h0), s))
@@ -130,8 +133,13 @@ def _box_qp_2d(H, g, lower, upper):
         better = v < best_v
         best0, best1 = ca.if_else(better, d0, best0), ca.if_else(better, d1, best1)
         best_v = ca.if_else(better, v, best_v)
-    free = ca.vertcat(ca.logic_and(best0 > l0, best0 < h0), ca.logic_and(best1 > l1, best1 < h1))
-    return ca.vertcat(best0, best1), free
+    # clamped: at a bound with the gradient pushing outwards (Tassa et al.'s rule, as the
+    # projected-Newton path); a control on its bound with zero gradient stays free
+    grad0 = g0 + a * best0 + b * best1
+    grad1 = g1 + b * best0 + c * best1
+    clamped = [ca.logic_or(ca.logic_and(d <= lo, gr > 0), ca.logic_and(d >= hi, gr < 0))
+               for d, gr, lo, hi in ((best0, grad0, l0, h0), (best1, grad1, l1, h1))]
+    return ca.vertcat(best0, best1), 1 - ca.vertcat(*clamped)
 
 
 def _box_qp_projected_newton(H, g, lower, upper, start, bounded, iterations, ls_steps):

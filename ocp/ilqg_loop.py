@@ -64,6 +64,10 @@ class Workspace:
         arrays = [self.X, self.U, self.k_prev, self.w, self.mu, self.K, self.k, self.status]
         if getattr(fns, "library", None):  # compiled: the library's in-place sweep, as the C loop
             from .ilqg_native import bound_sweep
+
+            for i, a in enumerate(arrays):  # the sizes of the backward pass it stands for
+                assert a.size == (fns.backward.nnz_in(i) if i < 5 else
+                                  fns.backward.nnz_out(i - 5)) and a.flags.c_contiguous
             self.backward = bound_sweep(fns.library, arrays, self._keep)
         else:
             self.backward = _bind(fns.backward, arrays[:5], arrays[5:], self._keep)

@@ -33,7 +33,15 @@ def _cases(seed, count=300):
             H[0, 1, 0] = np.nan
             g[min(1, P - 1), 0] = np.inf
             c[min(2, P - 1)] = -np.inf
+        if trial % 13 == 0:  # finite, but 2 b overflows: the corner (lo, lo) evaluates to NaN
+            H[-1, 0, 1] = H[-1, 1, 0] = -1e308
+            H[0, 0, 0] = H[0, 1, 1] = 1e308  # finite coefficients whose sum overflows
         yield H, g, c
+
+
+def _bits(v):
+    """The array's bits (NaN payloads and the sign of zero included)."""
+    return np.ascontiguousarray(v).view(np.uint64)
 
 
 @needs_gcc
@@ -44,10 +52,26 @@ def test_compiled_kernel_equals_numpy_bit_for_bit():
     for H, g, c in _cases(seed=1):
         u_np, q_np = _box_qp_2d(H, g, c, lower, upper)
         u_c, q_c = compiled_box_qp.box_qp_2d(H, g, c, lower, upper)
-        np.testing.assert_array_equal(u_c, u_np)  # NaN where NaN, every bit elsewhere
-        np.testing.assert_array_equal(q_c, q_np)
+        np.testing.assert_array_equal(_bits(u_c), _bits(u_np))  # every bit, -0.0 and NaN too
+        np.testing.assert_array_equal(_bits(q_c), _bits(q_np))
         kinds.update(np.isnan(q_np).tolist())
     assert kinds == {True, False}  # both finite and non-finite rows were compared
+
+
+def test_a_nan_candidate_never_wins_and_huge_finite_rows_are_solved():
+    """A corner whose value is NaN (2 b overflows) loses; finite coefficients whose sum
+    would overflow still give a minimum (only non-finite ones give NaN)."""
+    lower, upper = np.array([0.0, -1.0]), np.array([1.0, 2.0])
+    H = np.array([[[1.0, -1e308], [-1e308, 1.0]], [[1e308, 0.0], [0.0, 1e308]]])
+    g, c = np.array([[0.0, 0.0], [-1e307, 0.0]]), np.zeros(2)
+    solvers = [_box_qp_2d] + ([compiled_box_qp.box_qp_2d] if compiled_box_qp.compiled()
+                              else [])
+    for solve in solvers:
+        u, q = solve(H, g, c, lower, upper)
+        assert not np.isnan(q).any() and not np.isnan(u).any()
+        assert q[0] == -np.inf  # u1 > 0 with b = -1e308 is unbounded below in float
+        # a c - b^2 overflows there, so the interior point is lost: a feasible point, not NaN
+        assert np.isfinite(q[1]) and np.all((u[1] >= lower) & (u[1] <= upper))
 
 
 @needs_gcc

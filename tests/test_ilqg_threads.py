@@ -7,6 +7,7 @@ The compiled passes are shared; each thread has its own workspace of bound buffe
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import pytest
 
 from models import maccepa, wrist
 from ocp import OCP, hitting_basis, solve_ilqg
@@ -28,8 +29,9 @@ def _solve(item):
     return r.success, r.iterations, r.cost, r.u.copy(), r.K.copy()
 
 
-def test_ilqg_from_four_threads_matches_serial_bit_for_bit():
-    items = _problems()
+@pytest.mark.parametrize("native", [True, False])  # the C loop, or Python's through ctypes
+def test_ilqg_from_four_threads_matches_serial_bit_for_bit(native):
+    items = [(problem, {**options, "native": native}) for problem, options in _problems()]
     serial = [_solve(item) for item in items]
     assert all(s[0] for s in serial) and min(s[1] for s in serial) > 5  # real solves
     with ThreadPoolExecutor(4) as pool:
