@@ -86,13 +86,19 @@ def test_bad_plot_paths_are_refused_before_the_solve(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def _saved_trials(out: Path) -> list[Path]:
+    """The finished trial files: ``0007.json``, not a ``.tmp-*.json`` being written (which
+    pathlib's ``*`` matches too; counting one made a run look two trials in after one)."""
+    return sorted(out.glob("trials/*/[0-9]*.json"))
+
+
 def _start_after_two_trials(tmp_path, code: str, out: Path) -> subprocess.Popen:
     """Run ``code`` as a script; return once two of its trials are saved under ``out``."""
     script = tmp_path / "run.py"
     script.write_text(code)
     proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT)
     t0 = time.time()
-    while len(list(out.glob("trials/*/*.json"))) < 2:
+    while len(_saved_trials(out)) < 2:
         assert time.time() - t0 < 60 and proc.poll() is None
         time.sleep(0.05)
     return proc
@@ -123,9 +129,9 @@ def test_sigint_to_the_parent_stops_a_pooled_run_at_once_and_only_its_workers(tm
     t_kill = time.time()
     assert proc.wait(timeout=60) == 130  # 3: the child's own process was terminated too
     assert time.time() - t_kill < 10  # the other 78 trials would take 39 s on two workers
-    done = len(list(out.glob("trials/*/*.json")))
+    done = len(_saved_trials(out))
     assert 2 <= done < 30
-    for path in out.glob("trials/*/*.json"):
+    for path in _saved_trials(out):
         assert "metrics" in json.loads(path.read_text())
 
 
