@@ -102,12 +102,13 @@ def test_killed_study_resumes_to_the_same_summary(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     trials = tmp_path / "k" / "trials" / "mf_laplacian_300"
     deadline = time.time() + 120
-    while time.time() < deadline and len(list(trials.glob("*.json"))) < 1:
+    # finished trials only: pathlib's * also matches a .tmp-*.json being written
+    while time.time() < deadline and len(list(trials.glob("[0-9]*.json"))) < 1:
         assert proc.poll() is None, "the study process died on its own"
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    done = {p.name: p.stat().st_mtime_ns for p in trials.glob("*.json")}
+    done = {p.name: p.stat().st_mtime_ns for p in trials.glob("[0-9]*.json")}
     assert 1 <= len(done) < 3, "the run should have been killed half-way"
     assert not (tmp_path / "k" / "summary.json").exists()
     subprocess.run(cmd + ["--out", str(tmp_path / "k")], cwd=ROOT, env=env, check=True,
