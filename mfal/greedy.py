@@ -242,14 +242,6 @@ class GreedyStep:
         self.actions = None
         if self.closed_form:
             self.form = basis.u_quadratic_form(self.states)
-            # the box is checked: two bounded controls skip box_qp_argmin's checks per call,
-            # and take the compiled kernel when gcc is there (the same results, 4x faster)
-            two_d = self.nu == 2 and np.all(np.isfinite(self.lower)) \
-                and np.all(np.isfinite(self.upper))
-            self._box_qp = box_qp_argmin
-            if two_d:
-                self._box_qp = compiled_box_qp.box_qp_2d if compiled_box_qp.compiled() \
-                    else _box_qp_2d
             if np.ndim(candidates) != 0:  # a finite action set instead of the box
                 self.actions = _check_rows("candidates", candidates, self.nu)
                 if len(self.actions) == 0:
@@ -257,6 +249,14 @@ class GreedyStep:
                 if np.any(self.actions < self.lower) or np.any(self.actions > self.upper):
                     raise ValueError("candidates: every candidate action must lie in the "
                                      "control box")
+                return
+            # the box is checked: two bounded controls skip box_qp_argmin's checks per call,
+            # and take the compiled kernel when gcc is there (the same results, 4x faster)
+            self._box_qp = box_qp_argmin
+            if self.nu == 2 and np.all(np.isfinite(self.lower)) \
+                    and np.all(np.isfinite(self.upper)):
+                self._box_qp = compiled_box_qp.box_qp_2d if compiled_box_qp.compiled() \
+                    else _box_qp_2d
             return
         if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
             # the refinement steps are fractions of the box (inf for an infinite one)

@@ -179,10 +179,11 @@ def _backward_parts(problem, opts) -> tuple[ca.Function, ca.Function]:
     return terminal, _backward_node(problem, opts)
 
 
-def _build_backward(problem, opts, parts=None) -> ca.Function:
+def _build_backward(problem, opts, parts) -> ca.Function:
+    """The MX backward pass over the horizon from ``_backward_parts``' functions."""
     basis, N = problem.basis, problem.horizon
     nx, nu = problem.plant.nx, problem.plant.nu
-    terminal, node = parts or _backward_parts(problem, opts)
+    terminal, node = parts
     node = node.mapaccum("ilqg_backward_sweep", N, 2, {})
     X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
     k_prev, w, mu = ca.MX.sym("k_prev", nu, N), ca.MX.sym("w", basis.size), ca.MX.sym("mu")

@@ -75,15 +75,15 @@ static int ilqg_sweep_run(const double* X, const double* U, const double* k_prev
   return 0;
 }
 
-/* work arrays for the passes (the largest of their needs); 0 when out of memory */
+/* work arrays for the functions the loop and the sweep call (the largest of their needs;
+   not the MX ilqg_backward, which neither calls); 0 when out of memory */
 static int ilqg_work_alloc(ilqg_work* wk) {
-  casadi_int sz[4][4];
+  casadi_int sz[3][4];
   ilqg_backward_node_work(&sz[0][0], &sz[0][1], &sz[0][2], &sz[0][3]);
   ilqg_terminal_work(&sz[1][0], &sz[1][1], &sz[1][2], &sz[1][3]);
   ilqg_forward_work(&sz[2][0], &sz[2][1], &sz[2][2], &sz[2][3]);
-  ilqg_backward_work(&sz[3][0], &sz[3][1], &sz[3][2], &sz[3][3]);
   casadi_int m[4] = {0, 0, 0, 0};
-  for (int f = 0; f < 4; ++f)
+  for (int f = 0; f < 3; ++f)
     for (int j = 0; j < 4; ++j) m[j] = sz[f][j] > m[j] ? sz[f][j] : m[j];
   wk->arg = (const casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(m[0] + 1));
   wk->res = (casadi_real**)malloc(sizeof(casadi_real*) * (size_t)(m[1] + 1));

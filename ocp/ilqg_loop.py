@@ -24,15 +24,22 @@ def _bind(fn, inputs: list, outputs: list, keep: list):
     Returns the buffer's bare evaluate callable (no Python wrapper per call);
     the buffer and the arrays, whose raw pointers it holds, go into ``keep``.
     """
+    _check_sizes(fn, inputs, outputs)
     buffer, evaluate = fn.buffer()
     keep.extend([buffer, evaluate, *inputs, *outputs])
     for i, a in enumerate(inputs):
-        assert a.size == fn.nnz_in(i) and a.flags.c_contiguous
         buffer.set_arg(i, a)
     for i, a in enumerate(outputs):
-        assert a.size == fn.nnz_out(i) and a.flags.c_contiguous
         buffer.set_res(i, a)
     return evaluate
+
+
+def _check_sizes(fn, inputs: list, outputs: list) -> None:
+    """The arrays bound to ``fn`` (or to code standing for it) are contiguous and its size."""
+    for i, a in enumerate(inputs):
+        assert a.size == fn.nnz_in(i) and a.flags.c_contiguous
+    for i, a in enumerate(outputs):
+        assert a.size == fn.nnz_out(i) and a.flags.c_contiguous
 
 
 class Workspace:
@@ -65,9 +72,7 @@ class Workspace:
         if getattr(fns, "library", None):  # compiled: the library's in-place sweep, as the C loop
             from .ilqg_native import bound_sweep
 
-            for i, a in enumerate(arrays):  # the sizes of the backward pass it stands for
-                assert a.size == (fns.backward.nnz_in(i) if i < 5 else
-                                  fns.backward.nnz_out(i - 5)) and a.flags.c_contiguous
+            _check_sizes(fns.backward, arrays[:5], arrays[5:])  # the pass it stands for
             self.backward = bound_sweep(fns.library, arrays, self._keep)
         else:
             self.backward = _bind(fns.backward, arrays[:5], arrays[5:], self._keep)
