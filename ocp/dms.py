@@ -27,6 +27,23 @@ __all__ = ["solve_dms"]
 _LOCAL = threading.local()  # this thread's solvers, keyed by structure and options
 _BUILD_LOCK = threading.Lock()  # one build at a time (shared plant/basis caches)
 _DEFAULT_IPOPT = {"tol": 1e-10, "max_iter": 3000, "print_level": 0}
+# IPOPT's integer options that users set; CasADi truncates a float given for one
+# (max_iter=2.5 runs 2 iterations) and IPOPT has no boolean options ("yes"/"no")
+_INTEGER_IPOPT = ("max_iter", "print_level", "acceptable_iter", "max_soc", "max_resto_iter",
+                  "limited_memory_max_history", "max_refinement_steps", "min_refinement_steps",
+                  "watchdog_shortened_iter_trigger", "print_frequency_iter")
+
+
+def _check_ipopt_options(options: dict) -> None:
+    """Refuse what CasADi would silently convert: booleans, and fractions for integers."""
+    for name, value in options.items():
+        if isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "
+                             f"(its switches take 'yes' or 'no')")
+        if name in _INTEGER_IPOPT and not (isinstance(value, (int, np.integer))
+                                           or (isinstance(value, (float, np.floating))
+                                               and float(value).is_integer())):
+            raise ValueError(f"ipopt_options: {name} must be an integer, got {value!r}")
 
 
 def _compiled(solver: ca.Function, opts: dict) -> ca.Function:
@@ -121,6 +138,7 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
     """
     if not isinstance(compile, (bool, np.bool_)):
         raise ValueError(f"compile: expected True or False, got {compile!r}")
+    _check_ipopt_options(ipopt_options)
     solver = _solver(problem, {**_DEFAULT_IPOPT, **ipopt_options}, bool(compile))
     plant, N = problem.plant, problem.horizon
     u0 = initial_controls(problem, initial_guess)

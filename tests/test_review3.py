@@ -86,6 +86,28 @@ def test_unknown_ipopt_option_names_the_field():
         solve_dms(problem, foo=1)
 
 
+@pytest.mark.parametrize("option, value, problem_text", [
+    ("max_iter", 2.5, "max_iter must be an integer, got 2.5"),
+    ("max_iter", True, "max_iter=True; IPOPT has no boolean options"),
+    ("print_level", "0", "print_level must be an integer"),
+    ("acceptable_tol", False, "acceptable_tol=False; IPOPT has no boolean options"),
+])
+def test_ipopt_options_casadi_would_convert_silently_are_refused(option, value, problem_text):
+    # CasADi truncates max_iter=2.5 to 2 and reads True as 1; both used to solve "successfully"
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    with pytest.raises(ValueError, match=f"ipopt_options: {problem_text}"):
+        solve_dms(problem, **{option: value})
+
+
+def test_integral_floats_and_numpy_integers_are_accepted_for_integer_ipopt_options():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    for value in (50.0, np.int64(50)):
+        result = solve_dms(problem, max_iter=value)
+        assert result.success and result.iterations <= 50
+    capped = solve_dms(problem, max_iter=np.int32(0))
+    assert not capped.success and capped.iterations == 0
+
+
 # ---------------------------------------------------------------- 2. rank-deficient data
 
 def lqr_transitions(samples, seed=0):
