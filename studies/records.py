@@ -2,11 +2,77 @@
 
 from __future__ import annotations
 
+import json
+from numbers import Real
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["mwal_record", "edge_runs", "capped_runs"]
+__all__ = ["mwal_record", "edge_runs", "capped_runs", "read_record", "read_trial"]
+
+TRIAL_KEYS = ("method", "trial", "seed", "metrics", "curves")
+
+
+def _remedy(path: Path) -> str:
+    return ("delete it to run that trial again" if path.name != "study.json"
+            else "choose another --out, or restore it")
+
+
+def read_record(path: Path, keys: tuple[str, ...]) -> dict:
+    """A saved JSON object with ``keys``, or a ValueError naming the file and the remedy."""
+    try:
+        record = json.loads(path.read_text())
+    except (ValueError, TypeError) as err:  # truncated or edited by hand
+        problem = f"unreadable JSON: {err}"
+    else:
+        missing = [k for k in keys if k not in record] if isinstance(record, dict) else None
+        problem = (f"a JSON {type(record).__name__}, not an object" if missing is None
+                   else f"missing {', '.join(missing)}" if missing else None)
+    if problem:
+        raise ValueError(f"{path}: not a valid record ({problem}); {_remedy(path)}")
+    return record
+
+
+def _numeric(value) -> bool:
+    """A number, null, or lists and objects of them (what trials record)."""
+    if value is None or isinstance(value, Real):
+        return True
+    if isinstance(value, list):
+        return all(_numeric(v) for v in value)
+    if isinstance(value, dict):
+        return all(_numeric(v) for v in value.values())
+    return False
+
+
+def read_trial(path: Path, method: str, trial: int, seed: int | None) -> dict:
+    """A saved trial record that belongs where it lies, or a ValueError naming the file.
+
+    It must record ``method`` and ``trial`` (its folder and file name: a copied file is
+    no new trial) and, unless ``seed`` is None (a seed-independent method), the trial seed
+    of this study; its metrics and curves must hold numbers.
+    """
+    rec = read_record(path, TRIAL_KEYS)
+    problem = None
+    if rec["method"] != method:
+        problem = f"it records method {rec['method']!r}, not {method!r} (a moved file?)"
+    elif type(rec["trial"]) is not int or rec["trial"] != trial:
+        problem = f"it records trial {rec['trial']!r}, not {trial} (a copied file?)"
+    elif seed is not None and rec["seed"] != seed:
+        problem = (f"it was run with trial seed {rec['seed']!r}, not this study's {seed} "
+                   f"(a trial of another --seed?)")
+    else:
+        for part in ("metrics", "curves"):
+            if not isinstance(rec[part], dict):
+                problem = f"{part}: not a JSON object"
+                break
+            bad = next((k for k, v in rec[part].items() if not _numeric(v)), None)
+            if bad is not None:
+                problem = f"{part}: {bad} is {rec[part][bad]!r:.60}, not numbers"
+                break
+    if problem:
+        raise ValueError(f"{path}: not a valid trial record ({problem}); {_remedy(path)}")
+    return rec
 
 
 def mwal_record(result, true_weights) -> tuple[dict, dict]:

@@ -22,6 +22,7 @@ import json
 import operator
 import os
 import tempfile
+import warnings
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from .executors import run_trials
-from .records import capped_runs, edge_runs, mwal_record
+from .records import capped_runs, edge_runs, mwal_record, read_record, read_trial
 from .trial_failures import FailedTrials, TrialsFailed, WorkerPoolBroken
 
 __all__ = ["Study", "STUDIES", "TrialsFailed", "WorkerPoolBroken", "get_study", "run_study",
@@ -128,14 +129,27 @@ def execute_trial(study: str | Study, method: str, trial: int, seed: int, settin
                       "metrics": metrics, "curves": out.get("curves", {})})
 
 
-def _aggregate(values: list):
-    arr = np.array([np.nan if v is None else v for v in values], dtype=float)
+def _aggregate(values: list, name: str = "metric"):
+    """Mean, s.d. and values of one metric over trials; a trial without it counts as NaN."""
+    try:
+        present = [np.asarray(v, dtype=float) for v in values if v is not None]
+    except (TypeError, ValueError):  # ragged lists: no array
+        present = None
+    shapes = sorted({a.shape for a in present}) if present is not None else None
+    if shapes is None or len(shapes) > 1:
+        raise ValueError(f"{name}: the trials record values of different shapes "
+                         f"({shapes or 'ragged'}); delete the odd trial files to run them again")
+    shape = shapes[0] if shapes else ()
+    arr = np.array([np.full(shape, np.nan) if v is None else np.asarray(v, dtype=float)
+                    for v in values])
     if arr.ndim == 1:
         return {"mean": float(np.nanmean(arr)) if np.isfinite(arr).any() else None,
                 "std": float(np.nanstd(arr)) if np.isfinite(arr).any() else None,
                 "values": values}
-    return {"mean": np.nanmean(arr, axis=0).tolist(), "std": np.nanstd(arr, axis=0).tolist(),
-            "values": values}
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a column without finite values: NaN
+        return {"mean": np.nanmean(arr, axis=0).tolist(), "std": np.nanstd(arr, axis=0).tolist(),
+                "values": values}
 
 
 def summarise(study_name: str, seed: int, trials: int, settings: dict,
@@ -145,7 +159,8 @@ def summarise(study_name: str, seed: int, trials: int, settings: dict,
     for method, recs in records.items():
         recs = sorted(recs, key=lambda r: r["trial"])
         keys = sorted({k for r in recs for k in r["metrics"]})
-        methods[method] = {k: _aggregate([r["metrics"].get(k) for r in recs]) for k in keys}
+        methods[method] = {k: _aggregate([r["metrics"].get(k) for r in recs],
+                                         f"{method}: metric {k}") for k in keys}
     return _jsonable({"study": study_name, "seed": seed, "trials": trials,
                       "true_weights": settings.get("true_weights"), "settings": settings,
                       "methods": methods})
@@ -162,18 +177,20 @@ def _client(scheduler: str):
         raise ValueError(f"scheduler: cannot connect to {scheduler}: {err}") from err
 
 
-def _read_record(path: Path, keys: tuple[str, ...]) -> dict:
-    """A saved JSON record, or a ValueError naming the file and how to recover."""
-    try:
-        record = json.loads(path.read_text())
-        missing = [k for k in keys if k not in record]
-    except (ValueError, TypeError) as err:  # truncated or edited by hand
-        missing, record = [f"unreadable JSON ({err})"], None
-    if missing:
-        redo = ("delete it to run that trial again" if path.name != "study.json"
-                else "choose another --out, or restore it")
-        raise ValueError(f"{path}: not a valid record (missing {', '.join(missing)}); {redo}")
-    return record
+def _differences(stored, wanted, prefix: str = "", limit: int = 3) -> str:
+    """Where two study identities differ: ``"seed: 0 there, 5 here"``, at most ``limit``."""
+    found = []
+
+    def walk(a, b, name):
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b), key=str):
+                walk(a.get(k, "(absent)"), b.get(k, "(absent)"), f"{name}{k}.")
+        elif a != b:
+            found.append(f"{name.rstrip('.')}: {a!r} there, {b!r} here")
+
+    walk(stored, wanted, prefix)
+    more = f"; and {len(found) - limit} more" if len(found) > limit else ""
+    return "; ".join(found[:limit]) + more
 
 
 def _count(name: str, value, minimum: int) -> int:
@@ -263,14 +280,15 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
     identity = {"study": spec.name, "seed": seed, "settings": cfg}
     ident_path = out / "study.json"
     if ident_path.exists():
-        stored = _read_record(ident_path, ("study", "seed", "settings"))
+        stored = read_record(ident_path, ("study", "seed", "settings"))
         # a folder written before the rounding holds the unrounded weights: its own study
         older = {**identity, "settings": {**cfg, "true_weights": unrounded}}
         if unrounded is not None and stored == older:
             cfg = stored["settings"]
         elif stored != identity:
-            raise ValueError(f"out: {out} holds a study with other settings or seed; "
-                             "choose another --out or delete it")
+            raise ValueError(f"out: {out} holds a study with other settings or seed "
+                             f"({_differences(stored, identity)}); choose another --out or "
+                             f"delete it")
     else:
         write_json(ident_path, identity)
     records: dict[str, list[dict]] = {m: [] for m in methods}
@@ -278,8 +296,9 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
     for m in methods:
         for t in range(1 if m in spec.seed_independent else int(trials)):
             path = out / "trials" / m / f"{t:04d}.json"
-            if path.exists():
-                records[m].append(_read_record(path, ("method", "trial", "metrics")))
+            if path.exists():  # checked: a file of another seed or trial is no finished trial
+                own = None if m in spec.seed_independent else trial_seed(seed, t)
+                records[m].append(read_trial(path, m, t, own))
             else:
                 todo.append((m, t))
 
@@ -350,6 +369,9 @@ def load_trials(out: str | Path) -> dict[str, list[dict]]:
     records: dict[str, list[dict]] = {}
     # finished trials only: "0007.json", not a ".tmp-*.json" left by a kill mid-write
     for path in sorted(Path(out, "trials").glob("*/[0-9]*.json")):
-        rec = json.loads(path.read_text())
+        if not path.stem.isdigit():
+            continue
+        # the seed is the study's (study.json); method and trial must match the file's place
+        rec = read_trial(path, path.parent.name, int(path.stem), None)
         records.setdefault(rec["method"], []).append(rec)
     return records
