@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_gcc import build_library, default_cache_dir, gcc_failure, generated_code
-from .problem import OCP, OCPResult, initial_controls
+from .problem import OCP, OCPResult, check_problem, initial_controls
 
 __all__ = ["solve_dms"]
 
@@ -40,6 +40,9 @@ def _check_ipopt_options(options: dict) -> None:
         if isinstance(value, (bool, np.bool_)):
             raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "
                              f"(its switches take 'yes' or 'no')")
+        if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+            # tol=nan "solves to acceptable level" and tol=inf stops at once, both successes
+            raise ValueError(f"ipopt_options: {name} must be finite, got {value!r}")
         if name in _INTEGER_IPOPT and not (isinstance(value, (int, np.integer))
                                            or (isinstance(value, (float, np.floating))
                                                and float(value).is_integer())):
@@ -136,6 +139,7 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
         ``x`` is the rollout of the optimal ``u``; ``success`` and ``message``
         are IPOPT's.
     """
+    check_problem(problem)
     if not isinstance(compile, (bool, np.bool_)):
         raise ValueError(f"compile: expected True or False, got {compile!r}")
     _check_ipopt_options(ipopt_options)
@@ -155,6 +159,10 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
                  lbx=lbx, ubx=ubx, lbg=0, ubg=0)
     elapsed = time.perf_counter() - t0
     stats = solver.stats()
+    if stats.get("return_status") == "Invalid_Option":  # refused only when the solve starts
+        raise ValueError(f"ipopt_options: IPOPT refused an option when solving (options "
+                         f"{ipopt_options}), e.g. a linear_solver this IPOPT build lacks; "
+                         f"IPOPT's own message (print_level >= 1) names it")
     z = np.asarray(sol["x"]).ravel()
     u = np.clip(z[nX:].reshape(N, plant.nu), lo, hi)
     x, cost, xi = problem.evaluate(u)

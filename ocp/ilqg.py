@@ -99,6 +99,8 @@ fewer) and 1e-7 already misses DMS by 2e-4 on MACCEPA.  Non-finite rollouts or g
 
 from __future__ import annotations
 
+import os
+import reprlib
 import time
 
 import casadi as ca
@@ -108,7 +110,7 @@ from .ilqg_build import build_ilqg
 from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
 from .ilqg_loop import Workspace, run_loop, workspace
 from .ilqg_native import native_loop, pack_options, run_native
-from .problem import OCP, OCPResult, initial_controls
+from .problem import OCP, OCPResult, check_problem, initial_controls
 
 __all__ = ["solve_ilqg"]
 
@@ -222,9 +224,11 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         and ``log``: one dict per iteration (``iteration, cost, expected, actual,
         mu, alpha, accepted``).
     """
-    try:
+    check_problem(problem)
+    try:  # bools apart from numbers: fused=1 must not find fused=True's validated entry
         key = (problem.structure, tuple(sorted(
-            (k, tuple(np.ravel(v)) if np.ndim(v) else v) for k, v in options.items())))
+            (k, isinstance(v, (bool, np.bool_)), tuple(np.ravel(v)) if np.ndim(v) else v)
+            for k, v in options.items())))
         hash(key)
     except TypeError:  # unhashable option value: validate and build without the cache
         key = None
@@ -262,13 +266,21 @@ def _prepare(problem: OCP, options: dict):
     m = opt["max_iterations"]
     if not (np.isfinite(m) and m >= 0 and m == int(m)):
         raise ValueError(f"max_iterations: must be a non-negative integer, got {m}")
+    for name in ("fused", "native"):
+        if not isinstance(opt[name], (bool, np.bool_)):
+            raise ValueError(f"{name}: expected True or False, got {opt[name]!r}")
+    _check_build_options(options)
     if opt["pick"] not in ("best", "first"):
         raise ValueError(f"pick: expected 'best' or 'first', got {opt['pick']!r}")
     if not opt["mu_factor"] > 1:
         raise ValueError(f"mu_factor: must exceed 1, got {opt['mu_factor']}")
-    alphas = np.asarray(opt["line_search"], float).ravel()
+    try:
+        alphas = np.asarray(opt["line_search"], float).ravel()
+    except (TypeError, ValueError):
+        alphas = np.empty(0)
     if alphas.size == 0 or not np.all((alphas > 0) & (alphas <= 1)):
-        raise ValueError("line_search: step lengths must lie in (0, 1]")
+        raise ValueError(f"line_search: step lengths must lie in (0, 1], got "
+                         f"{reprlib.repr(opt['line_search'])}")
     # only the fused loop rolls out the whole grid in one call; the buffered one scans
     fns = build_ilqg(problem, n_alphas=alphas.size if opt["fused"] else 0,
                      **{k: options[k] for k in _BUILD_KEYS if k in options})
@@ -277,6 +289,23 @@ def _prepare(problem: OCP, options: dict):
     native = ((native_loop(fns.library), pack_options(opt, alphas))
               if opt["native"] and fns.library else None)
     return opt, alphas, fns, chunks, native
+
+
+def _check_build_options(options: dict) -> None:
+    """The checks of :func:`ocp.ilqg_build.build_ilqg` that it leaves to ``int()`` and
+    ``os.path``, and ``second_order``'s bool (1 is not True)."""
+    for name in ("box_iterations", "box_line_search"):
+        v = options.get(name, 1)
+        if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) \
+                or not (np.isfinite(v) and v >= 1 and v == int(v)):
+            raise ValueError(f"{name}: must be a positive integer, got {v!r}")
+    v = options.get("second_order", False)
+    if not (isinstance(v, (bool, np.bool_)) or (isinstance(v, str) and v == "rhs")):
+        raise ValueError(f"second_order: expected False, True or 'rhs', got {v!r}")
+    v = options.get("cache_dir")
+    if not (v is None or isinstance(v, (str, os.PathLike))):
+        raise ValueError(f"cache_dir: must be a folder path (str or os.PathLike) or None, "
+                         f"got {type(v).__name__} {v!r}")
 
 
 def _solve(problem: OCP, initial_guess, opt, alphas, fns, chunks, native) -> OCPResult:

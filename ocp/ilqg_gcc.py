@@ -104,9 +104,13 @@ def compile_library(fns: list, cache_dir: str) -> tuple[list, str]:
 
 
 def default_cache_dir() -> str:
-    """Where compiled libraries go: ``$MFAL_CACHE`` or ``~/.cache/mfal/ilqg``."""
-    return os.environ.get("MFAL_CACHE", os.path.join(os.path.expanduser("~"), ".cache",
-                                                     "mfal", "ilqg"))
+    """Where compiled libraries go: ``$MFAL_CACHE`` or ``~/.cache/mfal/ilqg``.
+
+    An empty (or blank) ``MFAL_CACHE``, as ``MFAL_CACHE= mfal solve wrist`` sets it,
+    counts as unset: as a folder it would fail the build as gcc's fault."""
+    value = os.environ.get("MFAL_CACHE", "")
+    return value if value.strip() else os.path.join(os.path.expanduser("~"), ".cache",
+                                                    "mfal", "ilqg")
 
 
 def gcc_failure(error: Exception) -> str:

@@ -8,6 +8,7 @@ cost basis's feature vector (eq. 3/4).
 from __future__ import annotations
 
 import dataclasses
+import reprlib
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -18,7 +19,7 @@ from models.plant import Plant, check_finite
 
 from .features import CostBasis
 
-__all__ = ["OCP", "OCPResult", "initial_controls"]
+__all__ = ["OCP", "OCPResult", "check_problem", "initial_controls"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +59,8 @@ class OCP:
         set_ = object.__setattr__
         # copies, read-only: the frozen problem does not change with the caller's arrays
         weights = self.basis.check_weights(self.weights)
-        x0 = check_finite("x0", np.array(self.x0, dtype=float).ravel(), (self.plant.nx,))
+        x0 = check_finite("x0", _numbers("x0", self.x0, f"({self.plant.nx},)").ravel(),
+                          (self.plant.nx,))
         for name, arr in (("weights", weights), ("x0", x0)):
             arr.flags.writeable = False
             set_(self, name, arr)
@@ -157,6 +159,29 @@ class OCPResult:
                 f"iterations={self.iterations}, solve_time={self.solve_time:.3g}s)")
 
 
+def _numbers(name: str, value, shape: str) -> np.ndarray:
+    """``value`` as a float array (a copy), or a ``ValueError`` naming ``name``.
+
+    Refuses ``None`` and strings (numpy reads "1.5" as 1.5, and ``None`` as a NaN of
+    shape ()) and what numpy cannot read as numbers, quoting the value; ``shape`` (as
+    text) is only for the message: :func:`models.plant.check_finite` checks it.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+        if value is None or np.asarray(value).dtype.kind in "USV":
+            raise TypeError
+    except (TypeError, ValueError):
+        got = "None" if value is None else f"{type(value).__name__} {reprlib.repr(value)}"
+        raise ValueError(f"{name}: must be numbers of shape {shape}, got {got}") from None
+    return arr
+
+
+def check_problem(problem) -> None:
+    """A ``TypeError`` naming ``problem`` unless it is an :class:`OCP` (for the solvers)."""
+    if not isinstance(problem, OCP):
+        raise TypeError(f"problem: expected an OCP, got {type(problem).__name__}")
+
+
 def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
     """Controls (N, nu) to start from: a previous result, an array, or the box midpoint.
 
@@ -176,7 +201,8 @@ def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
         u = np.tile(mid, (problem.horizon, 1))
     else:
         u = initial_guess.u if isinstance(initial_guess, OCPResult) else initial_guess
-        u = np.asarray(u, float)
+        u = _numbers("initial_guess", u, f"{shape}" + (f" or ({shape[0]},)" if shape[1] == 1
+                                                      else ""))
         if shape[1] == 1 and u.shape == shape[:1]:
             u = u[:, None]
         u = check_finite("initial_guess", u, shape)

@@ -99,6 +99,26 @@ def test_ipopt_options_casadi_would_convert_silently_are_refused(option, value, 
         solve_dms(problem, **{option: value})
 
 
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -np.inf])
+def test_a_non_finite_ipopt_option_is_refused(value):
+    # tol=nan used to "solve to acceptable level", tol=inf to stop at the first iterate
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    with pytest.raises(ValueError, match="ipopt_options: tol must be finite"):
+        solve_dms(problem, tol=value)
+
+
+def test_an_option_ipopt_refuses_only_when_solving_is_an_error_not_a_failed_result():
+    # this IPOPT build has no HSL solvers; the option passes nlpsol and fails at the solve
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    with pytest.raises(ValueError, match="ipopt_options: IPOPT refused an option when solving"):
+        solve_dms(problem, linear_solver="ma57")
+
+
+def test_dms_names_a_problem_that_is_no_ocp():
+    with pytest.raises(TypeError, match="problem: expected an OCP, got str"):
+        solve_dms("problem")
+
+
 def test_integral_floats_and_numpy_integers_are_accepted_for_integer_ipopt_options():
     problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
     for value in (50.0, np.int64(50)):
