@@ -8,12 +8,14 @@ import csv
 import io
 import re
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 _RESERVED = ("sample_rate", "kind", "start_label", "angle_unit")
 _ARRAYS = ("time", "angle", "emg", "channels")  # the .npz array names
+_NPZ_ERRORS = (ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 def _reserved_variant(key: str) -> str | None:
@@ -41,7 +43,12 @@ def _metadata(where: str, meta: dict) -> dict:
 
 
 def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
-    text = path.read_text()
+    # utf-8-sig: a leading byte-order mark (Excel writes one) would hide line 1's '#'
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as err:  # e.g. cp1252 from a spreadsheet, with a degree sign
+        raise ValueError(f"{path}: not UTF-8 text (byte {err.start}: {err.reason}); save the "
+                         f"CSV as UTF-8") from None
     lines = text.splitlines()
     meta, i = {}, 0
     while i < len(lines) and lines[i].startswith("#"):
@@ -75,13 +82,34 @@ def _read_csv(path: Path) -> tuple[dict, list[str], np.ndarray]:
     try:
         data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
     except ValueError as err:
-        raise ValueError(f"{path}: data: unreadable row ({err})") from None
+        raise ValueError(f"{path}: data: unreadable row {_bad_row(lines, i + 1, len(header), err)}"
+                         ) from None
     if data.size == 0:
         raise ValueError(f"{path}: data: no sample rows after the header")
     if data.shape[1] != len(header):
-        raise ValueError(f"{path}: data: rows have {data.shape[1]} values, the header names "
-                         f"{len(header)} columns")
+        raise ValueError(f"{path}: data: unreadable row {_bad_row(lines, i + 1, len(header))}")
     return meta, header, data
+
+
+def _bad_row(lines: list[str], start: int, ncols: int, err: Exception | None = None) -> str:
+    """Where and why ``lines[start:]`` do not read as rows of ``ncols`` numbers, as a file line
+    number: numpy's own message counts rows of the data, not lines, and advises ``usecols``,
+    which :func:`mfal.recordings.load_recording` does not have."""
+    for j in range(start, len(lines)):
+        if not lines[j]:  # loadtxt skips empty lines
+            continue
+        cells = lines[j].split("#", 1)[0].split(",")  # loadtxt drops a trailing comment
+        if len(cells) != ncols:
+            return (f"at line {j + 1}: {len(cells)} value{'s' * (len(cells) != 1)}, "
+                    f"the header has {ncols} columns")
+        for cell in cells:
+            if not cell.strip():
+                return f"at line {j + 1}: an empty value"
+            try:  # numpy's parser, which the whole body was read with
+                np.loadtxt([cell], delimiter=",")
+            except ValueError:
+                return f"at line {j + 1}: {cell.strip()!r} is not a number"
+    return f"({str(err).split(';')[0]})"  # not found line by line: numpy's reason, no advice
 
 
 def _from_columns(where: str, meta: dict, header: list[str], data: np.ndarray) -> dict:
@@ -95,13 +123,16 @@ def _from_columns(where: str, meta: dict, header: list[str], data: np.ndarray) -
 
 
 def _read_npz(path: Path) -> dict:
+    if not zipfile.is_zipfile(path):  # np.load would try it as .npy or pickle, and say that
+        raise ValueError(f"{path}: not a readable .npz recording: not a valid .npz (zip) "
+                         f"archive{' (the file is empty)' if path.stat().st_size == 0 else ''}")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            stored = {k: f[k] for k in f.files}
-    except (ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile) as err:
-        # not an .npz, an empty or corrupt file, object arrays, ...
+        f = np.load(path, allow_pickle=False)
+    except _NPZ_ERRORS as err:  # a zip with a corrupt directory, ...
         raise ValueError(f"{path}: not a readable .npz recording ({err or type(err).__name__})"
                          ) from None
+    with f:
+        stored = {k: _npz_array(path, f, k) for k in f.files}
     for name in ("time", "angle", "emg"):
         if name in stored and stored[name].dtype.kind not in "biuf":  # text, complex, ...
             raise ValueError(f"{path}: {name}: expected real numbers, got dtype "
@@ -112,6 +143,16 @@ def _read_npz(path: Path) -> dict:
     return {**{k: stored[k] for k in ("time", "angle", "emg")},
             "channels": [_text(c) for c in np.atleast_1d(stored["channels"])],
             "meta": {k: _text(v[()]) for k, v in stored.items() if k not in _ARRAYS}}
+
+
+def _npz_array(path: Path, f, key: str) -> np.ndarray:
+    try:
+        return f[key]
+    except _NPZ_ERRORS as err:  # an object array, a corrupt or truncated member, ...
+        # numpy names allow_pickle only when the array would need unpickling, never done here
+        why = ("an object array, refused since reading it would unpickle it; store numbers or "
+               "unicode strings" if "allow_pickle" in str(err) else err or type(err).__name__)
+        raise ValueError(f"{path}: {key}: not a readable .npz array ({why})") from None
 
 
 def _text(value) -> str:

@@ -253,7 +253,7 @@ def save_recording(recording: Recording, path) -> Path:
         data = np.column_stack([recording.time, recording.angle, recording.emg])
         head = "".join(f"# {k}={v}\n" for k, v in meta.items())
         head += ",".join(("time", "angle") + recording.channels) + "\n"
-        with open(path, "w") as fh:
+        with open(path, "w", encoding="utf-8") as fh:  # what the reader decodes
             fh.write(head)
             # 17 digits: float64 round-trips exactly (absolute clocks such as 1.7e9 s too)
             np.savetxt(fh, data, delimiter=",", fmt="%.17g")
