@@ -216,6 +216,11 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         from the disk cache; ``benchmarks/results/ilqg.md`` (a), (f); False: CasADi's SX virtual
         machine), ``cache_dir``.
 
+    The compiled functions of each problem structure (plant, basis, dt, horizon, build
+    options) stay loaded for the life of the process, as DMS's solvers do per thread:
+    a sweep over many plant parameter values keeps one set per value (60 pendulums
+    solved by both solvers held 106 MB more).  Weights and ``x0`` are parameters, so MWAL and the studies reuse one.
+
     Returns
     -------
     OCPResult

@@ -141,7 +141,7 @@ def cmd_reproduce(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mfal", description=__doc__)
+    p = argparse.ArgumentParser(prog="mfal", description=__doc__.replace("``", ""))
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("solve", help="solve one hitting (or LQR) OCP and print a summary")

@@ -9,7 +9,7 @@ import numpy as np
 
 from .plants import MACCEPA_ILQG_OPTIONS
 from .report import plot_solution, write_report
-from .runner import get_study, run_study
+from .runner import check_count, get_study, run_study
 
 __all__ = ["reproduce", "REPRODUCTION"]
 
@@ -37,6 +37,10 @@ def reproduce(out: str | Path = "results", quick: bool = False, jobs: int | None
               seed: int = 0, scheduler: str | None = None) -> Path:
     """Run the studies (``quick``: few trials) and write ``out/report.md``."""
     out = Path(out)
+    # checked before the folder exists: a bad argument leaves nothing behind
+    seed = check_count("seed", seed, 0)
+    if jobs is not None:
+        jobs = check_count("jobs", jobs, 1)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:

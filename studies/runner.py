@@ -193,7 +193,7 @@ def _differences(stored, wanted, prefix: str = "", limit: int = 3) -> str:
     return "; ".join(found[:limit]) + more
 
 
-def _count(name: str, value, minimum: int) -> int:
+def check_count(name: str, value, minimum: int) -> int:
     """``value`` as an int >= ``minimum``; ValueError naming ``name`` otherwise."""
     try:
         if isinstance(value, bool):
@@ -240,6 +240,9 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if not methods:
         raise ValueError(f"methods: none given; known for study {spec.name!r}: "
                          f"{', '.join(spec.methods)}")
+    if not all(isinstance(m, str) and m.strip() for m in methods):
+        raise ValueError(f"methods: an empty method name in {methods!r}; known for study "
+                         f"{spec.name!r}: {', '.join(spec.methods)}")
     twice = sorted({m for m in methods if methods.count(m) > 1})
     if twice:  # each trial would run, and be counted, once per mention
         raise ValueError(f"methods: {', '.join(twice)} given more than once")
@@ -247,10 +250,10 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if unknown:
         raise ValueError(f"methods: unknown for study {spec.name!r}: {', '.join(unknown)}; "
                          f"known: {', '.join(spec.methods)}")
-    trials = _count("trials", trials, 1)  # 2.5 is refused, not run as 2 trials
+    trials = check_count("trials", trials, 1)  # 2.5 is refused, not run as 2 trials
     # checked before study.json is written: a bad seed is no failed trial to rerun
-    seed = _count("seed", seed, 0)
-    jobs = (os.cpu_count() or 1) if jobs is None else _count("jobs", jobs, 1)
+    seed = check_count("seed", seed, 0)
+    jobs = (os.cpu_count() or 1) if jobs is None else check_count("jobs", jobs, 1)
     merged = {**spec.settings, **(settings or {})}
     unrounded = None
     if "true_weights" in merged:  # checked before JSON turns inf into null

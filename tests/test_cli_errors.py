@@ -68,14 +68,27 @@ def test_reproduce_into_a_folder_holding_another_seed_exits_2(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(tmp_path)]) == 2
     line = _one_error_line(capsys.readouterr().err)
     assert line == (f"error: out: {tmp_path / 'lqr'} holds a study with other settings or "
-                    "seed; choose another --out or delete it")
+                    "seed (seed: 1 there, 0 here); choose another --out or delete it")
     assert not (tmp_path / "report.md").exists()
 
 
-def test_reproduce_with_a_negative_seed_exits_2(tmp_path, capsys):
-    assert main(["reproduce", "--quick", "--seed", "-1", "--out", str(tmp_path)]) == 2
-    assert "seed: must be an integer >= 0, got -1" in _one_error_line(capsys.readouterr().err)
-    assert not (tmp_path / "lqr" / "study.json").exists()
+@pytest.mark.parametrize("option, value, message", [
+    ("--seed", "-1", "seed: must be an integer >= 0, got -1"),
+    ("--jobs", "0", "jobs: must be an integer >= 1, got 0"),
+])
+def test_reproduce_with_a_bad_count_exits_2_and_writes_nothing(tmp_path, capsys, option, value,
+                                                               message):
+    out = tmp_path / "results"
+    assert main(["reproduce", "--quick", option, value, "--out", str(out)]) == 2
+    assert message in _one_error_line(capsys.readouterr().err)
+    assert not out.exists()  # checked before the folder was made
+
+
+def test_an_empty_method_name_is_named_as_such(tmp_path, capsys):
+    assert main(["study", "lqr", "--methods", ",", "--out", str(tmp_path / "s")]) == 2
+    assert "methods: an empty method name in ['', '']" in _one_error_line(
+        capsys.readouterr().err)
+    assert not (tmp_path / "s").exists()
 
 
 def test_write_json_respects_the_umask(tmp_path):
