@@ -53,6 +53,10 @@ Terminal = Callable[[ca.SX], ca.SX]
 Running = Callable[[ca.SX, ca.SX, ca.SX], ca.SX]
 
 
+_SIGNATURES = ("a terminal feature is f(x), a running one f(x, u, xdot), and each returns "
+               "one scalar CasADi expression")
+
+
 class CostBasis:
     """Named cost features: terminal ``h(x)`` first, then running ``l(x, u, xdot)``.
 
@@ -127,12 +131,21 @@ class CostBasis:
         # not fit them (indexes past nx or nu), is not scalar or has symbols of its own.
         where = f"basis {self.name!r}, feature {name!r}"
         try:
-            e = ca.SX(f(*args))
-        except Exception as exc:  # CasADi's slice assertion, an IndexError, a TypeError
+            value = f(*args)
+        except (RuntimeError, IndexError) as exc:  # CasADi's slice assertion, numpy's index
             first = str(exc).strip().splitlines()[-1][:200]
             raise ValueError(f"{where}: cannot be built for nx={sizes[0]}, nu={sizes[1]} "
                              f"(does it index a state or control the plant lacks?): "
                              f"{first}") from None
+        except Exception as exc:  # wrong arguments, arithmetic CasADi cannot do, ...
+            first = str(exc).strip().splitlines()[-1][:200]
+            raise ValueError(f"{where}: cannot be built ({type(exc).__name__}: {first}); "
+                             f"{_SIGNATURES}") from None
+        try:
+            e = ca.SX(value)
+        except Exception:  # None, a string, a list of expressions
+            raise ValueError(f"{where}: returned {type(value).__name__} {value!r:.80}, not one "
+                             f"CasADi expression; {_SIGNATURES}") from None
         if e.numel() != 1:
             raise ValueError(f"{where}: must be scalar, got shape {e.shape}")
         free = [str(v) for v in ca.symvar(e)

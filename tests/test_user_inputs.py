@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import casadi as ca
 import numpy as np
@@ -45,6 +46,24 @@ def test_basis_that_does_not_fit_the_plant_is_refused_at_construction():
                         running={"second": lambda x, u, xd: u[1] ** 2}, name="two controls")
     with pytest.raises(ValueError, match=r"basis 'two controls', feature 'second'"):
         problem(basis=uses_u1, weights=[1.0, 1.0])
+
+
+@pytest.mark.parametrize("terminal, running, problem_text", [
+    ({"end": lambda x: None}, {}, "feature 'end': returned NoneType None, not one CasADi "
+                                  "expression; a terminal feature is f(x)"),
+    ({"end": lambda x, y: x[0]}, {}, "feature 'end': cannot be built (TypeError: <lambda>() "
+                                     "missing 1 required positional argument: 'y')"),
+    ({"end": lambda x: x[0]}, {"run": lambda x, u: u[0]},
+     "feature 'run': cannot be built (TypeError: <lambda>() takes 2 positional arguments but 3 "
+     "were given); a terminal feature is f(x), a running one f(x, u, xdot)"),
+])
+def test_a_feature_of_the_wrong_form_is_named_without_a_misleading_hint(terminal, running,
+                                                                        problem_text):
+    # these used to get "does it index a state or control the plant lacks?"
+    basis = CostBasis(terminal=terminal, running=running, name="mine")
+    with pytest.raises(ValueError, match=re.escape(problem_text)) as info:
+        problem(basis=basis, weights=[1.0] * basis.size)
+    assert "lacks" not in str(info.value)
 
 
 def test_feature_with_a_free_symbol_is_refused():
