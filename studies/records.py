@@ -34,14 +34,14 @@ def read_record(path: Path, keys: tuple[str, ...]) -> dict:
     return record
 
 
-def _numeric(value) -> bool:
-    """A number, null, or lists and objects of them (what trials record)."""
+def _numeric(value, objects: bool) -> bool:
+    """A number, null, or lists (and, with ``objects``, JSON objects) of them."""
     if value is None or isinstance(value, Real):
         return True
     if isinstance(value, list):
-        return all(_numeric(v) for v in value)
-    if isinstance(value, dict):
-        return all(_numeric(v) for v in value.values())
+        return all(_numeric(v, objects) for v in value)
+    if objects and isinstance(value, dict):  # curves may group arrays (a plan's q, qdot, ...)
+        return all(_numeric(v, objects) for v in value.values())
     return False
 
 
@@ -50,7 +50,7 @@ def read_trial(path: Path, method: str, trial: int, seed: int | None) -> dict:
 
     It must record ``method`` and ``trial`` (its folder and file name: a copied file is
     no new trial) and, unless ``seed`` is None (a seed-independent method), the trial seed
-    of this study; its metrics and curves must hold numbers.
+    of this study; its metrics must hold numbers or arrays of them, its curves too.
     """
     rec = read_record(path, TRIAL_KEYS)
     problem = None
@@ -66,7 +66,8 @@ def read_trial(path: Path, method: str, trial: int, seed: int | None) -> dict:
             if not isinstance(rec[part], dict):
                 problem = f"{part}: not a JSON object"
                 break
-            bad = next((k for k, v in rec[part].items() if not _numeric(v)), None)
+            bad = next((k for k, v in rec[part].items()
+                        if not _numeric(v, objects=part == "curves")), None)
             if bad is not None:
                 problem = f"{part}: {bad} is {rec[part][bad]!r:.60}, not numbers"
                 break

@@ -54,6 +54,7 @@ def test_a_copied_or_moved_trial_file_is_no_new_trial(tmp_path):
     ({"metrics": None}, r"metrics: not a JSON object"),
     ({"metrics": {"x": "abc"}}, r"metrics: x is 'abc', not numbers"),
     ({"metrics": {"weights": [0.5, "0.5"]}}, r"metrics: weights is \[0.5, '0.5'\]"),
+    ({"metrics": {"x": {"a": 1.0}}}, r"metrics: x is \{'a': 1.0\}, not numbers"),
     ({"curves": [1.0]}, r"curves: not a JSON object"),
     ({"curves": {"plans": {"q": ["x"]}}}, r"curves: plans is"),
     ({"trial": True}, r"it records trial True, not 1"),
