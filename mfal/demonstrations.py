@@ -35,6 +35,28 @@ def check_array(name: str, value, ndim: int) -> np.ndarray:
     return arr
 
 
+def check_flag(name: str, value) -> bool:
+    """``value`` as a bool: only True or False (``"no"`` would read as True)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+def check_real(name: str, value, *, minimum: float | None = None, positive: bool = False
+               ) -> float:
+    """``value`` as a finite float (not a bool or a string), at least ``minimum`` or > 0
+    with ``positive``; ValueError naming ``name`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
+                                                                      np.floating)):
+        raise ValueError(f"{name}: must be a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or (positive and not v > 0) or (minimum is not None and v < minimum):
+        need = "positive and finite" if positive else (
+            f"finite and >= {minimum}" if minimum is not None else "finite")
+        raise ValueError(f"{name}: must be {need}, got {value!r}")
+    return v
+
+
 def check_whole(name: str, value, minimum: int) -> int:
     """``value`` as an int >= ``minimum`` (an int or a whole float); ValueError naming
     ``name`` otherwise."""
