@@ -23,14 +23,28 @@ import scipy.sparse.linalg
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
+from .demonstrations import check_flag, check_real, check_whole
+
 __all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasis",
            "control_quadratics"]
 
 MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
 
 
+def _as_floats(name: str, value) -> np.ndarray:
+    """``np.asarray(value, float)``, but strings, bools and non-numbers are a ValueError
+    naming ``name`` (numpy would read ``"1"`` and ``True`` as numbers)."""
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "bUSV":
+            raise TypeError
+        return np.asarray(arr, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {value!r}"[:300]) from None
+
+
 def _check_rows(name: str, value, width: int | None = None) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _as_floats(name, value)
     if arr.ndim != 2:
         raise ValueError(f"{name}: expected a 2-D array (M, dim), got shape {arr.shape}")
     if width is not None and arr.shape[1] != width:
@@ -46,7 +60,7 @@ def _check_scale(scale, n: int | None) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = scale
     except (TypeError, ValueError):
         raise ValueError("scale: expected a pair (lo, hi) of per-dimension bounds") from None
-    lo, hi = np.atleast_1d(np.asarray(lo, float)), np.atleast_1d(np.asarray(hi, float))
+    lo, hi = np.atleast_1d(_as_floats("scale", lo)), np.atleast_1d(_as_floats("scale", hi))
     if n is not None:
         if lo.ndim != 1 or hi.ndim != 1 or lo.size not in (1, n) or hi.size not in (1, n):
             raise ValueError(f"scale: expected lo and hi of length {n} (or scalars), got "
@@ -197,38 +211,54 @@ class GraphLaplacian(ValueBasis):
                  constant: bool = False, dense: bool | None = None):
         lo, hi = _check_scale(scale, None)
         super().__init__(lo.size, (lo, hi))
+        if rng is not None and not isinstance(rng, (np.random.Generator, np.random.RandomState)):
+            raise ValueError(f"rng: must be a numpy.random.Generator, e.g. "
+                             f"np.random.default_rng(0), got {rng!r}")
+        constant = check_flag("constant", constant)
+        dense = None if dense is None else check_flag("dense", dense)
+        n = check_whole("n_eigenvectors", n_eigenvectors, 1)
+        k = check_whole("k", k, 1)
+        kernel_width = check_real("kernel_width", kernel_width, positive=True)
         if np.ndim(reference) == 0:
-            L = int(reference)
-            if L != reference or L < 2:
+            try:
+                L = check_whole("reference", reference, 2)
+            except ValueError:
                 raise ValueError(f"reference: a sample count must be an integer >= 2, "
-                                 f"got {reference}")
+                                 f"got {reference!r}") from None
             if rng is None:
                 raise ValueError("rng: a numpy Generator is needed to draw reference samples")
             reference = rng.uniform(self.lower, self.upper, size=(L, self.n_inputs))
         ref = _check_rows("reference", reference, self.n_inputs)
         L = ref.shape[0]
-        if int(k) != k or not 1 <= k < L:
+        if not k < L:
             raise ValueError(f"k: must be an integer in [1, L-1] = [1, {L - 1}], got {k}")
-        if int(n_eigenvectors) != n_eigenvectors or not 1 <= n_eigenvectors <= L:
-            raise ValueError(f"n_eigenvectors: must be an integer in [1, L={L}], "
-                             f"got {n_eigenvectors}")
-        if not (np.isfinite(kernel_width) and kernel_width > 0):
-            raise ValueError(f"kernel_width: must be positive and finite, got {kernel_width}")
-        self.k, self.kernel_width, self.constant = int(k), float(kernel_width), bool(constant)
+        if not n <= L:
+            raise ValueError(f"n_eigenvectors: must be an integer in [1, L={L}], got {n}")
+        repeats = L - len(np.unique(ref, axis=0))  # k copies of a node make its radius 0
+        duplicates = f"; reference has {repeats} duplicate point(s): remove them" * (repeats > 0)
+        self.k, self.kernel_width, self.constant = k, kernel_width, constant
         self.reference = ref
         self.nodes = self.scaled(ref)
         self.tree = cKDTree(self.nodes)
         d, _ = self.tree.query(self.nodes, self.k + 1)
         self.radius = d[:, self.k]  # k-th nearest other node (index 0 is the node itself)
-        self.dense = L <= 3000 if dense is None else bool(dense)
+        self.dense = L <= 3000 if dense is None else dense
         W = scipy.sparse.csr_matrix(self._weights(self.nodes))
         W = W.maximum(W.T).tocsr()  # exact symmetry despite rounding
         self.degree = np.asarray(W.sum(axis=1)).ravel()
         if np.any(self.degree <= 0):
-            raise ValueError("GraphLaplacian: a node has zero degree; increase kernel_width")
+            isolated = np.flatnonzero(self.degree <= 0)
+            if duplicates and np.any(self.radius[isolated] == 0):
+                raise ValueError(f"reference: {isolated.size} node(s) have zero degree: "
+                                 f"{k} or more copies of a point put its k-th neighbour at "
+                                 f"distance 0, where the shifted weights vanish{duplicates}")
+            # the self-loop weight is 1 - exp(-r^2 / 2 s^2): zero only when s >> r
+            raise ValueError(f"kernel_width: {isolated.size} node(s) have zero degree: "
+                             f"kernel_width={kernel_width:g} is so wide against the neighbour "
+                             f"radii (smallest {self.radius[isolated].min():.2e}) that the "
+                             f"weights round to 0; use a smaller kernel_width{duplicates}")
         inv_sqrt = 1.0 / np.sqrt(self.degree)
         S = scipy.sparse.diags(inv_sqrt) @ W @ scipy.sparse.diags(inv_sqrt)
-        n = int(n_eigenvectors)
         if L <= 2000:
             # full spectrum: LAPACK's subset driver can drop vectors of a degenerate
             # eigenvalue (disconnected graphs give several mu = 1)
@@ -244,7 +274,8 @@ class GraphLaplacian(ValueBasis):
             small = mu[np.argmin(np.abs(mu))]  # the offending one (mu.min() may be -0.01)
             raise ValueError(f"n_eigenvectors: eigenvalue {small:.2e} of D^-1/2 W D^-1/2 is "
                              f"below {MIN_NYSTROM_EIGENVALUE} in magnitude; Nystrom divides by "
-                             f"it, amplifying rounding: use fewer eigenvectors or a wider kernel")
+                             f"it, amplifying rounding: use fewer eigenvectors or a wider "
+                             f"kernel{duplicates}")
         V = V * np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(n)])  # deterministic sign
         self.mu = mu
         self.eigenvalues = 1.0 - mu        # of the normalised Laplacian, ascending

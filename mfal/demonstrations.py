@@ -17,7 +17,7 @@ import numpy as np
 from ocp.features import CostBasis
 
 __all__ = ["Demonstrations", "Transitions", "feature_expectations",
-           "load_demonstrations", "check_array", "check_whole"]
+           "load_demonstrations", "check_array", "check_flag", "check_real", "check_whole"]
 
 
 def check_array(name: str, value, ndim: int) -> np.ndarray:
@@ -61,7 +61,8 @@ def check_whole(name: str, value, minimum: int) -> int:
     """``value`` as an int >= ``minimum`` (an int or a whole float); ValueError naming
     ``name`` otherwise."""
     try:
-        ok = not isinstance(value, bool) and int(value) == value and value >= minimum
+        ok = (not isinstance(value, (bool, np.bool_, str, bytes)) and int(value) == value
+              and value >= minimum)
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
@@ -70,10 +71,13 @@ def check_whole(name: str, value, minimum: int) -> int:
 
 
 def _check_dt(dt) -> float:
-    dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt: must be a positive finite number, got {dt}")
-    return dt
+    """The control period: a positive finite number of seconds (not a bool or a string)."""
+    if isinstance(dt, np.ndarray) and dt.shape == () and dt.dtype.kind in "iuf":
+        dt = dt.item()  # a 0-d array, e.g. an .npz entry
+    try:
+        return check_real("dt", dt, positive=True)
+    except ValueError:
+        raise ValueError(f"dt: must be a positive finite number (seconds), got {dt!r}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +94,9 @@ class Demonstrations:
         if u.shape[0] != x.shape[0] or u.shape[1] + 1 != x.shape[1]:
             raise ValueError(f"demonstrations: x must be (K, N+1, nx) and u (K, N, nu); "
                              f"got x {x.shape}, u {u.shape}")
+        if x.shape[0] < 1:
+            raise ValueError(f"demonstrations: K = 0 trajectories (x {x.shape}); need at least "
+                             f"one")
         if u.shape[1] < 1:
             raise ValueError("demonstrations: need at least one step")
         object.__setattr__(self, "x", x)
@@ -234,5 +241,11 @@ class Transitions:
 
 def feature_expectations(demonstrations: Demonstrations, basis: CostBasis) -> np.ndarray:
     """The expert's value vector ``ve_i = mean_k xi_i(x^k, u^k)`` (eq. 5)."""
+    if not isinstance(demonstrations, Demonstrations):
+        raise ValueError(f"demonstrations: expected mfal Demonstrations, got "
+                         f"{type(demonstrations).__name__}")
+    if not isinstance(basis, CostBasis):
+        raise ValueError(f"basis: expected an ocp.features.CostBasis (the cost features), got "
+                         f"{type(basis).__name__} {basis!r}"[:200])
     xi = basis.evaluate(demonstrations.x, demonstrations.u, demonstrations.dt)
     return xi.mean(axis=0)

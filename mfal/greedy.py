@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from . import compiled_box_qp
 from .bases import ValueBasis, _check_rows
+from .demonstrations import check_flag, check_real, check_whole
 
 __all__ = ["GreedyStep", "box_qp_argmin", "candidate_grid"]
 
@@ -22,10 +23,12 @@ def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
         raise ValueError("control_bounds: a candidate search needs finite control bounds")
-    if int(points_per_dim) != points_per_dim or points_per_dim < 2:
+    try:
+        points_per_dim = check_whole("candidates", points_per_dim, 2)
+    except ValueError:
         raise ValueError(f"candidates: points per dimension must be an integer >= 2, "
-                         f"got {points_per_dim}")
-    axes = [np.linspace(a, b, int(points_per_dim)) for a, b in zip(lower, upper)]
+                         f"got {points_per_dim!r}") from None
+    axes = [np.linspace(a, b, points_per_dim) for a, b in zip(lower, upper)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lower.size)
 
 
@@ -229,7 +232,10 @@ class GreedyStep:
         cannot exploit the basis's extrapolation; a state with no admissible
         candidate takes the one nearest the data.
     support_radius : float, optional
-        In the basis's scaled units (the box maps to ``[-1, 1]``).
+        In the basis's scaled units (the box maps to ``[-1, 1]``).  Only the candidate
+        search has candidates to hold near the data: with the closed form it is a
+        ``ValueError`` (pass recorded actions as ``candidates`` instead, or
+        ``closed_form=False``).
     """
 
     def __init__(self, basis: ValueBasis, states, lower, upper, *, candidates=11,
@@ -238,17 +244,42 @@ class GreedyStep:
         self.basis, self.states = basis, np.asarray(states, float)
         self.lower, self.upper = _check_box(lower, upper, np.atleast_1d(lower).size)
         self.nu = self.lower.size
-        self.closed_form = basis.quadratic_in_u if closed_form is None else bool(closed_form)
+        if closed_form is None:
+            self.closed_form = bool(basis.quadratic_in_u)
+        else:
+            self.closed_form = check_flag("closed_form", closed_form)
+            if self.closed_form and not hasattr(basis, "u_quadratic_form"):
+                raise ValueError(f"closed_form: {type(basis).__name__} has no quadratic form "
+                                 f"in u; use the candidate search (closed_form=False)")
+        if np.ndim(candidates) == 0:
+            try:
+                candidates = check_whole("candidates", candidates, 2)
+            except ValueError:
+                raise ValueError(f"candidates: must be an integer >= 2 (grid points per "
+                                 f"control) or an array (C, nu) of actions, got "
+                                 f"{candidates!r}") from None
+        else:
+            candidates = _check_rows("candidates", candidates, self.nu)
+            if len(candidates) == 0:
+                raise ValueError("candidates: the action set is empty")
+            if np.any(candidates < self.lower) or np.any(candidates > self.upper):
+                raise ValueError("candidates: every candidate action must lie in the "
+                                 "control box")
+        try:
+            refine = check_whole("refine", refine, 0)
+        except ValueError:
+            raise ValueError(f"refine: must be a non-negative integer, got {refine!r}") from None
+        if support_radius is not None:
+            support_radius = check_real("support_radius", support_radius, positive=True)
+            if self.closed_form:
+                raise ValueError("support_radius: needs a candidate search; the greedy step "
+                                 "of this basis is closed form (pass candidates=... recorded "
+                                 "actions to stay on the data, or closed_form=False)")
         self.actions = None
         if self.closed_form:
             self.form = basis.u_quadratic_form(self.states)
             if np.ndim(candidates) != 0:  # a finite action set instead of the box
-                self.actions = _check_rows("candidates", candidates, self.nu)
-                if len(self.actions) == 0:
-                    raise ValueError("candidates: the action set is empty")
-                if np.any(self.actions < self.lower) or np.any(self.actions > self.upper):
-                    raise ValueError("candidates: every candidate action must lie in the "
-                                     "control box")
+                self.actions = candidates
                 return
             # the box is checked: two bounded controls skip box_qp_argmin's checks per call,
             # and take the compiled kernel when gcc is there (the same results, 4x faster)
@@ -263,16 +294,12 @@ class GreedyStep:
             raise ValueError("control_bounds: a candidate search needs finite control bounds")
         if np.ndim(candidates) == 0:
             self.candidates = candidate_grid(self.lower, self.upper, candidates)
-            self.step = (self.upper - self.lower) / (int(candidates) - 1)
+            self.step = (self.upper - self.lower) / (candidates - 1)
         else:
-            self.candidates = _check_rows("candidates", candidates, self.nu)
-            if np.any(self.candidates < self.lower) or np.any(self.candidates > self.upper):
-                raise ValueError("candidates: every candidate action must lie in the control box")
+            self.candidates = candidates
             self.step = (self.upper - self.lower) / max(
                 round(len(self.candidates) ** (1 / self.nu)) - 1, 1)
-        if int(refine) != refine or refine < 0:
-            raise ValueError(f"refine: must be a non-negative integer, got {refine}")
-        self.refine = int(refine)
+        self.refine = refine
         P, C = len(self.states), len(self.candidates)
         xs = np.repeat(self.states, C, axis=0)
         us = np.tile(self.candidates, (P, 1))
@@ -281,8 +308,6 @@ class GreedyStep:
         if support_radius is not None:
             if support is None:
                 raise ValueError("support: sample points are needed with support_radius")
-            if not (np.isfinite(support_radius) and support_radius > 0):
-                raise ValueError(f"support_radius: must be positive, got {support_radius}")
             tree = self.support_tree = cKDTree(basis.scaled(_check_rows("support", support,
                                                                          basis.n_inputs)))
             dist = tree.query(basis.scaled(np.hstack([xs, us])))[0].reshape(P, C)
@@ -301,6 +326,8 @@ class GreedyStep:
         has them anyway.
         """
         theta = np.asarray(theta, float)
+        if features is not True and features is not False:
+            features = check_flag("features", features)
         if self.closed_form:
             if self.actions is None:
                 u, q = self._box_qp(*self.form.coefficients(theta), self.lower, self.upper)

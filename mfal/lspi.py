@@ -26,13 +26,16 @@ import numpy as np
 import scipy.linalg
 
 from .bases import ValueBasis, _check_rows
-from .demonstrations import check_array
+from .demonstrations import check_array, check_flag, check_real
 from .greedy import GreedyStep, _check_box, box_qp_argmin, candidate_grid
 
 __all__ = ["GreedyPolicy", "GreedyStep", "LSPIf", "box_qp_argmin", "candidate_grid"]
 
 # Largest accepted condition number of A: beyond it theta has lost 12 of 16 digits
 _MAX_CONDITION = 1e12
+# Below this relative ridge, features of lower rank than the basis size on the samples are
+# refused: such a ridge only decides the fit along the missing directions by rounding
+_MIN_RANK_RIDGE = 1e-6
 
 
 @dataclass
@@ -99,8 +102,9 @@ class LSPIf:
         the support is the samples' ``(x, u)``).
     cross_fit : bool
         Double estimation (van Hasselt 2010) against the optimism of the greedy
-        backup: the samples are split in two folds (even and odd rows, so the result
-        depends on the samples' order) with their own ``theta^f_t``;
+        backup: the samples are split in two folds (a random half, the same for the
+        same number of samples; even and odd rows would split a Halton design by its
+        first coordinate), each with its own ``theta^f_t``;
         a fold's backup takes the action its own fit selects but values it with the
         other fold's fit, so selection and evaluation errors are independent.
         The policy is greedy in the folds' mean ``theta_t``: after the backups its
@@ -142,10 +146,15 @@ class LSPIf:
             raise ValueError(f"control_bounds: expected a pair (lo, hi), each a scalar or "
                              f"{u.shape[1]} values, got {control_bounds!r}") from None
         lo, hi = _check_box(lo, hi, u.shape[1])
-        ridge = basis.default_ridge if ridge is None else ridge
-        for name, value in (("ridge", ridge), ("evaluation_ridge", evaluation_ridge)):
-            if value is not None and not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: must be non-negative and finite, got {value}")
+        ridge = check_real("ridge", basis.default_ridge if ridge is None else ridge, minimum=0)
+        if evaluation_ridge is not None:
+            evaluation_ridge = check_real("evaluation_ridge", evaluation_ridge, minimum=0)
+        if support_radius is not None:
+            support_radius = check_real("support_radius", support_radius, positive=True)
+            if basis.quadratic_in_u:  # the closed form takes no candidate, so none is kept near
+                raise ValueError("support_radius: needs a candidate search, and this basis's "
+                                 "greedy step is closed form; to keep the policy on the data, "
+                                 "pass recorded actions as candidates")
         self.basis, self.horizon = basis, int(horizon)
         self.x, self.u, self.x_next, self.start_states = x, u, x_next, start_states
         self.lower, self.upper = lo, hi
@@ -156,33 +165,42 @@ class LSPIf:
         if self.Phi.shape != (x.shape[0], basis.size):
             raise ValueError(f"basis: returned shape {self.Phi.shape}, expected "
                              f"({x.shape[0]}, {basis.size})")
+        if not np.all(np.isfinite(self.Phi)):
+            raise ValueError(f"basis: {int(np.sum(~np.isfinite(self.Phi)))} non-finite "
+                             f"feature value(s) on the samples")
         M = x.shape[0]
-        self.fold = np.arange(M) % 2 if cross_fit else np.zeros(M, int)
+        cross_fit = check_flag("cross_fit", cross_fit)
+        # a fixed random half, not even and odd rows: a scrambled Halton design alternates
+        # between halves of its first coordinate, which put all q > 0 in one fold
+        self.fold = (np.random.default_rng(M).permutation(M) % 2 if cross_fit
+                     else np.zeros(M, int))
         folds = int(self.fold.max()) + 1
         # one fold: a slice, so that Phi[rows] is a view, not a copy per backup
         self.fold_rows = [np.flatnonzero(self.fold == f) if folds > 1 else slice(None)
                           for f in range(folds)]
-        self.projections, conds = self._factorise(float(ridge))
-        self.evaluation_projections = self.projections if evaluation_ridge is None else \
-            self._factorise(float(evaluation_ridge))[0]
+        self.projections, conds, factors = self._factorise(float(ridge))
+        self.evaluation_projections, self._value_factors = (
+            (self.projections, factors) if evaluation_ridge is None
+            else self._factorise(float(evaluation_ridge))[::2])
         self.cross_fit = bool(cross_fit)
-        self.clip_values = bool(basis.default_clip_values if clip_values is None else clip_values)
-        self.ridge = float(ridge)
+        self.clip_values = check_flag("clip_values", basis.default_clip_values
+                                      if clip_values is None else clip_values)
+        self.ridge = ridge
         self.condition_number = float(max(conds))
         self.greedy_next = GreedyStep(basis, x_next, lo, hi, **self.greedy_options)
         self.greedy_start = GreedyStep(basis, start_states, lo, hi, **self.greedy_options)
         self._holdout: dict = {}
 
-    def _factorise(self, ridge: float) -> tuple[list, list]:
-        """Per fold: the projection ``(A + ridge)^-1 Phi^T`` (by Cholesky) and the condition
-        number of ``A + ridge``.
+    def _factorise(self, ridge: float) -> tuple[list, list, list]:
+        """Per fold: the projection ``(A + ridge)^-1 Phi^T`` (by Cholesky), the condition
+        number of ``A + ridge`` and its Cholesky factor.
 
         The projection (size x M) turns every later backup into one matrix product: 50
         ``cho_solve`` calls per oracle call cost 12 ms on the wrist, mostly in call overhead.
         """
         penalty = np.full(self.basis.size, ridge)
         penalty[list(getattr(self.basis, "unpenalised", ()))] = 0.0
-        projections, conds = [], []
+        projections, conds, factors = [], [], []
         for rows in self.fold_rows:
             Pf = self.Phi[rows]
             A = Pf.T @ Pf
@@ -190,8 +208,11 @@ class LSPIf:
             conds.append(np.linalg.cond(A))
             try:
                 # a numerically singular A often factorises anyway, with a pivot at rounding
-                # level, and gives garbage that fits the data (duplicated samples)
-                if not conds[-1] <= _MAX_CONDITION:
+                # level, and gives garbage that fits the data (duplicated samples); a ridge at
+                # rounding level hides that from the condition number, not from the fit
+                if not conds[-1] <= _MAX_CONDITION or (
+                        ridge < _MIN_RANK_RIDGE
+                        and np.linalg.matrix_rank(Pf) < self.basis.size):
                     raise np.linalg.LinAlgError
                 factor = scipy.linalg.cho_factor(A)
             except np.linalg.LinAlgError:
@@ -201,7 +222,16 @@ class LSPIf:
                     f"{np.linalg.matrix_rank(Pf)} on the samples, ridge {ridge}): the data or "
                     f"the basis is degenerate; add distinct samples or increase ridge") from None
             projections.append(scipy.linalg.cho_solve(factor, Pf.T))
-        return projections, conds
+            factors.append(factor)
+        return projections, conds, factors
+
+    def leverage(self, features) -> np.ndarray:
+        """``phi^T (A + ridge)^-1 phi`` per row of ``features`` (P, size), for LSTDf's ridge
+        (the largest over the folds): about ``size / M`` where the samples are, above 1
+        where a value is extrapolated (it then moves more than one sample's target)."""
+        phi = np.atleast_2d(np.asarray(features, float))
+        return np.max([np.einsum("pi,ip->p", phi, scipy.linalg.cho_solve(f, phi.T))
+                       for f in self._value_factors], axis=0)
 
     def solve(self, targets, fold: int = 0, projections: list | None = None) -> np.ndarray:
         """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.

@@ -99,8 +99,11 @@ class ModelFreeOracle:
         self.running_costs, self.terminal_costs = self._costs(transitions)
         self.holdout = None
         if holdout is not None:
-            if not isinstance(holdout, Transitions) or holdout.dt != transitions.dt:
-                raise ValueError("holdout: must be Transitions with the same dt as transitions")
+            if not isinstance(holdout, Transitions):
+                raise ValueError(f"holdout: must be Transitions, got {type(holdout).__name__}")
+            if not np.isclose(holdout.dt, transitions.dt, rtol=1e-9, atol=0.0):
+                raise ValueError(f"holdout: dt {holdout.dt!r} differs from the transitions' "
+                                 f"{transitions.dt!r}")
             self.holdout = (self.lspi.holdout(holdout.x, holdout.u, holdout.x_next),
                             *self._costs(holdout))
         self.calls = 0
@@ -121,19 +124,38 @@ class ModelFreeOracle:
     condition_number = property(lambda self: self.lspi.condition_number)
 
     def __call__(self, weights) -> np.ndarray:
-        """The value vector ``v`` (size,) of the greedy policy for ``weights``."""
-        w = self.cost_basis.check_weights(weights)
+        """The value vector ``v`` (size,) of the greedy policy for ``weights``.
+
+        ``weights`` must be non-negative numbers, not all zero (MWAL's simplex; the scale
+        does not matter).  The record's ``diagnostics["start_leverage"]`` is the largest
+        leverage of the start states' features in LSTDf's fit (:meth:`LSPIf.leverage`):
+        above 1, some ``V_0^i`` is extrapolated from the data rather than fitted to it (too
+        few or duplicated samples near the start states).
+        """
+        w = self._check_weights(weights)
         policy = self.lspi.optimise(self.running_costs @ w, self.terminal_costs @ w)
-        start_values, _ = self.lspi.evaluate(policy, self.running_costs, self.terminal_costs)
+        start_values, _ = self.lspi.evaluate(policy, self.running_costs,
+                                                 self.terminal_costs)
         v = start_values.mean(axis=0)
         diag = {"condition_number": self.condition_number,
-                "fit_residual": policy.info["fit_residual"]}
+                "fit_residual": policy.info["fit_residual"],
+                "start_leverage": float(self.lspi.leverage(policy.start_features).max())}
         if self.holdout is not None:
             prepared, run, term = self.holdout
             diag["td_error"] = self.lspi.td_error(policy, prepared, run @ w, term @ w)
         self.calls += 1
         self.last = OracleRecord(w, v, start_values, policy, diag)
         return v
+
+    def _check_weights(self, weights) -> np.ndarray:
+        kind = np.asarray(weights).dtype.kind
+        if kind not in "iuf":  # numpy would read "0.8" and True as numbers
+            raise ValueError(f"weights: must be numbers, got {weights!r}")
+        w = self.cost_basis.check_weights(weights)
+        if np.any(w < 0) or not np.any(w > 0):
+            raise ValueError(f"weights: must be non-negative and not all zero (MWAL's "
+                             f"simplex), got {w.tolist()}")
+        return w
 
     def action(self, t: int, states, record: OracleRecord | None = None) -> np.ndarray:
         """The greedy policy ``pi_t`` of the last (or given) call at states (K, nx)."""

@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from .demonstrations import check_whole
+from .demonstrations import check_flag, check_real, check_whole
 
 __all__ = ["mwal", "MWALResult", "simplex_weights", "BOUNDARY"]
 
@@ -61,7 +61,8 @@ class MWALResult:
         (L, n), ``J_MWAL`` (L,), and ``weight_error`` (L,) when the truth is known.
     iterations : int
     converged : bool
-        ``status == "converged"``: the weight change fell below ``tol``.
+        ``status == "converged"``: the weight change fell below ``tol``, or (with
+        ``cycle_tol``) the weights circled within ``cycle_tol``; ``message`` says which.
     on_boundary : bool
         Some weight of the estimate is below ``BOUNDARY`` (1e-3): MWAL pushed it to the
         simplex's edge, as it does when the learner's policies stay worse than the
@@ -101,13 +102,25 @@ def simplex_weights(weights, n: int, *, name: str = "weights",
     MWAL learns weights on the simplex, so ``(1, 0.06, 0.94)`` and
     ``(0.5, 0.03, 0.47)`` are the same cost and must give the same weight error.
     """
-    w = np.asarray(weights, dtype=float).ravel()
+    w = _numbers(name, weights)
     if w.size != n:
         raise ValueError(f"{name}: expected {n} weights, got {w.size}")
     if not np.all(np.isfinite(w)) or (w <= 0 if positive else w < 0).any() or w.sum() <= 0:
         kind = "positive" if positive else "non-negative, not all zero"
         raise ValueError(f"{name}: need finite {kind} weights, got {w.tolist()}")
     return w / w.sum()
+
+
+def _numbers(name: str, value) -> np.ndarray:
+    """``value`` as a flat float array, or a ValueError naming ``name`` (strings and
+    bools are not numbers here)."""
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "bUSV":
+            raise TypeError
+        return np.asarray(arr, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {value!r}"[:300]) from None
 
 
 def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 200,
@@ -158,30 +171,33 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     -------
     MWALResult
     """
-    ve = np.asarray(expert_values, dtype=float).ravel()
+    if not callable(oracle):
+        raise ValueError(f"oracle: expected a callable w -> v, got {type(oracle).__name__}")
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback: expected a callable (k, w, v) or None, got "
+                         f"{type(callback).__name__}")
+    ve = _numbers("expert_values", expert_values)
     n = ve.size
     if n == 0:
         raise ValueError("expert_values: empty (need one value per cost feature)")
     if not np.all(np.isfinite(ve)):
         raise ValueError("expert_values: contains NaN or inf")
-    ranges = np.ones(n) if ranges is None else np.asarray(ranges, dtype=float).ravel()
+    ranges = np.ones(n) if ranges is None else _numbers("ranges", ranges)
     if ranges.size != n or not np.all(np.isfinite(ranges) & (ranges > 0)):
         raise ValueError(f"ranges: need {n} positive finite scales, got {ranges}")
-    for name, value in (("eta", eta), ("eta_max", eta_max)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name}: must be positive and finite, got {value}")
-    if not np.isfinite(alpha):  # negative alpha is the printed (diverging) sign
-        raise ValueError(f"alpha: must be finite, got {alpha}")
-    if not (np.isfinite(tol) and tol >= 0):
-        raise ValueError(f"tol: must be non-negative and finite, got {tol}")
-    if cycle_tol is not None and not (np.isfinite(cycle_tol) and cycle_tol > 0):
-        raise ValueError(f"cycle_tol: must be positive and finite (or None), got {cycle_tol}")
+    eta = check_real("eta", eta, positive=True)
+    eta_max = check_real("eta_max", eta_max, positive=True)
+    alpha = check_real("alpha", alpha)  # negative alpha is the printed (diverging) sign
+    tol = check_real("tol", tol, minimum=0)
+    if cycle_tol is not None:
+        cycle_tol = check_real("cycle_tol", cycle_tol, positive=True)
     cycle_window = check_whole("cycle_window", cycle_window, 2)
-    if not (np.isfinite(grow) and grow >= 1):
-        raise ValueError(f"grow: must be finite and >= 1, got {grow}")
-    if not (0 < shrink <= 1):
+    grow = check_real("grow", grow, minimum=1)
+    shrink = check_real("shrink", shrink, positive=True)
+    if shrink > 1:
         raise ValueError(f"shrink: must be in (0, 1], got {shrink}")
-    if step_rule not in ("adaptive", "mwal"):
+    average = check_flag("average", average)
+    if not isinstance(step_rule, str) or step_rule not in ("adaptive", "mwal"):
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
     max_iterations = check_whole("max_iterations", max_iterations, 1)
     w = np.full(n, 1.0 / n) if initial_weights is None else \

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .bases import QuadraticInU, ValueBasis, _check_rows, control_quadratics
+from .demonstrations import check_whole
 
 __all__ = ["Polynomial"]
 
@@ -46,18 +47,19 @@ class Polynomial(ValueBasis):
             # nu = 0: a state basis, e.g. inside QuadraticInControls
             raise ValueError(f"nx, nu: need integers nx >= 1 and nu >= 0, got {nx!r}, {nu!r}")
         nx, nu = int(nx), int(nu)
-        if max_u_degree is not None and (int(max_u_degree) != max_u_degree
-                                         or max_u_degree < 0):
-            raise ValueError(f"max_u_degree: must be a non-negative integer, got {max_u_degree}")
+        if max_u_degree is not None:
+            max_u_degree = _whole("max_u_degree", max_u_degree, 0, "non-negative")
         if (monomials is None) == (degree is None):
             raise ValueError("Polynomial: give exactly one of monomials or degree")
         if monomials is None:
-            if int(degree) != degree or degree < 1:
-                raise ValueError(f"degree: must be a positive integer, got {degree}")
-            cap = int(degree) if max_u_degree is None else int(max_u_degree)
-            monomials = [e for d in range(int(degree) + 1)
+            degree = _whole("degree", degree, 1, "positive")
+            cap = degree if max_u_degree is None else max_u_degree
+            monomials = [e for d in range(degree + 1)
                          for e in _exponents(nx + nu, d) if sum(e[nx:]) <= cap]
-        exps = np.asarray(monomials)
+        try:
+            exps = np.asarray(monomials)
+        except (TypeError, ValueError):  # ragged tuples
+            exps = np.empty(0)
         if exps.ndim != 2 or exps.shape[1] != nx + nu or exps.shape[0] == 0:
             raise ValueError(f"monomials: expected tuples of {nx + nu} exponents, got shape "
                              f"{exps.shape}")
@@ -104,6 +106,14 @@ class Polynomial(ValueBasis):
         Hu, gu, cu = control_quadratics(monomials, a, b)
         return QuadraticInU(xpart[:, :, None, None] * Hu[None], xpart[:, :, None] * gu[None],
                             xpart * cu[None])
+
+
+def _whole(name: str, value, minimum: int, words: str) -> int:
+    """:func:`check_whole`, in this module's words ("must be a positive integer")."""
+    try:
+        return check_whole(name, value, minimum)
+    except ValueError:
+        raise ValueError(f"{name}: must be a {words} integer, got {value!r}") from None
 
 
 def _exponents(n: int, d: int):

@@ -38,7 +38,8 @@ DESIGNS = ("uniform", "halton")
 
 def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
                           state_box, control_box=None, method: str = "rk4",
-                          substeps: int = 1, design: str = "uniform") -> Transitions:
+                          substeps: int = 1, design: str = "uniform",
+                          keep_next_in_box: bool = False) -> Transitions:
     """``samples`` ``(x, u)`` spread over a box, each stepped once through ``plant``.
 
     Parameters
@@ -65,7 +66,20 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
         on LQR from 0.031 to 0.023 at M = 300.  With the single 6 x 6 grid it did not
         help (value error at ``w*``, ``eps = 0.1``: 0.081 to 0.067, but no lower weight
         error; wrist_value_accuracy.md, wrist_mf_mwal.md).
+    keep_next_in_box : bool
+        Keep only transitions that end inside ``state_box`` (drawn in batches of
+        ``4 samples`` until ``samples`` are kept), as babbling confined to the box would
+        give.  The LQR study's graph Laplacian needs it: next states outside the data's
+        support are where its Nystrom extension extrapolates, and about a quarter of
+        unfiltered transitions end there (weight error 0.27-0.36 without the filter,
+        0.005-0.018 with it, seeds 0-2 at M = 300).
     """
+    if not isinstance(keep_next_in_box, (bool, np.bool_)):
+        raise ValueError(f"keep_next_in_box: expected True or False, got {keep_next_in_box!r}")
+    if keep_next_in_box:
+        return _kept_in_box(plant, dt, samples, rng, state_box=state_box,
+                            control_box=control_box, method=method, substeps=substeps,
+                            design=design)
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples: must be a positive integer, got {samples}")
     if not isinstance(rng, np.random.Generator):
@@ -84,6 +98,27 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
     else:
         raise ValueError(f"design: expected one of {DESIGNS}, got {design!r}")
     return step_transitions(plant, dt, x, u, method, substeps)
+
+
+def _kept_in_box(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
+                 state_box, **options) -> Transitions:
+    """``samples`` transitions that end inside ``state_box``, from batches of 4 ``samples``."""
+    if int(samples) != samples or samples < 1:  # before 4 * samples makes 2.5 a 10
+        raise ValueError(f"samples: must be a positive integer, got {samples}")
+    lo, hi = _box("state_box", state_box, plant.nx)
+    kept, count = [], 0
+    for _ in range(100):
+        batch = auxiliary_transitions(plant, dt, 4 * int(samples), rng, state_box=state_box,
+                                      **options)
+        inside = np.flatnonzero(np.all((batch.x_next >= lo) & (batch.x_next <= hi), axis=1))
+        kept.append(batch.subset(inside))
+        count += inside.size
+        if count >= samples:
+            break
+    else:
+        raise ValueError("state_box: too few transitions end inside the box; widen it")
+    return Transitions(*(np.concatenate([getattr(t, k) for t in kept])[:int(samples)]
+                         for k in ("x", "u", "x_next")), dt)
 
 
 def step_transitions(plant: Plant, dt: float, x, u, method: str = "rk4",

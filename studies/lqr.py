@@ -20,7 +20,6 @@ import numpy as np
 
 from mfal import feature_expectations
 from mfal.bases import GraphLaplacian, Polynomial
-from mfal.demonstrations import Transitions
 from mfal.model_free import ModelFreeOracle
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from mfal.mwal import mwal
@@ -153,25 +152,10 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
 
 
 def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
-    plant = point_mass(settings["mass"])
-    box = dict(state_box=settings["state_box"], control_box=settings["control_box"],
-               design=settings["design"])
-    if not settings.get("keep_next_in_box", False):
-        return auxiliary_transitions(plant, settings["dt"], samples, rng, **box)
-    # babbling confined to the box: draw in batches, keep transitions ending inside it
-    lo, hi = (np.asarray(b, float) for b in settings["state_box"])
-    kept, count = [], 0
-    for _ in range(100):
-        batch = auxiliary_transitions(plant, settings["dt"], 4 * samples, rng, **box)
-        inside = np.flatnonzero(np.all((batch.x_next >= lo) & (batch.x_next <= hi), axis=1))
-        kept.append(batch.subset(inside))
-        count += inside.size
-        if count >= samples:
-            break
-    else:
-        raise ValueError("state_box: too few transitions end inside the box; widen it")
-    return Transitions(*(np.concatenate([getattr(t, k) for t in kept])[:samples]
-                         for k in ("x", "u", "x_next")), settings["dt"])
+    return auxiliary_transitions(point_mass(settings["mass"]), settings["dt"], samples, rng,
+                                 state_box=settings["state_box"],
+                                 control_box=settings["control_box"], design=settings["design"],
+                                 keep_next_in_box=settings.get("keep_next_in_box", False))
 
 
 def check_settings(settings: dict) -> None:
