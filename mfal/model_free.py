@@ -49,7 +49,10 @@ class ModelFreeOracle:
     start_states : array (K, nx)
         The demonstrations' start states.
     horizon : int
-        Number of control steps ``N`` (of length ``transitions.dt``).
+        Number of control steps ``N`` (of length ``transitions.dt``).  It and
+        ``transitions.dt`` must be the demonstrations' (``N dt`` their duration): the
+        oracle sees only their start states, so it cannot check, and a mismatch values
+        another task (the LQR case at N = 3 instead of 2 learns (0.67, 0.33) for (0.8, 0.2)).
     control_bounds : (lo, hi)
         Box of the greedy step.
     ridge : float, optional
