@@ -37,7 +37,7 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
     for j, m in enumerate(methods):
         ax = axes[0, j]
         ax.axhspan(target - ball_deg, target + ball_deg, color="0.85",
-                   label=f"ball: {target:g} ± {ball_deg:.1f} deg")
+                   label=f"accuracy cost's quadratic zone: {target:g} ± {ball_deg:.1f} deg")
         first = trials.get(m, [{}])[0].get("curves", {}).get("plans", {}).get(plant)
         if first is not None:
             for k, q in enumerate(np.asarray(first)):
@@ -113,7 +113,8 @@ def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
         ax.errorbar(Ms, mean, yerr=[lower, std], marker="o", capsize=4, label="this toolkit")
         p_mean, p_sd = np.array(paper[key]), np.array(paper_sd[key])
         ax.errorbar([300, 600, 900], p_mean, yerr=[np.minimum(p_sd, 0.9 * p_mean), p_sd],
-                    fmt="s--", color="0.5", capsize=3, label="paper (mean, s.d.)")
+                    fmt="s--", color="0.5", capsize=3,
+                    label="paper (mean, s.d.; lower bars cut at 0.9 mean for the log axis)")
         refs = [f"{ref} {1e3 * summary['methods'][ref][key]['mean']:.1e}"
                 for ref in ("mb_correct", "mf_poly") if ref in summary["methods"]]
         if refs:

@@ -28,7 +28,7 @@ from ocp import quadratic_basis
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import lqr_figures
 from .plants import point_mass
-from .records import mwal_record
+from .records import capped_runs, mwal_record
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
@@ -212,13 +212,16 @@ def table(summary: dict) -> str:
              f"true weights {summary['true_weights']}", "",
              "Values are (mean ± s.d. over trials, population s.d.) x 1e-3; the paper's "
              "beside them; model-based methods are one seed-independent run.", "",
-             "| method | ‖v̂ − v*‖ | paper | ‖ŵ − w*‖ | paper | iterations |",
-             "|---|---|---|---|---|---|"]
+             "| method | ‖v̂ − v*‖ | paper | ‖ŵ − w*‖ | paper | iterations | runs at the "
+             "iteration cap |",
+             "|---|---|---|---|---|---|---|"]
     for name, entry in methods.items():
         pv, pw = PAPER_TABLE.get(name, ("", ""))
         it = entry.get("iterations", {}).get("mean")
         lines.append(f"| {name} | {_cell(entry, 'value_error')} | {pv} | "
-                     f"{_cell(entry, 'weight_error')} | {pw} | {it:.0f} |")
+                     f"{_cell(entry, 'weight_error')} | {pw} | {it:.0f} | "
+                     f"{capped_runs(entry)} |")
+    lines += ["", "A run at the iteration cap counts with its last iterate, not a fixed point."]
     return "\n".join(lines) + "\n"
 
 

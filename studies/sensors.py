@@ -240,8 +240,14 @@ def table_two_standard_errors(methods: dict) -> dict | None:
 def table(summary: dict) -> str:
     """Table II layout: learnt weights per channel combination, ours beside the paper's."""
     methods = summary["methods"]
+    basis = summary.get("settings", {}).get("model_free", {}).get("basis", "laplacian")
     lines = [f"# Sensor-placement study (Table II), {summary['trials']} trials, "
              f"seed {summary['seed']}, true weights {summary['true_weights']}", "",
+             "Mean ± s.d. over trials (no ± with one trial). The learner's value basis is "
+             + ("the paper's graph Laplacian." if basis == "laplacian" else
+                f"the study's `{basis}` (a state grid times (1, u, u u^T) of the whitened "
+                f"channels, greedy over recorded actions), not the paper's graph Laplacian."),
+             "",
              "| EMG signals | w1 | w2 | w3 | paper (w1, w2, w3) | runs on the simplex's edge | "
              "runs at the iteration cap | CV retries (3 channels) | MACCEPA hit error [deg] | "
              "MACCEPA impact velocity [rad/s] | MACCEPA effort |",
@@ -250,7 +256,10 @@ def table(summary: dict) -> str:
         if name not in methods:
             continue
         e = methods[name]
-        w = [f"{m:.2f} ± {s:.2f}" for m, s in zip(e["weights"]["mean"], e["weights"]["std"])]
+        n = sum(v is not None for v in e["weights"].get("values", [None, None]))
+        # one trial has no spread: "± 0.00" beside the paper's s.d. would read as agreement
+        w = [f"{m:.2f} ± {s:.2f}" if n != 1 else f"{m:.2f}"
+             for m, s in zip(e["weights"]["mean"], e["weights"]["std"])]
         lines.append(f"| ({name.replace('+', ', ')}) | " + " | ".join(w) +
                      f" | {PAPER[name]} | {edge_runs(e)} | {capped_runs(e)} | "
                      f"{e['cv_retries']['mean']:.1f} | "
@@ -269,7 +278,9 @@ def table(summary: dict) -> str:
         singles = ", ".join(f"{m} {cell(m)}" for m in ("u1", "u2", "u3"))
         lines += ["", f"Deviation from all three channels, max |mean w - mean w_(u1, u2, u3)| "
                       f"(Table II: pairs <= 0.05, u1 and u2 at least 2x the worst pair, u3 "
-                      f"close): pairs {pairs}; single channels {singles}."]
+                      f"close): pairs {pairs}; single channels {singles}. A run stopped at "
+                      f"the iteration cap counts with its last iterate (the column above "
+                      f"counts them): its weights may still be circling."]
         if any(np.isfinite(v) for v in se.values()):  # one trial has no standard error
             lines += ["", "± : standard error of the deviation over the trials (paired by "
                           "trial: every set learns from the same recordings)."]

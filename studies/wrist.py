@@ -228,6 +228,17 @@ def _fmt(entry: dict, key: str, digits: int = 3) -> str:
     return f"{m:.{digits}f} ± {s:.{digits}f}"
 
 
+def _mf_basis_note(summary: dict) -> str:
+    """Which value basis ``mf`` learned with, since the paper's bracket is its Laplacian's."""
+    basis = summary.get("settings", {}).get("model_free", {}).get("basis", "laplacian")
+    if basis == "laplacian":
+        return "mf uses the paper's graph-Laplacian value basis."
+    return (f"mf uses the study's `{basis}` value basis (a Gaussian state grid times "
+            f"(1, u, u u^T), with an exact box QP for the greedy step), not the paper's graph "
+            f"Laplacian, which is mf_laplacian here; the bracket beside mf is the paper's "
+            f"Laplacian result.")
+
+
 def table(summary: dict) -> str:
     """Fig. 3(a)'s table, ours beside the paper's, plus behaviour on both plants."""
     methods = summary["methods"]
@@ -240,7 +251,7 @@ def table(summary: dict) -> str:
              f"true weights {summary['true_weights']}", "",
              "Mean ± s.d. over trials (population s.d.; exact, mb_correct and mb_incorrect "
              "use no random data and run once); the paper's value in brackets (its task "
-             "scaling differs).",
+             "scaling differs).", "", _mf_basis_note(summary),
              "", head, rule]
     rows = [("weight error ‖ŵ − w*‖", "weight_error"), ("cost, human", "cost_human"),
             ("cost, MACCEPA", "cost_maccepa")]

@@ -42,3 +42,12 @@ def test_laplacian_weight_error_level(summary):
     assert np.all(np.isfinite(err))
     assert err.max() < 0.08
     assert err.mean() < 0.05
+
+
+def test_the_table_counts_runs_at_the_iteration_cap(summary):
+    from studies import lqr
+    text = lqr.table(summary)
+    assert "| iterations | runs at the iteration cap |" in text
+    converged = summary["methods"]["mb_correct"]["converged"]["values"]
+    row = next(line for line in text.splitlines() if line.startswith("| mb_correct |"))
+    assert row.endswith(f"| {sum(not c for c in converged)} / {len(converged)} |")
