@@ -234,7 +234,7 @@ class GraphLaplacian(ValueBasis):
             raise ValueError(f"k: must be an integer in [1, L-1] = [1, {L - 1}], got {k}")
         if not n <= L:
             raise ValueError(f"n_eigenvectors: must be an integer in [1, L={L}], got {n}")
-        repeats = L - len(np.unique(ref, axis=0))  # k copies of a node make its radius 0
+        repeats = L - len(np.unique(ref, axis=0))  # k + 1 copies: a k-th neighbour at 0
         duplicates = f"; reference has {repeats} duplicate point(s): remove them" * (repeats > 0)
         self.k, self.kernel_width, self.constant = k, kernel_width, constant
         self.reference = ref
@@ -250,7 +250,7 @@ class GraphLaplacian(ValueBasis):
             isolated = np.flatnonzero(self.degree <= 0)
             if duplicates and np.any(self.radius[isolated] == 0):
                 raise ValueError(f"reference: {isolated.size} node(s) have zero degree: "
-                                 f"{k} or more copies of a point put its k-th neighbour at "
+                                 f"more than {k} copies of a point put its k-th neighbour at "
                                  f"distance 0, where the shifted weights vanish{duplicates}")
             # the self-loop weight is 1 - exp(-r^2 / 2 s^2): zero only when s >> r
             raise ValueError(f"kernel_width: {isolated.size} node(s) have zero degree: "

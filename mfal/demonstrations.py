@@ -35,6 +35,13 @@ def check_array(name: str, value, ndim: int) -> np.ndarray:
     return arr
 
 
+def _scalar(value):
+    """A numeric 0-d array as its Python scalar (``np.array(0.5)`` is a number too)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "biuf":
+        return value.item()
+    return value
+
+
 def check_flag(name: str, value) -> bool:
     """``value`` as a bool: only True or False (``"no"`` would read as True)."""
     if not isinstance(value, (bool, np.bool_)):
@@ -46,6 +53,7 @@ def check_real(name: str, value, *, minimum: float | None = None, positive: bool
                ) -> float:
     """``value`` as a finite float (not a bool or a string), at least ``minimum`` or > 0
     with ``positive``; ValueError naming ``name`` otherwise."""
+    value = _scalar(value)
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
                                                                       np.floating)):
         raise ValueError(f"{name}: must be a number, got {value!r}")
@@ -60,6 +68,7 @@ def check_real(name: str, value, *, minimum: float | None = None, positive: bool
 def check_whole(name: str, value, minimum: int) -> int:
     """``value`` as an int >= ``minimum`` (an int or a whole float); ValueError naming
     ``name`` otherwise."""
+    value = _scalar(value)
     try:
         ok = (not isinstance(value, (bool, np.bool_, str, bytes)) and int(value) == value
               and value >= minimum)
@@ -242,10 +251,10 @@ class Transitions:
 def feature_expectations(demonstrations: Demonstrations, basis: CostBasis) -> np.ndarray:
     """The expert's value vector ``ve_i = mean_k xi_i(x^k, u^k)`` (eq. 5)."""
     if not isinstance(demonstrations, Demonstrations):
-        raise ValueError(f"demonstrations: expected mfal Demonstrations, got "
+        raise TypeError(f"demonstrations: expected mfal Demonstrations, got "
                          f"{type(demonstrations).__name__}")
     if not isinstance(basis, CostBasis):
-        raise ValueError(f"basis: expected an ocp.features.CostBasis (the cost features), got "
+        raise TypeError(f"basis: expected an ocp.features.CostBasis (the cost features), got "
                          f"{type(basis).__name__} {basis!r}"[:200])
     xi = basis.evaluate(demonstrations.x, demonstrations.u, demonstrations.dt)
     return xi.mean(axis=0)

@@ -160,6 +160,7 @@ class LSPIf:
         self.evaluation_projections, self._value_factors = (
             (self.projections, factors) if evaluation_ridge is None
             else self._factorise(float(evaluation_ridge))[::2])
+        self._value_inverses = None  # (A + ridge)^-1 per fold, for leverage
         self.cross_fit = bool(cross_fit)
         self.clip_values = check_flag("clip_values", basis.default_clip_values
                                       if clip_values is None else clip_values)
@@ -208,8 +209,12 @@ class LSPIf:
         (the largest over the folds): about ``size / M`` where the samples are, above 1
         where a value is extrapolated (it then moves more than one sample's target)."""
         phi = np.atleast_2d(np.asarray(features, float))
-        return np.max([np.einsum("pi,ip->p", phi, scipy.linalg.cho_solve(f, phi.T))
-                       for f in self._value_factors], axis=0)
+        if self._value_inverses is None:  # once: scipy's BLAS called inside the oracle's
+            # numpy loop made the two libraries' threads contend (the sensor study 1.8x slower)
+            self._value_inverses = [scipy.linalg.cho_solve(f, np.eye(self.basis.size))
+                                    for f in self._value_factors]
+        return np.max([np.einsum("pi,pi->p", phi @ inv, phi) for inv in self._value_inverses],
+                      axis=0)
 
     def solve(self, targets, fold: int = 0, projections: list | None = None) -> np.ndarray:
         """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.

@@ -103,7 +103,7 @@ class ModelFreeOracle:
         self.holdout = None
         if holdout is not None:
             if not isinstance(holdout, Transitions):
-                raise ValueError(f"holdout: must be Transitions, got {type(holdout).__name__}")
+                raise TypeError(f"holdout: expected Transitions, got {type(holdout).__name__}")
             if not np.isclose(holdout.dt, transitions.dt, rtol=1e-9, atol=0.0):
                 raise ValueError(f"holdout: dt {holdout.dt!r} differs from the transitions' "
                                  f"{transitions.dt!r}")

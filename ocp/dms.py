@@ -37,6 +37,8 @@ _INTEGER_IPOPT = ("max_iter", "print_level", "acceptable_iter", "max_soc", "max_
 def _check_ipopt_options(options: dict) -> None:
     """Refuse what CasADi would silently convert: booleans, and fractions for integers."""
     for name, value in options.items():
+        if isinstance(value, np.ndarray) and value.ndim == 0:  # np.array(50) is a number too
+            value = value.item()
         if isinstance(value, (bool, np.bool_)):
             raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "
                              f"(its switches take 'yes' or 'no')")

@@ -219,7 +219,8 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
     The compiled functions of each problem structure (plant, basis, dt, horizon, build
     options) stay loaded for the life of the process, as DMS's solvers do per thread:
     a sweep over many plant parameter values keeps one set per value (60 pendulums
-    solved by both solvers held 106 MB more).  Weights and ``x0`` are parameters, so MWAL and the studies reuse one.
+    solved by both solvers held 106 MB more).  Weights and ``x0`` are parameters, so
+    MWAL and the studies reuse one.
 
     Returns
     -------
@@ -301,6 +302,8 @@ def _check_build_options(options: dict) -> None:
     ``os.path``, and ``second_order``'s bool (1 is not True)."""
     for name in ("box_iterations", "box_line_search"):
         v = options.get(name, 1)
+        if isinstance(v, np.ndarray) and v.ndim == 0:  # np.array(4) is a number too
+            v = v.item()
         if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) \
                 or not (np.isfinite(v) and v >= 1 and v == int(v)):
             raise ValueError(f"{name}: must be a positive integer, got {v!r}")

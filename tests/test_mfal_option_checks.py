@@ -193,9 +193,9 @@ def test_zero_trajectories_are_refused_by_name():
 
 def test_feature_expectations_checks_its_arguments_by_name():
     demos = Demonstrations(np.zeros((2, 3, 2)), np.zeros((2, 2, 1)), 0.1)
-    with pytest.raises(ValueError, match=r"^basis: expected an ocp.features.CostBasis.*str"):
+    with pytest.raises(TypeError, match=r"^basis: expected an ocp.features.CostBasis.*str"):
         feature_expectations(demos, "quadratic")
-    with pytest.raises(ValueError, match=r"^demonstrations: expected mfal Demonstrations"):
+    with pytest.raises(TypeError, match=r"^demonstrations: expected mfal Demonstrations"):
         feature_expectations(np.zeros((2, 3, 2)), quadratic_basis())
     assert np.all(np.isfinite(feature_expectations(demos, quadratic_basis())))
 

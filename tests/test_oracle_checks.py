@@ -147,7 +147,7 @@ def test_a_holdout_dt_is_compared_up_to_rounding_and_a_mismatch_shows_both():
     slow = Transitions(held.x, held.u, held.x_next, 2 * DT)
     with pytest.raises(ValueError, match=r"holdout: dt 0.04 differs from the transitions' 0.02"):
         poly(data, holdout=slow)
-    with pytest.raises(ValueError, match=r"holdout: must be Transitions, got tuple"):
+    with pytest.raises(TypeError, match=r"holdout: expected Transitions, got tuple"):
         poly(data, holdout=(held.x, held.u, held.x_next))
 
 
@@ -158,3 +158,45 @@ def test_keep_next_in_box_keeps_transitions_that_end_inside():
     assert np.mean(np.any((halton(300).x_next < lo) | (halton(300).x_next > hi), axis=1)) > 0.05
     with pytest.raises(ValueError, match="keep_next_in_box: expected True or False, got 'yes'"):
         halton(10, keep_next_in_box="yes")
+
+
+@pytest.mark.parametrize("options", [{"cross_fit": True}, {"evaluation_ridge": 1e-3}])
+def test_start_leverage_is_the_largest_over_start_states_and_folds_for_lstdfs_ridge(options):
+    oracle = laplacian(halton(600, keep_next_in_box=True), **options)
+    oracle(W)
+    phi, lspi = oracle.last.policy.start_features, oracle.lspi
+    ridge = options.get("evaluation_ridge", lspi.ridge)
+    direct = []
+    for rows in lspi.fold_rows:
+        P = lspi.Phi[rows]
+        A = P.T @ P
+        penalty = np.full(A.shape[0], ridge * np.trace(A) / A.shape[0])
+        penalty[list(oracle.value_basis.unpenalised)] = 0.0
+        direct.append(np.einsum("pi,ip->p", phi, np.linalg.solve(A + np.diag(penalty), phi.T)))
+    direct = np.max(direct, axis=0)
+    np.testing.assert_allclose(lspi.leverage(phi), direct, rtol=1e-6)
+    assert oracle.last.diagnostics["start_leverage"] == pytest.approx(direct.max(), rel=1e-6)
+    assert direct.max() > np.median(direct)  # the start states differ: a max, not a mean
+
+
+def test_a_rank_deficient_fit_under_a_real_ridge_is_the_users_choice():
+    d = halton()
+    dup = Transitions(*(np.repeat(a[:5], 60, axis=0) for a in (d.x, d.u, d.x_next)), DT)
+    laplacian(dup, ridge=1e-5)(W)  # above the 1e-6 rounding level: accepted
+    with pytest.raises(ValueError, match="singular"):
+        laplacian(dup, ridge=1e-7)
+
+
+@pytest.mark.parametrize("option, value", [("ridge", np.array(1e-8)),
+                                           ("evaluation_ridge", np.array(1e-3))])
+def test_a_numeric_0d_array_is_a_number(option, value):
+    laplacian(halton(), **{option: value})(W)
+
+
+def test_numeric_0d_arrays_are_numbers_for_mwal_and_the_graph():
+    from mfal.mwal import mwal
+    GraphLaplacian(20, k=30, kernel_width=np.array(0.5), reference=50,
+                   rng=np.random.default_rng(0), scale=Z_BOX)
+    result = mwal(lambda w: np.asarray(w) * [2.0, 1.0], [1.0, 0.5], eta=np.array(0.5),
+                  tol=np.array(1e-6), max_iterations=np.array(20))
+    assert result.iterations >= 1

@@ -86,8 +86,26 @@ def test_unknown_ipopt_option_names_the_field():
         solve_dms(problem, foo=1)
 
 
+@pytest.mark.parametrize("option", __import__("ocp.dms", fromlist=["x"])._INTEGER_IPOPT)
+def test_every_integer_ipopt_option_refuses_a_fraction(option):
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    with pytest.raises(ValueError, match=f"ipopt_options: {option} must be an integer"):
+        solve_dms(problem, **{option: 2.5})
+
+
+def test_numeric_0d_arrays_are_numbers_for_ipopt_and_ilqg_and_nan_in_one_is_refused():
+    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 3)
+    assert solve_dms(problem, max_iter=np.array(50)).success
+    assert solve_ilqg(problem, box_iterations=np.array(4)).success
+    with pytest.raises(ValueError, match="ipopt_options: mu_init must be finite"):
+        solve_dms(problem, mu_init=np.array(np.nan))
+    with pytest.raises(ValueError, match="ipopt_options: max_iter=True; IPOPT has no boolean"):
+        solve_dms(problem, max_iter=np.array(True))
+
+
 @pytest.mark.parametrize("option, value, problem_text", [
     ("max_iter", 2.5, "max_iter must be an integer, got 2.5"),
+    ("max_iter", np.True_, "max_iter=np.True_; IPOPT has no boolean options"),
     ("max_iter", True, "max_iter=True; IPOPT has no boolean options"),
     ("print_level", "0", "print_level must be an integer"),
     ("acceptable_tol", False, "acceptable_tol=False; IPOPT has no boolean options"),

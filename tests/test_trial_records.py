@@ -112,3 +112,24 @@ def test_a_metric_missing_from_one_trial_counts_as_nan_and_mismatched_shapes_are
     with pytest.raises(ValueError, match=r"a: metric weights: the trials record values of "
                                          r"different shapes \(\[\(2,\), \(3,\)\]\); delete"):
         run(tmp_path)
+
+
+def test_a_seed_independent_method_reuses_its_record_under_another_seed(tmp_path):
+    study = Study("records", {}, {"a": _draw, "b": _draw}, ("a", "b"), seed_independent=("a",))
+    first = run_study(study, trials=2, out=tmp_path, jobs=1, progress=False, seed=0)
+    (tmp_path / "study.json").unlink()
+    (tmp_path / "trials" / "b").rename(tmp_path / "b-seed0")  # b depends on the seed
+    again = run_study(study, trials=2, out=tmp_path, jobs=1, progress=False, seed=5)
+    assert again["methods"]["a"]["x"]["values"] == first["methods"]["a"]["x"]["values"]
+    assert again["methods"]["b"]["x"]["values"] != first["methods"]["b"]["x"]["values"]
+
+
+def test_a_trial_whose_metrics_are_null_resumes_and_counts_as_nan(tmp_path):
+    # an oracle failure records NaN, which JSON writes as null
+    run(tmp_path)
+    path = tmp_path / "trials" / "a" / "0001.json"
+    rec = json.loads(path.read_text())
+    path.write_text(json.dumps({**rec, "metrics": {"x": None, "weights": [None, None]}}))
+    summary = run(tmp_path)
+    assert summary["methods"]["a"]["x"]["values"][1] is None
+    assert summary["methods"]["a"]["weights"]["mean"] == [0.5, 0.5]
