@@ -57,4 +57,4 @@ def maccepa(**params) -> Plant:
     )
     return Plant("maccepa", ca.vertcat(q, qdot, m1, m1dot, m2, m2dot), u, rhs,
                  ([-p.u1_max, 0.0], [p.u1_max, p.u2_max]),
-                 control_names=("u_equilibrium", "u_pretension"))
+                 control_names=("u_equilibrium", "u_pretension"), control_units=("rad", "rad"))

@@ -84,10 +84,13 @@ class Plant:
         ``lo <= hi`` must hold, with ``lo < inf`` and ``hi > -inf``.
     state_names, control_names : sequence of str, optional
         Defaults to the symbols' names.
+    control_units : sequence of str, optional
+        One unit per control, for plots (e.g. ``"rad"``, ``"N m"``, ``"-"`` for an
+        activation in [0, 1]); default none.
     """
 
     def __init__(self, name: str, state: ca.SX, control: ca.SX, rhs: ca.SX,
-                 control_bounds, state_names=None, control_names=None):
+                 control_bounds, state_names=None, control_names=None, control_units=None):
         for field, sym in (("state", state), ("control", control)):
             if not isinstance(sym, ca.SX) or not sym.is_column() or not sym.is_valid_input():
                 raise ValueError(f"{field}: must be a column casadi.SX of pure symbols")
@@ -115,6 +118,12 @@ class Plant:
         self.nx, self.nu = state.numel(), control.numel()
         self.state_names = _names(state_names, state, "state")
         self.control_names = _names(control_names, control, "control")
+        if control_units is not None and (isinstance(control_units, str) or not all(
+                isinstance(v, str) for v in control_units)):
+            raise ValueError(f"control_units: expected one string per control, got "
+                             f"{control_units!r}")
+        self.control_units = (("",) * control.numel() if control_units is None
+                              else _names(control_units, control, "control_unit"))
         try:
             lo, hi = (np.asarray(b, dtype=float) for b in control_bounds)
         except (TypeError, ValueError):  # None, a number, three items, strings

@@ -30,4 +30,5 @@ def point_mass(mass: float = 0.02, input_scale: float = 1.0) -> Plant:
         raise ValueError(f"input_scale: must be finite, got {input_scale}")
     q, qdot, u = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("u")
     rhs = ca.vertcat(qdot, input_scale * u / mass)
-    return Plant("point_mass", ca.vertcat(q, qdot), u, rhs, (-np.inf, np.inf))
+    return Plant("point_mass", ca.vertcat(q, qdot), u, rhs, (-np.inf, np.inf),
+                 control_units=("N",))

@@ -57,4 +57,4 @@ def wrist(damping_scale: float = 1.0, **params) -> Plant:
     torque = -ca.dot(A, tension)                     # eq. (14)
     rhs = ca.vertcat(qdot, (torque - p.friction * qdot) / p.inertia)
     return Plant("wrist", ca.vertcat(q, qdot), u, rhs, ([0.0, 0.0], [1.0, 1.0]),
-                 control_names=("u_flexor", "u_extensor"))
+                 control_names=("u_flexor", "u_extensor"), control_units=("-", "-"))

@@ -28,10 +28,12 @@ def plot_solution(problem, result, path, title: str | None = None) -> Path:
     ax.set_xlabel("time [s]")
     ax.set_title("state")
     ax = axes[1]
+    units = getattr(plant, "control_units", ("",) * plant.nu)
     for j, name in enumerate(plant.control_names):
-        ax.step(t[:-1], result.u[:, j], where="post", label=name)
+        label = f"{name} [{units[j]}]" if units[j] else name
+        ax.step(t[:-1], result.u[:, j], where="post", label=label)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("control (the plant's units)")
+    ax.set_ylabel(f"control [{units[0]}]" if units[0] and len(set(units)) == 1 else "control")
     ax.set_title("control")
     ax.legend(fontsize=8)
     ax = axes[2]

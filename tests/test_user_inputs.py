@@ -11,7 +11,7 @@ import pytest
 
 from models import Plant, maccepa, wrist
 from models.plant import function_name
-from ocp import OCP, CostBasis, hitting_basis, solve_dms, solve_ilqg
+from ocp import OCP, CostBasis, hitting_basis, quadratic_basis, solve_dms, solve_ilqg
 
 W = [0.6, 0.02, 0.38]
 
@@ -167,3 +167,27 @@ def test_the_c_loops_log_equals_the_python_loops_list():
 def test_boolean_build_options_are_not_taken_as_truthy(option):
     with pytest.raises(ValueError, match=f"{option}: expected True or False, got 'yes'"):
         solve_ilqg(problem(), **{option: "yes"})
+
+
+def test_control_units_label_the_plots_and_are_checked(tmp_path, monkeypatch):
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from models import point_mass
+    from studies.report import plot_solution
+    assert wrist().control_units == ("-", "-") and maccepa().control_units == ("rad", "rad")
+    assert point_mass().control_units == ("N",)
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    assert Plant("p", x, u, -x + u, (-1, 1)).control_units == ("",)
+    with pytest.raises(ValueError, match="control_units: expected one string per control"):
+        Plant("p", x, u, -x + u, (-1, 1), control_units="N")
+    with pytest.raises(ValueError, match="control_unit_names: expected 1 names, got 2"):
+        Plant("p", x, u, -x + u, (-1, 1), control_units=("N", "m"))
+    labels = []
+    save = Figure.savefig
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: (
+        labels.append(fig.axes[1].get_ylabel()), save(fig, *a, **k))[1])
+    problem = OCP(point_mass(), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 5)
+    assert plot_solution(problem, solve_ilqg(problem), tmp_path / "s.png").exists()
+    assert labels == ["control [N]"]
