@@ -46,8 +46,11 @@ SETTINGS = {
     "incorrect_input_scale": 0.8,
     "solver": "ilqg",
     "solver_options": {},
-    # ranges ~ v*(w*) = (3.70, 0.59)
-    "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6]},
+    # ranges ~ v*(w*) = (3.70, 0.59).  cycle_tol as in the wrist and sensor studies: a
+    # Laplacian run that circles within 1e-3 stops (50 trials: capped runs 23 / 18 / 16 ->
+    # 11 / 8 / 8 at M = 300 / 600 / 900, the study 6 min 11 s -> 3 min 22 s, weight errors
+    # equal to 4 digits); the exact methods converge by tol before any cycle
+    "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6], "cycle_tol": 1e-3},
     # auxiliary data: spread over this box, 1.15 x the extent of the optimal paths at w*
     # (|qdot| <= 5.8, |u| <= 5.8), keeping only transitions whose x_next stays in it
     # (outside, LSTDf extrapolates Q: +28x state-feature error with the old box)
