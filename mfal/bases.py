@@ -23,7 +23,7 @@ import scipy.sparse.linalg
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from .demonstrations import check_flag, check_real, check_whole
+from .demonstrations import check_flag, check_numbers, check_real, check_whole
 
 __all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasis",
            "control_quadratics"]
@@ -31,20 +31,8 @@ __all__ = ["GraphLaplacian", "Polynomial", "QuadraticInU", "Stacked", "ValueBasi
 MIN_NYSTROM_EIGENVALUE = 1e-5  # 1/mu amplifies rounding; beyond 1e5 it reaches 1e-11
 
 
-def _as_floats(name: str, value) -> np.ndarray:
-    """``np.asarray(value, float)``, but strings, bools and non-numbers are a ValueError
-    naming ``name`` (numpy would read ``"1"`` and ``True`` as numbers)."""
-    try:
-        arr = np.asarray(value)
-        if arr.dtype.kind in "bUSV":
-            raise TypeError
-        return np.asarray(arr, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected numbers, got {value!r}"[:300]) from None
-
-
 def _check_rows(name: str, value, width: int | None = None) -> np.ndarray:
-    arr = _as_floats(name, value)
+    arr = check_numbers(name, value)
     if arr.ndim != 2:
         raise ValueError(f"{name}: expected a 2-D array (M, dim), got shape {arr.shape}")
     if width is not None and arr.shape[1] != width:
@@ -60,7 +48,7 @@ def _check_scale(scale, n: int | None) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = scale
     except (TypeError, ValueError):
         raise ValueError("scale: expected a pair (lo, hi) of per-dimension bounds") from None
-    lo, hi = np.atleast_1d(_as_floats("scale", lo)), np.atleast_1d(_as_floats("scale", hi))
+    lo, hi = np.atleast_1d(check_numbers("scale", lo)), np.atleast_1d(check_numbers("scale", hi))
     if n is not None:
         if lo.ndim != 1 or hi.ndim != 1 or lo.size not in (1, n) or hi.size not in (1, n):
             raise ValueError(f"scale: expected lo and hi of length {n} (or scalars), got "
@@ -220,11 +208,8 @@ class GraphLaplacian(ValueBasis):
         k = check_whole("k", k, 1)
         kernel_width = check_real("kernel_width", kernel_width, positive=True)
         if np.ndim(reference) == 0:
-            try:
-                L = check_whole("reference", reference, 2)
-            except ValueError:
-                raise ValueError(f"reference: a sample count must be an integer >= 2, "
-                                 f"got {reference!r}") from None
+            L = check_whole("reference", reference, 2,
+                            need="a sample count must be an integer >= 2")
             if rng is None:
                 raise ValueError("rng: a numpy Generator is needed to draw reference samples")
             reference = rng.uniform(self.lower, self.upper, size=(L, self.n_inputs))

@@ -17,7 +17,8 @@ import numpy as np
 from ocp.features import CostBasis
 
 __all__ = ["Demonstrations", "Transitions", "feature_expectations",
-           "load_demonstrations", "check_array", "check_flag", "check_real", "check_whole"]
+           "load_demonstrations", "check_array", "check_flag", "check_numbers", "check_real",
+           "check_whole"]
 
 
 def check_array(name: str, value, ndim: int) -> np.ndarray:
@@ -49,25 +50,38 @@ def check_flag(name: str, value) -> bool:
     return bool(value)
 
 
-def check_real(name: str, value, *, minimum: float | None = None, positive: bool = False
-               ) -> float:
+def check_real(name: str, value, *, minimum: float | None = None, positive: bool = False,
+               need: str | None = None) -> float:
     """``value`` as a finite float (not a bool or a string), at least ``minimum`` or > 0
-    with ``positive``; ValueError naming ``name`` otherwise."""
+    with ``positive``; ValueError naming ``name`` otherwise (``need``, e.g. ``"must be a
+    positive number of seconds"``, words both failures alike)."""
     value = _scalar(value)
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
                                                                       np.floating)):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
+        raise ValueError(f"{name}: {need or 'must be a number'}, got {value!r}")
     v = float(value)
     if not np.isfinite(v) or (positive and not v > 0) or (minimum is not None and v < minimum):
-        need = "positive and finite" if positive else (
-            f"finite and >= {minimum}" if minimum is not None else "finite")
-        raise ValueError(f"{name}: must be {need}, got {value!r}")
+        need = need or "must be " + ("positive and finite" if positive else (
+            f"finite and >= {minimum}" if minimum is not None else "finite"))
+        raise ValueError(f"{name}: {need}, got {value!r}")
     return v
 
 
-def check_whole(name: str, value, minimum: int) -> int:
+def check_numbers(name: str, value) -> np.ndarray:
+    """``value`` as a float array, or a ValueError naming ``name`` (numpy would read
+    ``"1"`` and ``True`` as numbers; they are not here)."""
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "bUSV":
+            raise TypeError
+        return np.asarray(arr, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {value!r}"[:300]) from None
+
+
+def check_whole(name: str, value, minimum: int, need: str | None = None) -> int:
     """``value`` as an int >= ``minimum`` (an int or a whole float); ValueError naming
-    ``name`` otherwise."""
+    ``name`` otherwise (``need`` words it, e.g. ``"must be a positive integer"``)."""
     value = _scalar(value)
     try:
         ok = (not isinstance(value, (bool, np.bool_, str, bytes)) and int(value) == value
@@ -75,18 +89,14 @@ def check_whole(name: str, value, minimum: int) -> int:
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
-        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+        raise ValueError(f"{name}: {need or f'must be an integer >= {minimum}'}, got {value!r}")
     return int(value)
 
 
 def _check_dt(dt) -> float:
     """The control period: a positive finite number of seconds (not a bool or a string)."""
-    if isinstance(dt, np.ndarray) and dt.shape == () and dt.dtype.kind in "iuf":
-        dt = dt.item()  # a 0-d array, e.g. an .npz entry
-    try:
-        return check_real("dt", dt, positive=True)
-    except ValueError:
-        raise ValueError(f"dt: must be a positive finite number (seconds), got {dt!r}") from None
+    return check_real("dt", dt, positive=True,
+                      need="must be a positive finite number (seconds)")
 
 
 @dataclass(frozen=True, eq=False)

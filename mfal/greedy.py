@@ -23,11 +23,8 @@ def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
         raise ValueError("control_bounds: a candidate search needs finite control bounds")
-    try:
-        points_per_dim = check_whole("candidates", points_per_dim, 2)
-    except ValueError:
-        raise ValueError(f"candidates: points per dimension must be an integer >= 2, "
-                         f"got {points_per_dim!r}") from None
+    points_per_dim = check_whole("candidates", points_per_dim, 2,
+                                 need="points per dimension must be an integer >= 2")
     axes = [np.linspace(a, b, points_per_dim) for a, b in zip(lower, upper)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lower.size)
 
@@ -252,12 +249,9 @@ class GreedyStep:
                 raise ValueError(f"closed_form: {type(basis).__name__} has no quadratic form "
                                  f"in u; use the candidate search (closed_form=False)")
         if np.ndim(candidates) == 0:
-            try:
-                candidates = check_whole("candidates", candidates, 2)
-            except ValueError:
-                raise ValueError(f"candidates: must be an integer >= 2 (grid points per "
-                                 f"control) or an array (C, nu) of actions, got "
-                                 f"{candidates!r}") from None
+            candidates = check_whole("candidates", candidates, 2,
+                                     need="must be an integer >= 2 (grid points per control) "
+                                          "or an array (C, nu) of actions")
         else:
             candidates = _check_rows("candidates", candidates, self.nu)
             if len(candidates) == 0:
@@ -265,10 +259,7 @@ class GreedyStep:
             if np.any(candidates < self.lower) or np.any(candidates > self.upper):
                 raise ValueError("candidates: every candidate action must lie in the "
                                  "control box")
-        try:
-            refine = check_whole("refine", refine, 0)
-        except ValueError:
-            raise ValueError(f"refine: must be a non-negative integer, got {refine!r}") from None
+        refine = check_whole("refine", refine, 0, need="must be a non-negative integer")
         if support_radius is not None:
             support_radius = check_real("support_radius", support_radius, positive=True)
             if self.closed_form:

@@ -20,7 +20,6 @@ states, so their candidate features are computed once in the constructor.
 
 from __future__ import annotations
 
-
 import numpy as np
 import scipy.linalg
 

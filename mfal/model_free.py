@@ -137,8 +137,7 @@ class ModelFreeOracle:
         """
         w = self._check_weights(weights)
         policy = self.lspi.optimise(self.running_costs @ w, self.terminal_costs @ w)
-        start_values, _ = self.lspi.evaluate(policy, self.running_costs,
-                                                 self.terminal_costs)
+        start_values, _ = self.lspi.evaluate(policy, self.running_costs, self.terminal_costs)
         v = start_values.mean(axis=0)
         diag = {"condition_number": self.condition_number,
                 "fit_residual": policy.info["fit_residual"],

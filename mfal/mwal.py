@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from .demonstrations import check_flag, check_real, check_whole
+from .demonstrations import check_flag, check_numbers, check_real, check_whole
 
 __all__ = ["mwal", "MWALResult", "simplex_weights", "BOUNDARY"]
 
@@ -102,25 +102,13 @@ def simplex_weights(weights, n: int, *, name: str = "weights",
     MWAL learns weights on the simplex, so ``(1, 0.06, 0.94)`` and
     ``(0.5, 0.03, 0.47)`` are the same cost and must give the same weight error.
     """
-    w = _numbers(name, weights)
+    w = check_numbers(name, weights).ravel()
     if w.size != n:
         raise ValueError(f"{name}: expected {n} weights, got {w.size}")
     if not np.all(np.isfinite(w)) or (w <= 0 if positive else w < 0).any() or w.sum() <= 0:
         kind = "positive" if positive else "non-negative, not all zero"
         raise ValueError(f"{name}: need finite {kind} weights, got {w.tolist()}")
     return w / w.sum()
-
-
-def _numbers(name: str, value) -> np.ndarray:
-    """``value`` as a flat float array, or a ValueError naming ``name`` (strings and
-    bools are not numbers here)."""
-    try:
-        arr = np.asarray(value)
-        if arr.dtype.kind in "bUSV":
-            raise TypeError
-        return np.asarray(arr, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected numbers, got {value!r}"[:300]) from None
 
 
 def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 200,
@@ -176,13 +164,13 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     if callback is not None and not callable(callback):
         raise ValueError(f"callback: expected a callable (k, w, v) or None, got "
                          f"{type(callback).__name__}")
-    ve = _numbers("expert_values", expert_values)
+    ve = check_numbers("expert_values", expert_values).ravel()
     n = ve.size
     if n == 0:
         raise ValueError("expert_values: empty (need one value per cost feature)")
     if not np.all(np.isfinite(ve)):
         raise ValueError("expert_values: contains NaN or inf")
-    ranges = np.ones(n) if ranges is None else _numbers("ranges", ranges)
+    ranges = np.ones(n) if ranges is None else check_numbers("ranges", ranges).ravel()
     if ranges.size != n or not np.all(np.isfinite(ranges) & (ranges > 0)):
         raise ValueError(f"ranges: need {n} positive finite scales, got {ranges}")
     eta = check_real("eta", eta, positive=True)

@@ -32,7 +32,6 @@ class GreedyPolicy:
     info: dict = field(default_factory=dict)
 
 
-
 def check_policy(lspi, policy: GreedyPolicy) -> None:
     """Refuse a policy made for another horizon, other samples or other start states."""
     if not isinstance(policy, GreedyPolicy):

@@ -48,11 +48,12 @@ class Polynomial(ValueBasis):
             raise ValueError(f"nx, nu: need integers nx >= 1 and nu >= 0, got {nx!r}, {nu!r}")
         nx, nu = int(nx), int(nu)
         if max_u_degree is not None:
-            max_u_degree = _whole("max_u_degree", max_u_degree, 0, "non-negative")
+            max_u_degree = check_whole("max_u_degree", max_u_degree, 0,
+                                       need="must be a non-negative integer")
         if (monomials is None) == (degree is None):
             raise ValueError("Polynomial: give exactly one of monomials or degree")
         if monomials is None:
-            degree = _whole("degree", degree, 1, "positive")
+            degree = check_whole("degree", degree, 1, need="must be a positive integer")
             cap = degree if max_u_degree is None else max_u_degree
             monomials = [e for d in range(degree + 1)
                          for e in _exponents(nx + nu, d) if sum(e[nx:]) <= cap]
@@ -106,14 +107,6 @@ class Polynomial(ValueBasis):
         Hu, gu, cu = control_quadratics(monomials, a, b)
         return QuadraticInU(xpart[:, :, None, None] * Hu[None], xpart[:, :, None] * gu[None],
                             xpart * cu[None])
-
-
-def _whole(name: str, value, minimum: int, words: str) -> int:
-    """:func:`check_whole`, in this module's words ("must be a positive integer")."""
-    try:
-        return check_whole(name, value, minimum)
-    except ValueError:
-        raise ValueError(f"{name}: must be a {words} integer, got {value!r}") from None
 
 
 def _exponents(n: int, d: int):

@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from .ilqg_gcc import build_library, default_cache_dir, gcc_failure, generated_code
-from .problem import OCP, OCPResult, check_problem, initial_controls
+from .problem import OCP, OCPResult, check_problem, initial_controls, scalar
 
 __all__ = ["solve_dms"]
 
@@ -37,8 +37,7 @@ _INTEGER_IPOPT = ("max_iter", "print_level", "acceptable_iter", "max_soc", "max_
 def _check_ipopt_options(options: dict) -> None:
     """Refuse what CasADi would silently convert: booleans, and fractions for integers."""
     for name, value in options.items():
-        if isinstance(value, np.ndarray) and value.ndim == 0:  # np.array(50) is a number too
-            value = value.item()
+        value = scalar(value)
         if isinstance(value, (bool, np.bool_)):
             raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "
                              f"(its switches take 'yes' or 'no')")

@@ -110,7 +110,7 @@ from .ilqg_build import build_ilqg
 from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
 from .ilqg_loop import Workspace, run_loop, workspace
 from .ilqg_native import native_loop, pack_options, run_native
-from .problem import OCP, OCPResult, check_problem, initial_controls
+from .problem import OCP, OCPResult, check_problem, initial_controls, scalar
 
 __all__ = ["solve_ilqg"]
 
@@ -301,9 +301,7 @@ def _check_build_options(options: dict) -> None:
     """The checks of :func:`ocp.ilqg_build.build_ilqg` that it leaves to ``int()`` and
     ``os.path``, and ``second_order``'s bool (1 is not True)."""
     for name in ("box_iterations", "box_line_search"):
-        v = options.get(name, 1)
-        if isinstance(v, np.ndarray) and v.ndim == 0:  # np.array(4) is a number too
-            v = v.item()
+        v = scalar(options.get(name, 1))
         if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) \
                 or not (np.isfinite(v) and v >= 1 and v == int(v)):
             raise ValueError(f"{name}: must be a positive integer, got {v!r}")

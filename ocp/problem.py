@@ -176,6 +176,11 @@ def _numbers(name: str, value, shape: str) -> np.ndarray:
     return arr
 
 
+def scalar(value):
+    """A 0-d array as its Python scalar, for option checks (``np.array(50)`` is a number)."""
+    return value.item() if isinstance(value, np.ndarray) and value.ndim == 0 else value
+
+
 def check_problem(problem) -> None:
     """A ``TypeError`` naming ``problem`` unless it is an :class:`OCP` (for the solvers)."""
     if not isinstance(problem, OCP):
