@@ -160,7 +160,7 @@ class LSPIf:
             (self.projections, factors) if evaluation_ridge is None
             else self._factorise(float(evaluation_ridge))[::2])
         self._value_inverses = None  # (A + ridge)^-1 per fold, for leverage
-        self.cross_fit = bool(cross_fit)
+        self.cross_fit = cross_fit
         self.clip_values = check_flag("clip_values", basis.default_clip_values
                                       if clip_values is None else clip_values)
         self.ridge = ridge

@@ -74,16 +74,16 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
         unfiltered transitions end there (weight error 0.27-0.36 without the filter,
         0.005-0.018 with it, seeds 0-2 at M = 300).
     """
+    if int(samples) != samples or samples < 1:
+        raise ValueError(f"samples: must be a positive integer, got {samples}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
     if not isinstance(keep_next_in_box, (bool, np.bool_)):
         raise ValueError(f"keep_next_in_box: expected True or False, got {keep_next_in_box!r}")
     if keep_next_in_box:
         return _kept_in_box(plant, dt, samples, rng, state_box=state_box,
                             control_box=control_box, method=method, substeps=substeps,
                             design=design)
-    if int(samples) != samples or samples < 1:
-        raise ValueError(f"samples: must be a positive integer, got {samples}")
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
     xlo, xhi = _box("state_box", state_box, plant.nx)
     ulo, uhi = _box("control_box", plant.control_bounds if control_box is None else control_box,
                     plant.nu)
@@ -103,8 +103,6 @@ def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.
 def _kept_in_box(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
                  state_box, **options) -> Transitions:
     """``samples`` transitions that end inside ``state_box``, from batches of 4 ``samples``."""
-    if int(samples) != samples or samples < 1:  # before 4 * samples makes 2.5 a 10
-        raise ValueError(f"samples: must be a positive integer, got {samples}")
     lo, hi = _box("state_box", state_box, plant.nx)
     kept, count = [], 0
     for _ in range(100):

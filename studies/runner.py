@@ -177,7 +177,7 @@ def _client(scheduler: str):
         raise ValueError(f"scheduler: cannot connect to {scheduler}: {err}") from err
 
 
-def _differences(stored, wanted, prefix: str = "", limit: int = 3) -> str:
+def _differences(stored, wanted, limit: int = 3) -> str:
     """Where two study identities differ: ``"seed: 0 there, 5 here"``, at most ``limit``."""
     found = []
 
@@ -188,7 +188,7 @@ def _differences(stored, wanted, prefix: str = "", limit: int = 3) -> str:
         elif a != b:
             found.append(f"{name.rstrip('.')}: {a!r} there, {b!r} here")
 
-    walk(stored, wanted, prefix)
+    walk(stored, wanted, "")
     more = f"; and {len(found) - limit} more" if len(found) > limit else ""
     return "; ".join(found[:limit]) + more
 
