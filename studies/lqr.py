@@ -53,7 +53,7 @@ SETTINGS = {
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6], "cycle_tol": 1e-3},
     # auxiliary data: spread over this box, 1.15 x the extent of the optimal paths at w*
     # (|qdot| <= 5.8, |u| <= 5.8), keeping only transitions whose x_next stays in it
-    # (outside, LSTDf extrapolates Q: +28x state-feature error with the old box)
+    # (outside, LSTDf extrapolates Q: the state feature 35x too large with the old box)
     "state_box": [[-3.5, -6.7], [3.5, 6.7]],
     "control_box": [[-6.7], [6.7]],
     "keep_next_in_box": True,
@@ -62,10 +62,10 @@ SETTINGS = {
     "design": "halton",
     "poly_samples": 6,
     # graph scaled by a box 3x the sampling box: nodes beyond the data keep the fit
-    # away from the eigenvectors' boundary behaviour (measured: state error -1.04 -> -0.26).
+    # away from the eigenvectors' boundary behaviour (measured: state error -0.72 -> -0.13).
     # k = L - 1 (every node linked: a full Gaussian graph) and 100 eigenvectors: a unit
     # move of u_0 from its optimum changes Q_0 by 7e-4 of its range, below what the sparse
-    # k = 30 graph's 20 vectors fit (weight error 0.26-0.28 at every M; now, 50 trials:
+    # k = 30 graph's 20 vectors fit (weight error 0.27-0.38 at M = 300-900; now, 50 trials:
     # 0.031 / 0.015 / 0.016 at M = 300 / 600 / 900 with independent draws, 0.023 / 0.012 / 0.009
     # with the Halton design).  benchmarks/results/lqr_laplacian_density.md
     "laplacian": {"reference": 125, "n_eigenvectors": 100, "k": 124, "kernel_width": 0.5,

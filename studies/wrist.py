@@ -89,7 +89,7 @@ SETTINGS = {
     # auxiliary data: M (x, u) in this box, one step of the true wrist each; it covers the
     # expert's wind-up to q = -1.38 rad and the hit at 27 rad/s.  A scrambled Halton design
     # spreads them more evenly than independent draws: MF weight error 0.063 against 0.099
-    # (50 trials; benchmarks/results/wrist_mf_structure.md, part F)
+    # (50 trials; benchmarks/results/wrist_mf_structure.md, the headline rows)
     "auxiliary": {"samples": 600, "state_box": [[-1.6, -10.0], [1.0, 35.0]],
                   "design": "halton"},
     # a 6 x 6 state grid for the value part, a coarser 4 x 3 (q x qdot) one for the terms in
