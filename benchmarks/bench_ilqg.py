@@ -193,8 +193,8 @@ def bench_crocoddyl():
 
 
 def bench_scaling():
-    out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting, q0 = -20 deg, default "
-        "compiled C)\n")
+    out("\n## (c) Time per ILQG iteration vs horizon (wrist hitting at the notes' scaling, "
+        "q0 = -20 deg, dt = 0.5 s / N, default compiled C)\n")
     out("`marginal` = (solve of up to 30 iterations - solve of 1) / (the difference in "
         "iterations): the per-solve overhead (the first rollout, set-up, the result) taken "
         "out; `mean` = solve / iterations.\n")
@@ -220,7 +220,8 @@ def bench_scaling():
 
 
 def bench_warm():
-    out("\n## (d) Warm vs cold starts along nearby weight vectors (wrist, q0 = 0, compiled C)\n")
+    out("\n## (d) Warm vs cold starts along nearby weight vectors (wrist at the notes' "
+        "scaling, q0 = 0, compiled C)\n")
     plant = wrist()
     rng = np.random.default_rng(1)
     weights = [W_HIT]
@@ -247,7 +248,8 @@ def bench_warm():
 
 
 def bench_ablation():
-    out("\n## (e) Ablation on MACCEPA (compiled C, 5 starts): node-wise shift vs failing passes\n")
+    out("\n## (e) Ablation on MACCEPA at the notes' scaling (compiled C, 5 starts): node-wise "
+        "shift vs failing passes\n")
     out("| q0 [deg] | it (shift) | it (no shift) | failed passes (no shift) | "
         "[ms] shift | [ms] no shift |")
     out("|---|---|---|---|---|---|")

@@ -122,32 +122,37 @@ def main() -> None:
     out += ["# Recording pipeline (issue 8)", "",
             f"Simulated experiment ({len(demos)} demonstration trials, "
             f"{sum(r.n_samples for r in babbling)} babbling samples in {len(babbling)} bursts, "
-            f"500 Hz, channels u1..u3); `python benchmarks/bench_recordings.py`, medians of "
+            f"{s.sample_rate:g} Hz, channels {', '.join(sensor.names)}); "
+            f"`python benchmarks/bench_recordings.py`, medians of "
             f"{REPEATS} runs on a shared 2-core machine.", "",
-            "## Speed (target: a few seconds for 15 trials + 15,000 babbling samples)", "",
+            f"## Speed (target: a few seconds for {len(demos)} trials + "
+            f"{s.babbling_samples:,} babbling samples)", "",
             "| step | median [ms] |", "|---|---|",
-            f"| load 20 CSV files (validated) | {t_load * 1e3:.1f} |",
-            f"| 15 trials -> 5 mean demonstrations | {t_demo * 1e3:.1f} |",
-            f"| 15,000 samples -> {tr.M} transitions | {t_trans * 1e3:.1f} |",
+            f"| load {len(recs)} CSV files (validated) | {t_load * 1e3:.1f} |",
+            f"| {len(demos)} trials -> {len(s.starts_deg)} mean demonstrations | "
+            f"{t_demo * 1e3:.1f} |",
+            f"| {s.babbling_samples:,} samples -> {tr.M} transitions | {t_trans * 1e3:.1f} |",
             f"| grid subsample 900 + 200 | {t_grid * 1e3:.1f} |",
             f"| kd-tree thinning 900 + 200 (median of 3) | {t_kd * 1e3:.1f} |",
             f"| peer: `rng.choice` 1100 | {t_rand * 1e3:.2f} |",
             f"| **whole pipeline** (demos + transitions + grid split) | **{t_total * 1e3:.1f}** |",
             f"| peer: bare `sosfiltfilt` over the same arrays | {t_bare * 1e3:.1f} |", "",
             f"Pipeline / bare filtering: {t_total / t_bare:.1f}x.  Writing the simulated "
-            f"files (15 DMS solves, simulation, CSV) took {t_write:.1f} s once.", "",
-            "## Accuracy against the executed plans (15 trials)", "",
+            f"files ({len(demos)} DMS solves, simulation, CSV) took {t_write:.1f} s once.", "",
+            f"## Accuracy against the executed plans ({len(demos)} trials)", "",
             "Each trial is compared with the DMS plan re-solved from its recorded start angle "
-            "(defaults: `Smoothing()` = 50 Hz, order 4, quadratic edges; impact by deceleration; "
-            "angle noise 0.1 deg; EMG noise 0.02).", "",
+            f"(defaults: `Smoothing()` = {smoothing.angle_cutoff:g} Hz, order {smoothing.order}, "
+            f"{smoothing.edge} edges; impact by deceleration; angle noise "
+            f"{s.angle_noise_deg:g} deg; EMG noise {', '.join(f'{v:g}' for v in sensor.noise_std)}"
+            ").", "",
             "| quantity | median | max |", "|---|---|---|"]
     names = ["impact time error [ms]", "max angle error [deg]", "impact velocity error [rad/s]",
              "velocity RMS error [rad/s]", "EMG (u1..u3) RMS error vs clean sensor"]
     for name, col in zip(names, acc.T):
         out.append(f"| {name} | {np.median(col):.3f} | {col.max():.3f} |")
-    out += ["", f"Mean demonstrations (3 trials averaged) against the mean of their plans, "
-            f"worst of the 5 starts: angle {mean_acc[:, 0].max():.3f} deg, impact velocity "
-            f"{mean_acc[:, 1].max():.3f} rad/s (of about 24 rad/s)."]
+    out += ["", f"Mean demonstrations ({s.trials_per_start} trials averaged) against the mean "
+            f"of their plans, worst of the {len(s.starts_deg)} starts: angle "
+            f"{mean_acc[:, 0].max():.3f} deg, impact velocity {mean_acc[:, 1].max():.3f} rad/s."]
     out += ["", "## Coverage of the 900 + 200 subsample (5-D scaled (q, qdot, u1, u2, u3), "
             "4 bins per dimension)", "",
             "| method | occupied cells | most points in one cell | cell-count CV |",

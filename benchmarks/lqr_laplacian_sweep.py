@@ -172,7 +172,7 @@ def label(c: dict) -> str:
 
 
 CONFIGS = [
-    config(),                                                     # the study as committed
+    config(),                                     # the previous study settings (m = 0.01, wide box)
     config(f=1.15),                                               # tight box, m = 0.01
     config(f=1.15, reject=True),
     config(mass=0.02, f=1.15, reject=True),
@@ -211,18 +211,24 @@ def density_rows(seeds, mwal_seeds) -> list[str]:
     return lines
 
 
+# the results file's hand-written findings start here; a re-run keeps them after its tables
+HAND = "(Below: written by hand"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 seeds, fewer MWAL runs")
     ap.add_argument("--out", default=None, help="default: benchmarks/results/lqr_laplacian.md, "
-                    "with --density lqr_laplacian_density.md")
+                    "with --density lqr_laplacian_density.md; with --quick *_quick.md, so "
+                    "that a quick run leaves the kept tables")
     ap.add_argument("--density", action="store_true",
                     help="only the graph-density section (k, eigenvectors, M)")
     args = ap.parse_args()
     seeds = range(2 if args.quick else 4)
     start = time.perf_counter()
+    tail = "_quick.md" if args.quick else ".md"
     if args.density:
-        out = Path(args.out or "benchmarks/results/lqr_laplacian_density.md")
+        out = Path(args.out or f"benchmarks/results/lqr_laplacian_density{tail}")
         lines = ["# Graph-Laplacian MF-MWAL on the LQR case: graph density", "",
                  f"`python benchmarks/lqr_laplacian_sweep.py --density"
                  f"{' --quick' if args.quick else ''}`, diagnostics over seeds {list(seeds)} "
@@ -235,7 +241,7 @@ def main() -> None:
         out.write_text("\n".join(lines))
         print(f"wrote {out}")
         return
-    args.out = args.out or "benchmarks/results/lqr_laplacian.md"
+    args.out = args.out or f"benchmarks/results/lqr_laplacian{tail}"
     lines = ["# Graph-Laplacian model-free MWAL on the LQR case: diagnosis", "",
              f"`python benchmarks/lqr_laplacian_sweep.py{' --quick' if args.quick else ''}`, "
              f"seeds {list(seeds)}, M = 300, w* = {W_STAR.tolist()}.  Relative errors "
@@ -270,8 +276,11 @@ def main() -> None:
                      f"{np.round(e, 3).tolist()} | {e.mean():.3f} |")
         print(lines[-1], flush=True)
     lines += ["", f"Total time {time.perf_counter() - start:.0f} s.", ""]
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(lines))
+    out = Path(args.out)
+    if out.exists() and HAND in out.read_text():  # the findings written by hand stay
+        lines += [HAND + out.read_text().split(HAND, 1)[1]]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
 
 

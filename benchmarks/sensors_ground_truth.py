@@ -29,7 +29,6 @@ from models import wrist  # noqa: E402
 from ocp import OCP, solve_dms  # noqa: E402
 from studies import sensors as S  # noqa: E402
 from studies.mf_setup import model_free_oracle  # noqa: E402
-from studies.recordings_sim import SensorModel  # noqa: E402
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 2
 CHANNELS = ("u1", "u2")
@@ -37,7 +36,7 @@ GRIDS = {"6 x 6": 6, "10 x 5": [10, 5], "14 x 5 (default)": [14, 5]}
 
 
 def trial(seed: int, settings: dict) -> dict:
-    sensor = SensorModel()
+    sensor = S._sensor(settings.get("sensor", {}))  # the study's, as its recordings use
     G = (np.asarray(sensor.mixing) * np.asarray(sensor.gains)[:, None])[:2]
     offset = np.asarray(sensor.offsets)[:2]
     basis, dt, T = S._basis(settings), settings["dt"], settings["duration"]

@@ -16,11 +16,12 @@ the last run are kept).  Writes ``benchmarks/results/sensors.md``.
 
 from __future__ import annotations
 
+import datetime
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
-
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
@@ -81,6 +82,16 @@ def checks(methods: dict) -> tuple[float, float, float]:
     return pairs, singles, dev["u3"]
 
 
+def _version() -> str:
+    """The code a row was measured with: the commit (``+`` if the tree differs) and the day,
+    since a prefix run keeps rows that earlier code measured."""
+    git = ["git", "-C", str(ROOT)]
+    commit = subprocess.run(git + ["rev-parse", "--short=7", "HEAD"], capture_output=True,
+                            text=True).stdout.strip() or "unknown"
+    dirty = subprocess.run(git + ["diff", "--quiet", "HEAD"]).returncode != 0
+    return f"{commit}{'+' if dirty else ''} ({datetime.date.today().isoformat()})"
+
+
 def main() -> None:
     out = ROOT / "results" / "sensors.md"
     head = ["# Sensor study (Table II): the learner's levers (issue 8)", "",
@@ -91,7 +102,7 @@ def main() -> None:
             "`singles / pairs` = the smaller of u1's and u2's deviation from all three over "
             "the pairs' (>= 2); `u3 vs all` = the mixed channel's deviation.", "",
             "| setting | " + " | ".join(COMBINATIONS) + " | pairs vs all | singles / pairs "
-            "| u3 vs all | time [s] |", "|---" * (len(COMBINATIONS) + 5) + "|"]
+            "| u3 vs all | time [s] | written at |", "|---" * (len(COMBINATIONS) + 6) + "|"]
     kept = {}
     if ONLY and out.exists():
         old = out.read_text().splitlines()
@@ -101,6 +112,7 @@ def main() -> None:
         kept = {line.split(" | ")[0][2:]: line for line in old
                 if line.startswith("| ") and not line.startswith("| setting")}
     lines = list(head)
+    written = _version()
     for label, overrides in ROWS:
         if ONLY and not label.startswith(ONLY):
             if label in kept:
@@ -116,7 +128,7 @@ def main() -> None:
                  f"{methods[m]['weight_error']['mean']:.3f}" for m in COMBINATIONS]
         pairs, singles, u3 = checks(methods)
         line = (f"| {label} | " + " | ".join(cells)
-                + f" | {pairs:.3f} | {singles:.2f} | {u3:.3f} | {elapsed:.0f} |")
+                + f" | {pairs:.3f} | {singles:.2f} | {u3:.3f} | {elapsed:.0f} | {written} |")
         lines.append(line)
         print(line, flush=True)
     out.write_text("\n".join(lines) + "\n")

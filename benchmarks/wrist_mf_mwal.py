@@ -68,7 +68,9 @@ def header() -> list[str]:
             f"task scaling eps = {wc.EPS:g}, state box {wc.STATE_BOX}, MWAL adaptive rule, "
             "<= 150 iterations, ranges (0.5, 30, 1); w* = "
             f"{wc.W_STAR.tolist()}; target ||w - w*|| <= 0.05 (paper 0.033 +- 0.021). "
-            "Time = oracle construction + whole MWAL run. The expert's values are the DMS "
+            "Time = oracle construction + whole MWAL run, the median of the run that wrote "
+            "the row, under that run's load: rows written by different runs do not compare "
+            "(`bench_mwal.py` times MWAL against its peers). The expert's values are the DMS "
             "optima at each row's own dt and horizon.", "",
             "| setting | ||w - w*|| mean +- sd | median | mean w | time per run [s] (median) "
             "| iterations (median) |", "|---|---|---|---|---|---|"]

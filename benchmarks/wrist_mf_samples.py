@@ -63,6 +63,9 @@ def main() -> None:
             out(f"| {M} | {rule} | {ridge:.3g} | {np.mean(e):.3f} +- {np.std(e):.3f} | "
                 f"{np.median(e):.3f} | {np.round(np.mean(w, axis=0), 3).tolist()} | "
                 f"{np.median(t):.1f} |")
+    out("\nRun times are each row's median under the load of its own moment (on the shared "
+        "2-core machine): they are not comparable between rows (see `bench_model_free.py` "
+        "for the cost against M).")
     out.save()
 
 

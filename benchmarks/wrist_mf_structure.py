@@ -310,8 +310,9 @@ def main() -> None:
              f"independent uniform draws unless the row says otherwise.  Errors at w* are "
              f"range-normalised, mean of |.| over the features with the signed mean per "
              f"feature (accuracy, velocity, effort) in brackets; the issue's targets are "
-             f"0.05 for the weight error and for the oracle's value error.  Run = oracle "
-             f"set-up + MWAL, median.", ""]
+             f"0.05 for the weight error and for the oracle's value error.  Run = the data, "
+             f"the oracle's set-up and MWAL, the median of the run that wrote the row (rows "
+             f"written by different runs do not compare).", ""]
     for line in intro:
         out(line)
     with Pool(2) as pool:

@@ -7,12 +7,6 @@ and reports the weight error, the mean weights, the s.d. over trials of the lear
 ``w1`` (the scatter; ``w3`` mirrors it) and the oracle's value error at ``w*``.
 
 - **A. M**: 600 (the issue's), 1200 and 2400 Halton transitions with the study's basis.
-- **B. Does the scatter belong to the draw or to the basis?**  Per trial, MWAL on six
-  bases of the same draw; the correlation over trials of their ``w1`` deviations, and the
-  error of the weights averaged over the bases.  Then a local linear model of ``v(w)``,
-  fitted on 30 random weights within 0.1 of MWAL's result and on MWAL's own iterates
-  there, and the weights where that model's range-normalised gaps to ``ve`` are equal
-  (MWAL's fixed point without the jumps of ``v(w)`` where the greedy action switches).
 - **C. A control design denser at the box's edges**: the Halton points' control
   coordinates warped by ``(1 - cos(pi h)) / 2`` (arcsine marginals) or by the Beta(0.7,
   0.7) quantile, the states as before; built here, not a study option.  Quadratic
@@ -22,6 +16,12 @@ and reports the weight error, the mean weights, the s.d. over trials of the lear
   LSTDf, which shrinks each backup's fit towards the next step's instead of towards zero
   alone; a subclass of :class:`mfal.lspi.LSPIf` here, not in :mod:`mfal`.  With seed 1
   as well, whose trials no setting was chosen on.
+- **B. Does the scatter belong to the draw or to the basis?** (written last)  Per trial,
+  MWAL on six bases of the same draw; the correlation over trials of their ``w1``
+  deviations, and the error of the weights averaged over the bases.  Then a local linear
+  model of ``v(w)``, fitted on 30 random weights within 0.1 of MWAL's result and on MWAL's
+  own iterates there, and the weights where that model's range-normalised gaps to ``ve`` are equal
+  (MWAL's fixed point without the jumps of ``v(w)`` where the greedy action switches).
 
 Run from the repository root: ``python benchmarks/wrist_mf_variance.py [trials]`` (default
 50).  Writes ``benchmarks/results/wrist_mf_variance.md``.
@@ -196,25 +196,34 @@ ROWS += [("D", "study default, seed 1", {"seed": 1})]
 BASES = [("study's", {}), ("value grid 5 x 5", {"points": 5}), ("value grid 7 x 7", {"points": 7}),
          ("u grid 3 x 3", {"u_points": [3, 3]}), ("u grid 4 x 2", {"u_points": [4, 2]}),
          ("u grid 5 x 3", {"u_points": [5, 3]})]
+PARTS = {"A": "A. The number of transitions M", "C": "C. Controls denser at the box's edges",
+         "D": "D. A temporal ridge"}
 HEAD = ("| row | w* | weight error | median | mean weights | s.d. of w1 | value error at w* | "
         "run [s] |")
+
+
+def _study() -> str:
+    """The study's auxiliary data and basis, as the header states them."""
+    S, aux = study.SETTINGS, study.SETTINGS["auxiliary"]
+    mf, grid = S["model_free"], " x ".join(map(str, S["model_free"]["u_points"]))
+    return (f"M = {aux['samples']} {aux['design'].title()} transitions, {mf['points']} x "
+            f"{mf['points']} value grid, {grid} u grid, ridge {mf['ridge']:g}, eps {S['eps']:g}")
 
 
 def main() -> None:
     out = Report(ROOT / "results" / "wrist_mf_variance.md")
     for line in ["# Wrist: bias and scatter of the MF-MWAL weights (issue 6)", "",
                  f"Trials 0..{TRIALS - 1} of `mfal study wrist` per row (seed 0 unless the row "
-                 f"says otherwise), the study's settings (M = 600 Halton transitions, 6 x 6 value "
-                 f"grid, 4 x 3 u grid, ridge 1e-2, eps 0.15) unless the row says otherwise.  "
-                 f"Weight error: Euclidean, mean ± s.d. over trials; value error: the oracle's "
-                 f"v(w*) against ve, range-normalised, mean over features (target 0.05).  Run = "
-                 f"oracle set-up + MWAL, median.", ""]:
+                 f"says otherwise), the study's settings ({_study()}) unless the row says "
+                 f"otherwise.  Weight error: Euclidean, mean ± s.d. over trials; value error: "
+                 f"the oracle's v(w*) against ve, range-normalised, mean over features (target "
+                 f"0.05).  Run = the data, the oracle's set-up and MWAL, median.", ""]:
         out(line)
     with Pool(2) as pool:
         part = None
         for name, label, spec in ROWS:
             if name != part:
-                for line in ("", f"## {name}", "", HEAD, "|---|---|---|---|---|---|---|---|"):
+                for line in ("", f"## {PARTS[name]}", "", HEAD, "|---" * 8 + "|"):
                     out(line)
                 part = name
             for w in WEIGHTS:
@@ -238,7 +247,7 @@ def main() -> None:
             f"({', '.join(f'{x:.3f}' for x in avg.mean(0))}) | {avg[:, 0].std():.3f} |")
         C = np.corrcoef(dev)[np.triu_indices(len(BASES), 1)]
         out("")
-        out(f"Correlation over trials of the bases' w1 deviations (15 pairs): median "
+        out(f"Correlation over trials of the bases' w1 deviations ({C.size} pairs): median "
             f"{np.median(C):.2f}, range {C.min():.2f} to {C.max():.2f}.")
         sm = pool.map(smoothed, [({}, w, t) for t in range(TRIALS)])
         a, b = np.array([r["mwal"] for r in sm]), np.array([r["smooth"] for r in sm])

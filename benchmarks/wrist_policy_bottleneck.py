@@ -115,7 +115,8 @@ def part_a(out) -> None:
         bias.append((v_true - vstar) / wc.RANGES)
         excess.append((float(v_true @ wc.W_STAR) - c_star) / abs(c_star))
     out(f"## A. The greedy policy at w*, {DRAWS} draws of M = 600 (seeds 0..{DRAWS - 1})\n")
-    out(f"wrist_case setup (eps {wc.EPS}, w* = {wc.W_STAR.tolist()}), v* = {np.round(vstar, 4)}; "
+    out(f"wrist_case setup (eps {wc.EPS}, w* = {wc.W_STAR.tolist()}), "
+        f"v* = {np.round(vstar, 4).tolist()}; "
         "errors |v - v*| / range, mean over the 3 features (target <= 0.05).\n")
     out("| evaluation of the same policy | error vs v*: mean +- sd | per feature (mean) |")
     out("|---|---|---|")

@@ -151,7 +151,9 @@ def main() -> None:
              f"Task scaling eps = {wc.EPS:g} (`MFAL_WRIST_EPS`). "
              f"v* = {np.round(vstar, 4).tolist()} (DMS optima on the true wrist, dt = 0.02; "
              "each row is scored against the optima at its own dt and horizon). "
-             "`call [ms]` is the median oracle call of the run that wrote the row. "
+             "`call [ms]` is the median oracle call of the run that wrote the row, under that "
+             "run's load: rows written by different runs do not compare (the oracle's cost "
+             "is `bench_model_free.py`'s). "
              "Errors are |.|/range with ranges (0.5, 30, 1), averaged over the 3 features; "
              "target <= 0.05.", "",
              "| setting | err v(w*) vs v*: mean +- sd | median | per feature (mean) "
@@ -163,7 +165,10 @@ def main() -> None:
                               else f"wrist_value_accuracy_eps{wc.EPS:g}.md")
     structure: list[str] = []
     kept = {}  # a partial run keeps the other settings' rows of the last full run
-    if ONLY and out.exists():
+    if ONLY and not out.exists():
+        raise SystemExit(f"{out.name} does not exist: run all rows first (a prefix run only "
+                         f"replaces rows of a kept table)")
+    if ONLY:
         old = out.read_text().splitlines()
         if f"; {DRAWS} draws per row" not in old[2]:  # not "120 draws" for 20
             raise SystemExit(f"{out.name} was written with another number of draws; run all "
@@ -194,6 +199,10 @@ def main() -> None:
         if label == DEFAULT:
             structure = error_structure(rows, vstar)
             print("\n".join(structure), flush=True)
+    done = sum(line.startswith("| ") and not line.startswith("| setting") for line in lines)
+    if done < len(SETTINGS):  # say so rather than pass a partial table for the sweep
+        lines += ["", f"{done} of the {len(SETTINGS)} settings have a row: the others were "
+                  f"not run at this scaling."]
     out.write_text("\n".join(lines + structure) + "\n")
 
 
