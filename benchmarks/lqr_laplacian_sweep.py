@@ -244,8 +244,10 @@ def main() -> None:
     args.out = args.out or f"benchmarks/results/lqr_laplacian{tail}"
     lines = ["# Graph-Laplacian model-free MWAL on the LQR case: diagnosis", "",
              f"`python benchmarks/lqr_laplacian_sweep.py{' --quick' if args.quick else ''}`, "
-             f"seeds {list(seeds)}, M = 300, w* = {W_STAR.tolist()}.  Relative errors "
-             "(estimate / Riccati - 1) of the value vector (state, control).", "",
+             f"seeds {list(seeds)} (the MF-MWAL section: "
+             f"{list(range(2 if args.quick else 3))}), M = 300, w* = {W_STAR.tolist()}.  "
+             "Relative errors (estimate / Riccati - 1) of the value vector (state, control); "
+             "sd over the seeds (population).", "",
              "| configuration | e_greedy (state, ctrl) | sd | e_fixed (LSTDf of Riccati policy) "
              "| du0 | Q_1 fit residual |", "|---|---|---|---|---|---|"]
     print(lines[-2])
