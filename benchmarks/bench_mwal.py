@@ -6,9 +6,11 @@ study's ``mb_warm_start`` says) and the model-free oracle (LSPIf/LSTDf on M auxi
 transitions from the study's design, with the study's basis
 quadratic in u over a state grid, and with the paper's graph Laplacian),
 interleaved in one process, and how the model-free cost grows with M and with
-the horizon.  Medians over repeats; writes benchmarks/results/mwal.md.
+the horizon N at a fixed dt * N = 0.5 s (so dt changes with N; the expert, its
+demonstrations and the MWAL iterations change with it).  Medians over repeats, each
+table interleaved; writes benchmarks/results/mwal.md.
 
-    python benchmarks/bench_mwal.py [--repeats 3]
+    python benchmarks/bench_mwal.py [--repeats 5]
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ def _mf_run(settings, samples, seed, key="model_free"):
     return time.perf_counter() - t0, res
 
 
-def main(repeats: int = 3) -> str:
+def main(repeats: int = 5) -> str:
     s = dict(wrist.SETTINGS)
     rows, mb_t, mf_t, lap_t = [], [], [], []
     its = {"mb": [], "mf": [], "lap": []}
@@ -75,34 +77,48 @@ def main(repeats: int = 3) -> str:
         lap_t.append(t)
         its["lap"].append(res_lap.iterations)
 
-    def row(label, ts, it):  # medians over the repeats (data draws differ per repeat)
-        per = np.median(np.array(ts) / np.array(it)) * 1e3
-        return (f"| {label} | {np.median(ts):.2f} | {np.median(it):.0f} | {per:.1f} | "
-                f"{np.median(ts) / np.median(mb_t):.2f} |")
+    def medians(ts, it):  # over the repeats (data draws differ per repeat)
+        return np.median(ts), np.median(it), np.median(np.array(ts) / np.array(it)) * 1e3
 
+    def row(label, ts, it):
+        run, n, per = medians(ts, it)
+        return f"| {label} | {run:.2f} | {n:.0f} | {per:.1f} | {run / np.median(mb_t):.2f} |"
+
+    M0 = s["auxiliary"]["samples"]
     rows.append(row("model-based (ILQG + rollouts)", mb_t, its["mb"]))
-    rows.append(row(f"model-free, grid (x) quadratic in u (study default), M = "
-                    f"{s['auxiliary']['samples']}", mf_t, its["mf"]))
-    rows.append(row(f"model-free, graph Laplacian (paper), M = {s['auxiliary']['samples']}",
-                    lap_t, its["lap"]))
+    rows.append(row(f"model-free, grid (x) quadratic in u (study default), M = {M0}",
+                    mf_t, its["mf"]))
+    rows.append(row(f"model-free, graph Laplacian (paper), M = {M0}", lap_t, its["lap"]))
+    cases = [(M, s["dt"], s["horizon"]) for M in (300, 600, 1200, 2400)]
+    cases += [(M0, dt, N) for dt, N in ((0.05, 10), (0.025, 20), (0.0125, 40))]
+    runs = {c: ([], []) for c in cases}
+    for M, dt, N in cases:                                    # expert per dt, untimed
+        wrist.demonstrations(json.dumps({**s, "dt": dt, "horizon": N}, sort_keys=True))
+    for r in range(repeats):                                  # interleaved, as above
+        for M, dt, N in cases:
+            t, res = _mf_run({**s, "dt": dt, "horizon": N}, M, r)
+            runs[(M, dt, N)][0].append(t)
+            runs[(M, dt, N)][1].append(res.iterations)
+    ref = medians(*runs[(M0, s["dt"], s["horizon"])])
     growth = []
-    for M in (300, 600, 1200, 2400):
-        t, res = _mf_run(s, M, 0)
-        growth.append(f"| M = {M} | N = {s['horizon']} | {t:.2f} | "
-                      f"{t / res.iterations * 1e3:.1f} |")
-    for dt, N in ((0.05, 10), (0.025, 20), (0.02, 25), (0.0125, 40)):
-        sN = {**s, "dt": dt, "horizon": N}
-        t, res = _mf_run(sN, s["auxiliary"]["samples"], 0)
-        growth.append(f"| M = {s['auxiliary']['samples']} | N = {N} | {t:.2f} | "
-                      f"{t / res.iterations * 1e3:.1f} |")
+    for (M, dt, N), (ts, it) in runs.items():
+        run, n, per = medians(ts, it)
+        growth.append(f"| {M} | {dt:g} | {N} | {run:.2f} | {n:.0f} | {per:.1f} | "
+                      f"{run / ref[0]:.2f} | {per / ref[2]:.2f} |")
     text = "\n".join([
         "# One MWAL run on the wrist: model-free vs model-based", "",
         f"Machine: 2 cores, shared and noisy. Medians of {repeats} interleaved runs. "
         "Learning only (oracle construction + MWAL), demonstrations prepared once.", "",
         "| method | run [s] | MWAL iterations (median) | per iteration [ms] | time ratio to MB |",
         "|---|---|---|---|---|", *rows, "",
-        "## Model-free cost (study default basis) against M and the horizon (one run each)", "",
-        "| samples | horizon | run [s] | per iteration [ms] |", "|---|---|---|---|", *growth, ""])
+        "## Model-free cost (study default basis) against M and the horizon N", "",
+        f"Medians of {repeats} runs (seeds as above), all rows interleaved. The N rows keep "
+        "dt * N = 0.5 s, so dt changes with N, and with it the expert and the number of MWAL "
+        "iterations; compare per iteration. Ratios to the M = "
+        f"{M0}, N = {s['horizon']} row.", "",
+        "| samples M | dt [s] | horizon N | run [s] | MWAL iterations (median) | "
+        "per iteration [ms] | run ratio | per-iteration ratio |",
+        "|---|---|---|---|---|---|---|---|", *growth, ""])
     OUT.parent.mkdir(exist_ok=True)
     OUT.write_text(text)
     return text
@@ -110,5 +126,5 @@ def main(repeats: int = 3) -> str:
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     print(main(p.parse_args().repeats))
