@@ -68,7 +68,12 @@ SETTINGS = {
     # k = 30 graph's 20 vectors fit (weight error 0.27-0.38 at M = 300-900; now, 50 trials:
     # 0.031 / 0.015 / 0.016 at M = 300 / 600 / 900 with independent draws, 0.023 / 0.012 / 0.009
     # with the Halton design).  benchmarks/results/lqr_laplacian_density.md
-    "laplacian": {"reference": 125, "n_eigenvectors": 100, "k": 124, "kernel_width": 0.5,
+    # L = 300 reference nodes (the paper's is 125): a denser graph, so the Nystrom extension
+    # fits Q closer between nodes (50 trials: 0.023 / 0.012 / 0.009 -> 0.016 / 0.011 / 0.008,
+    # value error 0.12 / 0.065 / 0.048 -> 0.075 / 0.049 / 0.039; M = 300 on seed 1 0.018 ->
+    # 0.016; 20 trials at M = 300: L = 200 / 400 / 600 give 0.013 / 0.013 / 0.015 against
+    # 0.011; 1.5x the study's time)
+    "laplacian": {"reference": 300, "n_eigenvectors": 100, "k": 299, "kernel_width": 0.5,
                   "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
 }
 

@@ -35,8 +35,8 @@ def test_incorrect_model_is_identifiably_wrong(summary):
 
 
 def test_laplacian_weight_error_level(summary):
-    # Measured (seed 1, trials 0-1): 0.032, 0.008; over 50 trials (seed 0) 0.031 +- 0.023
-    # (paper 0.010 +- 0.013).  The sparse k = 30 graph with 20 eigenvectors erred by
+    # Measured (seed 1, trials 0-1, L = 300 nodes): 0.042, 0.011; over 50 trials (seed 0)
+    # 0.016 +- 0.012 (paper 0.010 +- 0.013).  The sparse k = 30 graph with 20 eigenvectors erred by
     # 0.68 and 0.28 here (the vertex w = (1, 0)): this guards the full graph's accuracy.
     err = np.array(summary["methods"]["mf_laplacian_300"]["weight_error"]["values"])
     assert np.all(np.isfinite(err))
