@@ -50,8 +50,15 @@ def test_oracle_bad_input():
         oracle([0.5, 0.5])
     with pytest.raises(ValueError, match="^action: the oracle has not been called"):
         oracle.action(0, starts)
-    v = oracle([0.6, 0.02, 0.38])
+    w = np.array([0.6, 0.02, 0.38])
+    v = oracle(w)
     assert v.shape == (3,) and np.all(np.isfinite(v)) and oracle.calls == 1
+    # unclipped, LSTDf of the greedy policy is linear in the cost: w.v is LSPIf's own V_0
+    # (measured 4.9e-15 relative; the Laplacian's default clip breaks it: -0.0026 vs -0.020)
+    plain = ModelFreeOracle(data, hitting_basis(), lap, starts, 5, ([0, 0], [1, 1]),
+                            clip_values=False)
+    v_plain = plain(w)
+    assert np.mean(plain.last.policy.start_values) == pytest.approx(w @ v_plain, rel=1e-12)
     assert oracle.action(4, starts).shape == (2, 2)
     with pytest.raises(ValueError, match="^t: must be in"):
         oracle.action(1.7, starts)  # not truncated to pi_1

@@ -43,7 +43,7 @@ def test_transitions_reject_bad_input():
         transitions_from_recordings([demo], ["a"], 0.02)
     with pytest.raises(ValueError, match="channels: missing"):
         transitions_from_recordings([ramp_recording()], ["c"], 0.02)
-    with pytest.raises(ValueError, match="stride"):
+    with pytest.raises(ValueError, match="^stride: must be a positive integer, got 0"):
         transitions_from_recordings([ramp_recording()], ["a"], 0.02, stride=0)
 
 
@@ -97,7 +97,7 @@ def test_subsample_is_seeded_and_validated():
     assert set(a) != set(c)
     with pytest.raises(ValueError, match=r"n: must be an integer in \[1, 2000\]"):
         subsample_uniform(tr, 2001, np.random.default_rng(0))
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(ValueError, match="^method: must be 'grid' or 'kdtree', got 'random'"):
         subsample_uniform(tr, 10, np.random.default_rng(0), method="random")
 
 

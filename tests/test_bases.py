@@ -156,10 +156,14 @@ def test_laplacian_eigenpairs_and_continuity():
     s = 1 / np.sqrt(basis.degree)
     lap = np.eye(100) - s[:, None] * W * s[None]
     np.testing.assert_allclose(lap @ basis.eigenvectors, basis.eigenvectors * lam, atol=1e-10)
-    # the extension is continuous: a 1e-7 move changes features by O(1e-7)
+    # the extension is continuous: a move of h changes features by O(h), 5.76 h measured
+    # for h = 1e-7 and 1e-9 (a jump would not shrink with h).  Not differentiable at a node
+    # (the kNN radius and max(r_z, r_j) kink there: one-sided and central slopes differ by
+    # 0.68), so no central-difference check
     z = basis.reference[:10]
-    d = basis(z[:, :2] + 1e-7, z[:, 2:]) - basis(z[:, :2], z[:, 2:])
-    assert np.abs(d).max() < 1e-4
+    for h in (1e-7, 1e-9):
+        d = basis(z[:, :2] + h, z[:, 2:]) - basis(z[:, :2], z[:, 2:])
+        assert np.abs(d).max() < 100 * h
 
 
 def test_polynomial_paper_lqr_monomials():
@@ -203,16 +207,16 @@ def test_bad_inputs_raise_clear_errors():
         Polynomial(1, 1, degree=3).u_quadratic_form(np.zeros((1, 1)))
     with pytest.raises(ValueError, match="exactly one of"):
         Polynomial(1, 1)
-    with pytest.raises(ValueError, match="duplicate"):
+    with pytest.raises(ValueError, match="^monomials: duplicate monomials make A singular"):
         Polynomial(1, 1, monomials=[(1, 0), (1, 0)])
-    with pytest.raises(ValueError, match="scale"):
+    with pytest.raises(ValueError, match="^scale: need finite lo < hi in every dimension"):
         GraphLaplacian(3, reference=10, rng=np.random.default_rng(0), scale=([0, 1], [0, 2]))
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="k: must be"):
         GraphLaplacian(3, k=10, reference=10, rng=rng, scale=([0], [1]))
-    with pytest.raises(ValueError, match="n_eigenvectors"):
+    with pytest.raises(ValueError, match=r"^n_eigenvectors: must be an integer in \[1, L=10\]"):
         GraphLaplacian(11, k=3, reference=10, rng=rng, scale=([0], [1]))
-    with pytest.raises(ValueError, match="rng"):
+    with pytest.raises(ValueError, match="^rng: a numpy Generator is needed to draw reference"):
         GraphLaplacian(3, k=3, reference=10, scale=([0], [1]))
     with pytest.raises(ValueError, match="reference: expected 2 columns"):
         GraphLaplacian(3, k=3, reference=np.zeros((10, 3)), scale=([0, 0], [1, 1]))

@@ -134,7 +134,8 @@ def test_action_candidates_option_stays_on_recorded_actions_and_excludes_candida
     recorded = {tuple(r) for r in mixed.u}
     acts = orc.last.policy.next_actions.reshape(-1, 2)
     assert all(tuple(a) in recorded for a in acts)
-    with pytest.raises(ValueError, match="give candidates or action_candidates, not both"):
+    with pytest.raises(ValueError,
+                       match="^model_free: give candidates or action_candidates, not both"):
         model_free_oracle(mixed, basis, mixed.x[:3], 3, {**lap, "candidates": 5}, rng)
 
 

@@ -71,8 +71,9 @@ def test_user_pendulum_matches_independent_single_shooting(max_torque):
     result = solve_dms(OCP(plant, pendulum_basis(), PENDULUM_WEIGHTS, x0, dt, N))
     assert result.success, result.message
     cost, controls = single_shooting_reference(x0, dt, N, PENDULUM_WEIGHTS, max_torque)
-    assert result.cost == pytest.approx(cost, rel=1e-5)
-    np.testing.assert_allclose(result.u.ravel(), controls, rtol=0, atol=1e-4 * max_torque)
+    # measured: costs within 4e-16 relative, controls within 1.1e-9 N m
+    assert result.cost == pytest.approx(cost, rel=1e-10)
+    np.testing.assert_allclose(result.u.ravel(), controls, rtol=0, atol=1e-7)
     assert np.all(np.abs(result.u) <= max_torque)
     assert abs(result.x[-1, 0] - TARGET) < 0.2
 

@@ -23,8 +23,12 @@ def test_every_integer_ipopt_option_refuses_a_fraction(option):
 
 def test_numeric_0d_arrays_are_numbers_for_ipopt_and_ilqg_and_nan_in_one_is_refused():
     problem = _problem()
-    assert solve_dms(problem, max_iter=np.array(50)).success
-    assert solve_ilqg(problem, box_iterations=np.array(4)).success
+    for solve, option, value in ((solve_dms, "max_iter", 50), (solve_ilqg, "box_iterations", 4)):
+        result = solve(problem, **{option: np.array(value)})
+        plain = solve(problem, **{option: value})
+        assert result.success and np.array_equal(result.u, plain.u) and result.cost == plain.cost
+    capped = solve_dms(problem, max_iter=np.array(0))  # the value is read, not just accepted
+    assert not capped.success and capped.iterations == 0
     with pytest.raises(ValueError, match="ipopt_options: mu_init must be finite"):
         solve_dms(problem, mu_init=np.array(np.nan))
     with pytest.raises(ValueError, match="ipopt_options: max_iter=True; IPOPT has no boolean"):

@@ -1,6 +1,7 @@
 """Failures are reported, not lost: MWAL on a failing oracle, runner resume after a kill."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -31,13 +32,19 @@ def test_mwal_reports_a_later_failure_and_keeps_the_evaluated_iterates():
     assert result.history["weight_error"].shape == (2,)
 
 
-@pytest.mark.parametrize("kw, field", [({"eta": np.nan}, "eta"), ({"eta": -1.0}, "eta"),
-                                       ({"tol": -1.0}, "tol"), ({"grow": 0.5}, "grow"),
-                                       ({"shrink": 0.0}, "shrink"), ({"eta_max": 0.0}, "eta_max"),
-                                       ({"true_weights": [1.0]}, "true_weights"),
-                                       ({"true_weights": [-1.0, 2.0]}, "true_weights")])
-def test_mwal_rejects_bad_parameters_by_name(kw, field):
-    with pytest.raises(ValueError, match=field):
+@pytest.mark.parametrize("kw, message", [
+    ({"eta": np.nan}, "eta: must be positive and finite, got nan"),
+    ({"eta": -1.0}, "eta: must be positive and finite, got -1.0"),
+    ({"tol": -1.0}, "tol: must be finite and >= 0, got -1.0"),
+    ({"grow": 0.5}, "grow: must be finite and >= 1, got 0.5"),
+    ({"shrink": 0.0}, "shrink: must be positive and finite, got 0.0"),
+    ({"eta_max": 0.0}, "eta_max: must be positive and finite, got 0.0"),
+    ({"true_weights": [1.0]}, "true_weights: expected 2 weights, got 1"),
+    ({"true_weights": [-1.0, 2.0]}, "true_weights: need finite non-negative, not all zero"),
+])
+def test_mwal_rejects_bad_parameters_by_name(kw, message):
+    # anchored: "tol" alone would also match "cycle_tol: ..."
+    with pytest.raises(ValueError, match="^" + re.escape(message)):
         mwal(lambda w: w, [0.5, 0.5], **kw)
 
 

@@ -212,7 +212,7 @@ def test_bad_dt_is_rejected_by_name(dt):
     basis = hitting_basis()
     with pytest.raises(ValueError, match="dt: must be a positive finite number"):
         basis.evaluate(np.zeros((3, 2)), np.zeros((2, 2)), dt)
-    with pytest.raises(ValueError, match="dt"):
+    with pytest.raises(ValueError, match="^dt: must be a positive finite number"):
         basis.running_values(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), dt)
 
 

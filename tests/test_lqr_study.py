@@ -3,6 +3,7 @@ wrong model is visibly wrong, and the graph-Laplacian method comes within a few 
 
 import numpy as np
 import pytest
+from lqr_reference import wrong_model_fixed_point
 
 from studies.runner import run_study
 
@@ -29,9 +30,14 @@ def test_polynomial_model_free_equals_model_based_correct(summary):
 
 
 def test_incorrect_model_is_identifiably_wrong(summary):
-    # with m = 0.02 the weights stay identifiable: the 0.8 x b model errs by 0.047
+    # with m = 0.02 the weights stay identifiable: the 0.8 x b model errs by 0.047, MWAL's
+    # fixed point under the study's ranges, from Riccati (the study's DMS run: within 1e-6)
+    from studies import lqr
+    s = lqr.SETTINGS
+    reference = wrong_model_fixed_point(s["true_weights"], s["mwal"]["ranges"], s["mass"],
+                                        s["incorrect_input_scale"])
     err = np.array(summary["methods"]["mb_incorrect"]["weight_error"]["values"])
-    assert np.all(err > 0.02) and np.all(err < 0.1)
+    np.testing.assert_allclose(err, np.linalg.norm(reference - W_STAR), atol=1e-6)
 
 
 def test_laplacian_weight_error_level(summary):

@@ -6,6 +6,7 @@ number, and an error names the field and the problem (not numpy's or Python's wo
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from mfal.bases import GraphLaplacian, Polynomial
 from mfal.demonstrations import Demonstrations, Transitions, check_whole, feature_expectations
@@ -197,7 +198,8 @@ def test_feature_expectations_checks_its_arguments_by_name():
         feature_expectations(demos, "quadratic")
     with pytest.raises(TypeError, match=r"^demonstrations: expected mfal Demonstrations"):
         feature_expectations(np.zeros((2, 3, 2)), quadratic_basis())
-    assert np.all(np.isfinite(feature_expectations(demos, quadratic_basis())))
+    # x^T x at the end and dt sum u^2 of all-zero trajectories
+    np.testing.assert_array_equal(feature_expectations(demos, quadratic_basis()), [0.0, 0.0])
 
 
 def test_check_whole_refuses_numpy_bools_and_strings():
@@ -247,7 +249,19 @@ def test_support_radius_with_the_closed_form_is_an_error_not_ignored(transitions
                           support=np.hstack([d.x, d.u]), support_radius=0.1)
     theta = np.random.default_rng(0).normal(size=QUADRATIC.size)
     assert np.all(np.isin(on_data(theta)[0], d.u))
-    assert searched(theta)[0].shape == (20, 1)
+    # the search keeps to the data: each action within support_radius of a sample, or, where
+    # no candidate is (all 20 states here), the candidate nearest the data; unrestricted, the
+    # search goes up to 1.56 from it (measured)
+    tree = cKDTree(QUADRATIC.scaled(np.hstack([d.x, d.u])))
+
+    def distance(u):
+        return tree.query(QUADRATIC.scaled(np.hstack([d.x[:20], u])))[0]
+    nearest = np.min([distance(np.full((20, 1), c)) for c in searched.candidates[:, 0]], axis=0)
+    u = searched(theta)[0]
+    assert u.shape == (20, 1)
+    np.testing.assert_array_less(distance(u), np.maximum(0.1, nearest) + 1e-12)
+    free = GreedyStep(QUADRATIC, d.x[:20], [-6.7], [6.7], closed_form=False, refine=0)
+    assert distance(free(theta)[0]).max() > 1.0
 
 
 def test_closed_form_needs_a_quadratic_form(transitions):

@@ -47,7 +47,8 @@ def laplacian_oracle(seed=0, samples=900, **options):
 def test_polynomial_six_samples_equal_riccati(w, seed):
     oracle = poly_oracle(seed)
     v = oracle(w)
-    np.testing.assert_allclose(v, riccati_values(np.array(w)), rtol=1e-6, atol=0)
+    # an exact basis: measured at most 3.0e-11 relative over these cases
+    np.testing.assert_allclose(v, riccati_values(np.array(w)), rtol=1e-9, atol=0)
     assert oracle.last.diagnostics["fit_residual"] < 1e-10
 
 
@@ -141,6 +142,7 @@ def test_holdout_td_error_is_zero_for_exact_basis():
 
 def test_cross_fitted_polynomial_is_still_exact():
     # two folds of 6 samples each represent Q exactly: double estimation changes nothing
+    # (measured 4.2e-11 relative)
     oracle = poly_oracle(seed=4, samples=12, cross_fit=True)
     np.testing.assert_allclose(oracle((0.7, 0.3)), riccati_values(np.array([0.7, 0.3])),
-                               rtol=1e-6)
+                               rtol=1e-9)

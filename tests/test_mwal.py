@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from lqr_reference import wrong_model_fixed_point
 
 import models
 import ocp
@@ -137,9 +138,8 @@ def test_cycle_tol_lets_smooth_runs_and_slow_drift_finish(step_rule):
 LQR = dict(dt=0.02, horizon=2, starts=[[q, 0.0] for q in range(-3, 4)])
 
 
-# measured weight errors of the wrong model (input_scale 0.8): 0.0514 and 0.1129
-@pytest.mark.parametrize("w_true, wrong_error", [([0.8, 0.2], 0.0514), ([0.4, 0.6], 0.1129)])
-def test_model_based_lqr_correct_and_incorrect(w_true, wrong_error):
+@pytest.mark.parametrize("w_true", [[0.8, 0.2], [0.4, 0.6]])
+def test_model_based_lqr_correct_and_incorrect(w_true):
     basis = ocp.quadratic_basis()
     demos = expert_demonstrations(models.point_mass(), basis, w_true, LQR["starts"],
                                   LQR["dt"], LQR["horizon"], solver="dms")
@@ -152,9 +152,13 @@ def test_model_based_lqr_correct_and_incorrect(w_true, wrong_error):
     wrong = ModelBasedOracle(models.point_mass(input_scale=0.8), basis, demos.start_states,
                              0.02, 2, solver="dms")
     res_wrong = mwal(wrong, ve, ranges=[3.0, 2.0], max_iterations=300, tol=1e-9)
-    # a model whose force is 20 % too weak over-weights accuracy (measured w1 = 0.836 and
-    # 0.480); its weight error is bounded 1.5x either side of the measured one
-    assert wrong_error / 1.5 < np.linalg.norm(res_wrong.weights - w_true) < 1.5 * wrong_error
+    # a model whose force is 20 % too weak over-weights accuracy: the Riccati fixed point is
+    # w1 = 0.83632 and 0.47983 (weight errors 0.051365 and 0.112895); MWAL's weights are
+    # within 2.2e-10 and 3.5e-11 of it (measured), its stop at tol 1e-9 bounds them
+    reference = wrong_model_fixed_point(w_true)
+    assert np.abs(res_wrong.weights - reference).max() < 1e-8
+    assert abs(np.linalg.norm(res_wrong.weights - w_true)
+               - np.linalg.norm(reference - w_true)) < 1e-8
     assert res_wrong.weights[0] > w_true[0]
     assert right.failures == 0 and right.calls == res.iterations
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from models.point_mass import point_mass
-from ocp import OCP, initial_controls, quadratic_basis, solve_ilqg
+from ocp import OCP, initial_controls, quadratic_basis, solve_dms, solve_ilqg
 from ocp.ilqg_gcc import default_cache_dir
 from ocp.problem import check_problem
 
@@ -35,11 +35,6 @@ def test_boolean_options_refuse_anything_but_true_or_false(name, value):
     msg = re.escape(f"{name}: expected True or False, got {value!r}")
     with pytest.raises(ValueError, match=msg):
         solve_ilqg(problem(), **{name: value})
-
-
-def test_fused_no_no_longer_runs_the_fused_loop():
-    with pytest.raises(ValueError, match="fused: expected True or False, got 'no'"):
-        solve_ilqg(problem(), fused="no")
 
 
 @pytest.mark.parametrize("name", ["fused", "native"])
@@ -110,9 +105,14 @@ def test_initial_guess_shape_with_several_controls():
 
 def test_good_guesses_still_work():
     p = problem()
-    assert initial_controls(p, np.zeros(10)).shape == (10, 1)
-    assert initial_controls(p, [[0.5]] * 10).shape == (10, 1)
-    assert solve_ilqg(p, initial_guess=solve_ilqg(p)).success
+    np.testing.assert_array_equal(initial_controls(p, np.zeros(10)), np.zeros((10, 1)))
+    np.testing.assert_array_equal(initial_controls(p, [[0.5]] * 10), np.full((10, 1), 0.5))
+    cold = solve_ilqg(p)
+    warm = solve_ilqg(p, initial_guess=cold)  # started at the optimum: stays there
+    assert warm.success and warm.iterations == 0
+    np.testing.assert_allclose(warm.u, cold.u, rtol=0, atol=1e-12)  # measured 0
+    # and that is the optimum: DMS's controls within 3.1e-14 (measured)
+    np.testing.assert_allclose(warm.u, solve_dms(p).u, rtol=0, atol=1e-10)
 
 
 # 3. the problem itself
@@ -155,7 +155,9 @@ def test_box_options_must_be_positive_integers(name, value):
 
 
 def test_box_options_take_integral_numbers():
-    assert solve_ilqg(problem(), box_line_search=np.int64(6), box_iterations=4.0).success
+    result = solve_ilqg(problem(), box_line_search=np.int64(6), box_iterations=4.0)
+    plain = solve_ilqg(problem(), box_line_search=6, box_iterations=4)
+    assert result.success and np.array_equal(result.u, plain.u) and result.cost == plain.cost
 
 
 @pytest.mark.parametrize("value", ["x", [0.5, "a"], [], [2.0]])

@@ -54,15 +54,19 @@ def test_cross_fit_folds_each_cover_the_box_under_a_halton_design():
     for f in (0, 1):
         assert 0.4 < np.mean(data.x[fold == f, 0] > 0) < 0.6
     assert abs(np.sum(fold) - len(fold) / 2) <= 1
-    # even and odd rows gave (-15.7, 2.3) here, a negative sum of squares
+    # even and odd rows gave (-15.7, 2.3) here, a negative sum of squares.  Measured
+    # v / truth - 1 = (-0.107, +0.227); without cross-fitting (-0.092, +0.447), which the
+    # control band (0.227 +- 0.1) refuses
     v, truth = oracle(W), riccati_values(W)
-    assert np.all(v > 0) and np.all(np.abs(v - truth) < 0.5 * truth)
+    assert np.all(v > 0)
+    error = v / truth - 1
+    assert np.all(np.abs(error - [-0.107, 0.227]) < [0.05, 0.1]), error
     np.testing.assert_array_equal(laplacian(data, cross_fit=True).lspi.fold, fold)  # seeded
 
 
 def test_polynomial_cross_fit_stays_exact_with_the_new_folds():
     oracle = poly(halton(12, seed=4), cross_fit=True)
-    np.testing.assert_allclose(oracle(W), riccati_values(W), rtol=1e-6)
+    np.testing.assert_allclose(oracle(W), riccati_values(W), rtol=1e-9)  # measured 5.4e-11
 
 
 def test_duplicated_samples_are_refused_under_a_rounding_level_ridge():
@@ -182,21 +186,39 @@ def test_start_leverage_is_the_largest_over_start_states_and_folds_for_lstdfs_ri
 def test_a_rank_deficient_fit_under_a_real_ridge_is_the_users_choice():
     d = halton()
     dup = Transitions(*(np.repeat(a[:5], 60, axis=0) for a in (d.x, d.u, d.x_next)), DT)
-    laplacian(dup, ridge=1e-5)(W)  # above the 1e-6 rounding level: accepted
+    oracle = laplacian(dup, ridge=1e-5)  # above the 1e-6 rounding level: accepted
+    v = oracle(W)  # measured (-7.6, 0.21), start leverage 2.9e4: extrapolated, and it says so
+    assert np.all(np.isfinite(v)) and oracle.last.diagnostics["start_leverage"] > 1e3
     with pytest.raises(ValueError, match="singular"):
         laplacian(dup, ridge=1e-7)
 
 
-@pytest.mark.parametrize("option, value", [("ridge", np.array(1e-8)),
-                                           ("evaluation_ridge", np.array(1e-3))])
+@pytest.mark.parametrize("option, value", [("ridge", 1e-8), ("evaluation_ridge", 1e-3)])
 def test_a_numeric_0d_array_is_a_number(option, value):
-    laplacian(halton(), **{option: value})(W)
+    # the option is read (it moves v from the unridged one) and as the float would be
+    data = halton(12)
+    v = poly(data, **{option: np.array(value)})(W)
+    np.testing.assert_allclose(v, poly(data, **{option: value})(W), rtol=1e-12)
+    assert np.all(v != poly(data)(W))
 
 
 def test_numeric_0d_arrays_are_numbers_for_mwal_and_the_graph():
     from mfal.mwal import mwal
-    GraphLaplacian(20, k=30, kernel_width=np.array(0.5), reference=50,
-                   rng=np.random.default_rng(0), scale=Z_BOX)
-    result = mwal(lambda w: np.asarray(w) * [2.0, 1.0], [1.0, 0.5], eta=np.array(0.5),
-                  tol=np.array(1e-6), max_iterations=np.array(20))
-    assert result.iterations >= 1
+
+    def graph(width):
+        return GraphLaplacian(20, k=30, kernel_width=width, reference=50,
+                              rng=np.random.default_rng(0), scale=Z_BOX)
+    a, b = graph(np.array(0.5)), graph(0.5)
+    np.testing.assert_array_equal(a.eigenvectors, b.eigenvectors)
+    np.testing.assert_array_equal(a.mu, b.mu)
+
+    def oracle(w):
+        return -np.asarray(w) * [2.0, 1.0]
+    ve = oracle([0.3, 0.7])
+    for stop in ({"tol": 1e-6, "max_iterations": 100}, {"tol": 0.0, "max_iterations": 5}):
+        arrays = {k: np.array(v) for k, v in stop.items()}
+        result = mwal(oracle, ve, eta=np.array(0.5), **arrays)
+        same = mwal(oracle, ve, eta=0.5, **stop)
+        np.testing.assert_array_equal(result.weights, same.weights)
+        assert result.iterations == same.iterations and result.status == same.status
+    assert result.iterations == 5  # max_iterations read as 5

@@ -76,7 +76,7 @@ def test_window_means_are_exact_for_linear_signals():
     means = interval_means(t, sig, edges)
     mid = 0.5 * (edges[1:] + edges[:-1])
     np.testing.assert_allclose(means, np.column_stack([3 + 2 * mid, -mid]), atol=1e-12)
-    with pytest.raises(ValueError, match="ends"):
+    with pytest.raises(ValueError, match="^ends: every window must end after it starts"):
         window_means(t, sig, [0.1], [0.05])
 
 
@@ -85,9 +85,9 @@ def hit_trial(rest, label="0", impact_angle=0.3, T=0.2, shift=0.0, n_after=150):
     n = int(rest * RATE) + int(T * RATE) + n_after
     t = np.arange(n) / RATE
     s = np.clip((t - rest - shift) / T, 0, None)
-    # Smoothstep rise; past the impact the paddle keeps 40% of its velocity (the ball).
-    rise = np.where(s <= 1, s ** 3 * (10 - 15 * s + 6 * s ** 2), 1 + 0.4 * 0.0 * (s - 1))
-    angle = -0.2 + (impact_angle + 0.2) * np.where(s <= 1, rise, 1.0)
+    # Smoothstep rise; past the impact the paddle stays at impact_angle.
+    rise = np.where(s <= 1, s ** 3 * (10 - 15 * s + 6 * s ** 2), 1.0)
+    angle = -0.2 + (impact_angle + 0.2) * rise
     emg = np.column_stack([0.2 + 0.5 * np.exp(-((t - rest - shift - 0.1) / 0.05) ** 2),
                            0.1 + 0.3 * np.clip(s, 0, 1)])
     return Recording(t, angle, emg, ("u1", "u2"), RATE, "demonstration", label)
@@ -174,5 +174,5 @@ def test_quadratic_edges_pass_a_parabola_unchanged():
                                atol=1e-7)
     odd = smooth(parabola, RATE, 50.0, edge="odd")
     assert np.abs(odd - parabola)[-3:].max() > 1e-4
-    with pytest.raises(ValueError, match="edge"):
+    with pytest.raises(ValueError, match="^edge: must be 'odd' or 'quadratic', got 'mirror'"):
         smooth(parabola, RATE, 50.0, edge="mirror")

@@ -160,7 +160,7 @@ def test_exact_on_lqr_with_a_quadratic_state_basis():
 def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
     """On the wrist (eps 0.1, a 6 x 6 grid for both parts, uniform draws), the greedy policy
     costs within 15 % of the optimum (measured 11 %: -0.431 against DMS's -0.486), and its
-    LSTDf value is within 20 % of its own Monte Carlo value (0.8 % at this seed, up to
+    LSTDf value is within 2.5 % of its own Monte Carlo value (0.81 % at this seed, up to
     13.7 % over seeds 0-11), each feature within 0.2 of its range (measured 0.14, 0.005,
     0.09: accuracy is the worst, 0.094 against 0.024; the value error of issue 6)."""
     plant, basis = wrist(), hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
@@ -182,7 +182,7 @@ def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
     mc = basis.evaluate(np.stack(xs, 1), np.stack(us, 1), 0.02).mean(axis=0)
     err = np.abs(v - mc) / basis.scales
     assert np.all(err < 0.2), (v, mc)
-    assert abs(w @ v - w @ mc) < 0.2 * abs(w @ mc), (v, mc)
+    assert abs(w @ v - w @ mc) < 0.025 * abs(w @ mc), (v, mc)  # about 3x this seed's
     optimum = np.mean([solve_ilqg(OCP(plant, basis, w, x0, 0.02, 25)).features
                        for x0 in starts], axis=0)
     assert w @ mc <= 0.85 * (w @ optimum), (mc, optimum)  # costs are negative
@@ -282,8 +282,16 @@ def test_study_option_u_points_gives_the_u_terms_their_own_grid():
     b = orc.value_basis
     assert b.state_basis.points == (5, 5) and b.control_state_basis.points == (3, 3)
     assert b.size == (3 + 25) + (3 + 9) * 5
-    v = orc([0.5, 0.03, 0.47])
+    w = np.array([0.5, 0.03, 0.47])
+    v = orc(w)
     assert v.shape == (3,) and np.all(np.isfinite(v))
+    # unclipped (the study's default clips), LSTDf is linear in the cost: w.v is LSPIf's own
+    # V_0 (measured 8.9e-16 relative; 2.2e-3 with the clip)
+    plain = model_free_oracle(data, hitting_basis(0.5, 0.01, 0.15), data.x[:2], 5,
+                              {"basis": "quadratic_grid", "points": 5, "u_points": 3,
+                               "clip_values": False}, rng, control_box=([0, 0], [1, 1]))
+    v_plain = plain(w)
+    assert np.mean(plain.last.policy.start_values) == pytest.approx(w @ v_plain, rel=1e-12)
     # the greedy actions are the closed-form box QP's: inside the box
     acts = orc.last.policy.next_actions
     assert np.all((acts >= 0) & (acts <= 1))

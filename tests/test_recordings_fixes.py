@@ -139,6 +139,13 @@ def test_pipeline_errors_name_the_trial_field_and_channel():
         transitions_from_recordings([bab], ["u1"], 0.02)
     q, qd, emg = smoothed_signals(rec, Smoothing())
     assert q.shape == qd.shape == (400,) and emg.shape == (400, 1)
+    # the 50 Hz low-pass rounds the velocity kink at sample 60 (q off by 1.5e-3 there);
+    # 20 samples from it, measured: q within 1.1e-5 of the angle, qd within 2.8e-3
+    away = np.abs(np.arange(400) - 60) >= 20
+    np.testing.assert_allclose(q[away], rec.angle[away], rtol=0, atol=1e-4)
+    np.testing.assert_allclose(qd[away], np.where(np.arange(400) < 60, 2.0, 0.5)[away],
+                               rtol=0, atol=0.03)
+    np.testing.assert_allclose(emg, 1.0, rtol=0, atol=1e-12)  # a constant passes (4e-16)
 
 
 # --- 3. impact timing ------------------------------------------------------------------

@@ -98,16 +98,6 @@ def test_a_trial_cut_soon_after_the_ball_is_searched_as_far_as_it_reaches():
     assert abs(impact_time(short) - T_CONTACT) < 1e-6
 
 
-@pytest.mark.parametrize("content, message", [
-    (b"", "not a readable .npz recording"),
-    (b"PK\x03\x04junk", "not a readable .npz recording"),
-])
-def test_empty_or_corrupt_npz(tmp_path, content, message):
-    (tmp_path / "r.npz").write_bytes(content)
-    with pytest.raises(ValueError, match=message):
-        load_recording(tmp_path / "r.npz")
-
-
 @pytest.mark.parametrize("angle, dtype", [(np.array(["a"] * 10), "<U1"),
                                           (np.zeros(10) + 0j, "complex128")])
 def test_npz_arrays_that_are_not_real_numbers(tmp_path, angle, dtype):

@@ -100,7 +100,7 @@ def poly_oracle_on(data):
 
 def test_six_general_samples_stay_exact():
     oracle = poly_oracle_on(lqr_transitions(6))
-    np.testing.assert_allclose(oracle(W_LQR), riccati_values(W_LQR), rtol=1e-6)
+    np.testing.assert_allclose(oracle(W_LQR), riccati_values(W_LQR), rtol=1e-10)  # 3.9e-13
     assert oracle.condition_number < 1e6
 
 
@@ -123,7 +123,7 @@ def test_a_duplicate_among_enough_distinct_samples_is_fine():
     # the check is on the rank, not on duplicates: 6 samples in general position plus a
     # repeat of one still determine the exact Q
     oracle = poly_oracle_on(lqr_transitions(6).subset([0, 1, 2, 3, 4, 5, 0]))
-    np.testing.assert_allclose(oracle(W_LQR), riccati_values(W_LQR), rtol=1e-6)
+    np.testing.assert_allclose(oracle(W_LQR), riccati_values(W_LQR), rtol=1e-10)  # 8.1e-13
     assert oracle.condition_number < 1e6
 
 

@@ -16,8 +16,9 @@ def test_sensor_study_runs_from_files_and_records_table_two(tmp_path):
     entry = summary["methods"]["u1+u2"]
     w = np.array(entry["weights"]["mean"])
     assert w.shape == (3,) and np.all(w > 0) and abs(w.sum() - 1) < 1e-9
-    assert entry["cv_retries"]["mean"] in (0, 1)
-    assert np.isfinite(entry["td_error"]["mean"])
+    # the first subsample passes the threshold 1.0 (held-out TD error 0.0101, measured)
+    assert entry["cv_retries"]["mean"] == 0 and entry["cv_accepted"]["mean"] == 1.0
+    assert 0 < entry["td_error"]["mean"] < 0.04  # measured 0.0119 (relative TD error)
     # the learnt weights' MACCEPA plans hit (1.7 deg measured; 34.9 deg under (0, 0.5, 0.5))
     assert entry["hit_error_maccepa"]["mean"] < 5.0
     assert "(u1, u2)" in (tmp_path / "table.md").read_text()

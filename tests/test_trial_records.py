@@ -63,8 +63,12 @@ def test_a_damaged_trial_record_is_named_with_the_remedy(tmp_path, change, probl
     run(tmp_path)
     path = tmp_path / "trials" / "a" / "0001.json"
     path.write_text(json.dumps({**json.loads(path.read_text()), **change}))
-    if problem is None:
-        run(tmp_path)  # a record without metrics is odd but whole
+    if problem is None:  # a record without metrics is odd but whole: resumed, not re-run
+        summary = run(tmp_path)
+        assert json.loads((tmp_path / "summary.json").read_text()) == summary
+        values = summary["methods"]["a"]["x"]["values"]
+        assert len(values) == 2 and values[0] is not None and values[1] is None
+        assert json.loads(path.read_text())["metrics"] == {}
         return
     with pytest.raises(ValueError, match=rf"0001.json: not a valid trial record \({problem}"
                                          rf".*delete it to run that trial again"):
@@ -85,9 +89,17 @@ def test_an_unreadable_or_incomplete_record_says_what_is_wrong(tmp_path, content
 
 def test_a_seed_independent_method_resumes_under_any_seed(tmp_path):
     study = Study("records", {}, {"a": _draw}, ("a",), seed_independent=("a",))
-    run_study(study, trials=2, out=tmp_path, jobs=1, progress=False, seed=0)
-    rec = read_trial(tmp_path / "trials" / "a" / "0000.json", "a", 0, None)
-    assert rec["seed"] == trial_seed(0, 0)
+    first = run_study(study, trials=2, out=tmp_path, jobs=1, progress=False, seed=0)
+    path = tmp_path / "trials" / "a" / "0000.json"
+    saved = path.read_text()
+    assert read_trial(path, "a", 0, None)["seed"] == trial_seed(0, 0)
+    assert [p.name for p in path.parent.iterdir()] == ["0000.json"]  # one trial, not two
+    for seed in (5, 11):  # a lost study.json, then any other seed: the record is reused
+        (tmp_path / "study.json").unlink()
+        again = run_study(study, trials=2, out=tmp_path, jobs=1, progress=False, seed=seed)
+        assert path.read_text() == saved
+        assert again["methods"]["a"] == first["methods"]["a"]
+    assert first["methods"]["a"]["seed_independent"] is True
 
 
 def test_a_study_with_other_settings_says_what_differs(tmp_path):
