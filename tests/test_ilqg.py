@@ -212,12 +212,13 @@ def test_warm_start_cuts_iterations_and_stays_in_bounds():
     assert cold.success and warm.success
     assert warm.iterations * 2 <= cold.iterations, (warm.iterations, cold.iterations)
     # the same optimum: measured cost gaps 1.3e-14 (warm) and 1.4e-16 (from u), controls
-    # within 3.6e-8; DMS's cost within 3.7e-10 (its IPOPT tolerance)
-    assert warm.cost == pytest.approx(cold.cost, rel=1e-12)
-    np.testing.assert_allclose(warm.u, cold.u, rtol=0, atol=1e-6)
+    # within 3.6e-8; DMS's cost within 3.7e-10 (its IPOPT tolerance).  The bounds are ILQG's
+    # stopping rule (cost change < 1e-10 relative), not this machine's rounding
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-10)
+    np.testing.assert_allclose(warm.u, cold.u, rtol=0, atol=1e-5)
     assert np.all((warm.u >= 0.0) & (warm.u <= 1.0))
     from_array = solve_ilqg(nearby, initial_guess=base.u)
-    assert from_array.success and from_array.cost == pytest.approx(cold.cost, rel=1e-12)
+    assert from_array.success and from_array.cost == pytest.approx(cold.cost, rel=1e-10)
     dms = solve_dms(nearby)
     assert dms.success and cold.cost == pytest.approx(dms.cost, rel=1e-8)
 

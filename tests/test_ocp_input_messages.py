@@ -111,8 +111,9 @@ def test_good_guesses_still_work():
     warm = solve_ilqg(p, initial_guess=cold)  # started at the optimum: stays there
     assert warm.success and warm.iterations == 0
     np.testing.assert_allclose(warm.u, cold.u, rtol=0, atol=1e-12)  # measured 0
-    # and that is the optimum: DMS's controls within 3.1e-14 (measured)
-    np.testing.assert_allclose(warm.u, solve_dms(p).u, rtol=0, atol=1e-10)
+    # and that is the optimum: DMS's controls within 3.1e-14 (measured; the bound leaves room
+    # for both solvers' stopping tolerances on other platforms)
+    np.testing.assert_allclose(warm.u, solve_dms(p).u, rtol=0, atol=1e-7)
 
 
 # 3. the problem itself
