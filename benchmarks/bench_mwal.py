@@ -89,7 +89,7 @@ def main(repeats: int = 5) -> str:
     rows.append(row(f"model-free, grid (x) quadratic in u (study default), M = {M0}",
                     mf_t, its["mf"]))
     rows.append(row(f"model-free, graph Laplacian (paper), M = {M0}", lap_t, its["lap"]))
-    cases = [(M, s["dt"], s["horizon"]) for M in (300, 600, 1200, 2400)]
+    cases = [(M, s["dt"], s["horizon"]) for M in sorted({300, 600, 1200, 2400, M0})]
     cases += [(M0, dt, N) for dt, N in ((0.05, 10), (0.025, 20), (0.0125, 40))]
     runs = {c: ([], []) for c in cases}
     for M, dt, N in cases:                                    # expert per dt, untimed

@@ -85,11 +85,18 @@ def checks(methods: dict) -> tuple[float, float, float]:
 def _version() -> str:
     """The code a row was measured with: the commit (``+`` if the tree differs) and the day,
     since a prefix run keeps rows that earlier code measured."""
-    git = ["git", "-C", str(ROOT)]
-    commit = subprocess.run(git + ["rev-parse", "--short=7", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or "unknown"
-    dirty = subprocess.run(git + ["diff", "--quiet", "HEAD"]).returncode != 0
-    return f"{commit}{'+' if dirty else ''} ({datetime.date.today().isoformat()})"
+    git, day = ["git", "-C", str(ROOT.parent)], datetime.date.today().isoformat()
+    try:
+        head = subprocess.run(git + ["rev-parse", "--short=7", "HEAD"], capture_output=True,
+                              text=True)
+        if head.returncode != 0:
+            return f"unknown ({day})"
+        # the results files a prefix run leaves uncommitted do not make the code "modified"
+        dirty = subprocess.run(git + ["diff", "--quiet", "HEAD", "--", ".",
+                                      ":!benchmarks/results"], capture_output=True).returncode
+    except FileNotFoundError:  # no git on this machine
+        return f"unknown ({day})"
+    return f"{head.stdout.strip()}{'+' if dirty != 0 else ''} ({day})"
 
 
 def main() -> None:
@@ -106,7 +113,7 @@ def main() -> None:
     kept = {}
     if ONLY and out.exists():
         old = out.read_text().splitlines()
-        if old[2] != head[2]:  # the kept rows must share the header's trial count
+        if old[2] != head[2] or old[4] != head[4]:  # the same trial count and columns
             raise SystemExit(f"{out.name} was written with other settings or trial count; "
                              "run all rows, or give the same number of trials")
         kept = {line.split(" | ")[0][2:]: line for line in old

@@ -47,8 +47,8 @@ SETTINGS = {
     "solver": "ilqg",
     "solver_options": {},
     # ranges ~ v*(w*) = (3.70, 0.59).  cycle_tol as in the wrist and sensor studies: a
-    # Laplacian run that circles within 1e-3 stops (50 trials: capped runs 23 / 18 / 16 ->
-    # 11 / 8 / 8 at M = 300 / 600 / 900, the study 6 min 11 s -> 3 min 22 s, weight errors
+    # Laplacian run that circles within 1e-3 stops (50 trials, L = 125: capped runs 23 / 18 /
+    # 16 -> 11 / 8 / 8 at M = 300 / 600 / 900, the study 6 min 11 s -> 3 min 22 s, weight errors
     # equal to 4 digits); the exact methods converge by tol before any cycle
     "mwal": {"max_iterations": 300, "tol": 1e-9, "ranges": [3.7, 0.6], "cycle_tol": 1e-3},
     # auxiliary data: spread over this box, 1.15 x the extent of the optimal paths at w*
@@ -57,7 +57,7 @@ SETTINGS = {
     "state_box": [[-3.5, -6.7], [3.5, 6.7]],
     "control_box": [[-6.7], [6.7]],
     "keep_next_in_box": True,
-    # scrambled Halton batches instead of independent draws (50 trials, M = 300 / 600 / 900:
+    # scrambled Halton batches instead of independent draws (50 trials, L = 125, M = 300-900:
     # weight error 0.023 / 0.012 / 0.009 against 0.031 / 0.015 / 0.016)
     "design": "halton",
     "poly_samples": 6,
@@ -72,7 +72,7 @@ SETTINGS = {
     # fits Q closer between nodes (50 trials: 0.023 / 0.012 / 0.009 -> 0.016 / 0.011 / 0.008,
     # value error 0.12 / 0.065 / 0.048 -> 0.075 / 0.049 / 0.039; M = 300 on seed 1 0.018 ->
     # 0.016; 20 trials at M = 300: L = 200 / 400 / 600 give 0.013 / 0.013 / 0.015 against
-    # 0.011; 1.5x the study's time)
+    # 0.011; the study 5 min 36 s against 3 min 22 s)
     "laplacian": {"reference": 300, "n_eigenvectors": 100, "k": 299, "kernel_width": 0.5,
                   "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
 }

@@ -18,7 +18,7 @@ from ocp import quadratic_basis
 from studies import lqr
 from studies.auxiliary import auxiliary_transitions
 
-S = lqr.SETTINGS  # the LQR study's task: its boxes, start states and graph
+S = lqr.SETTINGS  # the LQR study's task: its boxes and start states (the graph below: L = 125)
 W = np.array([0.8, 0.2])
 DT, HORIZON, STARTS, U_BOX = S["dt"], S["horizon"], np.array(S["starts"]), S["control_box"]
 Z_BOX = lqr._z_box(S)

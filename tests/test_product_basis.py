@@ -160,7 +160,7 @@ def test_exact_on_lqr_with_a_quadratic_state_basis():
 def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
     """On the wrist (eps 0.1, a 6 x 6 grid for both parts, uniform draws), the greedy policy
     costs within 15 % of the optimum (measured 11 %: -0.431 against DMS's -0.486), and its
-    LSTDf value is within 15 % of its own Monte Carlo value (0.81 % at this seed, up to
+    LSTDf value is within 2.5 % of its own Monte Carlo value (0.81 % at this seed, up to
     13.7 % over seeds 0-11), each feature within 0.2 of its range (measured 0.14, 0.005,
     0.09: accuracy is the worst, 0.094 against 0.024; the value error of issue 6)."""
     plant, basis = wrist(), hitting_basis(np.deg2rad(30.0), 0.01, 0.1)
@@ -182,9 +182,9 @@ def test_lstd_matches_monte_carlo_on_the_wrist_for_a_near_optimal_policy():
     mc = basis.evaluate(np.stack(xs, 1), np.stack(us, 1), 0.02).mean(axis=0)
     err = np.abs(v - mc) / basis.scales
     assert np.all(err < 0.2), (v, mc)
-    # the bound covers seeds 0-11: rounding on another CPU can switch greedy actions, which
-    # moves this seed's error within that range
-    assert abs(w @ v - w @ mc) < 0.15 * abs(w @ mc), (v, mc)
+    # a pin on this seed, about 3x its error: the closed-form greedy step is smooth in the
+    # data (perturbing it by 1e-13 to 1e-7 moves the error in the 7th digit)
+    assert abs(w @ v - w @ mc) < 0.025 * abs(w @ mc), (v, mc)
     optimum = np.mean([solve_ilqg(OCP(plant, basis, w, x0, 0.02, 25)).features
                        for x0 in starts], axis=0)
     assert w @ mc <= 0.85 * (w @ optimum), (mc, optimum)  # costs are negative
