@@ -219,6 +219,7 @@ def main() -> None:
                  f"the oracle's v(w*) against ve, range-normalised, mean over features (target "
                  f"0.05).  Run = the data, the oracle's set-up and MWAL, median.", ""]:
         out(line)
+    done = {}  # (spec, w) -> trials: part B's study basis is part A's first row
     with Pool(2) as pool:
         part = None
         for name, label, spec in ROWS:
@@ -227,14 +228,16 @@ def main() -> None:
                     out(line)
                 part = name
             for w in WEIGHTS:
-                out(_row(label, w, pool.map(trial, [(spec, w, t) for t in range(TRIALS)])))
+                res = done[json.dumps([spec, w])] = pool.map(
+                    trial, [(spec, w, t) for t in range(TRIALS)])
+                out(_row(label, w, res))
         for line in ("", "## B. Scatter: shared by the bases of one draw?", "",
                      "| basis (default w*) | weight error | mean weights | s.d. of w1 |",
                      "|---|---|---|---|"):
             out(line)
         w = WEIGHTS[0]
-        runs = [pool.map(trial, [({"model_free": mf}, w, t) for t in range(TRIALS)])
-                for _, mf in BASES]
+        runs = [pool.map(trial, [({"model_free": mf}, w, t) for t in range(TRIALS)]) if mf
+                else done[json.dumps([{}, w])] for _, mf in BASES]
         dev = np.array([[r["weights"][0] - w[0] for r in rs] for rs in runs])
         for (label, _), rs in zip(BASES, runs):
             W = np.array([r["weights"] for r in rs])

@@ -136,7 +136,7 @@ class LSPIf:
         self.x, self.u, self.x_next, self.start_states = x, u, x_next, start_states
         self.lower, self.upper = lo, hi
         self.greedy_options = {"candidates": candidates, "refine": refine}
-        if support_radius is not None and not basis.quadratic_in_u:
+        if support_radius is not None:  # a closed-form basis was refused above
             self.greedy_options.update(support=np.hstack([x, u]), support_radius=support_radius)
         self.Phi = basis(x, u)
         if self.Phi.shape != (x.shape[0], basis.size):
