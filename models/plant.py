@@ -56,13 +56,17 @@ def check_finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.n
     return arr
 
 
-def _names(given: Sequence[str] | None, sym: ca.SX, field: str) -> tuple[str, ...]:
+def _names(given: Sequence[str] | None, sym: ca.SX, field: str,
+           option: str | None = None) -> tuple[str, ...]:
+    """The given names (one per element of ``sym``), or ``sym``'s own, or ``field0, ...``;
+    a wrong count is an error naming ``option`` (default ``field + "_names"``)."""
     if given is None:
         return tuple(sym[i].name() if sym[i].is_symbolic() else f"{field}{i}"
                      for i in range(sym.numel()))
     given = tuple(given)
     if len(given) != sym.numel():
-        raise ValueError(f"{field}_names: expected {sym.numel()} names, got {len(given)}")
+        raise ValueError(f"{option or field + '_names'}: expected {sym.numel()} names, got "
+                         f"{len(given)}")
     return given
 
 
@@ -123,7 +127,7 @@ class Plant:
             raise ValueError(f"control_units: expected one string per control, got "
                              f"{control_units!r}")
         self.control_units = (("",) * control.numel() if control_units is None
-                              else _names(control_units, control, "control_unit"))
+                              else _names(control_units, control, "control_unit", "control_units"))
         try:
             lo, hi = (np.asarray(b, dtype=float) for b in control_bounds)
         except (TypeError, ValueError):  # None, a number, three items, strings

@@ -11,6 +11,7 @@ corrupts its memory and kills the process (SIGSEGV/SIGABRT), so each thread
 from __future__ import annotations
 
 import re
+import reprlib
 import shutil
 import subprocess
 import threading
@@ -32,12 +33,25 @@ _DEFAULT_IPOPT = {"tol": 1e-10, "max_iter": 3000, "print_level": 0}
 _INTEGER_IPOPT = ("max_iter", "print_level", "acceptable_iter", "max_soc", "max_resto_iter",
                   "limited_memory_max_history", "max_refinement_steps", "min_refinement_steps",
                   "watchdog_shortened_iter_trigger", "print_frequency_iter")
+# IPOPT's common real-valued options: a string there is CasADi's unnamed "type mismatch"
+_REAL_IPOPT = ("tol", "acceptable_tol", "constr_viol_tol", "dual_inf_tol", "compl_inf_tol",
+               "acceptable_constr_viol_tol", "acceptable_dual_inf_tol",
+               "acceptable_compl_inf_tol", "acceptable_obj_change_tol", "max_cpu_time",
+               "max_wall_time", "mu_init", "bound_push", "bound_frac", "bound_relax_factor",
+               "obj_scaling_factor", "nlp_scaling_max_gradient")
 
 
 def _check_ipopt_options(options: dict) -> None:
-    """Refuse what CasADi would silently convert: booleans, and fractions for integers."""
+    """Refuse what CasADi would silently convert (booleans, fractions for integers) and,
+    naming the option, values that no IPOPT option takes or of the wrong kind."""
     for name, value in options.items():
+        if np.ndim(value) != 0 or value is None or isinstance(value, dict):
+            raise ValueError(f"ipopt_options: {name} = {reprlib.repr(value)} is not an IPOPT "
+                             f"option value (a number or a string); solve_dms's own keywords "
+                             f"are initial_guess and compile")
         value = scalar(value)
+        if name in _INTEGER_IPOPT + _REAL_IPOPT and isinstance(value, str):
+            raise ValueError(f"ipopt_options: {name} must be a number, got {value!r}")
         if isinstance(value, (bool, np.bool_)):
             raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "
                              f"(its switches take 'yes' or 'no')")
@@ -95,6 +109,9 @@ def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
         solver = ca.nlpsol(f"dms_{plant.ident}_{N}", "ipopt", nlp, opts)
     except RuntimeError as error:  # e.g. "No such IPOPT option: foo"
         reason = re.sub(r"^.*?\.cpp:\d+:\s*", "", str(error).strip().splitlines()[-1])
+        if "type mismatch" in reason:
+            reason += " (an option's value is of the wrong kind: numbers for numeric options, " \
+                      "'yes' or 'no' for switches)"
         raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None
     return _compiled(solver, {k: v for k, v in opts.items() if k != "expand"}) if compile \
         else solver

@@ -242,6 +242,9 @@ def hitting_basis(target: float = np.deg2rad(30.0), Z: float = 0.005,
             raise ValueError(f"{name}: must be finite, got {v}")
     if not eps > 0:
         raise ValueError(f"eps: must be positive (the width of the quadratic zone), got {eps}")
+    if not Z > 0:  # |Z qddot| is even in Z; at 0 the effort feature is identically zero
+        raise ValueError(f"Z: must be positive (the effort's scale per unit of "
+                         f"acceleration), got {Z}")
     return CostBasis(
         terminal={"accuracy": lambda x: eps_abs(x[0] - target, eps),
                   "velocity": lambda x: -x[1]},

@@ -53,6 +53,8 @@ __all__ = ["ILQGFunctions", "build_ilqg"]
 
 # largest rollout (SX instructions, nodes x per node) compiled flat: MACCEPA, N = 25 is 7250
 _FLAT_ROLLOUT_BUDGET = 12000
+# the automatic compile found no gcc: said once per process, not at every problem structure
+_NO_GCC_WARNED = threading.Event()
 
 
 @dataclass(frozen=True)
@@ -284,10 +286,11 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         flattened for C too).
     compile : bool, optional
         Compile the passes to C with gcc, cached on disk in ``cache_dir``.
-        Default: when ``gcc`` is on the PATH (a cold build then takes 0.7-1.8 s
-        against 0.2-0.7 s for the flattened SX graph, a cached one 0.02-0.08 s,
-        and solves run 7-10x faster; ``benchmarks/results/ilqg.md`` (a), (f), 2026-12-17);
-        if that automatic compile fails, the SX
+        Default: when ``gcc`` is on the PATH (a cold build then takes 1.2-2.2 s
+        against 0.2-1.0 s for the flattened SX graph, a cached one 0.03-0.10 s,
+        and solves run 10-11x faster on the hitting tasks, 5x on LQR;
+        ``benchmarks/results/ilqg.md`` (a), (f)), else the SX passes with a warning
+        (once per process); if that automatic compile fails, the SX
         passes are used with a warning (and kept for later automatic builds, but
         never for ``compile=True``, which raises ``RuntimeError`` with gcc's message).
     n_alphas : int
@@ -309,6 +312,11 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
             raise ValueError(f"{name}: expected True or False, got {v!r}")
     automatic = compile is None
     compile = shutil.which("gcc") is not None if automatic else bool(compile)
+    if automatic and not compile and not _NO_GCC_WARNED.is_set():
+        _NO_GCC_WARNED.set()
+        warnings.warn("compile: gcc is not on the PATH; ILQG runs its passes in CasADi's SX "
+                      "virtual machine (5-11x slower solves); install gcc, or pass "
+                      "compile=False to choose the virtual machine", stacklevel=2)
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": (not compile) if expand is None else bool(expand),

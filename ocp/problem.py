@@ -59,8 +59,10 @@ class OCP:
         set_ = object.__setattr__
         # copies, read-only: the frozen problem does not change with the caller's arrays
         weights = self.basis.check_weights(self.weights)
-        x0 = check_finite("x0", _numbers("x0", self.x0, f"({self.plant.nx},)").ravel(),
-                          (self.plant.nx,))
+        x0 = _numbers("x0", self.x0, f"({self.plant.nx},)")
+        if np.squeeze(x0).ndim > 1:  # a row or column vector is fine; a matrix is not a state
+            raise ValueError(f"x0: expected shape ({self.plant.nx},), got {x0.shape}")
+        x0 = check_finite("x0", x0.ravel(), (self.plant.nx,))
         for name, arr in (("weights", weights), ("x0", x0)):
             arr.flags.writeable = False
             set_(self, name, arr)

@@ -182,7 +182,7 @@ def test_control_units_label_the_plots_and_are_checked(tmp_path, monkeypatch):
     assert Plant("p", x, u, -x + u, (-1, 1)).control_units == ("",)
     with pytest.raises(ValueError, match="control_units: expected one string per control"):
         Plant("p", x, u, -x + u, (-1, 1), control_units="N")
-    with pytest.raises(ValueError, match="control_unit_names: expected 1 names, got 2"):
+    with pytest.raises(ValueError, match="^control_units: expected 1 names, got 2"):
         Plant("p", x, u, -x + u, (-1, 1), control_units=("N", "m"))
     labels = []
     save = Figure.savefig
@@ -191,3 +191,25 @@ def test_control_units_label_the_plots_and_are_checked(tmp_path, monkeypatch):
     problem = OCP(point_mass(), quadratic_basis(), [0.8, 0.2], [1.0, 0.0], 0.02, 5)
     assert plot_solution(problem, solve_ilqg(problem), tmp_path / "s.png").exists()
     assert labels == ["control [N]"]
+
+
+def test_walkthrough_mistakes_are_refused_by_name():
+    """What a new user's first tries hit (2026-12-18 walkthrough): each error names the
+    argument and the problem, not a flattened shape or CasADi's type signature."""
+    with pytest.raises(ValueError, match=r"^x0: expected shape \(2,\), got \(2, 2\)"):
+        problem(x0=np.zeros((2, 2)))
+    assert problem(x0=np.zeros((2, 1))).x0.shape == (2,)  # a column vector is a state
+    with pytest.raises(ValueError, match="^ipopt_options: tol must be a number, got 'x'"):
+        solve_dms(problem(), tol="x")
+    with pytest.raises(ValueError, match="^ipopt_options: x_init = .* keywords are "
+                                         "initial_guess and compile"):
+        solve_dms(problem(), x_init=np.zeros((26, 2)))
+    with pytest.raises(ValueError, match="^ipopt_options: type mismatch \\(an option's value "
+                                         "is of the wrong kind"):
+        solve_dms(problem(), mu_strategy=3)
+    for Z in (-1.0, 0.0):
+        with pytest.raises(ValueError, match="^Z: must be positive"):
+            hitting_basis(Z=Z)
+    q, u = ca.SX.sym("q"), ca.SX.sym("u")
+    with pytest.raises(ValueError, match="^state_names: expected 1 names, got 2"):
+        Plant("p", q, u, -q + u, (-1, 1), state_names=("a", "b"))
