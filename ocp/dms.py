@@ -50,7 +50,7 @@ def _check_ipopt_options(options: dict) -> None:
                              f"option value (a number or a string); solve_dms's own keywords "
                              f"are initial_guess and compile")
         value = scalar(value)
-        if name in _INTEGER_IPOPT + _REAL_IPOPT and isinstance(value, str):
+        if name in _REAL_IPOPT and isinstance(value, str):
             raise ValueError(f"ipopt_options: {name} must be a number, got {value!r}")
         if isinstance(value, (bool, np.bool_)):
             raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "

@@ -13,6 +13,8 @@ import numpy as np
 __all__ = ["main"]
 
 PLANTS = ("wrist", "maccepa", "point-mass")
+# the default cost weights of `mfal solve`: hitting basis, and the point mass's eq. (13)
+HITTING_WEIGHTS, POINT_MASS_WEIGHTS = [0.6, 0.02, 0.38], [0.8, 0.2]
 
 
 def _plant_problem(name: str, weights, q0_deg: float, dt: float, horizon: int):
@@ -33,8 +35,10 @@ def _plant_problem(name: str, weights, q0_deg: float, dt: float, horizon: int):
 def cmd_solve(args) -> int:
     from mfal.model_based import get_solver
 
-    default_w = [0.8, 0.2] if args.plant == "point-mass" else [0.6, 0.02, 0.38]
+    default_w = POINT_MASS_WEIGHTS if args.plant == "point-mass" else HITTING_WEIGHTS
     try:
+        if args.weights is not None:
+            _check_weights(args.weights)
         if args.plot is not None:
             _check_plot_path(args.plot)
         problem = _plant_problem(args.plant, args.weights or default_w, args.q0, args.dt,
@@ -53,6 +57,9 @@ def cmd_solve(args) -> int:
     print(f"cost = {result.cost:.6g}")
     for n, v, w in zip(names, result.features, problem.weights):
         print(f"  {n:>10s}: xi = {v: .6g}   w = {w:.4g}")
+    if args.plant == "point-mass" and args.q0 == 0.0:  # x0 = (q0, 0): the target, at rest
+        print("note: the start (q = 0 m, at rest) is the target, so it is already the "
+              "optimum; give another start with --q0, e.g. --q0 1")
     if args.plant != "point-mass":
         print(f"  q(T) = {np.rad2deg(result.x[-1, 0]):.2f} deg, "
               f"qdot(T) = {result.x[-1, 1]:.2f} rad/s")
@@ -64,6 +71,16 @@ def cmd_solve(args) -> int:
             print(f"error: plot: cannot write {args.plot!r} ({err})", file=sys.stderr)
             return 2
     return 0 if result.success else 1
+
+
+def _check_weights(weights) -> None:
+    """Refuse weights that make the OCP reward a cost feature, or weigh nothing."""
+    bad = [w for w in weights if not (np.isfinite(w) and w >= 0)]
+    if bad:
+        raise ValueError(f"--weights: each must be finite and >= 0 (a negative weight rewards "
+                         f"its cost feature), got {', '.join(map(str, bad))}")
+    if not any(weights):
+        raise ValueError("--weights: all zero; give at least one positive weight")
 
 
 def _check_plot_path(path: str) -> None:
@@ -106,11 +123,19 @@ def cmd_study(args) -> int:
         if value is not None and not value.strip():
             print(f"error: {option}: empty; leave it out for the default", file=sys.stderr)
             return 2
+    methods = None
+    if args.methods:
+        # "mf, exact" is "mf" and "exact"; "mf,,exact" or a trailing comma is a slip
+        methods = [m.strip() for m in args.methods.split(",")]
+        if not all(methods):
+            print(f"error: --methods: an empty method name in {args.methods!r} (two commas "
+                  f"in a row, or one at an end)", file=sys.stderr)
+            return 2
     spec = get_study(args.name)
     out = args.out or f"results/{args.name}"
     t0 = time.perf_counter()
     try:
-        summary = run_study(spec, methods=args.methods.split(",") if args.methods else None,
+        summary = run_study(spec, methods=methods,
                             trials=args.trials if args.trials is not None
                             else spec.extra.get("trials", 50),
                             seed=args.seed, out=out, jobs=args.jobs, scheduler=args.scheduler,
@@ -146,12 +171,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("solve", help="solve one hitting (or LQR) OCP and print a summary")
     s.add_argument("plant", choices=PLANTS)
-    s.add_argument("--weights", type=float, nargs="+", help="cost weights (basis order)")
-    s.add_argument("--q0", type=float, default=0.0, help="start angle [deg] (point mass: q0 [m])")
-    s.add_argument("--solver", default="ilqg", choices=("ilqg", "dms"), help="default: ilqg")
-    s.add_argument("--dt", type=float, default=0.02, help="control step [s] (default: 0.02)")
-    s.add_argument("--horizon", type=int, default=25, help="control steps N (default: 25)")
-    s.add_argument("--plot", metavar="FILE.png", help="save the trajectory and controls")
+    s.add_argument("--weights", type=float, nargs="+",
+                   help="cost weights in basis order, finite and >= 0 (default: "
+                        f"{' '.join(map(str, HITTING_WEIGHTS))}; point mass: "
+                        f"{' '.join(map(str, POINT_MASS_WEIGHTS))})")
+    s.add_argument("--q0", type=float, default=0.0,
+                   help="start, at rest: joint angle [deg] (maccepa: its equilibrium motor m1 "
+                        "too); point mass: position [m], target 0 (default: %(default)s)")
+    s.add_argument("--solver", default="ilqg", choices=("ilqg", "dms"),
+                   help="(default: %(default)s)")
+    s.add_argument("--dt", type=float, default=0.02,
+                   help="control step [s] (default: %(default)s)")
+    s.add_argument("--horizon", type=int, default=25,
+                   help="control steps N (default: %(default)s)")
+    s.add_argument("--plot", metavar="FILE.png",
+                   help="save the trajectory and controls (default: no plot)")
     s.set_defaults(func=cmd_solve)
 
     s = sub.add_parser("study", help="run (or resume) a comparison study")

@@ -9,7 +9,7 @@ import numpy as np
 
 from .plants import MACCEPA_ILQG_OPTIONS
 from .report import plot_solution, write_report
-from .runner import check_count, get_study, run_study
+from .runner import check_count, get_study, make_out_folder, run_study
 
 __all__ = ["reproduce", "REPRODUCTION"]
 
@@ -41,10 +41,7 @@ def reproduce(out: str | Path = "results", quick: bool = False, jobs: int | None
     seed = check_count("seed", seed, 0)
     if jobs is not None:
         jobs = check_count("jobs", jobs, 1)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ValueError(f"out: cannot use {str(out)!r} as the output folder ({err})") from None
+    make_out_folder(out)
     sections = []
     for name, (full, few) in REPRODUCTION.items():
         try:

@@ -64,6 +64,9 @@ class Study:
     seed_independent: tuple[str, ...] = ()
     # settings -> None, raising ValueError naming the field; run before anything is written
     check: Callable[[dict], None] | None = None
+    # a method name as given -> the study's own name for it (e.g. "u2+u1" -> "u1+u2"),
+    # applied before the lookup; the stored names are the study's
+    method_name: Callable[[str], str] | None = None
 
 
 def get_study(name: str) -> Study:
@@ -206,6 +209,16 @@ def check_count(name: str, value, minimum: int) -> int:
     return number
 
 
+def make_out_folder(out: Path) -> None:
+    """Create the output folder ``out``; ValueError naming ``out`` if that is impossible."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        if out.exists() and not out.is_dir():  # errno 17 "File exists" would not say why
+            raise ValueError(f"out: {str(out)!r} is a file, not a folder") from None
+        raise ValueError(f"out: cannot use {str(out)!r} as the output folder ({err})") from None
+
+
 def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int = 0,
               out: str | Path = "results/study", jobs: int | None = None,
               scheduler: str | None = None, settings: dict | None = None,
@@ -216,7 +229,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     ----------
     study : str or Study
     methods : sequence of str, optional
-        Default: the study's default methods.
+        Default: the study's default methods.  Each goes through ``study.method_name``.
     trials : int
     seed : int
         Non-negative.
@@ -243,6 +256,8 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if not all(isinstance(m, str) and m.strip() for m in methods):
         raise ValueError(f"methods: an empty method name in {methods!r}; known for study "
                          f"{spec.name!r}: {', '.join(spec.methods)}")
+    if spec.method_name is not None:
+        methods = [spec.method_name(m) for m in methods]
     twice = sorted({m for m in methods if methods.count(m) > 1})
     if twice:  # each trial would run, and be counted, once per mention
         raise ValueError(f"methods: {', '.join(twice)} given more than once")
@@ -276,10 +291,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
 
 def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progress):
     """The body of :func:`run_study` once its arguments are checked and the client is up."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ValueError(f"out: cannot use {str(out)!r} as the output folder ({err})") from None
+    make_out_folder(out)
     identity = {"study": spec.name, "seed": seed, "settings": cfg}
     ident_path = out / "study.json"
     if ident_path.exists():

@@ -287,6 +287,15 @@ def table(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def method_name(name: str) -> str:
+    """The study's name of a channel set given in any order, with spaces: "u2 + u1" is
+    "u1+u2"; any other name unchanged (the runner then calls it unknown)."""
+    channels = [c.strip() for c in name.split("+")]
+    if set(channels) <= set(CHANNELS) and len(set(channels)) == len(channels):
+        return "+".join(c for c in CHANNELS if c in channels)
+    return name
+
+
 def check_settings(settings: dict) -> None:
     """Refuse babbling options ``ExperimentSettings`` lacks and unknown subsample spaces or
     methods."""
@@ -327,4 +336,5 @@ STUDY = Study(
     figures=sensor_figures,
     extra={"trials": 10},
     check=check_settings,
+    method_name=method_name,
 )

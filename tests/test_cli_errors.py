@@ -86,7 +86,7 @@ def test_reproduce_with_a_bad_count_exits_2_and_writes_nothing(tmp_path, capsys,
 
 def test_an_empty_method_name_is_named_as_such(tmp_path, capsys):
     assert main(["study", "lqr", "--methods", ",", "--out", str(tmp_path / "s")]) == 2
-    assert "methods: an empty method name in ['', '']" in _one_error_line(
+    assert "--methods: an empty method name in ','" in _one_error_line(
         capsys.readouterr().err)
     assert not (tmp_path / "s").exists()
 

@@ -52,7 +52,7 @@ def test_cli_refuses_an_empty_option(tmp_path, option, capsys):
 
 def test_out_that_is_a_file(tmp_path):
     (tmp_path / "afile").write_text("")
-    with pytest.raises(ValueError, match="out: cannot use .* as the output folder"):
+    with pytest.raises(ValueError, match="out: .*afile' is a file, not a folder"):
         run(tmp_path, out=tmp_path / "afile")
 
 
