@@ -20,7 +20,10 @@ def test_readme_has_python_examples():
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_block_runs(index):
-    exec(compile(BLOCKS[index], f"README.md[block {index}]", "exec"), {"__name__": "readme"})
+    """Block ``index`` after the blocks above it, in one namespace, as a reader runs them."""
+    scope = {"__name__": "readme"}
+    for i in range(index + 1):
+        exec(compile(BLOCKS[i], f"README.md[block {i}]", "exec"), scope)
 
 
 def test_recordings_guide_runs_in_order_on_simulated_files(tmp_path, monkeypatch):
