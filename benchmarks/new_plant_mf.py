@@ -76,12 +76,12 @@ def model_free_row(plant, ve, box, points, u_points, draws) -> dict:
         value_basis = QuadraticInControls(GaussianGrid((lo, hi), points), 1,
                                           control_scale=(-2.0, 2.0),
                                           control_state_basis=GaussianGrid((lo, hi), u_points))
-        t0 = time.perf_counter()
+        t0 = time.perf_counter()  # the oracle's set-up (its factorisation) and MWAL
         oracle = ModelFreeOracle(data, BASIS, value_basis, STARTS, N, (-2.0, 2.0), ridge=1e-2)
         result = mwal(oracle, ve, **MWAL)
         times.append(time.perf_counter() - t0)
         errs.append(float(np.linalg.norm(result.weights - W_TRUE)))
-        oracle_dev.append((oracle(W_TRUE) - ve) / BASIS.scales)
+        oracle_dev.append((oracle(W_TRUE) - ve) / BASIS.scales)  # rolled out next: last call
         values, final = rollout_values(plant, oracle)
         policy_dev.append((values - ve) / BASIS.scales)
         finals.append(final)

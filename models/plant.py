@@ -48,7 +48,8 @@ def check_finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.n
     if shape is not None:
         ok = arr.ndim == len(shape) and all(s in (-1, a) for s, a in zip(shape, arr.shape))
         if not ok:
-            want = "(" + ", ".join("any" if s == -1 else str(s) for s in shape) + ")"
+            want = "(" + ", ".join("any" if s == -1 else str(s) for s in shape) \
+                + ("," if len(shape) == 1 else "") + ")"
             raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))

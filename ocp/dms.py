@@ -41,20 +41,25 @@ _REAL_IPOPT = ("tol", "acceptable_tol", "constr_viol_tol", "dual_inf_tol", "comp
                "obj_scaling_factor", "nlp_scaling_max_gradient")
 
 
-def _check_ipopt_options(options: dict) -> None:
-    """Refuse what CasADi would silently convert (booleans, fractions for integers) and,
-    naming the option, values that no IPOPT option takes or of the wrong kind."""
+def _check_ipopt_options(options: dict) -> dict:
+    """The options with 0-d arrays as Python scalars; refuses what CasADi would silently
+    convert (booleans, fractions for integers) and, naming the option, values that no IPOPT
+    option takes or of the wrong kind."""
+    checked = {}
     for name, value in options.items():
-        if np.ndim(value) != 0 or value is None or isinstance(value, dict):
-            raise ValueError(f"ipopt_options: {name} = {reprlib.repr(value)} is not an IPOPT "
-                             f"option value (a number or a string); solve_dms's own keywords "
-                             f"are initial_guess and compile")
         value = scalar(value)
-        if name in _REAL_IPOPT and isinstance(value, str):
-            raise ValueError(f"ipopt_options: {name} must be a number, got {value!r}")
         if isinstance(value, (bool, np.bool_)):
             raise ValueError(f"ipopt_options: {name}={value!r}; IPOPT has no boolean options "
                              f"(its switches take 'yes' or 'no')")
+        if isinstance(value, np.generic):  # np.float64, np.str_: CasADi takes Python's types
+            value = value.item()
+        if not isinstance(value, (int, float, str)):
+            raise ValueError(f"ipopt_options: {name} = {reprlib.repr(value)} is not an IPOPT "
+                             f"option value (a number or a string); solve_dms's own keywords "
+                             f"are initial_guess and compile")
+        checked[name] = value
+        if name in _REAL_IPOPT and isinstance(value, str):
+            raise ValueError(f"ipopt_options: {name} must be a number, got {value!r}")
         if isinstance(value, (float, np.floating)) and not np.isfinite(value):
             # tol=nan "solves to acceptable level" and tol=inf stops at once, both successes
             raise ValueError(f"ipopt_options: {name} must be finite, got {value!r}")
@@ -62,6 +67,7 @@ def _check_ipopt_options(options: dict) -> None:
                                            or (isinstance(value, (float, np.floating))
                                                and float(value).is_integer())):
             raise ValueError(f"ipopt_options: {name} must be an integer, got {value!r}")
+    return checked
 
 
 def _compiled(solver: ca.Function, opts: dict) -> ca.Function:
@@ -111,7 +117,7 @@ def _build(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
         reason = re.sub(r"^.*?\.cpp:\d+:\s*", "", str(error).strip().splitlines()[-1])
         if "type mismatch" in reason:
             reason += " (an option's value is of the wrong kind: numbers for numeric options, " \
-                      "'yes' or 'no' for switches)"
+                      "strings for the others, e.g. 'yes' or 'no' for switches)"
         raise ValueError(f"ipopt_options: {reason} (options {ipopt})") from None
     return _compiled(solver, {k: v for k, v in opts.items() if k != "expand"}) if compile \
         else solver
@@ -160,7 +166,7 @@ def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
     check_problem(problem)
     if not isinstance(compile, (bool, np.bool_)):
         raise ValueError(f"compile: expected True or False, got {compile!r}")
-    _check_ipopt_options(ipopt_options)
+    ipopt_options = _check_ipopt_options(ipopt_options)
     solver = _solver(problem, {**_DEFAULT_IPOPT, **ipopt_options}, bool(compile))
     plant, N = problem.plant, problem.horizon
     u0 = initial_controls(problem, initial_guess)

@@ -236,6 +236,22 @@ def hitting_basis(target: float = np.deg2rad(30.0), Z: float = 0.005,
     ``effort = |Z qddot|_eps``, where ``qddot`` is the mean rate of ``qdot`` over
     the step.  State entries 0 and 1 must be ``q`` and ``qdot`` (true for the
     wrist and MACCEPA), which is what makes the basis transferable.
+
+    Parameters
+    ----------
+    target : float
+        The hitting angle ``q*`` [rad].
+    Z : float
+        The effort's scale per unit of acceleration [s^2/rad], positive (``|Z qddot|`` is
+        even in ``Z``, and at 0 the feature would vanish).
+    eps : float
+        Half-width of the eps-absolute value's quadratic zone, positive (the same for the
+        accuracy [rad] and the scaled acceleration).
+
+    Returns
+    -------
+    CostBasis
+        Terminal ``accuracy``, ``velocity``; running ``effort``; scales 0.5, 30, 1.
     """
     for name, v in (("target", target), ("Z", Z), ("eps", eps)):
         if not np.isfinite(v):

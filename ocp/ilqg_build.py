@@ -289,7 +289,7 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         Default: when ``gcc`` is on the PATH (a cold build then takes 1.2-2.2 s
         against 0.2-1.0 s for the flattened SX graph, a cached one 0.03-0.10 s,
         and solves run 10-11x faster on the hitting tasks, 5x on LQR;
-        ``benchmarks/results/ilqg.md`` (a), (f)), else the SX passes with a warning
+        ``benchmarks/results/ilqg.md`` (a), (b), (f)), else the SX passes with a warning
         (once per process); if that automatic compile fails, the SX
         passes are used with a warning (and kept for later automatic builds, but
         never for ``compile=True``, which raises ``RuntimeError`` with gcc's message).
@@ -316,7 +316,7 @@ def build_ilqg(problem, *, hessian: str = "gauss-newton", second_order: bool | s
         _NO_GCC_WARNED.set()
         warnings.warn("compile: gcc is not on the PATH; ILQG runs its passes in CasADi's SX "
                       "virtual machine (5-11x slower solves); install gcc, or pass "
-                      "compile=False to choose the virtual machine", stacklevel=2)
+                      "compile=False to choose the virtual machine", stacklevel=3)
     opts = {"hessian": hessian, "second_order": second_order,
             "box_iterations": int(box_iterations), "box_line_search": int(box_line_search),
             "expand": (not compile) if expand is None else bool(expand),

@@ -60,7 +60,8 @@ class OCP:
         # copies, read-only: the frozen problem does not change with the caller's arrays
         weights = self.basis.check_weights(self.weights)
         x0 = _numbers("x0", self.x0, f"({self.plant.nx},)")
-        if np.squeeze(x0).ndim > 1:  # a row or column vector is fine; a matrix is not a state
+        # a row or column vector is a state; a matrix, or another size, is not (said unravelled)
+        if np.squeeze(x0).ndim > 1 or x0.size != self.plant.nx:
             raise ValueError(f"x0: expected shape ({self.plant.nx},), got {x0.shape}")
         x0 = check_finite("x0", x0.ravel(), (self.plant.nx,))
         for name, arr in (("weights", weights), ("x0", x0)):

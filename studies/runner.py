@@ -256,11 +256,15 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     if not all(isinstance(m, str) and m.strip() for m in methods):
         raise ValueError(f"methods: an empty method name in {methods!r}; known for study "
                          f"{spec.name!r}: {', '.join(spec.methods)}")
+    given = list(methods)
     if spec.method_name is not None:
         methods = [spec.method_name(m) for m in methods]
     twice = sorted({m for m in methods if methods.count(m) > 1})
     if twice:  # each trial would run, and be counted, once per mention
-        raise ValueError(f"methods: {', '.join(twice)} given more than once")
+        said = {m: sorted({g for g, c in zip(given, methods) if c == m} - {m}) for m in twice}
+        raise ValueError("methods: " + ", ".join(
+            m + (f" ({', '.join(said[m])} is {m})" if said[m] else "") for m in twice)
+            + " given more than once")
     unknown = [m for m in methods if m not in spec.methods]
     if unknown:
         raise ValueError(f"methods: unknown for study {spec.name!r}: {', '.join(unknown)}; "

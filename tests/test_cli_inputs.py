@@ -75,7 +75,8 @@ def test_cli_accepts_channels_in_any_order_and_stores_the_study_names(tmp_path, 
 
 
 def test_one_channel_set_in_two_orders_is_given_twice(tmp_path):
-    with pytest.raises(ValueError, match=r"^methods: u1\+u2 given more than once"):
+    with pytest.raises(ValueError, match=r"^methods: u1\+u2 \(u2\+u1 is u1\+u2\) given more "
+                                         r"than once"):
         run_study("sensors", methods=["u1+u2", "u2+u1"], trials=1, out=tmp_path / "s",
                   progress=False)
     assert not (tmp_path / "s").exists()
@@ -172,3 +173,10 @@ def test_solve_names_the_bad_weight(capsys):
 def test_solve_accepts_a_zero_weight(capsys):
     assert main(["solve", "point-mass", "--q0", "1", "--weights", "1", "0"]) == 0
     assert "w = 0\n" in capsys.readouterr().out
+
+
+def test_run_study_refuses_an_empty_method_name_itself(tmp_path):
+    """The library's own check, for Python callers (the CLI stops such names first)."""
+    with pytest.raises(ValueError, match=r"^methods: an empty method name in \['', 'x'\]"):
+        run_study("lqr", methods=["", "x"], trials=1, out=tmp_path / "s", progress=False)
+    assert not (tmp_path / "s").exists()

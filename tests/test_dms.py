@@ -255,7 +255,7 @@ def test_initial_guess_errors_name_the_field():
     ({"integrator": "rk45"}, ValueError,
      r"method \(an OCP's integrator\): expected 'rk4' or 'euler'"),
     ({"x0": [0.0, np.inf]}, ValueError, "x0: contains 1 non-finite"),
-    ({"x0": [0.0]}, ValueError, r"x0: expected shape \(2\)"),
+    ({"x0": [0.0]}, ValueError, r"x0: expected shape \(2,\)"),
     ({"plant": "wrist"}, TypeError, "plant: expected a Plant"),
     ({"basis": None}, TypeError, "basis: expected a CostBasis"),
 ])

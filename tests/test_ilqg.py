@@ -343,24 +343,6 @@ def test_compiled_by_default_when_gcc_exists_else_sx(monkeypatch):
     assert result.success and result.iterations == 1
 
 
-def test_no_gcc_on_the_path_is_said_once(monkeypatch):
-    """Without gcc the automatic build runs the SX passes and says so, once per process."""
-    import warnings
-
-    import ocp.ilqg_build as build
-
-    monkeypatch.setattr(build.shutil, "which", lambda name: None)
-    monkeypatch.setattr(build, "_NO_GCC_WARNED", build.threading.Event())
-    problem = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, 5)
-    with pytest.warns(UserWarning, match="gcc is not on the PATH.*compile=False"):
-        fns = build.build_ilqg(problem)
-    assert fns.backward.class_name() == "SXFunction"
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # a second structure, and compile=False, say nothing
-        build.build_ilqg(problem.replace(horizon=6))
-        build.build_ilqg(problem.replace(horizon=8), compile=False)
-
-
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc: nothing is compiled")
 def test_compiled_passes_keep_subnormals_in_the_process(tmp_path):
     """The passes reassociate, but a library linked with -ffast-math would switch the

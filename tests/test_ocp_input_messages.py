@@ -75,7 +75,7 @@ def test_x0_must_be_numbers_of_the_state_shape(value, got):
 
 
 def test_x0_of_the_wrong_size_still_names_the_shape():
-    with pytest.raises(ValueError, match=r"x0: expected shape \(2\), got \(3,\)"):
+    with pytest.raises(ValueError, match=r"x0: expected shape \(2,\), got \(3,\)"):
         problem(x0=[0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="x0: contains 1 non-finite value"):
         problem(x0=[np.nan, 0.0])

@@ -206,7 +206,7 @@ def test_simulate_shape_and_steps():
 
 
 @pytest.mark.parametrize("x0, controls, message", [
-    ([0.0, 0.0, 0.0], np.zeros((3, 2)), r"x0: expected shape \(2\), got \(3,\)"),
+    ([0.0, 0.0, 0.0], np.zeros((3, 2)), r"x0: expected shape \(2,\), got \(3,\)"),
     ([0.0, 0.0], np.zeros((3, 3)), r"controls: expected shape \(any, 2\), got \(3, 3\)"),
     ([np.nan, 0.0], np.zeros((3, 2)), "x0: contains 1 non-finite value"),
     ([0.0, 0.0], np.array([[0.0, np.inf], [np.nan, 0.0]]), "controls: contains 2 non-finite"),

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from models import Plant, maccepa, wrist
+from models import Plant, maccepa, point_mass, wrist
 from models.plant import function_name
 from ocp import OCP, CostBasis, hitting_basis, quadratic_basis, solve_dms, solve_ilqg
 
@@ -199,6 +200,8 @@ def test_walkthrough_mistakes_are_refused_by_name():
     with pytest.raises(ValueError, match=r"^x0: expected shape \(2,\), got \(2, 2\)"):
         problem(x0=np.zeros((2, 2)))
     assert problem(x0=np.zeros((2, 1))).x0.shape == (2,)  # a column vector is a state
+    with pytest.raises(ValueError, match=r"^x0: expected shape \(2,\), got \(3, 1\)"):
+        problem(x0=np.zeros((3, 1)))
     with pytest.raises(ValueError, match="^ipopt_options: tol must be a number, got 'x'"):
         solve_dms(problem(), tol="x")
     with pytest.raises(ValueError, match="^ipopt_options: x_init = .* keywords are "
@@ -207,9 +210,29 @@ def test_walkthrough_mistakes_are_refused_by_name():
     with pytest.raises(ValueError, match="^ipopt_options: type mismatch \\(an option's value "
                                          "is of the wrong kind"):
         solve_dms(problem(), mu_strategy=3)
+    for value in (np.array("adaptive"), np.str_("adaptive")):  # numpy strings are strings
+        assert solve_dms(problem(), mu_strategy=value).success
+    with pytest.raises(ValueError, match="^ipopt_options: mu_strategy = b'adaptive' is not"):
+        solve_dms(problem(), mu_strategy=b"adaptive")
     for Z in (-1.0, 0.0):
         with pytest.raises(ValueError, match="^Z: must be positive"):
             hitting_basis(Z=Z)
     q, u = ca.SX.sym("q"), ca.SX.sym("u")
     with pytest.raises(ValueError, match="^state_names: expected 1 names, got 2"):
         Plant("p", q, u, -q + u, (-1, 1), state_names=("a", "b"))
+
+
+def test_no_gcc_on_the_path_is_said_once(monkeypatch):
+    """Without gcc the automatic build runs the SX passes and says so, once per process."""
+    import ocp.ilqg_build as build
+
+    monkeypatch.setattr(build.shutil, "which", lambda name: None)
+    monkeypatch.setattr(build, "_NO_GCC_WARNED", build.threading.Event())
+    lqr = OCP(point_mass(0.05), quadratic_basis(), [0.8, 0.2], [1.0, -0.5], 0.02, 5)
+    with pytest.warns(UserWarning, match="gcc is not on the PATH.*compile=False"):
+        fns = build.build_ilqg(lqr)
+    assert fns.backward.class_name() == "SXFunction"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a second structure, and compile=False, say nothing
+        build.build_ilqg(lqr.replace(horizon=6))
+        build.build_ilqg(lqr.replace(horizon=8), compile=False)
