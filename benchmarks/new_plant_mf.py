@@ -7,7 +7,8 @@ demonstrations: model-based MWAL with the true pendulum, and model-free MWAL (60
 transitions over a box around the demonstrations, the wrist's basis family:
 ``QuadraticInControls`` with a value grid and a grid for the control terms, ridge 1e-2).
 Per row: MWAL's weight error, and at the true weights the oracle's values and its greedy
-policy rolled out on the true pendulum, against the expert's (range-normalised, signed).
+policy rolled out on the true pendulum (``mfal.model_based_check.greedy_policy_check``),
+against the expert's (range-normalised, signed).
 
     python benchmarks/new_plant_mf.py [--draws 6] [--out benchmarks/results/new_plant_mf.md]
 """
@@ -21,8 +22,8 @@ import casadi as ca
 import numpy as np
 
 from mfal import ModelFreeOracle, Transitions, feature_expectations, mwal
-from mfal.demonstrations import Demonstrations
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
+from mfal.model_based_check import greedy_policy_check
 from mfal.product_basis import GaussianGrid, QuadraticInControls
 from models import Plant
 from ocp import hitting_basis
@@ -50,20 +51,6 @@ def pendulum() -> Plant:
     return Plant("pendulum", ca.vertcat(q, qdot), tau, rhs, control_bounds=(-2.0, 2.0))
 
 
-def rollout_values(plant: Plant, oracle: ModelFreeOracle) -> tuple[np.ndarray, np.ndarray]:
-    """Features of the oracle's last greedy policy rolled out on the true plant, and its
-    final angles [deg] from the start states."""
-    step = plant.discretize(DT).map(len(STARTS))
-    x, X, U = STARTS.copy(), [STARTS.copy()], []
-    for t in range(N):
-        u = oracle.action(t, x)
-        x = np.array(step(x.T, u.T)).T
-        X.append(x)
-        U.append(u)
-    return (feature_expectations(Demonstrations(np.stack(X, 1), np.stack(U, 1), DT), BASIS),
-            np.rad2deg(x[:, 0]))
-
-
 def model_free_row(plant, ve, box, points, u_points, draws) -> dict:
     lo, hi = (np.asarray(b, float) for b in box)
     errs, oracle_dev, policy_dev, times, finals = [], [], [], [], []
@@ -81,10 +68,10 @@ def model_free_row(plant, ve, box, points, u_points, draws) -> dict:
         result = mwal(oracle, ve, **MWAL)
         times.append(time.perf_counter() - t0)
         errs.append(float(np.linalg.norm(result.weights - W_TRUE)))
-        oracle_dev.append((oracle(W_TRUE) - ve) / BASIS.scales)  # rolled out next: last call
-        values, final = rollout_values(plant, oracle)
-        policy_dev.append((values - ve) / BASIS.scales)
-        finals.append(final)
+        check = greedy_policy_check(oracle, plant, W_TRUE, expert_values=ve)
+        oracle_dev.append((check.estimated - ve) / BASIS.scales)
+        policy_dev.append(check.policy_gap)
+        finals.append(np.rad2deg(check.states[:, -1, 0]))
         weights = result.weights
     return {"err": np.array(errs), "oracle": np.array(oracle_dev),
             "policy": np.array(policy_dev), "time": float(np.median(times)),
