@@ -116,7 +116,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
          grow: float = 1.5, shrink: float = 0.5, eta_max: float = 30.0,
          alpha: float = 1.0, average: bool = False, initial_weights=None,
          true_weights=None, callback: Callable | None = None,
-         cycle_tol: float | None = None, cycle_window: int = 10) -> MWALResult:
+         cycle_tol: float | None = None, cycle_window: int = 10,
+         max_log_step: float | None = None) -> MWALResult:
     """Learn cost weights whose optimal policy matches the expert's feature values.
 
     Parameters
@@ -145,6 +146,16 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     step_rule : {"adaptive", "mwal"}
     eta, grow, shrink, eta_max : float
         Initial per-feature step and its adaptation (``"adaptive"``).
+    max_log_step : float, optional
+        Bound each weight's log-change per iteration (``"adaptive"``): a trust region that
+        lets a large ``eta_max`` grow the steps along directions where ``v`` barely moves
+        with ``w`` without overshooting elsewhere.  Default: off.  On the README's
+        pendulum with the true model, ``eta_max=1e4, max_log_step=1.0`` needs 382 / 80 /
+        44 / 26 iterations where the default needs 1353 / 385 / 48 / 54 (true weights
+        (0.6, 0.02, 0.38), (0.5, 0.03, 0.47), (0.3, 0.1, 0.6), (0.2, 0.05, 0.75)), while
+        ``eta_max=3000`` alone jumps to the vertex ``(1, 0, 0)``; the wrist and LQR studies'
+        model-free errors do not move (50 trials: 0.063 / 0.059 / 0.055 and 0.0159 at
+        M = 300).
     alpha : float
         Learning rate of the ``"mwal"`` rule.
     average : bool
@@ -179,6 +190,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     tol = check_real("tol", tol, minimum=0)
     if cycle_tol is not None:
         cycle_tol = check_real("cycle_tol", cycle_tol, positive=True)
+    if max_log_step is not None:
+        max_log_step = check_real("max_log_step", max_log_step, positive=True)
     cycle_window = check_whole("cycle_window", cycle_window, 2)
     grow = check_real("grow", grow, minimum=1)
     shrink = check_real("shrink", shrink, positive=True)
@@ -228,6 +241,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
                              np.where(agree < 0, steps * shrink, steps))
             previous_sign = sign
             exponent = steps * g
+            if max_log_step is not None:  # a trust region in log-weight space
+                exponent = np.clip(exponent, -max_log_step, max_log_step)
         else:
             exponent = -alpha * log_beta * g      # beta^(alpha (ve - v)/range)
         exponent -= exponent.max()                # scale-free; avoids overflow

@@ -1,5 +1,6 @@
 """MWAL on problems with known answers, and the model-based oracle."""
 
+import casadi as ca
 import numpy as np
 import pytest
 from lqr_reference import wrong_model_fixed_point
@@ -218,3 +219,43 @@ def test_mwal_rejects_non_integer_iterations_and_empty_values():
     assert mwal(oracle, [1.0, 2.0], max_iterations=3.0).iterations == 1  # a whole float is fine
     with pytest.raises(ValueError, match="expert_values: empty"):
         mwal(oracle, [])
+
+
+def test_max_log_step_lets_large_steps_converge_where_v_is_flat():
+    """A flat ellipse (dv/dw small along one direction): the default's cap of 30 on the
+    step crawls there; eta_max = 1e4 inside a trust region of one e-fold per iteration does
+    not, and no weight moves by more than that bound (plus the normalisation's shift)."""
+    M = np.diag([2.0, 1.0, 0.01])
+    oracle = ellipse_oracle(np.array([1.0, 2.0, 3.0]), M)
+    w_true = np.array([0.5, 0.3, 0.2])
+    ve = oracle(w_true)
+    slow = mwal(oracle, ve, max_iterations=5000, tol=1e-10)
+    fast = mwal(oracle, ve, max_iterations=5000, tol=1e-10, eta_max=1e4, max_log_step=1.0)
+    assert slow.converged and fast.converged
+    assert slow.iterations > 200 and fast.iterations < 50  # measured: 236 and 38
+    assert np.linalg.norm(fast.weights - w_true) < 1e-9
+    W = fast.history["weights"]
+    assert np.max(np.abs(np.diff(np.log(W), axis=0))) <= 2.0 + 1e-12
+    with pytest.raises(ValueError, match="^max_log_step: must be positive"):
+        mwal(oracle, ve, max_log_step=0.0)
+
+
+def test_max_log_step_keeps_a_large_eta_max_off_the_vertex_on_the_pendulum():
+    """The README's pendulum, true model, w* = (0.6, 0.02, 0.38): eta_max = 3000 alone jumps
+    to the vertex (1, 0, 0); inside the trust region it converges, 3.5x sooner than the
+    default (measured: 382 iterations against 1353)."""
+    q, qdot, tau = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("tau")
+    g, l, m, d = 9.81, 0.3, 0.5, 0.02              # as in the README
+    rhs = ca.vertcat(qdot, (tau - d * qdot - m * g * l * ca.sin(q)) / (m * l**2))
+    pendulum = models.Plant("pendulum", ca.vertcat(q, qdot), tau, rhs, (-2.0, 2.0))
+    basis = ocp.hitting_basis(target=np.deg2rad(60), Z=0.01, eps=0.15)
+    w_true, starts = [0.6, 0.02, 0.38], [[np.deg2rad(a), 0.0] for a in (-20, -10, 0, 10, 20)]
+    ve = feature_expectations(expert_demonstrations(pendulum, basis, w_true, starts, 0.02, 25),
+                              basis)
+    oracle = ModelBasedOracle(pendulum, basis, starts, 0.02, 25)
+    jump = mwal(oracle, ve, ranges=basis.scales, max_iterations=300, eta_max=3000.0)
+    assert jump.on_boundary and jump.weights[0] > 0.99
+    fast = mwal(oracle, ve, ranges=basis.scales, max_iterations=600, eta_max=1e4,
+                max_log_step=1.0)
+    assert fast.converged and fast.iterations < 450
+    assert np.linalg.norm(fast.weights - w_true) < 1e-3
