@@ -56,6 +56,7 @@ import numpy as np
 
 from mfal import feature_expectations
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
+from mfal.model_based_check import greedy_policy_check
 from mfal.mwal import BOUNDARY, mwal
 from ocp import hitting_basis
 
@@ -200,7 +201,27 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     oracle = model_free_oracle(data, basis_from(settings), demos.start_states,
                                settings["horizon"], options, rng,
                                control_box=plant.control_bounds)
-    return _learnt(settings, oracle)
+    out = _learnt(settings, oracle)
+    out["metrics"].update(oracle_check(settings, oracle, plant))
+    return out
+
+
+def oracle_check(settings: dict, oracle, plant) -> dict:
+    """Issue 6's diagnostic at ``w*``, after learning (simulation only: it rolls out on the
+    true wrist, so nothing learnt depends on it).
+
+    Signed, range-normalised per feature: ``value_error_features`` is the oracle's ``v(w*)``
+    against the expert's values, split into LSTDf's ``evaluation_error`` against a rollout of
+    its own greedy policy and that policy's ``policy_gap`` to the expert;
+    ``value_error_true_weights`` is the first's mean absolute value (the issue's measure).
+    """
+    _, ve = demonstrations(json.dumps(settings, sort_keys=True))
+    check = greedy_policy_check(oracle, plant, settings["true_weights"], expert_values=ve)
+    signed = check.evaluation_error + check.policy_gap
+    return {"value_error_true_weights": float(np.mean(np.abs(signed))),
+            "value_error_features": signed.tolist(),
+            "evaluation_error": check.evaluation_error.tolist(),
+            "policy_gap": check.policy_gap.tolist()}
 
 
 def mf(settings: dict, rng: np.random.Generator) -> dict:
@@ -239,6 +260,23 @@ def _mf_basis_note(summary: dict) -> str:
             f"Laplacian result.")
 
 
+def _oracle_lines(methods: dict, order: list) -> list[str]:
+    """The model-free oracles' error at ``w*`` and its two parts (``oracle_check``)."""
+    def vec(entry, key):
+        return "(" + ", ".join(f"{v:+.3f}" for v in entry[key]["mean"]) + ")"
+
+    rows = [f"- {m}: {_fmt(methods[m], 'value_error_true_weights')}; signed means "
+            f"v(w*) − expert {vec(methods[m], 'value_error_features')} = LSTDf − rollout "
+            f"{vec(methods[m], 'evaluation_error')} + rollout − expert "
+            f"{vec(methods[m], 'policy_gap')}" for m in order
+            if methods[m].get("value_error_true_weights", {}).get("mean") is not None]
+    if not rows:
+        return []
+    return ["", "The oracle's value error at w* (issue 6: |v(w*) − expert| / range, the mean "
+                "over accuracy, velocity and effort), after learning; the rollout is the "
+                "oracle's greedy policy for w* on the true wrist:", ""] + rows
+
+
 def table(summary: dict) -> str:
     """Fig. 3(a)'s table, ours beside the paper's, plus behaviour on both plants."""
     methods = summary["methods"]
@@ -273,6 +311,7 @@ def table(summary: dict) -> str:
         lines += ["", f"MWAL runs that ended on the simplex's edge (a weight below {BOUNDARY:g}, "
                       "as when no weight makes the learner's policy match the expert in every "
                       "feature): " + ", ".join(edges)]
+    lines += _oracle_lines(methods, order)
     capped = [f"{m} {c}" for m in order if (c := capped_runs(methods[m])) != "-"]
     if capped:
         lines += ["", "MWAL runs stopped at the iteration cap, not converged (their weights "

@@ -33,6 +33,15 @@ def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations, max
         assert best - 1e-6 <= cost <= best + cost_gap * abs(best)
     text = (tmp_path / "table.md").read_text()
     assert method in text
+    # issue 6's diagnostic at w*: the error splits into LSTDf's and its greedy policy's, and
+    # that policy, rolled out on the true wrist, costs no less than the expert's plans
+    signed, ev, gap = (np.array(entry[k]["mean"]) for k in (
+        "value_error_features", "evaluation_error", "policy_gap"))
+    np.testing.assert_allclose(signed, ev + gap, atol=1e-12)
+    assert entry["value_error_true_weights"]["mean"] == pytest.approx(np.mean(np.abs(signed)))
+    scales = np.array([0.5, 30.0, 1.0])
+    assert np.dot(SETTINGS["true_weights"], gap * scales) > -1e-6
+    assert "value error at w*" in text
     # each MWAL method's runs on the simplex's edge; exact transfer runs no MWAL
     edge = f"{method} {int(entry['on_boundary']['mean'])} / 1"
     assert "simplex's edge" in text and edge in text and "exact 0" not in text
