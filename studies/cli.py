@@ -25,11 +25,29 @@ def _plant_problem(name: str, weights, q0_deg: float, dt: float, horizon: int):
         plant, basis = models.point_mass(), ocp.quadratic_basis()
         x0 = [q0_deg, 0.0]                       # q0 in metres here
     else:
+        _check_start(name, q0_deg)
         plant = models.wrist() if name == "wrist" else models.maccepa()
         basis = ocp.hitting_basis()
         q0 = np.deg2rad(q0_deg)
         x0 = [q0, 0.0] if name == "wrist" else [q0, 0.0, q0, 0.0, 0.0, 0.0]
     return ocp.OCP(plant, basis, weights, x0, dt, horizon)
+
+
+def _check_start(name: str, q0_deg: float) -> None:
+    """Refuse joint starts the models do not describe: MACCEPA starts with its equilibrium
+    servo at ``q0``, which reaches only its range; the wrist model has no joint limit and
+    would still plan from beyond a human's range of motion, meaninglessly."""
+    from models.maccepa import MaccepaParameters
+
+    if not np.isfinite(q0_deg):
+        raise ValueError(f"--q0: must be a finite angle in degrees, got {q0_deg:g}")
+    if name == "wrist":
+        limit, why = 90.0, "a human wrist moves within about -70 to +80 deg"
+    else:
+        limit = float(np.rad2deg(MaccepaParameters().u1_max))
+        why = f"MACCEPA's equilibrium servo starts at q0 and reaches ±{limit:g} deg"
+    if abs(q0_deg) > limit:
+        raise ValueError(f"--q0: {q0_deg:g} deg is outside [-{limit:g}, {limit:g}] deg ({why})")
 
 
 def cmd_solve(args) -> int:
@@ -176,8 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{' '.join(map(str, HITTING_WEIGHTS))}; point mass: "
                         f"{' '.join(map(str, POINT_MASS_WEIGHTS))})")
     s.add_argument("--q0", type=float, default=0.0,
-                   help="start, at rest: joint angle [deg] (maccepa: its equilibrium motor m1 "
-                        "too); point mass: position [m], target 0 (default: %(default)s)")
+                   help="start, at rest: joint angle [deg] within ±90 (maccepa: its equilibrium "
+                        "motor m1 too); point mass: position [m], target 0 (default: "
+                        "%(default)s)")
     s.add_argument("--solver", default="ilqg", choices=("ilqg", "dms"),
                    help="(default: %(default)s)")
     s.add_argument("--dt", type=float, default=0.02,

@@ -180,3 +180,21 @@ def test_run_study_refuses_an_empty_method_name_itself(tmp_path):
     with pytest.raises(ValueError, match=r"^methods: an empty method name in \['', 'x'\]"):
         run_study("lqr", methods=["", "x"], trials=1, out=tmp_path / "s", progress=False)
     assert not (tmp_path / "s").exists()
+
+
+# 6. solve: joint starts the models do not describe
+
+@pytest.mark.parametrize("plant, q0, message", [
+    ("wrist", "1000", "--q0: 1000 deg is outside [-90, 90] deg (a human wrist moves within "
+                      "about -70 to +80 deg)"),
+    ("maccepa", "-95", "--q0: -95 deg is outside [-90, 90] deg (MACCEPA's equilibrium servo "
+                       "starts at q0 and reaches ±90 deg)"),
+    ("wrist", "nan", "--q0: must be a finite angle in degrees, got nan")])
+def test_solve_refuses_joint_starts_outside_the_models_range(capsys, plant, q0, message):
+    assert main(["solve", plant, "--q0", q0]) == 2
+    assert _one_error_line(capsys.readouterr().err) == f"error: {message}"
+
+
+def test_solve_accepts_the_edge_of_the_range(capsys):
+    assert main(["solve", "wrist", "--q0", "-90"]) == 0
+    assert "q(T) = 29." in capsys.readouterr().out  # reaches the 30 deg target from there
