@@ -30,6 +30,7 @@ class PolicyCheck:
     Attributes
     ----------
     weights : array (n,)
+        As given (not normalised; the greedy policy does not depend on their scale).
     estimated : array (n,)
         The oracle's ``v(w)`` (LSTDf).
     rolled_out : array (n,)
@@ -60,6 +61,7 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
     ----------
     oracle : ModelFreeOracle
         Called once with ``weights``; its greedy policy then acts at the visited states.
+        Its ``last`` record and call count are restored afterwards.
     plant : Plant
         The model to roll out on (in a simulation study, the demonstrator's own), at the
         oracle's control period ``transitions.dt``, from its start states.
@@ -87,14 +89,25 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
         if expert_values.shape != (basis.size,) or not np.all(np.isfinite(expert_values)):
             raise ValueError(f"expert_values: expected {basis.size} finite values, got "
                              f"{expert_values.tolist()}")
-    estimated = oracle(weights)
-    record = oracle.last
+    if integrator not in ("rk4", "euler"):  # before the oracle's call, in this function's name
+        raise ValueError(f"integrator: expected 'rk4' or 'euler', got {integrator!r}")
     step = plant.discretize(data.dt, integrator, substeps).map(len(oracle.start_states))
+    # the oracle is left as it was: MWAL's last record stays its last
+    last, calls = oracle.last, oracle.calls
+    try:
+        estimated = oracle(weights)
+        record = oracle.last
+    finally:
+        oracle.last, oracle.calls = last, calls
     x = np.array(oracle.start_states, dtype=float)
     states, controls = [x], []
     for t in range(oracle.horizon):
         u = oracle.action(t, x, record)
         x = np.asarray(step(x.T, u.T)).T
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"plant: the rollout of the greedy policy left the finite states "
+                             f"at step {t + 1} of {oracle.horizon} (the plant diverges under "
+                             f"the policy's controls)")
         states.append(x)
         controls.append(u)
     states, controls = np.stack(states, 1), np.stack(controls, 1)

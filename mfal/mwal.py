@@ -147,9 +147,11 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     eta, grow, shrink, eta_max : float
         Initial per-feature step and its adaptation (``"adaptive"``).
     max_log_step : float, optional
-        Bound each weight's log-change per iteration (``"adaptive"``): a trust region that
-        lets a large ``eta_max`` grow the steps along directions where ``v`` barely moves
-        with ``w`` without overshooting elsewhere.  Default: off.  On the README's
+        Clip each weight's exponent to ``±max_log_step`` per iteration (``"adaptive"``
+        only), so that no log-ratio of two weights, and no weight's log after the
+        normalisation, moves by more than ``2 max_log_step``: a trust region that lets a
+        large ``eta_max`` grow the steps along directions where ``v`` barely moves with
+        ``w`` without overshooting elsewhere.  Default: off.  On the README's
         pendulum with the true model, ``eta_max=1e4, max_log_step=1.0`` needs 382 / 80 /
         44 / 26 iterations where the default needs 1353 / 385 / 48 / 54 (true weights
         (0.6, 0.02, 0.38), (0.5, 0.03, 0.47), (0.3, 0.1, 0.6), (0.2, 0.05, 0.75)), while
@@ -200,6 +202,9 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
     average = check_flag("average", average)
     if not isinstance(step_rule, str) or step_rule not in ("adaptive", "mwal"):
         raise ValueError(f"step_rule: expected 'adaptive' or 'mwal', got {step_rule!r}")
+    if max_log_step is not None and step_rule != "adaptive":
+        raise ValueError(f"max_log_step: bounds the adaptive rule's steps; step_rule "
+                         f"{step_rule!r} takes alpha instead")
     max_iterations = check_whole("max_iterations", max_iterations, 1)
     w = np.full(n, 1.0 / n) if initial_weights is None else \
         simplex_weights(initial_weights, n, name="initial_weights", positive=True)

@@ -68,7 +68,7 @@ from .plants import (MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_beha
 from .records import capped_runs, edge_runs, mwal_record
 from .runner import Study
 
-__all__ = ["STUDY", "SETTINGS", "basis_from", "transfer_metrics"]
+__all__ = ["STUDY", "SETTINGS", "basis_from", "oracle_check", "transfer_metrics"]
 
 SETTINGS = {
     "target_deg": 30.0,
@@ -265,7 +265,13 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
     def vec(entry, key):
         return "(" + ", ".join(f"{v:+.3f}" for v in entry[key]["mean"]) + ")"
 
-    rows = [f"- {m}: {_fmt(methods[m], 'value_error_true_weights')}; signed means "
+    def counted(entry):  # a study resumed from trials run before the check has fewer
+        n = sum(v is not None for v in entry["value_error_true_weights"]["values"])
+        total = len(entry["value_error_true_weights"]["values"])
+        return "" if n == total else f" ({n} of {total} trials)"
+
+    rows = [f"- {m}: {_fmt(methods[m], 'value_error_true_weights')}{counted(methods[m])}; "
+            f"signed means "
             f"v(w*) − expert {vec(methods[m], 'value_error_features')} = LSTDf − rollout "
             f"{vec(methods[m], 'evaluation_error')} + rollout − expert "
             f"{vec(methods[m], 'policy_gap')}" for m in order

@@ -2,13 +2,14 @@
 
 import json
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from mfal import ModelFreeOracle
 from mfal.bases import Polynomial
 from mfal.model_based_check import greedy_policy_check
-from models import point_mass, wrist
+from models import Plant, point_mass, wrist
 from ocp import OCP, quadratic_basis
 from studies import lqr
 from studies.auxiliary import auxiliary_transitions
@@ -36,7 +37,7 @@ def test_an_exact_basis_values_its_policy_as_the_riccati_solution():
     np.testing.assert_allclose(check.estimated, riccati, rtol=1e-7)
     assert np.max(np.abs(check.evaluation_error)) < 1e-7
     assert np.max(np.abs(check.policy_gap)) < 1e-7
-    np.testing.assert_array_equal(check.weights, W / W.sum())
+    np.testing.assert_array_equal(check.weights, W)
     assert check.states.shape == (7, S["horizon"] + 1, 2)
     assert check.controls.shape == (7, S["horizon"], 1)
 
@@ -79,5 +80,31 @@ def test_bad_inputs_are_named():
         greedy_policy_check(lambda w: w, point_mass(S["mass"]), W)
     with pytest.raises(TypeError, match="^plant: expected a Plant"):
         greedy_policy_check(oracle, "point_mass", W)
-    with pytest.raises(ValueError, match="weights"):
+    with pytest.raises(ValueError, match="^weights: must be non-negative"):
         greedy_policy_check(oracle, point_mass(S["mass"]), [-1.0, 2.0])
+    # a bad integrator is refused by this function's name, before the oracle is called
+    with pytest.raises(ValueError, match="^integrator: expected 'rk4' or 'euler', got 'rk5'"):
+        greedy_policy_check(oracle, point_mass(S["mass"]), W, integrator="rk5")
+    assert oracle.calls == 0
+
+
+def test_the_oracle_is_left_as_it_was_and_weights_are_kept_as_given():
+    """After MWAL, ``oracle.last`` is its last iterate's record: the check must not replace
+    it, and weights of another scale give the same policy (the record keeps them as given)."""
+    oracle = _lqr_oracle()
+    oracle([0.3, 0.7])
+    before = oracle.last
+    check = greedy_policy_check(oracle, point_mass(S["mass"]), 2 * W)
+    assert oracle.last is before and oracle.calls == 1
+    np.testing.assert_array_equal(check.weights, 2 * W)
+    same = greedy_policy_check(oracle, point_mass(S["mass"]), W)
+    np.testing.assert_allclose(check.controls, same.controls, rtol=1e-12, atol=1e-14)
+
+
+def test_a_diverging_rollout_is_reported_with_its_step():
+    q, qdot, f = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("f")
+    blowup = Plant("blowup", ca.vertcat(q, qdot), f, ca.vertcat(qdot, 1e308 * (2 + q ** 2)),
+                   (-1.0, 1.0))
+    with pytest.raises(ValueError, match=r"^plant: the rollout of the greedy policy left the "
+                                         r"finite states at step 1 of 2"):
+        greedy_policy_check(_lqr_oracle(), blowup, W)

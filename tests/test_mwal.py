@@ -221,23 +221,31 @@ def test_mwal_rejects_non_integer_iterations_and_empty_values():
         mwal(oracle, [])
 
 
-def test_max_log_step_lets_large_steps_converge_where_v_is_flat():
+def test_max_log_step_bounds_every_step_and_still_converges_where_v_is_flat():
     """A flat ellipse (dv/dw small along one direction): the default's cap of 30 on the
-    step crawls there; eta_max = 1e4 inside a trust region of one e-fold per iteration does
-    not, and no weight moves by more than that bound (plus the normalisation's shift)."""
+    step crawls there, a large eta_max does not.  Clipping each exponent to ±max_log_step
+    bounds every weight's log-change by 2 max_log_step (the clip, then the normalisation's
+    shift), which the unclipped steps exceed, and MWAL still converges."""
     M = np.diag([2.0, 1.0, 0.01])
     oracle = ellipse_oracle(np.array([1.0, 2.0, 3.0]), M)
     w_true = np.array([0.5, 0.3, 0.2])
     ve = oracle(w_true)
+
+    def largest_log_step(result):
+        return np.max(np.abs(np.diff(np.log(result.history["weights"]), axis=0)))
+
     slow = mwal(oracle, ve, max_iterations=5000, tol=1e-10)
-    fast = mwal(oracle, ve, max_iterations=5000, tol=1e-10, eta_max=1e4, max_log_step=1.0)
-    assert slow.converged and fast.converged
-    assert slow.iterations > 200 and fast.iterations < 50  # measured: 236 and 38
-    assert np.linalg.norm(fast.weights - w_true) < 1e-9
-    W = fast.history["weights"]
-    assert np.max(np.abs(np.diff(np.log(W), axis=0))) <= 2.0 + 1e-12
+    free = mwal(oracle, ve, max_iterations=5000, tol=1e-10, eta_max=1e4)
+    bounded = mwal(oracle, ve, max_iterations=5000, tol=1e-10, eta_max=1e4, max_log_step=0.1)
+    assert slow.converged and free.converged and bounded.converged
+    assert slow.iterations > 200 and free.iterations < 50  # measured: 236 and 38
+    assert largest_log_step(free) > 0.5  # measured: 1.51
+    assert largest_log_step(bounded) <= 0.2 + 1e-12  # measured: 0.113 (32 iterations)
+    assert np.linalg.norm(bounded.weights - w_true) < 1e-9
     with pytest.raises(ValueError, match="^max_log_step: must be positive"):
         mwal(oracle, ve, max_log_step=0.0)
+    with pytest.raises(ValueError, match="^max_log_step: bounds the adaptive rule's steps"):
+        mwal(oracle, ve, max_log_step=1.0, step_rule="mwal")
 
 
 def test_max_log_step_keeps_a_large_eta_max_off_the_vertex_on_the_pendulum():

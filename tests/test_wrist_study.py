@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from studies.runner import run_study
-from studies.wrist import SETTINGS
+from studies.auxiliary import auxiliary_transitions
+from studies.mf_setup import model_free_oracle
+from studies.wrist import SETTINGS, basis_from, demonstrations, oracle_check, wrist
 
 
 # measured at seed 1: mf 0.062 from w*, plans within 0.8 % (wrist) and 0.2 % (MACCEPA) of
@@ -39,7 +41,7 @@ def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations, max
         "value_error_features", "evaluation_error", "policy_gap"))
     np.testing.assert_allclose(signed, ev + gap, atol=1e-12)
     assert entry["value_error_true_weights"]["mean"] == pytest.approx(np.mean(np.abs(signed)))
-    scales = np.array([0.5, 30.0, 1.0])
+    scales = basis_from(SETTINGS).scales
     assert np.dot(SETTINGS["true_weights"], gap * scales) > -1e-6
     assert "value error at w*" in text
     # each MWAL method's runs on the simplex's edge; exact transfer runs no MWAL
@@ -69,3 +71,44 @@ def test_an_auxiliary_override_without_a_design_keeps_the_studys():
     assert design(SETTINGS) == "halton"
     assert design({"auxiliary": {"samples": 300, "state_box": [[-1, -1], [1, 1]]}}) == "halton"
     assert design({"auxiliary": {"design": "uniform"}}) == "uniform"
+
+
+def test_oracle_check_is_the_oracles_own_error_at_the_true_weights():
+    """Against an independent call of the same oracle at w*: its signed error is
+    (v(w*) - expert) / range, and the check leaves MWAL's last record in place."""
+    import json
+
+    rng = np.random.default_rng(4)
+    demos, ve = demonstrations(json.dumps(SETTINGS, sort_keys=True))
+    plant, aux = wrist(), SETTINGS["auxiliary"]
+    data = auxiliary_transitions(plant, SETTINGS["dt"], aux["samples"], rng,
+                                 state_box=aux["state_box"], design=aux["design"])
+    oracle = model_free_oracle(data, basis_from(SETTINGS), demos.start_states,
+                               SETTINGS["horizon"], SETTINGS["model_free"], rng,
+                               control_box=plant.control_bounds)
+    oracle([0.2, 0.3, 0.5])
+    before = oracle.last
+    out = oracle_check(SETTINGS, oracle, plant)
+    assert oracle.last is before
+    expected = (oracle(SETTINGS["true_weights"]) - ve) / basis_from(SETTINGS).scales
+    np.testing.assert_allclose(out["value_error_features"], expected, rtol=1e-9, atol=1e-12)
+    assert out["value_error_true_weights"] == pytest.approx(np.mean(np.abs(expected)))
+
+
+def test_the_value_line_counts_trials_run_before_the_check():
+    """A study resumed from trial files written before the check records it for some
+    trials only; the table says over how many its mean is."""
+    from studies.wrist import _oracle_lines
+
+    def metric(values):
+        present = [v for v in values if v is not None]
+        return {"mean": np.mean(present, axis=0).tolist(), "std": 0.0, "values": values}
+
+    vec = [0.1, 0.0, 0.2]
+    entry = {"value_error_true_weights": metric([0.1, None, 0.3]),
+             **{k: metric([vec, None, vec]) for k in ("value_error_features",
+                                                        "evaluation_error", "policy_gap")}}
+    (line,) = [t for t in _oracle_lines({"mf": entry, "exact": {}}, ["exact", "mf"])
+               if t.startswith("- ")]
+    assert line.startswith("- mf: 0.200 ± 0.000 (2 of 3 trials); signed means v(w*) − expert "
+                           "(+0.100, +0.000, +0.200)")
