@@ -66,8 +66,8 @@ def ellipse_rows() -> list[str]:
 
     w_true = np.array([0.5, 0.3, 0.2])
     ve = oracle(w_true)
-    lines = ["", "## A flat ellipse: `v(w)` minimises `w . v` over an ellipse of axes diag(2, 1, 0.01) "
-             "(tol 1e-10)", "",
+    lines = ["", "## A flat ellipse: `v(w)` minimises `w . v` over an ellipse of axes "
+             "diag(2, 1, 0.01) (tol 1e-10)", "",
              "| rule | iterations | weight error | largest log-change of a weight per "
              "iteration |", "|---|---|---|---|"]
     for label, kw in RULES + (("eta_max 1e4, max_log_step 0.1",
