@@ -157,7 +157,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         (0.6, 0.02, 0.38), (0.5, 0.03, 0.47), (0.3, 0.1, 0.6), (0.2, 0.05, 0.75)), while
         ``eta_max=3000`` alone jumps to the vertex ``(1, 0, 0)``; the wrist and LQR studies'
         model-free errors do not move (50 trials: 0.063 / 0.059 / 0.055 and 0.0159 at
-        M = 300).
+        M = 300), the sensor study's pairs within their scatter
+        (``benchmarks/results/mwal_trust_region.md``).
     alpha : float
         Learning rate of the ``"mwal"`` rule.
     average : bool
