@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import functools
 import json
+import warnings
 
 import numpy as np
 
@@ -202,7 +203,11 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
                                settings["horizon"], options, rng,
                                control_box=plant.control_bounds)
     out = _learnt(settings, oracle)
-    out["metrics"].update(oracle_check(settings, oracle, plant))
+    try:
+        out["metrics"].update(oracle_check(settings, oracle, plant), oracle_check_failed=0.0)
+    except ValueError as err:  # a diagnostic: the trial's learnt weights still count
+        warnings.warn(f"wrist study: the oracle check at w* failed ({err})", stacklevel=2)
+        out["metrics"]["oracle_check_failed"] = 1.0
     return out
 
 

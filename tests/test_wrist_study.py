@@ -112,3 +112,21 @@ def test_the_value_line_counts_trials_run_before_the_check():
                if t.startswith("- ")]
     assert line.startswith("- mf: 0.200 ± 0.000 (2 of 3 trials); signed means v(w*) − expert "
                            "(+0.100, +0.000, +0.200)")
+
+
+def test_a_failed_oracle_check_keeps_the_trials_learnt_weights(tmp_path, monkeypatch):
+    """The check is a diagnostic: if its rollout fails, the trial still records what MWAL
+    learnt, flags the check, and warns."""
+    import studies.wrist as wrist_study
+
+    def broken(*args, **kwargs):
+        raise ValueError("plant: the rollout of the greedy policy left the finite states")
+
+    monkeypatch.setattr(wrist_study, "greedy_policy_check", broken)
+    with pytest.warns(UserWarning, match=r"the oracle check at w\* failed \(plant: the rollout"):
+        summary = run_study("wrist", methods=["mf"], trials=1, seed=1, out=tmp_path, jobs=1,
+                            progress=False, settings={"mwal": {"max_iterations": 3}})
+    entry = summary["methods"]["mf"]
+    assert entry["oracle_check_failed"]["mean"] == 1.0
+    assert np.isfinite(entry["weight_error"]["mean"]) and "value_error_true_weights" not in entry
+    assert "value error at w*" not in (tmp_path / "table.md").read_text()
