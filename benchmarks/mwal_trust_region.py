@@ -11,10 +11,11 @@ Peers in the same run:
   less along one axis; ``tests/test_mwal.py``'s): the same rules and a tighter bound, with
   the largest log-change of a weight per iteration (at most ``2 max_log_step``: the clip,
   then the normalisation's shift);
-- the wrist study's model-free method (``mfal study wrist --methods mf``) with the default
-  and with the trust region, ``--trials`` trials at the default ``w*``: does it move the
-  study's weight error?  With ``--sensors`` also the sensor study (10 trials, seven channel
-  sets, several minutes): its Table II deviations under both rules.
+- the wrist study's model-free method (``mfal study wrist --methods mf``) with the default,
+  the trust region and ``eta_max=1e4`` alone, ``--trials`` trials at each of the study's
+  three true weights: does it move the study's weight error, and does the clip bind?
+  With ``--sensors`` also the sensor study (10 trials, seven channel sets, several
+  minutes): its Table II deviations under both rules.
 
     python benchmarks/mwal_trust_region.py [--trials 50] [--sensors] [--out FILE.md]
 """
@@ -35,6 +36,7 @@ from studies.runner import run_study
 from studies.wrist import SETTINGS
 
 TRUE_WEIGHTS = ([0.6, 0.02, 0.38], [0.5, 0.03, 0.47], [0.3, 0.1, 0.6], [0.2, 0.05, 0.75])
+WRIST_WEIGHTS = ([0.5, 0.03, 0.47], [0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
 RULES = (("default (eta_max 30)", {}),
          ("eta_max 1e4, max_log_step 1", {"eta_max": 1e4, "max_log_step": 1.0}),
          ("eta_max 3000 alone", {"eta_max": 3000.0}))
@@ -81,19 +83,24 @@ def ellipse_rows() -> list[str]:
 
 
 def wrist_rows(trials: int) -> list[str]:
-    lines = ["", f"## The wrist study's `mf`, {trials} trials (seed 0), default `w*`", "",
-             "| rule | weight error (mean ± s.d.) | median MWAL iterations | wall [s] |",
-             "|---|---|---|---|"]
-    for label, kw in RULES[:2]:
-        with tempfile.TemporaryDirectory() as out:
-            t = time.perf_counter()
-            s = run_study("wrist", methods=["mf"], trials=trials, seed=0, out=out,
-                          progress=False, settings={"mwal": {**SETTINGS["mwal"], **kw}})
-            wall = time.perf_counter() - t
-        e = s["methods"]["mf"]
-        lines.append(f"| {label} | {e['weight_error']['mean']:.4f} ± "
-                     f"{e['weight_error']['std']:.4f} | "
-                     f"{np.median(e['iterations']['values']):.1f} | {wall:.1f} |")
+    lines = ["", f"## The wrist study's `mf`, {trials} trials (seed 0)", "",
+             "`eta_max 1e4 alone` shows whether the clip binds: where it equals the default, "
+             "the steps never grew past the default's cap.", "",
+             "| true weights | rule | weight error (mean ± s.d.) | median MWAL iterations "
+             "| wall [s] |", "|---|---|---|---|---|"]
+    rules = RULES[:2] + (("eta_max 1e4 alone", {"eta_max": 1e4}),)
+    for wt in WRIST_WEIGHTS:
+        for label, kw in rules:
+            with tempfile.TemporaryDirectory() as out:
+                t = time.perf_counter()
+                s = run_study("wrist", methods=["mf"], trials=trials, seed=0, out=out,
+                              progress=False, settings={"true_weights": wt,
+                                                        "mwal": {**SETTINGS["mwal"], **kw}})
+                wall = time.perf_counter() - t
+            e = s["methods"]["mf"]
+            lines.append(f"| {tuple(wt)} | {label} | {e['weight_error']['mean']:.4f} ± "
+                         f"{e['weight_error']['std']:.4f} | "
+                         f"{np.median(e['iterations']['values']):.1f} | {wall:.1f} |")
     return lines
 
 

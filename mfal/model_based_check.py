@@ -20,7 +20,12 @@ from models.plant import Plant
 
 from .model_free import ModelFreeOracle
 
-__all__ = ["PolicyCheck", "greedy_policy_check"]
+__all__ = ["PolicyCheck", "RolloutDiverged", "greedy_policy_check"]
+
+
+class RolloutDiverged(ValueError):
+    """The greedy policy's rollout on the plant left the finite states (a finding about the
+    policy and the plant, not a bad input)."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +79,11 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
     Returns
     -------
     PolicyCheck
+
+    Raises
+    ------
+    RolloutDiverged
+        If the rollout leaves the finite states (a ``ValueError``, as bad inputs are).
     """
     if not isinstance(oracle, ModelFreeOracle):
         raise TypeError(f"oracle: expected a ModelFreeOracle, got {type(oracle).__name__}")
@@ -105,9 +115,9 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
         u = oracle.action(t, x, record)
         x = np.asarray(step(x.T, u.T)).T
         if not np.all(np.isfinite(x)):
-            raise ValueError(f"plant: the rollout of the greedy policy left the finite states "
-                             f"at step {t + 1} of {oracle.horizon} (the plant diverges under "
-                             f"the policy's controls)")
+            raise RolloutDiverged(f"plant: the rollout of the greedy policy left the finite "
+                                  f"states at step {t + 1} of {oracle.horizon} (the plant "
+                                  f"diverges under the policy's controls)")
         states.append(x)
         controls.append(u)
     states, controls = np.stack(states, 1), np.stack(controls, 1)

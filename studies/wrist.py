@@ -57,7 +57,7 @@ import numpy as np
 
 from mfal import feature_expectations
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
-from mfal.model_based_check import greedy_policy_check
+from mfal.model_based_check import RolloutDiverged, greedy_policy_check
 from mfal.mwal import BOUNDARY, mwal
 from ocp import hitting_basis
 
@@ -205,7 +205,7 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     out = _learnt(settings, oracle)
     try:
         out["metrics"].update(oracle_check(settings, oracle, plant), oracle_check_failed=0.0)
-    except ValueError as err:  # a diagnostic: the trial's learnt weights still count
+    except RolloutDiverged as err:  # a finding of the diagnostic: the learnt weights count
         warnings.warn(f"wrist study: the oracle check at w* failed ({err})", stacklevel=2)
         out["metrics"]["oracle_check_failed"] = 1.0
     return out
@@ -270,17 +270,27 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
     def vec(entry, key):
         return "(" + ", ".join(f"{v:+.3f}" for v in entry[key]["mean"]) + ")"
 
-    def counted(entry):  # a study resumed from trials run before the check has fewer
-        n = sum(v is not None for v in entry["value_error_true_weights"]["values"])
-        total = len(entry["value_error_true_weights"]["values"])
-        return "" if n == total else f" ({n} of {total} trials)"
+    def counted(entry):  # failed checks, or a study resumed from trials run before them
+        failed = sum(v == 1.0 for v in entry.get("oracle_check_failed", {}).get("values", []))
+        values = entry.get("value_error_true_weights", {}).get("values", [])
+        n = sum(v is not None for v in values)
+        notes = [f"{failed} of {len(values)} trials' rollouts diverged"] if failed else []
+        if len(values) - n - failed > 0:
+            notes.append(f"{len(values) - n - failed} ran before the check")
+        return f" (over {n} of {len(values)} trials: {'; '.join(notes)})" if notes else ""
 
-    rows = [f"- {m}: {_fmt(methods[m], 'value_error_true_weights')}{counted(methods[m])}; "
-            f"signed means "
-            f"v(w*) − expert {vec(methods[m], 'value_error_features')} = LSTDf − rollout "
-            f"{vec(methods[m], 'evaluation_error')} + rollout − expert "
-            f"{vec(methods[m], 'policy_gap')}" for m in order
-            if methods[m].get("value_error_true_weights", {}).get("mean") is not None]
+    rows = []
+    for m in order:
+        entry = methods[m]
+        if entry.get("value_error_true_weights", {}).get("mean") is not None:
+            rows.append(f"- {m}: {_fmt(entry, 'value_error_true_weights')}{counted(entry)}; "
+                        f"signed means v(w*) − expert {vec(entry, 'value_error_features')} = "
+                        f"LSTDf − rollout {vec(entry, 'evaluation_error')} + rollout − expert "
+                        f"{vec(entry, 'policy_gap')}")
+        elif entry.get("oracle_check_failed", {}).get("mean"):
+            failed = entry["oracle_check_failed"]["values"]
+            rows.append(f"- {m}: no value: {sum(v == 1.0 for v in failed)} of {len(failed)} "
+                        f"trials' rollouts on the true wrist diverged")
     if not rows:
         return []
     return ["", "The oracle's value error at w* (issue 6: |v(w*) − expert| / range, the mean "

@@ -8,7 +8,7 @@ import pytest
 
 from mfal import ModelFreeOracle
 from mfal.bases import Polynomial
-from mfal.model_based_check import greedy_policy_check
+from mfal.model_based_check import RolloutDiverged, greedy_policy_check
 from models import Plant, point_mass, wrist
 from ocp import OCP, quadratic_basis
 from studies import lqr
@@ -82,10 +82,16 @@ def test_bad_inputs_are_named():
         greedy_policy_check(oracle, "point_mass", W)
     with pytest.raises(ValueError, match="^weights: must be non-negative"):
         greedy_policy_check(oracle, point_mass(S["mass"]), [-1.0, 2.0])
-    # a bad integrator is refused by this function's name, before the oracle is called
+    # a bad integrator is refused by this function's name, before the oracle's LSPIf runs
+    # (the call count is restored either way, so count the fits themselves)
+    fits = []
+    optimise = oracle.lspi.optimise
+    oracle.lspi.optimise = lambda *a, **k: fits.append(1) or optimise(*a, **k)
     with pytest.raises(ValueError, match="^integrator: expected 'rk4' or 'euler', got 'rk5'"):
         greedy_policy_check(oracle, point_mass(S["mass"]), W, integrator="rk5")
-    assert oracle.calls == 0
+    assert fits == []
+    greedy_policy_check(oracle, point_mass(S["mass"]), W)
+    assert fits == [1]
 
 
 def test_the_oracle_is_left_as_it_was_and_weights_are_kept_as_given():
@@ -105,6 +111,6 @@ def test_a_diverging_rollout_is_reported_with_its_step():
     q, qdot, f = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("f")
     blowup = Plant("blowup", ca.vertcat(q, qdot), f, ca.vertcat(qdot, 1e308 * (2 + q ** 2)),
                    (-1.0, 1.0))
-    with pytest.raises(ValueError, match=r"^plant: the rollout of the greedy policy left the "
-                                         r"finite states at step 1 of 2"):
+    with pytest.raises(RolloutDiverged, match=r"^plant: the rollout of the greedy policy left "
+                                              r"the finite states at step 1 of 2"):
         greedy_policy_check(_lqr_oracle(), blowup, W)

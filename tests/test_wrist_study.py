@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from studies.runner import run_study
+from mfal.model_based_check import RolloutDiverged
 from studies.auxiliary import auxiliary_transitions
 from studies.mf_setup import model_free_oracle
 from studies.wrist import SETTINGS, basis_from, demonstrations, oracle_check, wrist
@@ -110,8 +111,13 @@ def test_the_value_line_counts_trials_run_before_the_check():
                                                         "evaluation_error", "policy_gap")}}
     (line,) = [t for t in _oracle_lines({"mf": entry, "exact": {}}, ["exact", "mf"])
                if t.startswith("- ")]
-    assert line.startswith("- mf: 0.200 ± 0.000 (2 of 3 trials); signed means v(w*) − expert "
-                           "(+0.100, +0.000, +0.200)")
+    assert line.startswith("- mf: 0.200 ± 0.000 (over 2 of 3 trials: 1 ran before the check); "
+                           "signed means v(w*) − expert (+0.100, +0.000, +0.200)")
+    entry["oracle_check_failed"] = metric([0.0, None, 1.0])
+    entry["value_error_true_weights"] = metric([0.1, None, None])
+    (line,) = [t for t in _oracle_lines({"mf": entry}, ["mf"]) if t.startswith("- ")]
+    assert line.startswith("- mf: 0.100 ± 0.000 (over 1 of 3 trials: 1 of 3 trials' rollouts "
+                           "diverged; 1 ran before the check)")
 
 
 def test_a_failed_oracle_check_keeps_the_trials_learnt_weights(tmp_path, monkeypatch):
@@ -120,7 +126,7 @@ def test_a_failed_oracle_check_keeps_the_trials_learnt_weights(tmp_path, monkeyp
     import studies.wrist as wrist_study
 
     def broken(*args, **kwargs):
-        raise ValueError("plant: the rollout of the greedy policy left the finite states")
+        raise RolloutDiverged("plant: the rollout of the greedy policy left the finite states")
 
     monkeypatch.setattr(wrist_study, "greedy_policy_check", broken)
     with pytest.warns(UserWarning, match=r"the oracle check at w\* failed \(plant: the rollout"):
@@ -129,4 +135,18 @@ def test_a_failed_oracle_check_keeps_the_trials_learnt_weights(tmp_path, monkeyp
     entry = summary["methods"]["mf"]
     assert entry["oracle_check_failed"]["mean"] == 1.0
     assert np.isfinite(entry["weight_error"]["mean"]) and "value_error_true_weights" not in entry
-    assert "value error at w*" not in (tmp_path / "table.md").read_text()
+    assert "- mf: no value: 1 of 1 trials' rollouts on the true wrist diverged" in (
+        tmp_path / "table.md").read_text()
+
+
+def test_a_bad_input_to_the_oracle_check_still_fails_the_trial(monkeypatch):
+    """Only a diverging rollout is the check's finding; any other error is a fault."""
+    import studies.wrist as wrist_study
+
+    def broken(*args, **kwargs):
+        raise ValueError("expert_values: expected 3 finite values")
+
+    monkeypatch.setattr(wrist_study, "greedy_policy_check", broken)
+    with pytest.raises(ValueError, match="^expert_values: expected 3 finite values"):
+        wrist_study.mf({**SETTINGS, "mwal": {**SETTINGS["mwal"], "max_iterations": 2}},
+                       np.random.default_rng(0))
