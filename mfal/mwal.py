@@ -155,9 +155,10 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         pendulum with the true model, ``eta_max=1e4, max_log_step=1.0`` needs 382 / 80 /
         44 / 26 iterations where the default needs 1353 / 385 / 48 / 54 (true weights
         (0.6, 0.02, 0.38), (0.5, 0.03, 0.47), (0.3, 0.1, 0.6), (0.2, 0.05, 0.75)), while
-        ``eta_max=3000`` alone jumps to the vertex ``(1, 0, 0)``; the wrist and LQR studies'
-        model-free errors do not move (50 trials: 0.063 / 0.059 / 0.055 and 0.0159 at
-        M = 300), the sensor study's pairs within their scatter
+        ``eta_max=3000`` alone jumps to the vertex ``(1, 0, 0)`` at the first two.  In the
+        wrist study's model-free runs the clip does not bind (``eta_max=1e4`` alone gives
+        the same errors, 0.063 / 0.059 / 0.055 over 50 trials at three true weights); the
+        sensor study's pairs move both ways by 0.010-0.017, about one paired standard error
         (``benchmarks/results/mwal_trust_region.md``).
     alpha : float
         Learning rate of the ``"mwal"`` rule.
