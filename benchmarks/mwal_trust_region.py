@@ -82,6 +82,14 @@ def ellipse_rows() -> list[str]:
     return lines
 
 
+def timed_study(name: str, **kw) -> tuple[dict, float]:
+    """``run_study`` into a temporary folder; its summary and wall time [s]."""
+    with tempfile.TemporaryDirectory() as out:
+        t = time.perf_counter()
+        summary = run_study(name, seed=0, out=out, progress=False, **kw)
+        return summary, time.perf_counter() - t
+
+
 def wrist_rows(trials: int) -> list[str]:
     lines = ["", f"## The wrist study's `mf`, {trials} trials (seed 0)", "",
              "`eta_max 1e4 alone` shows whether the clip binds: where it equals the default, "
@@ -91,12 +99,9 @@ def wrist_rows(trials: int) -> list[str]:
     rules = RULES[:2] + (("eta_max 1e4 alone", {"eta_max": 1e4}),)
     for wt in WRIST_WEIGHTS:
         for label, kw in rules:
-            with tempfile.TemporaryDirectory() as out:
-                t = time.perf_counter()
-                s = run_study("wrist", methods=["mf"], trials=trials, seed=0, out=out,
-                              progress=False, settings={"true_weights": wt,
-                                                        "mwal": {**SETTINGS["mwal"], **kw}})
-                wall = time.perf_counter() - t
+            s, wall = timed_study("wrist", methods=["mf"], trials=trials,
+                                  settings={"true_weights": wt,
+                                            "mwal": {**SETTINGS["mwal"], **kw}})
             e = s["methods"]["mf"]
             lines.append(f"| {tuple(wt)} | {label} | {e['weight_error']['mean']:.4f} ± "
                          f"{e['weight_error']['std']:.4f} | "
@@ -111,11 +116,8 @@ def sensor_rows() -> list[str]:
              "", "| rule | (u1, u2) | (u1, u3) | (u2, u3) | u1 | u2 | u3 | wall [s] |",
              "|---|---|---|---|---|---|---|---|"]
     for label, kw in RULES[:2]:
-        with tempfile.TemporaryDirectory() as out:
-            t = time.perf_counter()
-            s = run_study("sensors", trials=10, seed=0, out=out, progress=False,
-                          settings={"mwal": {**SENSORS["mwal"], **kw}})
-            wall = time.perf_counter() - t
+        s, wall = timed_study("sensors", trials=10,
+                              settings={"mwal": {**SENSORS["mwal"], **kw}})
         m = s["methods"]
         ref = np.array(m["u1+u2+u3"]["weights"]["mean"])
         devs = [np.max(np.abs(np.array(m[c]["weights"]["mean"]) - ref))

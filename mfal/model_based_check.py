@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.plant import Plant
+from models.plant import INTEGRATORS, Plant
 
 from .model_free import ModelFreeOracle
 
@@ -99,7 +99,7 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
         if expert_values.shape != (basis.size,) or not np.all(np.isfinite(expert_values)):
             raise ValueError(f"expert_values: expected {basis.size} finite values, got "
                              f"{expert_values.tolist()}")
-    if integrator not in ("rk4", "euler"):  # before the oracle's call, in this function's name
+    if integrator not in INTEGRATORS:  # before the oracle's call, in this function's name
         raise ValueError(f"integrator: expected 'rk4' or 'euler', got {integrator!r}")
     step = plant.discretize(data.dt, integrator, substeps).map(len(oracle.start_states))
     # the oracle is left as it was: MWAL's last record stays its last

@@ -14,7 +14,10 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-__all__ = ["Plant", "check_finite", "check_parameters", "function_name"]
+__all__ = ["INTEGRATORS", "Plant", "check_finite", "check_parameters", "function_name"]
+
+# the step methods of Plant.discretize
+INTEGRATORS = ("rk4", "euler")
 
 
 def check_parameters(plant: str, params: dict, positive=(), non_negative=()) -> None:
@@ -172,7 +175,7 @@ class Plant:
         dt = float(dt)
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt: must be a positive finite number, got {dt}")
-        if method not in ("rk4", "euler"):
+        if method not in INTEGRATORS:
             raise ValueError(f"method (an OCP's integrator): expected 'rk4' or 'euler', "
                              f"got {method!r}")
         try:

@@ -270,27 +270,25 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
     def vec(entry, key):
         return "(" + ", ".join(f"{v:+.3f}" for v in entry[key]["mean"]) + ")"
 
-    def counted(entry):  # failed checks, or a study resumed from trials run before them
-        failed = sum(v == 1.0 for v in entry.get("oracle_check_failed", {}).get("values", []))
-        values = entry.get("value_error_true_weights", {}).get("values", [])
-        n = sum(v is not None for v in values)
-        notes = [f"{failed} of {len(values)} trials' rollouts diverged"] if failed else []
-        if len(values) - n - failed > 0:
-            notes.append(f"{len(values) - n - failed} ran before the check")
-        return f" (over {n} of {len(values)} trials: {'; '.join(notes)})" if notes else ""
-
     rows = []
     for m in order:
         entry = methods[m]
-        if entry.get("value_error_true_weights", {}).get("mean") is not None:
-            rows.append(f"- {m}: {_fmt(entry, 'value_error_true_weights')}{counted(entry)}; "
+        values = entry.get("value_error_true_weights", {}).get("values", [])
+        flags = entry.get("oracle_check_failed", {}).get("values", [])
+        failed, n = sum(v == 1.0 for v in flags), sum(v is not None for v in values)
+        if n:
+            # failed checks, or a study resumed from trials run before them
+            notes = [f"{failed} of {len(values)} trials' rollouts diverged"] if failed else []
+            if len(values) - n - failed > 0:
+                notes.append(f"{len(values) - n - failed} ran before the check")
+            counted = f" (over {n} of {len(values)} trials: {'; '.join(notes)})" if notes else ""
+            rows.append(f"- {m}: {_fmt(entry, 'value_error_true_weights')}{counted}; "
                         f"signed means v(w*) − expert {vec(entry, 'value_error_features')} = "
                         f"LSTDf − rollout {vec(entry, 'evaluation_error')} + rollout − expert "
                         f"{vec(entry, 'policy_gap')}")
-        elif entry.get("oracle_check_failed", {}).get("mean"):
-            failed = entry["oracle_check_failed"]["values"]
-            rows.append(f"- {m}: no value: {sum(v == 1.0 for v in failed)} of {len(failed)} "
-                        f"trials' rollouts on the true wrist diverged")
+        elif failed:
+            rows.append(f"- {m}: no value: {failed} of {len(flags)} trials' rollouts on the "
+                        f"true wrist diverged")
     if not rows:
         return []
     return ["", "The oracle's value error at w* (issue 6: |v(w*) − expert| / range, the mean "
