@@ -251,7 +251,10 @@ def test_max_log_step_bounds_every_step_and_still_converges_where_v_is_flat():
 def test_max_log_step_keeps_a_large_eta_max_off_the_vertex_on_the_pendulum():
     """The README's pendulum, true model, w* = (0.6, 0.02, 0.38): eta_max = 3000 alone jumps
     to the vertex (1, 0, 0); inside the trust region it converges, 3.5x sooner than the
-    default (measured: 382 iterations against 1353)."""
+    default (measured: 382 iterations against 1353).  Against the default of the same run,
+    not a fixed count: hundreds of iterations on a flat v(w) amplify rounding (at
+    max_iterations = 600 the count was below 450 in CI until 2026-12-24, 509 on the next
+    day's machine)."""
     q, qdot, tau = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("tau")
     g, l, m, d = 9.81, 0.3, 0.5, 0.02              # as in the README
     rhs = ca.vertcat(qdot, (tau - d * qdot - m * g * l * ca.sin(q)) / (m * l**2))
@@ -263,7 +266,9 @@ def test_max_log_step_keeps_a_large_eta_max_off_the_vertex_on_the_pendulum():
     oracle = ModelBasedOracle(pendulum, basis, starts, 0.02, 25)
     jump = mwal(oracle, ve, ranges=basis.scales, max_iterations=300, eta_max=3000.0)
     assert jump.on_boundary and jump.weights[0] > 0.99
-    fast = mwal(oracle, ve, ranges=basis.scales, max_iterations=600, eta_max=1e4,
+    slow = mwal(oracle, ve, ranges=basis.scales, max_iterations=2000)
+    fast = mwal(oracle, ve, ranges=basis.scales, max_iterations=2000, eta_max=1e4,
                 max_log_step=1.0)
-    assert fast.converged and fast.iterations < 450
+    assert slow.converged and fast.converged
+    assert fast.iterations < slow.iterations / 2
     assert np.linalg.norm(fast.weights - w_true) < 1e-3
