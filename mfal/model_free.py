@@ -20,8 +20,12 @@ from ocp.features import CostBasis
 from .bases import ValueBasis, _check_rows
 from .demonstrations import Transitions
 from .lspi import GreedyPolicy, LSPIf
+from .path_values import path_values
 
-__all__ = ["ModelFreeOracle", "OracleRecord"]
+__all__ = ["EVALUATIONS", "ModelFreeOracle", "OracleRecord"]
+
+# how step 6 values the greedy policy's features: LSTDf over the box, or its predicted path
+EVALUATIONS = ("lstd", "path")
 
 
 @dataclass
@@ -60,6 +64,11 @@ class ModelFreeOracle:
         ``value_basis.default_ridge``.
     evaluation_ridge : float, optional
         A different ridge for LSTDf (step 6) than for LSPIf (step 5); default ``ridge``.
+    evaluation : {"lstd", "path"}
+        Step 6: ``"lstd"``, LSTDf of every cost feature (the paper's); ``"path"``, the cost
+        basis on the greedy policy's path from each start state as LSTD's regression
+        predicts it (:mod:`mfal.path_values`; needs ``cross_fit=False``).  Calls then record
+        ``diagnostics["predicted_states"]`` and ``["predicted_controls"]``.
     candidates, refine, support_radius
         Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
         not quadratic in ``u``; an explicit candidate array also replaces the closed
@@ -77,7 +86,8 @@ class ModelFreeOracle:
                  start_states, horizon: int, control_bounds, *, ridge: float | None = None,
                  candidates=11, refine: int = 2, support_radius: float | None = None,
                  cross_fit: bool = False, clip_values: bool | None = None,
-                 evaluation_ridge: float | None = None, holdout: Transitions | None = None):
+                 evaluation_ridge: float | None = None, evaluation: str = "lstd",
+                 holdout: Transitions | None = None):
         if not isinstance(transitions, Transitions):
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):
@@ -92,6 +102,13 @@ class ModelFreeOracle:
         if transitions.M == 0:
             raise ValueError("transitions: no samples (M = 0)")
         # LSPIf first: it checks the horizon and the bounds before any cost is computed
+        if evaluation not in EVALUATIONS:
+            raise ValueError(f"evaluation: expected one of {', '.join(EVALUATIONS)}, got "
+                             f"{evaluation!r}")
+        if evaluation == "path" and cross_fit:
+            raise ValueError("evaluation: 'path' predicts with one fit of all samples; it "
+                             "takes cross_fit=False")
+        self.evaluation = evaluation
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
                           start_states, horizon, control_bounds, ridge=ridge,
                           candidates=candidates, refine=refine, support_radius=support_radius,
@@ -137,11 +154,18 @@ class ModelFreeOracle:
         """
         w = self._check_weights(weights)
         policy = self.lspi.optimise(self.running_costs @ w, self.terminal_costs @ w)
-        start_values, _ = self.lspi.evaluate(policy, self.running_costs, self.terminal_costs)
+        diag = {}
+        if self.evaluation == "path":
+            start_values, states, controls = path_values(self.lspi, policy, self.cost_basis,
+                                                         self.transitions.dt)
+            diag.update(predicted_states=states, predicted_controls=controls)
+        else:
+            start_values, _ = self.lspi.evaluate(policy, self.running_costs,
+                                                 self.terminal_costs)
         v = start_values.mean(axis=0)
-        diag = {"condition_number": self.condition_number,
-                "fit_residual": policy.info["fit_residual"],
-                "start_leverage": float(self.lspi.leverage(policy.start_features).max())}
+        diag.update(condition_number=self.condition_number,
+                    fit_residual=policy.info["fit_residual"],
+                    start_leverage=float(self.lspi.leverage(policy.start_features).max()))
         if self.holdout is not None:
             prepared, run, term = self.holdout
             diag["td_error"] = self.lspi.td_error(policy, prepared, run @ w, term @ w)

@@ -308,6 +308,14 @@ class _ProductForm(QuadraticInU):
         """``phi(x, u)`` (P, size) at these states for controls ``u`` (P, nu)."""
         return self.basis._product(self.psi, self.basis._unit_controls(u), self.psi_u)
 
+    def averaged_features(self, weights, u) -> np.ndarray:
+        """``sum_p weights[k, p] phi(x_p, u_k)`` (K, size) for weights (K, P) over these
+        states and one control per row (K, nu): ``phi`` is linear in ``psi`` for fixed
+        ``u``, so the states are averaged first (mfal.path_values' recursion)."""
+        weights = np.asarray(weights, float)
+        psi_u = None if self.psi_u is None else weights @ self.psi_u
+        return self.basis._product(weights @ self.psi, self.basis._unit_controls(u), psi_u)
+
     def values(self, u, theta, rows=slice(None)) -> np.ndarray:
         """``phi(x, u)^T theta`` without forming ``phi``: (P,) or (P, F) for theta (size, F).
 

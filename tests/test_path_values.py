@@ -1,0 +1,100 @@
+"""The predicted-path evaluation (mfal.path_values) against Riccati, LSTDf and rollouts."""
+
+import json
+
+import numpy as np
+import pytest
+from lqr_reference import DT, HORIZON, MASS, START_STATES, riccati_values, rollout_features
+
+from mfal.bases import Polynomial
+from mfal.model_based_check import greedy_policy_check
+from mfal.model_free import ModelFreeOracle
+from mfal.path_values import path_values, predicted_paths
+from models import point_mass, wrist
+from ocp import quadratic_basis
+from studies import wrist as wrist_study
+from studies.auxiliary import auxiliary_transitions
+from studies.mf_setup import model_free_oracle
+
+STATE_BOX, U_BOX = ([-3.5, -4.0], [3.5, 4.0]), ([-6.0], [6.0])
+
+
+def lqr_oracle(samples=20, **kw):
+    data = auxiliary_transitions(point_mass(mass=MASS), DT, samples, np.random.default_rng(0),
+                                 state_box=STATE_BOX, control_box=U_BOX)
+    # every monomial of degree <= 2 in (x, u): x' = A x + B u is in its span, so is Q
+    basis = Polynomial(2, 1, degree=2, scale=([-3.5, -4.0, -6.0], [3.5, 4.0, 6.0]))
+    return ModelFreeOracle(data, quadratic_basis(), basis, START_STATES, HORIZON,
+                           (-np.inf, np.inf), **kw)
+
+
+@pytest.mark.parametrize("w", [(0.8, 0.2), (0.3, 0.7)])
+def test_path_values_on_lqr_equal_riccati_and_the_rollout(w):
+    oracle = lqr_oracle(evaluation="path")
+    v = oracle(w)
+    # an exact basis: the predicted path is the greedy (Riccati) policy's own
+    np.testing.assert_allclose(v, riccati_values(np.array(w)), rtol=1e-8)
+    states = oracle.last.diagnostics["predicted_states"]
+    assert states.shape == (len(START_STATES), HORIZON + 1, 2)
+    mc = rollout_features(START_STATES, lambda t, x: oracle.action(t, x)).mean(axis=0)
+    np.testing.assert_allclose(v, mc, rtol=1e-8)
+
+
+def study_oracle(seed: int, **options):
+    s = json.loads(json.dumps(wrist_study.SETTINGS))
+    demos, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
+    rng = np.random.default_rng(seed)
+    data = auxiliary_transitions(wrist(), s["dt"], 600, rng, state_box=s["auxiliary"]["state_box"],
+                                 design="halton")
+    oracle = model_free_oracle(data, wrist_study.basis_from(s), demos.start_states, s["horizon"],
+                               {**s["model_free"], **options}, rng,
+                               control_box=wrist().control_bounds)
+    return oracle, s, ve
+
+
+def test_predicted_path_is_lstdf_of_its_own_open_loop_actions():
+    """x_hat_N from the forward recursion equals LSTDf's backward pass for the terminal cost
+    x (each coordinate) under the path's actions held open-loop, start by start."""
+    oracle, s, _ = study_oracle(0, evaluation="path")
+    oracle(s["true_weights"])
+    lspi, policy = oracle.lspi, oracle.last.policy
+    states, controls = predicted_paths(lspi, policy)
+    M, nx = lspi.x.shape
+    for k in range(len(lspi.start_states)):
+        fixed = lspi.fixed_policy(
+            lambda t, x, k=k: np.repeat(controls[k, t][None], len(x), axis=0))
+        lspi.clip_values = False  # the recursion has no clip
+        lstd, _ = lspi.evaluate(fixed, np.zeros((M, nx)), lspi.x_next)
+        np.testing.assert_allclose(lstd[k], states[k, -1], rtol=1e-9, atol=1e-9)
+
+
+def test_path_evaluation_is_accurate_on_the_wrist_where_lstdf_is_not():
+    """Issue 6's diagnostic at w* (seed 0): LSTDf's values of the greedy policy are
+    pessimistic by 0.21 / 0.06 / 0.17 of the features' ranges against its rollout on the
+    true wrist; the predicted path's by -0.023 / -0.009 / +0.007 (measured).  The policy,
+    and so its gap to the expert, is the same."""
+    lstd, s, ve = study_oracle(0)
+    path, _, _ = study_oracle(0, evaluation="path", evaluation_ridge=1e-4)
+    checks = [greedy_policy_check(o, wrist(), s["true_weights"], expert_values=ve)
+              for o in (lstd, path)]
+    assert np.min(checks[0].evaluation_error[[0, 2]]) > 0.15
+    assert np.max(np.abs(checks[1].evaluation_error)) < 0.04
+    np.testing.assert_allclose(checks[0].policy_gap, checks[1].policy_gap, atol=1e-12)
+    path(s["true_weights"])  # the predicted path follows the true one
+    error = np.abs(path.last.diagnostics["predicted_states"] - checks[1].states).max(axis=(0, 1))
+    assert error[0] < np.deg2rad(3.0) and error[1] < 1.5
+
+
+def test_path_values_returns_per_start_features_and_refuses_bad_input():
+    oracle = lqr_oracle()
+    oracle((0.5, 0.5))
+    values, states, controls = path_values(oracle.lspi, oracle.last.policy, quadratic_basis(),
+                                           DT)
+    assert values.shape == (len(START_STATES), 2) and controls.shape == (len(START_STATES),
+                                                                         HORIZON, 1)
+    with pytest.raises(TypeError, match="^cost_basis: expected CostBasis"):
+        path_values(oracle.lspi, oracle.last.policy, "accuracy", DT)
+    with pytest.raises(ValueError, match="^evaluation: expected one of lstd, path, got 'mc'"):
+        lqr_oracle(evaluation="mc")
+    with pytest.raises(ValueError, match="^evaluation: 'path' predicts with one fit"):
+        lqr_oracle(evaluation="path", cross_fit=True)
