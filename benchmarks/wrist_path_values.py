@@ -8,7 +8,7 @@ Peers in the same run, on the same draws of the auxiliary data:
   (``mean |v(w*) - expert| / range``), its split into the evaluation's error against a
   rollout of the same greedy policy on the true wrist and that policy's gap to the expert
   (signed means, accuracy / velocity / effort), and the median time of one oracle call
-  with its ratio to LSTDf's;
+  (3 per draw) with its ratio to LSTDf's;
 - **B. The wrist study's ``mf``** (``run_study``, ``--trials`` trials, seed 0, each of the
   study's three true weights) with LSTDf and with the path at ridge 1e-4: MWAL's weight
   error, mean weights and the study's own value check;
@@ -68,9 +68,10 @@ def oracle_rows(draws: int) -> list[str]:
             oracle = model_free_oracle(data, basis, demos.start_states, s["horizon"],
                                        {**s["model_free"], **extra}, rng,
                                        control_box=plant.control_bounds)
-            t = time.perf_counter()
-            oracle(s["true_weights"])
-            times.append(time.perf_counter() - t)
+            for _ in range(3):  # the median of repeated calls: the machine is shared
+                t = time.perf_counter()
+                oracle(s["true_weights"])
+                times.append(time.perf_counter() - t)
             check = greedy_policy_check(oracle, plant, s["true_weights"], expert_values=ve)
             evals.append(check.evaluation_error)
             gaps.append(check.policy_gap)
@@ -111,8 +112,8 @@ def pendulum_rows(draws: int = 6, samples: int = 600) -> list[str]:
     ve = feature_expectations(expert_demonstrations(plant, BASIS, W_TRUE, STARTS, DT, N),
                               BASIS)
     lo, hi = np.array([-1.1, -7.0]), np.array([1.3, 16.0])  # new_plant_mf.py's first box
-    lines = ["", f"## C. The README's pendulum, true weights {tuple(W_TRUE.tolist())}, {draws} draws "
-             f"of {samples} Halton transitions (box to q = 1.3 rad)", "",
+    lines = ["", f"## C. The README's pendulum, true weights {tuple(W_TRUE.tolist())}, "
+             f"{draws} draws of {samples} Halton transitions (box to q = 1.3 rad)", "",
              "| policy ridge | step 6 | weight error | mean weights | oracle - expert at w* "
              "| policy gap at w* |", "|---|---|---|---|---|---|"]
     for ridge in (1e-2, 1e-3):
