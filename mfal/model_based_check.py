@@ -37,7 +37,7 @@ class PolicyCheck:
     weights : array (n,)
         As given (not normalised; the greedy policy does not depend on their scale).
     estimated : array (n,)
-        The oracle's ``v(w)`` (LSTDf).
+        The oracle's ``v(w)`` (by LSTDf, or on the predicted path with ``evaluation="path"``).
     rolled_out : array (n,)
         The features of the oracle's greedy policy rolled out on the plant.
     evaluation_error : array (n,)

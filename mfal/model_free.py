@@ -4,7 +4,9 @@
 ``j_m = w . xi_running(x_m, u_m, xbar_m) dt`` and terminal ``w . h(xbar_m)``
 (step 5), then LSTDf of that greedy policy for every cost feature in one
 backward pass (step 6); ``v_i`` is the mean of ``V_0^i`` over the
-demonstrations' start states.  Costs come from the recorded transitions through
+demonstrations' start states.  With ``evaluation="path"`` step 6 instead scores
+the greedy policy's path from each start state as LSTD's regression predicts it
+(:mod:`mfal.path_values`).  Costs come from the recorded transitions through
 the shared :class:`ocp.CostBasis` (``xdot = (xbar - x) / dt``); no dynamics
 model is evaluated anywhere in this module.
 """
@@ -18,7 +20,7 @@ import numpy as np
 from ocp.features import CostBasis
 
 from .bases import ValueBasis, _check_rows
-from .demonstrations import Transitions
+from .demonstrations import Transitions, check_flag
 from .lspi import GreedyPolicy, LSPIf
 from .path_values import path_values
 
@@ -40,7 +42,7 @@ class OracleRecord:
 
 
 class ModelFreeOracle:
-    """``w -> v(w)`` from transitions alone (LSPIf + LSTDf).
+    """``w -> v(w)`` from transitions alone (LSPIf, then LSTDf or the predicted path).
 
     Parameters
     ----------
@@ -68,7 +70,12 @@ class ModelFreeOracle:
         Step 6: ``"lstd"``, LSTDf of every cost feature (the paper's); ``"path"``, the cost
         basis on the greedy policy's path from each start state as LSTD's regression
         predicts it (:mod:`mfal.path_values`; needs ``cross_fit=False``).  Calls then record
-        ``diagnostics["predicted_states"]`` and ``["predicted_controls"]``.
+        ``diagnostics["predicted_states"]``, ``["predicted_controls"]`` and
+        ``["path_leverage"]``, the largest leverage of the path's features (as
+        ``start_leverage``, along the whole path).  Measured with
+        :class:`mfal.product_basis.QuadraticInControls` (the wrist study's basis) and
+        ``evaluation_ridge=1e-4``; with the graph Laplacian it was not more accurate, and
+        several times slower (docs/evidence.md).
     candidates, refine, support_radius
         Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
         not quadratic in ``u``; an explicit candidate array also replaces the closed
@@ -101,14 +108,14 @@ class ModelFreeOracle:
         start_states = _check_rows("start_states", start_states, transitions.nx)
         if transitions.M == 0:
             raise ValueError("transitions: no samples (M = 0)")
-        # LSPIf first: it checks the horizon and the bounds before any cost is computed
-        if evaluation not in EVALUATIONS:
+        if not isinstance(evaluation, str) or evaluation not in EVALUATIONS:
             raise ValueError(f"evaluation: expected one of {', '.join(EVALUATIONS)}, got "
                              f"{evaluation!r}")
-        if evaluation == "path" and cross_fit:
+        if evaluation == "path" and check_flag("cross_fit", cross_fit):
             raise ValueError("evaluation: 'path' predicts with one fit of all samples; it "
                              "takes cross_fit=False")
         self.evaluation = evaluation
+        # LSPIf first: it checks the horizon and the bounds before any cost is computed
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
                           start_states, horizon, control_bounds, ridge=ridge,
                           candidates=candidates, refine=refine, support_radius=support_radius,
@@ -156,9 +163,11 @@ class ModelFreeOracle:
         policy = self.lspi.optimise(self.running_costs @ w, self.terminal_costs @ w)
         diag = {}
         if self.evaluation == "path":
-            start_values, states, controls = path_values(self.lspi, policy, self.cost_basis,
-                                                         self.transitions.dt)
-            diag.update(predicted_states=states, predicted_controls=controls)
+            paths = path_values(self.lspi, policy, self.cost_basis, self.transitions.dt)
+            start_values = paths.values
+            diag.update(predicted_states=paths.states, predicted_controls=paths.controls,
+                        path_leverage=float(self.lspi.leverage(
+                            paths.features.reshape(-1, paths.features.shape[-1])).max()))
         else:
             start_values, _ = self.lspi.evaluate(policy, self.running_costs,
                                                  self.terminal_costs)

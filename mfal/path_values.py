@@ -24,11 +24,16 @@ on consecutive predicted states), as a rollout would score a trajectory.  Nothin
 transitions, the cost basis and the start states enters; no dynamics model is fitted
 beyond LSTD's own projection.
 
-For deterministic transitions the predicted path is the path; with noise, ``h`` of the
-mean path differs from the mean of ``h`` (Jensen): the plug-in then values the mean path.
+The prediction is exact where ``E[x' | x, u]`` lies in the span of the features (LQR with
+a quadratic basis); otherwise it carries the regression's own error (on the wrist, seed 0
+of the study's data, the predicted angle stays within 1.8 deg of the true path, 8.4 deg on
+seed 2).  With noisy transitions, ``h`` of the mean path also differs from the mean of
+``h`` (Jensen): the plug-in values the mean path.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,7 +42,17 @@ from ocp.features import CostBasis
 from .lspi import LSPIf
 from .policy import GreedyPolicy, check_policy
 
-__all__ = ["predicted_paths", "path_values"]
+__all__ = ["PredictedPaths", "path_values", "predicted_paths"]
+
+
+@dataclass
+class PredictedPaths:
+    """The greedy policy's predicted path from each of K start states."""
+
+    states: np.ndarray             # (K, N + 1, nx) x_hat_t
+    controls: np.ndarray           # (K, N, nu) u_t = pi_t(x_hat_t)
+    features: np.ndarray           # (K, N, size) r_t, whose regression predicts x_hat_{t+1}
+    values: np.ndarray | None = None  # (K, size) the cost features of each path
 
 
 def _averaged_next_features(lspi: LSPIf, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -45,12 +60,12 @@ def _averaged_next_features(lspi: LSPIf, weights: np.ndarray, u: np.ndarray) -> 
     form = getattr(lspi.greedy_next, "form", None)
     if hasattr(form, "averaged_features"):  # a factored form: K rows, not K M
         return form.averaged_features(weights, u)
-    M = lspi.x_next.shape[0]
-    return np.stack([w @ lspi.basis(lspi.x_next, np.broadcast_to(uk, (M, uk.size)))
-                     for w, uk in zip(weights, u)])
+    K, M = weights.shape
+    phi = lspi.basis(np.tile(lspi.x_next, (K, 1)), np.repeat(u, M, axis=0))
+    return np.einsum("km,kms->ks", weights, phi.reshape(K, M, -1))
 
 
-def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> tuple[np.ndarray, np.ndarray]:
+def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> PredictedPaths:
     """The greedy policy's path from each start state, predicted by LSTD's regression.
 
     Parameters
@@ -63,8 +78,14 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> tuple[np.ndarray, np.n
 
     Returns
     -------
-    states : array (K, N + 1, nx)
-    controls : array (K, N, nu)
+    PredictedPaths
+        ``values`` left ``None``.
+
+    Raises
+    ------
+    ValueError
+        For a policy of other data or horizon, with ``cross_fit``, or when the prediction
+        leaves the finite numbers.
     """
     check_policy(lspi, policy)
     if len(lspi.fold_rows) != 1:
@@ -75,9 +96,11 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> tuple[np.ndarray, np.n
     N, K = lspi.horizon, lspi.start_states.shape[0]
     nx, nu = lspi.x.shape[1], lspi.lower.size
     states, controls = np.empty((K, N + 1, nx)), np.empty((K, N, nu))
+    features = np.empty((K, N, lspi.basis.size))
     states[:, 0], controls[:, 0] = lspi.start_states, policy.start_actions
     r = np.asarray(policy.start_features, float)  # (K, size)
     for t in range(1, N + 1):
+        features[:, t - 1] = r
         states[:, t] = r @ readout
         if not np.all(np.isfinite(states[:, t])):
             raise ValueError(f"predicted path: not finite at step {t} (the regression "
@@ -87,21 +110,29 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> tuple[np.ndarray, np.n
         controls[:, t] = lspi.act(policy, t, states[:, t])
         # (K, M): each sample's share of E[.], then its next state's features under u_t
         r = _averaged_next_features(lspi, r @ P, controls[:, t])
-    return states, controls
+    return PredictedPaths(states, controls, features)
 
 
 def path_values(lspi: LSPIf, policy: GreedyPolicy, cost_basis: CostBasis,
-                dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                dt: float) -> PredictedPaths:
     """The cost features of the greedy policy's predicted path from each start state.
+
+    Parameters
+    ----------
+    lspi, policy
+        As :func:`predicted_paths`.
+    cost_basis : CostBasis
+        The features ``xi``, evaluated on each predicted path as on a rollout.
+    dt : float
+        The transitions' control period.
 
     Returns
     -------
-    start_values : array (K, size)
-        ``cost_basis.evaluate`` of each predicted path (terminal features first).
-    states, controls
-        As :func:`predicted_paths`.
+    PredictedPaths
+        With ``values`` (K, size), terminal features first.
     """
     if not isinstance(cost_basis, CostBasis):
         raise TypeError(f"cost_basis: expected CostBasis, got {type(cost_basis).__name__}")
-    states, controls = predicted_paths(lspi, policy)
-    return cost_basis.evaluate(states, controls, dt), states, controls
+    paths = predicted_paths(lspi, policy)
+    paths.values = cost_basis.evaluate(paths.states, paths.controls, dt)
+    return paths

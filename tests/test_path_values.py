@@ -55,17 +55,22 @@ def study_oracle(seed: int, **options):
 def test_predicted_path_is_lstdf_of_its_own_open_loop_actions():
     """x_hat_N from the forward recursion equals LSTDf's backward pass for the terminal cost
     x (each coordinate) under the path's actions held open-loop, start by start."""
-    oracle, s, _ = study_oracle(0, evaluation="path")
+    # LSTD's own ridge, not the policy's: a prediction with the wrong projection fails here
+    oracle, s, _ = study_oracle(0, evaluation="path", evaluation_ridge=1e-4)
     oracle(s["true_weights"])
     lspi, policy = oracle.lspi, oracle.last.policy
-    states, controls = predicted_paths(lspi, policy)
+    paths = predicted_paths(lspi, policy)
+    assert paths.values is None and paths.features.shape == (5, oracle.horizon, lspi.basis.size)
     M, nx = lspi.x.shape
+    lspi.clip_values = False  # the recursion has no clip
     for k in range(len(lspi.start_states)):
         fixed = lspi.fixed_policy(
-            lambda t, x, k=k: np.repeat(controls[k, t][None], len(x), axis=0))
-        lspi.clip_values = False  # the recursion has no clip
+            lambda t, x, k=k: np.repeat(paths.controls[k, t][None], len(x), axis=0))
         lstd, _ = lspi.evaluate(fixed, np.zeros((M, nx)), lspi.x_next)
-        np.testing.assert_allclose(lstd[k], states[k, -1], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(lstd[k], paths.states[k, -1], rtol=1e-9, atol=1e-9)
+    # the start state's leverage is the path's first
+    diag = oracle.last.diagnostics
+    assert diag["path_leverage"] >= diag["start_leverage"] > 0
 
 
 def test_path_evaluation_is_accurate_on_the_wrist_where_lstdf_is_not():
@@ -88,13 +93,41 @@ def test_path_evaluation_is_accurate_on_the_wrist_where_lstdf_is_not():
 def test_path_values_returns_per_start_features_and_refuses_bad_input():
     oracle = lqr_oracle()
     oracle((0.5, 0.5))
-    values, states, controls = path_values(oracle.lspi, oracle.last.policy, quadratic_basis(),
-                                           DT)
-    assert values.shape == (len(START_STATES), 2) and controls.shape == (len(START_STATES),
-                                                                         HORIZON, 1)
+    paths = path_values(oracle.lspi, oracle.last.policy, quadratic_basis(), DT)
+    K = len(START_STATES)
+    assert paths.values.shape == (K, 2) and paths.controls.shape == (K, HORIZON, 1)
     with pytest.raises(TypeError, match="^cost_basis: expected CostBasis"):
         path_values(oracle.lspi, oracle.last.policy, "accuracy", DT)
     with pytest.raises(ValueError, match="^evaluation: expected one of lstd, path, got 'mc'"):
         lqr_oracle(evaluation="mc")
+    with pytest.raises(ValueError, match="^evaluation: expected one of lstd, path, got array"):
+        lqr_oracle(evaluation=np.array(["path", "lstd"]))
     with pytest.raises(ValueError, match="^evaluation: 'path' predicts with one fit"):
         lqr_oracle(evaluation="path", cross_fit=True)
+    with pytest.raises(ValueError, match="^cross_fit: expected True or False"):
+        lqr_oracle(evaluation="path", cross_fit="yes")
+
+
+@pytest.mark.parametrize("separate", [False, True])
+@pytest.mark.parametrize("whiten", [False, True])
+def test_averaged_features_equal_the_weighted_sum_of_features(separate, whiten):
+    """The recursion's shortcut against the features themselves, on a control box that is
+    not [0, 1] (the wrist's is) and with whitened controls (the sensor study's)."""
+    from mfal.channels import control_whitening
+    from mfal.product_basis import GaussianGrid, QuadraticInControls
+
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([-1.0, -5.0]), np.array([1.0, 5.0])
+    x = lo + rng.random((40, 2)) * (hi - lo)
+    u_box = (np.array([-2.0, 0.5]), np.array([3.0, 4.0]))
+    recorded = u_box[0] + rng.random((200, 2)) * (u_box[1] - u_box[0])
+    basis = QuadraticInControls(
+        GaussianGrid((lo, hi), 4), 2, control_scale=u_box,
+        control_state_basis=GaussianGrid((lo, hi), (3, 2)) if separate else None,
+        control_map=control_whitening(recorded).control_map if whiten else None)
+    form = basis.u_quadratic_form(x)
+    weights, u = rng.standard_normal((3, 40)), recorded[:3]
+    direct = np.stack([w @ basis(x, np.repeat(uk[None], 40, axis=0))
+                       for w, uk in zip(weights, u)])
+    np.testing.assert_allclose(form.averaged_features(weights, u), direct, rtol=1e-12,
+                               atol=1e-12)
