@@ -17,10 +17,10 @@ predicted states,
 
 where ``Xbar`` stacks the samples' next states.  ``xhat_s`` is exactly what LSTDf returns
 for the terminal cost ``x`` (each coordinate) at horizon ``s`` under the open-loop actions
-``u_0..u_{s-1}`` (without the value clip): the backward pass of eq. (11),
-associated from the front.  The features
-are then the cost basis evaluated on the predicted path (``h(xhat_N)``, the running features
-on consecutive predicted states), as a rollout would score a trajectory.  Nothing but the
+``u_0..u_{s-1}`` (without the value clip): the backward pass of eq. (11), associated
+from the front.  The features are then the cost basis evaluated on the predicted path
+(``h(xhat_N)``, the running features on consecutive predicted states), as a rollout would
+score a trajectory.  Nothing but the
 transitions, the cost basis and the start states enters; no dynamics model is fitted
 beyond LSTD's own projection.
 
