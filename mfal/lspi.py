@@ -203,11 +203,23 @@ class LSPIf:
             factors.append(factor)
         return projections, conds, factors
 
-    def leverage(self, features) -> np.ndarray:
+    def projection(self, ridge: float) -> np.ndarray:
+        """``(A + ridge)^-1 Phi^T`` (size, M) of all samples at another relative ridge."""
+        ridge = check_real("ridge", ridge, minimum=0)
+        if len(self.fold_rows) != 1:
+            raise ValueError("cross_fit: a projection of all samples needs one fold")
+        return self._factorise(float(ridge))[0][0]
+
+    def leverage(self, features, ridge: float | None = None) -> np.ndarray:
         """``phi^T (A + ridge)^-1 phi`` per row of ``features`` (P, size), for LSTDf's ridge
-        (the largest over the folds): about ``size / M`` where the samples are, above 1
-        where a value is extrapolated (it then moves more than one sample's target)."""
+        or the given one (the largest over the folds): about ``size / M`` where the samples
+        are, above 1 where a value is extrapolated (it then moves more than one sample's
+        target)."""
         phi = np.atleast_2d(np.asarray(features, float))
+        if ridge is not None:  # another ridge's inverses, not cached
+            factors = self._factorise(float(check_real("ridge", ridge, minimum=0)))[2]
+            inverses = [scipy.linalg.cho_solve(f, np.eye(self.basis.size)) for f in factors]
+            return np.max([np.einsum("pi,pi->p", phi @ inv, phi) for inv in inverses], axis=0)
         if self._value_inverses is None:  # once: scipy's BLAS called inside the oracle's
             # numpy loop made the two libraries' threads contend (the sensor study 1.8x slower)
             self._value_inverses = [scipy.linalg.cho_solve(f, np.eye(self.basis.size))

@@ -65,7 +65,7 @@ def _averaged_next_features(lspi: LSPIf, weights: np.ndarray, u: np.ndarray) -> 
     return np.einsum("km,kms->ks", weights, phi.reshape(K, M, -1))
 
 
-def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> PredictedPaths:
+def predicted_paths(lspi: LSPIf, policy: GreedyPolicy, projection=None) -> PredictedPaths:
     """The greedy policy's path from each start state, predicted by LSTD's regression.
 
     Parameters
@@ -75,6 +75,8 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> PredictedPaths:
         only (not with ``cross_fit``).
     policy : GreedyPolicy
         From ``lspi.optimise``; it acts at the predicted states.
+    projection : array (size, M), optional
+        Another regression than the evaluation's, e.g. ``lspi.projection(1e-4)``.
 
     Returns
     -------
@@ -91,7 +93,10 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> PredictedPaths:
     if len(lspi.fold_rows) != 1:
         raise ValueError("cross_fit: the predicted path uses one fit of all samples; "
                          "give cross_fit=False with evaluation='path'")
-    P = lspi.evaluation_projections[0]            # (size, M)
+    P = lspi.evaluation_projections[0] if projection is None else np.asarray(projection, float)
+    if P.shape != (lspi.basis.size, lspi.x.shape[0]):
+        raise ValueError(f"projection: expected shape {(lspi.basis.size, lspi.x.shape[0])}, "
+                         f"got {P.shape}")
     readout = P @ lspi.x_next                     # (size, nx): one step of E[x']
     N, K = lspi.horizon, lspi.start_states.shape[0]
     nx, nu = lspi.x.shape[1], lspi.lower.size
@@ -113,13 +118,13 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy) -> PredictedPaths:
     return PredictedPaths(states, controls, features)
 
 
-def path_values(lspi: LSPIf, policy: GreedyPolicy, cost_basis: CostBasis,
-                dt: float) -> PredictedPaths:
+def path_values(lspi: LSPIf, policy: GreedyPolicy, cost_basis: CostBasis, dt: float,
+                projection=None) -> PredictedPaths:
     """The cost features of the greedy policy's predicted path from each start state.
 
     Parameters
     ----------
-    lspi, policy
+    lspi, policy, projection
         As :func:`predicted_paths`.
     cost_basis : CostBasis
         The features ``xi``, evaluated on each predicted path as on a rollout.
@@ -133,6 +138,6 @@ def path_values(lspi: LSPIf, policy: GreedyPolicy, cost_basis: CostBasis,
     """
     if not isinstance(cost_basis, CostBasis):
         raise TypeError(f"cost_basis: expected CostBasis, got {type(cost_basis).__name__}")
-    paths = predicted_paths(lspi, policy)
+    paths = predicted_paths(lspi, policy, projection)
     paths.values = cost_basis.evaluate(paths.states, paths.controls, dt)
     return paths

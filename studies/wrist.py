@@ -56,9 +56,11 @@ import warnings
 import numpy as np
 
 from mfal import feature_expectations
+from mfal.evaluation_check import evaluation_check
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.model_based_check import RolloutDiverged, greedy_policy_check
 from mfal.mwal import BOUNDARY, mwal
+from mfal.product_basis import QuadraticInControls
 from ocp import hitting_basis
 
 from .auxiliary import DESIGNS, auxiliary_transitions
@@ -218,15 +220,23 @@ def oracle_check(settings: dict, oracle, plant) -> dict:
     Signed, range-normalised per feature: ``value_error_features`` is the oracle's ``v(w*)``
     against the expert's values, split into LSTDf's ``evaluation_error`` against a rollout of
     its own greedy policy and that policy's ``policy_gap`` to the expert;
-    ``value_error_true_weights`` is the first's mean absolute value (the issue's measure).
+    ``value_error_true_weights`` is the first's mean absolute value (the issue's measure);
+    ``lstd_minus_path`` estimates ``evaluation_error`` from the data alone
+    (:func:`mfal.evaluation_check.evaluation_check`), with the grid basis only: with the graph
+    Laplacian the predicted path errs as much as LSTDf (``mf_laplacian``, 0.17 in velocity).
     """
     _, ve = demonstrations(json.dumps(settings, sort_keys=True))
     check = greedy_policy_check(oracle, plant, settings["true_weights"], expert_values=ve)
     signed = check.evaluation_error + check.policy_gap
-    return {"value_error_true_weights": float(np.mean(np.abs(signed))),
-            "value_error_features": signed.tolist(),
-            "evaluation_error": check.evaluation_error.tolist(),
-            "policy_gap": check.policy_gap.tolist()}
+    out = {"value_error_true_weights": float(np.mean(np.abs(signed))),
+           "value_error_features": signed.tolist(),
+           "evaluation_error": check.evaluation_error.tolist(),
+           "policy_gap": check.policy_gap.tolist()}
+    if isinstance(oracle.value_basis, QuadraticInControls):  # where the path is accurate
+        # the same error estimated without the wrist, as recordings would allow
+        out["lstd_minus_path"] = evaluation_check(oracle, settings["true_weights"]).difference
+        out["lstd_minus_path"] = out["lstd_minus_path"].tolist()
+    return out
 
 
 def mf(settings: dict, rng: np.random.Generator) -> dict:
@@ -285,7 +295,10 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
             rows.append(f"- {m}: {_fmt(entry, 'value_error_true_weights')}{counted}; "
                         f"signed means v(w*) − expert {vec(entry, 'value_error_features')} = "
                         f"LSTDf − rollout {vec(entry, 'evaluation_error')} + rollout − expert "
-                        f"{vec(entry, 'policy_gap')}")
+                        f"{vec(entry, 'policy_gap')}"
+                        + (f"; LSTDf − predicted path, from the data alone "
+                           f"{vec(entry, 'lstd_minus_path')}" if "lstd_minus_path" in entry
+                           else ""))
         elif failed:
             rows.append(f"- {m}: no value: {failed} of {len(flags)} trials' rollouts on the "
                         f"true wrist diverged")

@@ -131,3 +131,37 @@ def test_averaged_features_equal_the_weighted_sum_of_features(separate, whiten):
                        for w, uk in zip(weights, u)])
     np.testing.assert_allclose(form.averaged_features(weights, u), direct, rtol=1e-12,
                                atol=1e-12)
+
+
+def test_evaluation_check_estimates_lstdf_error_without_a_model():
+    """LSTDf minus the predicted path, from data alone, against LSTDf minus the rollout on
+    the true wrist (seeds 0-2 at w*; over 20 draws the two correlate 0.98 / 0.94 / 0.999 per
+    feature, measured): within 0.023 of each other here, where LSTDf errs by up to 0.21."""
+    from mfal.evaluation_check import evaluation_check
+
+    for seed in range(3):
+        oracle, s, ve = study_oracle(seed)
+        check = greedy_policy_check(oracle, wrist(), s["true_weights"], expert_values=ve)
+        calls, last = oracle.calls, oracle.last
+        estimate = evaluation_check(oracle, s["true_weights"])
+        assert (oracle.calls, oracle.last) == (calls, last)
+        np.testing.assert_allclose(estimate.lstd, check.estimated, rtol=1e-12)
+        np.testing.assert_allclose(estimate.difference, check.evaluation_error, atol=0.035)
+        assert 0 < estimate.path_leverage < 1  # measured 0.39 at seed 0: on the data
+        if seed == 0:
+            assert np.min(estimate.difference[[0, 2]]) > 0.15
+    with pytest.raises(TypeError, match="^oracle: expected a ModelFreeOracle"):
+        evaluation_check("oracle", s["true_weights"])
+    with pytest.raises(ValueError, match="^path_ridge"):
+        evaluation_check(oracle, s["true_weights"], path_ridge=-1.0)
+    with pytest.raises(ValueError, match="^oracle: the predicted path uses one fit"):
+        evaluation_check(lqr_oracle(cross_fit=True), (0.5, 0.5))
+
+
+def test_projection_at_another_ridge_is_lstds_at_that_ridge():
+    oracle = lqr_oracle(ridge=1e-3, evaluation_ridge=1e-5)
+    np.testing.assert_allclose(oracle.lspi.projection(1e-5), oracle.lspi.evaluation_projections[0],
+                               rtol=1e-12)
+    oracle((0.5, 0.5))
+    with pytest.raises(ValueError, match="^projection: expected shape"):
+        predicted_paths(oracle.lspi, oracle.last.policy, np.eye(3))

@@ -45,6 +45,13 @@ def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations, max
     scales = basis_from(SETTINGS).scales
     assert np.dot(SETTINGS["true_weights"], gap * scales) > -1e-6
     assert "value error at w*" in text
+    # the same error estimated from the data alone (mfal.evaluation_check), with the grid
+    # basis only (with the graph Laplacian the path errs as much as LSTDf)
+    if method == "mf":
+        np.testing.assert_allclose(entry["lstd_minus_path"]["mean"], ev, atol=0.05)
+        assert "predicted path, from the data alone" in text
+    else:
+        assert "lstd_minus_path" not in entry
     # each MWAL method's runs on the simplex's edge; exact transfer runs no MWAL
     edge = f"{method} {int(entry['on_boundary']['mean'])} / 1"
     assert "simplex's edge" in text and edge in text and "exact 0" not in text
@@ -94,6 +101,8 @@ def test_oracle_check_is_the_oracles_own_error_at_the_true_weights():
     expected = (oracle(SETTINGS["true_weights"]) - ve) / basis_from(SETTINGS).scales
     np.testing.assert_allclose(out["value_error_features"], expected, rtol=1e-9, atol=1e-12)
     assert out["value_error_true_weights"] == pytest.approx(np.mean(np.abs(expected)))
+    # from the data alone, within 0.05 of the rollout's figure (measured 0.006-0.012)
+    np.testing.assert_allclose(out["lstd_minus_path"], out["evaluation_error"], atol=0.05)
 
 
 def test_the_value_line_counts_trials_run_before_the_check():
