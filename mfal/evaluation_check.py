@@ -7,10 +7,10 @@ start state as LSTD's regression predicts it (:mod:`mfal.path_values`, with a we
 its own).  Their difference estimates LSTDf's error.  On the wrist study's data at ``w*``
 (20 draws) it tracks the error against rollouts on the true wrist with correlations 0.98 /
 0.94 / 0.999 per feature across draws and a root-mean-square difference of 0.012 / 0.006 /
-0.003 of the features' ranges, where the error itself averages +0.17 / +0.04 / +0.19
-(docs/evidence.md).  That holds for :class:`mfal.product_basis.QuadraticInControls`; with the
-graph Laplacian the predicted path errs as much as LSTDf does, and the difference means
-nothing.
+0.003 of the features' ranges (at most 0.023 / 0.011 / 0.007), where the error itself
+averages +0.17 / +0.04 / +0.19 (docs/evidence.md).  That holds for
+:class:`mfal.product_basis.QuadraticInControls`; with the graph Laplacian the predicted path
+errs as much as LSTDf does, and the difference means nothing.
 """
 
 from __future__ import annotations
@@ -35,16 +35,21 @@ class EvaluationCheck:
     weights : array (n,)
         As given.
     lstd : array (n,)
-        LSTDf's values of the greedy policy (the oracle's ``v(w)`` with its default step 6).
+        LSTDf's values of the greedy policy at the oracle's ``evaluation_ridge`` (its
+        ``v(w)`` with ``evaluation="lstd"``; with ``"path"`` the difference is not that
+        oracle's error).
     path : array (n,)
         The same policy's features on its predicted path.
     difference : array (n,)
         ``(lstd - path) / scales``: the estimate of LSTDf's error, signed, in units of each
         feature's range.
     path_leverage : float
-        The largest leverage of the path's features in the path's regression: above 1, the
-        path is extrapolated from the data, and the difference means nothing.
+        The largest leverage of the path's features in the path's regression.  Far above 1
+        the path is extrapolated from the data and the difference means nothing (the sensor
+        study's mixed channels: 1e2 to 1e10); on the wrist it is 0.31-1.47 over 20 draws,
+        the differences within 0.016 of the rollout-based error at the largest.
     paths : PredictedPaths
+        The predicted paths, with the features' values.
     """
 
     weights: np.ndarray
@@ -86,9 +91,10 @@ def evaluation_check(oracle: ModelFreeOracle, weights, *,
     lstd, _ = lspi.evaluate(policy, oracle.running_costs, oracle.terminal_costs)
     projection = lspi.projection(path_ridge)
     paths = path_values(lspi, policy, oracle.cost_basis, oracle.transitions.dt, projection)
+    # the path's own leverage, at its ridge: LSTDf's start_leverage says nothing about t > 0
     feats = paths.features.reshape(-1, paths.features.shape[-1])
     leverage = float(lspi.leverage(feats, ridge=path_ridge).max())
     scales = oracle.cost_basis.scales
     lstd, path = lstd.mean(axis=0), paths.values.mean(axis=0)
-    return EvaluationCheck(np.asarray(weights, float), lstd, path, (lstd - path) / scales,
-                           leverage, paths)
+    return EvaluationCheck(np.array(weights, dtype=float).ravel(), lstd, path,
+                           (lstd - path) / scales, leverage, paths)

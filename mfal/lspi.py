@@ -212,9 +212,9 @@ class LSPIf:
 
     def leverage(self, features, ridge: float | None = None) -> np.ndarray:
         """``phi^T (A + ridge)^-1 phi`` per row of ``features`` (P, size), for LSTDf's ridge
-        or the given one (the largest over the folds): about ``size / M`` where the samples
-        are, above 1 where a value is extrapolated (it then moves more than one sample's
-        target)."""
+        or the given relative ``ridge`` (the largest over the folds): about ``size / M``
+        where the samples are, above 1 where a value is extrapolated (it then moves more
+        than one sample's target)."""
         phi = np.atleast_2d(np.asarray(features, float))
         if ridge is not None:  # another ridge's inverses, not cached
             factors = self._factorise(float(check_real("ridge", ridge, minimum=0)))[2]

@@ -20,9 +20,8 @@ for the terminal cost ``x`` (each coordinate) at horizon ``s`` under the open-lo
 ``u_0..u_{s-1}`` (without the value clip): the backward pass of eq. (11), associated
 from the front.  The features are then the cost basis evaluated on the predicted path
 (``h(xhat_N)``, the running features on consecutive predicted states), as a rollout would
-score a trajectory.  Nothing but the
-transitions, the cost basis and the start states enters; no dynamics model is fitted
-beyond LSTD's own projection.
+score a trajectory.  Nothing but the transitions, the cost basis and the start states
+enters; no dynamics model is fitted beyond LSTD's own projection.
 
 The prediction is exact where ``E[x' | x, u]`` lies in the span of the features (LQR with
 a quadratic basis); otherwise it carries the regression's own error (on the wrist, seed 0

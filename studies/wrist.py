@@ -232,10 +232,11 @@ def oracle_check(settings: dict, oracle, plant) -> dict:
            "value_error_features": signed.tolist(),
            "evaluation_error": check.evaluation_error.tolist(),
            "policy_gap": check.policy_gap.tolist()}
-    if isinstance(oracle.value_basis, QuadraticInControls):  # where the path is accurate
-        # the same error estimated without the wrist, as recordings would allow
-        out["lstd_minus_path"] = evaluation_check(oracle, settings["true_weights"]).difference
-        out["lstd_minus_path"] = out["lstd_minus_path"].tolist()
+    # the same error estimated without the wrist, as recordings would allow: where the path
+    # was measured accurate (the grid basis), and with one fit (not cross_fit)
+    if isinstance(oracle.value_basis, QuadraticInControls) and not oracle.lspi.cross_fit:
+        estimate = evaluation_check(oracle, settings["true_weights"])
+        out["lstd_minus_path"] = estimate.difference.tolist()
     return out
 
 
@@ -275,6 +276,17 @@ def _mf_basis_note(summary: dict) -> str:
             f"Laplacian result.")
 
 
+def _estimate_note(entry: dict) -> str:
+    """The model-free estimate of LSTDf's error, with its count if it covers fewer trials."""
+    if "lstd_minus_path" not in entry:
+        return ""
+    values = entry["lstd_minus_path"].get("values", [])  # None where a trial lacks it
+    n = sum(v is not None for v in values)
+    counted = f" (over {n} of {len(values)} trials)" if n < len(values) else ""
+    mean = ", ".join(f"{v:+.3f}" for v in entry["lstd_minus_path"]["mean"])
+    return f"; LSTDf − predicted path, from the data alone{counted} ({mean})"
+
+
 def _oracle_lines(methods: dict, order: list) -> list[str]:
     """The model-free oracles' error at ``w*`` and its two parts (``oracle_check``)."""
     def vec(entry, key):
@@ -296,9 +308,7 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
                         f"signed means v(w*) − expert {vec(entry, 'value_error_features')} = "
                         f"LSTDf − rollout {vec(entry, 'evaluation_error')} + rollout − expert "
                         f"{vec(entry, 'policy_gap')}"
-                        + (f"; LSTDf − predicted path, from the data alone "
-                           f"{vec(entry, 'lstd_minus_path')}" if "lstd_minus_path" in entry
-                           else ""))
+                        + _estimate_note(entry))
         elif failed:
             rows.append(f"- {m}: no value: {failed} of {len(flags)} trials' rollouts on the "
                         f"true wrist diverged")

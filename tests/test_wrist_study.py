@@ -101,8 +101,13 @@ def test_oracle_check_is_the_oracles_own_error_at_the_true_weights():
     expected = (oracle(SETTINGS["true_weights"]) - ve) / basis_from(SETTINGS).scales
     np.testing.assert_allclose(out["value_error_features"], expected, rtol=1e-9, atol=1e-12)
     assert out["value_error_true_weights"] == pytest.approx(np.mean(np.abs(expected)))
-    # from the data alone, within 0.05 of the rollout's figure (measured 0.006-0.012)
+    # from the data alone, within 0.05 of the rollout's figure (measured 0.003-0.016)
     np.testing.assert_allclose(out["lstd_minus_path"], out["evaluation_error"], atol=0.05)
+    # a cross-fitted oracle has no single fit to predict the path with: no estimate, no error
+    crossed = model_free_oracle(data, basis_from(SETTINGS), demos.start_states,
+                                SETTINGS["horizon"], {**SETTINGS["model_free"], "cross_fit": True},
+                                rng, control_box=plant.control_bounds)
+    assert "lstd_minus_path" not in oracle_check(SETTINGS, crossed, plant)
 
 
 def test_the_value_line_counts_trials_run_before_the_check():
@@ -122,6 +127,11 @@ def test_the_value_line_counts_trials_run_before_the_check():
                if t.startswith("- ")]
     assert line.startswith("- mf: 0.200 ± 0.000 (over 2 of 3 trials: 1 ran before the check); "
                            "signed means v(w*) − expert (+0.100, +0.000, +0.200)")
+    assert "predicted path" not in line  # trials from before the model-free estimate
+    entry["lstd_minus_path"] = metric([vec, None, None])
+    (line,) = [t for t in _oracle_lines({"mf": entry}, ["mf"]) if t.startswith("- ")]
+    assert line.endswith("; LSTDf − predicted path, from the data alone (over 1 of 3 "
+                         "trials) (+0.100, +0.000, +0.200)")
     entry["oracle_check_failed"] = metric([0.0, None, 1.0])
     entry["value_error_true_weights"] = metric([0.1, None, None])
     (line,) = [t for t in _oracle_lines({"mf": entry}, ["mf"]) if t.startswith("- ")]
