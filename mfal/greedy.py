@@ -133,10 +133,13 @@ def _box_qp_2d(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
     return u, q
 
 
-def _finite_argmin(H, g, c, actions) -> tuple[np.ndarray, np.ndarray]:
-    """``argmin_u u^T H u + g^T u + c`` over a finite action set (C, nu), per row."""
+def _finite_argmin(H, g, c, actions, inadmissible=None) -> tuple[np.ndarray, np.ndarray]:
+    """``argmin_u u^T H u + g^T u + c`` over a finite action set (C, nu), per row; actions
+    marked ``inf`` in ``inadmissible`` (P, C) are not chosen."""
     Q = (np.einsum("ci,pij,cj->pc", actions, H, actions, optimize=True) + g @ actions.T
          + c[:, None])
+    if inadmissible is not None:
+        Q = Q + inadmissible
     best = np.argmin(np.where(np.isnan(Q), np.inf, Q), axis=1)
     u, q = actions[best].copy(), Q[np.arange(len(best)), best]
     bad = ~(np.isfinite(H).reshape(len(g), -1).all(axis=1) & np.isfinite(g).all(axis=1)
@@ -229,10 +232,9 @@ class GreedyStep:
         cannot exploit the basis's extrapolation; a state with no admissible
         candidate takes the one nearest the data.
     support_radius : float, optional
-        In the basis's scaled units (the box maps to ``[-1, 1]``).  Only the candidate
-        search has candidates to hold near the data: with the closed form it is a
-        ``ValueError`` (pass recorded actions as ``candidates`` instead, or
-        ``closed_form=False``).
+        In the basis's scaled units (the box maps to ``[-1, 1]``).  It needs candidates to
+        hold near the data: a candidate search, or the closed form over an explicit action
+        set; with the closed form over the box it is a ``ValueError``.
     """
 
     def __init__(self, basis: ValueBasis, states, lower, upper, *, candidates=11,
@@ -262,15 +264,18 @@ class GreedyStep:
         refine = check_whole("refine", refine, 0, need="must be a non-negative integer")
         if support_radius is not None:
             support_radius = check_real("support_radius", support_radius, positive=True)
-            if self.closed_form:
-                raise ValueError("support_radius: needs a candidate search; the greedy step "
-                                 "of this basis is closed form (pass candidates=... recorded "
-                                 "actions to stay on the data, or closed_form=False)")
+            if self.closed_form and np.ndim(candidates) == 0:
+                raise ValueError("support_radius: needs candidates to hold near the data; the "
+                                 "greedy step of this basis is a box QP (pass candidates=... "
+                                 "recorded actions, or closed_form=False)")
         self.actions = None
+        self.inadmissible, self.support_tree, self.support_radius = None, None, support_radius
         if self.closed_form:
             self.form = basis.u_quadratic_form(self.states)
             if np.ndim(candidates) != 0:  # a finite action set instead of the box
                 self.actions = candidates
+                if support_radius is not None:
+                    self._hold_near(support, candidates)
                 return
             # the box is checked: two bounded controls skip box_qp_argmin's checks per call,
             # and take the compiled kernel when gcc is there (the same results, 4x faster)
@@ -295,19 +300,24 @@ class GreedyStep:
         xs = np.repeat(self.states, C, axis=0)
         us = np.tile(self.candidates, (P, 1))
         self.candidate_features = basis(xs, us).reshape(P, C, basis.size)
-        self.inadmissible, self.support_tree, self.support_radius = None, None, support_radius
         if support_radius is not None:
-            if support is None:
-                raise ValueError("support: sample points are needed with support_radius")
-            tree = self.support_tree = cKDTree(basis.scaled(_check_rows("support", support,
-                                                                         basis.n_inputs)))
-            dist = tree.query(basis.scaled(np.hstack([xs, us])))[0].reshape(P, C)
-            far = dist > support_radius
-            nearest = np.argmin(dist, axis=1)
-            far[np.arange(P), nearest] = False  # never leave a state without a candidate
-            self.inadmissible = np.where(far, np.inf, 0.0)
+            self._hold_near(support, self.candidates)
         offsets = np.array(list(np.ndindex(*(3,) * self.nu))) - 1
         self.offsets = offsets[np.any(offsets != 0, axis=1)]
+
+    def _hold_near(self, support, candidates: np.ndarray) -> None:
+        """``inadmissible`` (P, C): ``inf`` where ``(x_p, u_c)`` is farther than
+        ``support_radius`` from every sample, except each state's nearest candidate."""
+        if support is None:
+            raise ValueError("support: sample points are needed with support_radius")
+        basis, P, C = self.basis, len(self.states), len(candidates)
+        tree = self.support_tree = cKDTree(basis.scaled(_check_rows("support", support,
+                                                                     basis.n_inputs)))
+        z = np.hstack([np.repeat(self.states, C, axis=0), np.tile(candidates, (P, 1))])
+        dist = tree.query(basis.scaled(z))[0].reshape(P, C)
+        far = dist > self.support_radius
+        far[np.arange(P), np.argmin(dist, axis=1)] = False  # never leave a state without one
+        self.inadmissible = np.where(far, np.inf, 0.0)
 
     def __call__(self, theta, features: bool = True):
         """Greedy actions (P, nu), their features (P, size) and values (P,).
@@ -323,7 +333,8 @@ class GreedyStep:
             if self.actions is None:
                 u, q = self._box_qp(*self.form.coefficients(theta), self.lower, self.upper)
             else:
-                u, q = _finite_argmin(*self.form.coefficients(theta), self.actions)
+                u, q = _finite_argmin(*self.form.coefficients(theta), self.actions,
+                                      self.inadmissible)
             if not features:
                 return u, None, q
             phi = getattr(self.form, "features", None)  # a form may know phi(x, u)

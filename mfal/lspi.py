@@ -128,7 +128,7 @@ class LSPIf:
             evaluation_ridge = check_real("evaluation_ridge", evaluation_ridge, minimum=0)
         if support_radius is not None:
             support_radius = check_real("support_radius", support_radius, positive=True)
-            if basis.quadratic_in_u:  # the closed form takes no candidate, so none is kept near
+            if basis.quadratic_in_u and np.ndim(candidates) == 0:  # a box QP: no candidates
                 raise ValueError("support_radius: needs a candidate search, and this basis's "
                                  "greedy step is closed form; to keep the policy on the data, "
                                  "pass recorded actions as candidates")
@@ -136,7 +136,7 @@ class LSPIf:
         self.x, self.u, self.x_next, self.start_states = x, u, x_next, start_states
         self.lower, self.upper = lo, hi
         self.greedy_options = {"candidates": candidates, "refine": refine}
-        if support_radius is not None:  # a closed-form basis was refused above
+        if support_radius is not None:  # a box QP was refused above
             self.greedy_options.update(support=np.hstack([x, u]), support_radius=support_radius)
         self.Phi = basis(x, u)
         if self.Phi.shape != (x.shape[0], basis.size):

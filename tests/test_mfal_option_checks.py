@@ -239,8 +239,9 @@ def test_greedy_options_are_checked_whatever_the_form(transitions, basis, option
 
 def test_support_radius_with_the_closed_form_is_an_error_not_ignored(transitions):
     d = transitions
-    with pytest.raises(ValueError, match=r"^support_radius: needs a candidate search; the greedy "
-                                         r"step of this basis is closed form \(pass candidates="):
+    with pytest.raises(ValueError, match=r"^support_radius: needs candidates to hold near the "
+                                         r"data; the greedy step of this basis is a box QP "
+                                         r"\(pass candidates="):
         GreedyStep(QUADRATIC, d.x[:20], [-6.7], [6.7], support=np.hstack([d.x, d.u]),
                    support_radius=0.1)
     # the remedies work: recorded actions as candidates, or an explicit candidate search
@@ -262,6 +263,14 @@ def test_support_radius_with_the_closed_form_is_an_error_not_ignored(transitions
     np.testing.assert_array_less(distance(u), np.maximum(0.1, nearest) + 1e-12)
     free = GreedyStep(QUADRATIC, d.x[:20], [-6.7], [6.7], closed_form=False, refine=0)
     assert distance(free(theta)[0]).max() > 1.0
+    # the closed form over recorded actions keeps to the data the same way
+    actions = d.u[::5]
+    held = GreedyStep(QUADRATIC, d.x[:20], [-6.7], [6.7], candidates=actions,
+                      support=np.hstack([d.x, d.u]), support_radius=0.1)
+    nearest = np.min([distance(np.full((20, 1), a)) for a in actions[:, 0]], axis=0)
+    np.testing.assert_array_less(distance(held(theta)[0]), np.maximum(0.1, nearest) + 1e-12)
+    # unrestricted, the recorded actions it picks lie 1.54 from the data at most, held 0.93
+    assert distance(on_data(theta)[0]).max() > distance(held(theta)[0]).max() + 0.5
 
 
 def test_closed_form_needs_a_quadratic_form(transitions):
@@ -280,3 +289,29 @@ def test_greedy_features_flag_and_grid_by_name(transitions):
     with pytest.raises(ValueError, match=r"^candidates: points per dimension must be an integer"):
         candidate_grid([-1.0], [1.0], "abc")
     assert candidate_grid([-1.0], [1.0], 3.0).shape == (3, 1)
+
+
+def test_the_oracle_holds_recorded_actions_near_the_data(transitions):
+    """ModelFreeOracle with recorded actions as candidates (the sensor study's greedy step)
+    and a support radius: LSPIf's policy at the samples' next states takes only actions
+    within the radius of a sample, or a state's nearest one; without it, farther ones."""
+    from mfal.model_free import ModelFreeOracle
+    from ocp import quadratic_basis
+
+    d, actions = transitions, transitions.u[::5]
+    kw = {"candidates": actions, "refine": 0, "ridge": 1e-6}
+    held = ModelFreeOracle(d, quadratic_basis(), QUADRATIC, d.x[:3], 3, (-6.7, 6.7),
+                           support_radius=0.1, **kw)
+    free = ModelFreeOracle(d, quadratic_basis(), QUADRATIC, d.x[:3], 3, (-6.7, 6.7), **kw)
+    tree = cKDTree(QUADRATIC.scaled(np.hstack([d.x, d.u])))
+
+    def distance(u):
+        return tree.query(QUADRATIC.scaled(np.hstack([d.x_next, u])))[0]
+    nearest = np.min([distance(np.full((d.M, 1), a)) for a in actions[:, 0]], axis=0)
+    bound = np.maximum(0.1, nearest) + 1e-12
+    chosen = []
+    for oracle in (held, free):
+        oracle((0.5, 0.5))
+        chosen.append(distance(oracle.last.policy.next_actions[0]))
+    np.testing.assert_array_less(chosen[0], bound)
+    assert np.any(chosen[1] > bound)
