@@ -75,8 +75,8 @@ class LSPIf:
         MF-MWAL weight error 0.145 to 0.105 (benchmark seeds 0-9), but 0.273 to
         0.328 over the first 20 trials of ``mfal study wrist``; so not a default.
     candidates, refine, support_radius : see :class:`GreedyStep` (the candidate search;
-        an explicit candidate array also restricts the closed form to those actions;
-        the support is the samples' ``(x, u)``).
+        an explicit candidate array also restricts the closed form to those actions, and
+        the radius applies to them; the support is the samples' ``(x, u)``).
     cross_fit : bool
         Double estimation (van Hasselt 2010) against the optimism of the greedy
         backup: the samples are split in two folds (a random half, the same for the

@@ -79,7 +79,8 @@ class ModelFreeOracle:
     candidates, refine, support_radius
         Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
         not quadratic in ``u``; an explicit candidate array also replaces the closed
-        form's box by that finite action set.
+        form's box by that finite action set, which ``support_radius`` then holds near the
+        samples' ``(x, u)`` too.
     cross_fit : bool
         Two-fold double estimation of the backups (:class:`mfal.lspi.LSPIf`).
     clip_values : bool, optional
