@@ -23,8 +23,6 @@ Peers in the same run:
 from __future__ import annotations
 
 import argparse
-import subprocess
-import tempfile
 import time
 
 import numpy as np
@@ -32,8 +30,8 @@ import numpy as np
 from mfal import feature_expectations, mwal
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from new_plant_mf import BASIS, DT, N, STARTS, pendulum
-from studies.runner import run_study
 from studies.wrist import SETTINGS
+from timing import commit, timed_study
 
 TRUE_WEIGHTS = ([0.6, 0.02, 0.38], [0.5, 0.03, 0.47], [0.3, 0.1, 0.6], [0.2, 0.05, 0.75])
 WRIST_WEIGHTS = ([0.5, 0.03, 0.47], [0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
@@ -82,14 +80,6 @@ def ellipse_rows() -> list[str]:
     return lines
 
 
-def timed_study(name: str, **kw) -> tuple[dict, float]:
-    """``run_study`` into a temporary folder; its summary and wall time [s]."""
-    with tempfile.TemporaryDirectory() as out:
-        t = time.perf_counter()
-        summary = run_study(name, seed=0, out=out, progress=False, **kw)
-        return summary, time.perf_counter() - t
-
-
 def wrist_rows(trials: int) -> list[str]:
     lines = ["", f"## The wrist study's `mf`, {trials} trials (seed 0)", "",
              "`eta_max 1e4 alone` shows whether the clip binds: where it equals the default, "
@@ -132,10 +122,8 @@ def main() -> None:
     ap.add_argument("--sensors", action="store_true", help="also the sensor study (minutes)")
     ap.add_argument("--out", default="benchmarks/results/mwal_trust_region.md")
     args = ap.parse_args()
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or "unknown"
     lines = ["# MWAL's trust region (`max_log_step`)", "",
-             f"Written by `benchmarks/mwal_trust_region.py` at `{commit}`. Times are single "
+             f"Written by `benchmarks/mwal_trust_region.py` at `{commit()}`. Times are single "
              "runs under this run's load; they compare only within this file.", ""]
     lines += pendulum_rows() + ellipse_rows() + wrist_rows(args.trials)
     if args.sensors:

@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import tempfile
 import time
 
 import numpy as np
@@ -36,8 +34,7 @@ from models import wrist
 from new_plant_mf import BASIS, DT, N, STARTS, W_TRUE, pendulum
 from studies import wrist as wrist_study
 from studies.auxiliary import auxiliary_transitions
-from studies.mf_setup import model_free_oracle
-from studies.runner import run_study
+from timing import commit, timed_study
 
 EVALUATIONS = (("LSTDf (default)", {}),
                ("path, ridge 1e-2", {"evaluation": "path"}),
@@ -52,8 +49,8 @@ def signed(rows) -> str:
 
 def oracle_rows(draws: int) -> list[str]:
     s = wrist_study.SETTINGS
-    demos, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
-    plant, basis = wrist(), wrist_study.basis_from(s)
+    _, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
+    plant = wrist()
     lines = [f"## A. The oracle at w* = {tuple(s['true_weights'])}, {draws} draws", "",
              "| step 6 | value error (mean ± s.d.) | evaluation error | policy gap | "
              "call [ms] | call / LSTDf's |", "|---|---|---|---|---|---|"]
@@ -61,13 +58,8 @@ def oracle_rows(draws: int) -> list[str]:
     for label, extra in EVALUATIONS:
         errs, evals, gaps, times = [], [], [], []
         for seed in range(draws):
-            rng = np.random.default_rng(seed)
-            data = auxiliary_transitions(plant, s["dt"], s["auxiliary"]["samples"], rng,
-                                         state_box=s["auxiliary"]["state_box"],
-                                         design="halton")
-            oracle = model_free_oracle(data, basis, demos.start_states, s["horizon"],
-                                       {**s["model_free"], **extra}, rng,
-                                       control_box=plant.control_bounds)
+            oracle, _ = wrist_study.model_free_setup(s, np.random.default_rng(seed),
+                                                     {**s["model_free"], **extra})
             for _ in range(3):  # the median of repeated calls: the machine is shared
                 t = time.perf_counter()
                 oracle(s["true_weights"])
@@ -91,13 +83,8 @@ def study_rows(trials: int) -> list[str]:
              "error at w* (the study's check) | wall [s] |", "|---|---|---|---|---|---|"]
     for wt in WEIGHTS:
         for label, extra in (EVALUATIONS[0], EVALUATIONS[3]):
-            with tempfile.TemporaryDirectory() as out:
-                t = time.perf_counter()
-                summary = run_study("wrist", seed=0, out=out, progress=False, methods=["mf"],
-                                    trials=trials, settings={
-                                        "true_weights": wt,
-                                        "model_free": {**s["model_free"], **extra}})
-                wall = time.perf_counter() - t
+            summary, wall = timed_study("wrist", methods=["mf"], trials=trials, settings={
+                "true_weights": wt, "model_free": {**s["model_free"], **extra}})
             m = summary["methods"]["mf"]
             lines.append(f"| {tuple(wt)} | {label} | {m['weight_error']['mean']:.3f} ± "
                          f"{m['weight_error']['std']:.3f} | "
@@ -146,10 +133,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--out", default="benchmarks/results/wrist_path_values.md")
     args = ap.parse_args()
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or "unknown"
     lines = ["# Step 6 by the predicted path against LSTDf", "",
-             f"Written by `benchmarks/wrist_path_values.py` at `{commit}`. Errors are "
+             f"Written by `benchmarks/wrist_path_values.py` at `{commit()}`. Errors are "
              "range-normalised, signed means (accuracy, velocity, effort); the value error "
              "is the mean over features of their absolute sum (issue 6's measure). Times: "
              "medians, this run.", ""]

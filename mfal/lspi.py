@@ -160,6 +160,7 @@ class LSPIf:
             (self.projections, factors) if evaluation_ridge is None
             else self._factorise(float(evaluation_ridge))[::2])
         self._value_inverses = None  # (A + ridge)^-1 per fold, for leverage
+        self._other_ridges: dict = {}  # ridge -> (projections, inverses), _at_ridge
         self.cross_fit = cross_fit
         self.clip_values = check_flag("clip_values", basis.default_clip_values
                                       if clip_values is None else clip_values)
@@ -203,12 +204,21 @@ class LSPIf:
             factors.append(factor)
         return projections, conds, factors
 
+    def _at_ridge(self, ridge) -> tuple[list, list]:
+        """Per fold, the projection and ``(A + ridge)^-1`` at another relative ridge,
+        factorised once per ridge (a check asks for both)."""
+        ridge = float(check_real("ridge", ridge, minimum=0))
+        if ridge not in self._other_ridges:
+            projections, _, factors = self._factorise(ridge)
+            self._other_ridges[ridge] = (projections, [
+                scipy.linalg.cho_solve(f, np.eye(self.basis.size)) for f in factors])
+        return self._other_ridges[ridge]
+
     def projection(self, ridge: float) -> np.ndarray:
         """``(A + ridge)^-1 Phi^T`` (size, M) of all samples at another relative ridge."""
-        ridge = check_real("ridge", ridge, minimum=0)
         if len(self.fold_rows) != 1:
             raise ValueError("cross_fit: a projection of all samples needs one fold")
-        return self._factorise(float(ridge))[0][0]
+        return self._at_ridge(ridge)[0][0]
 
     def leverage(self, features, ridge: float | None = None) -> np.ndarray:
         """``phi^T (A + ridge)^-1 phi`` per row of ``features`` (P, size), for LSTDf's ridge
@@ -216,9 +226,8 @@ class LSPIf:
         where the samples are, above 1 where a value is extrapolated (it then moves more
         than one sample's target)."""
         phi = np.atleast_2d(np.asarray(features, float))
-        if ridge is not None:  # another ridge's inverses, not cached
-            factors = self._factorise(float(check_real("ridge", ridge, minimum=0)))[2]
-            inverses = [scipy.linalg.cho_solve(f, np.eye(self.basis.size)) for f in factors]
+        if ridge is not None:
+            inverses = self._at_ridge(ridge)[1]
             return np.max([np.einsum("pi,pi->p", phi @ inv, phi) for inv in inverses], axis=0)
         if self._value_inverses is None:  # once: scipy's BLAS called inside the oracle's
             # numpy loop made the two libraries' threads contend (the sensor study 1.8x slower)

@@ -71,7 +71,8 @@ from .plants import (MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_beha
 from .records import capped_runs, edge_runs, mwal_record
 from .runner import Study
 
-__all__ = ["STUDY", "SETTINGS", "basis_from", "oracle_check", "transfer_metrics"]
+__all__ = ["STUDY", "SETTINGS", "basis_from", "model_free_setup", "oracle_check",
+           "transfer_metrics"]
 
 SETTINGS = {
     "target_deg": 30.0,
@@ -195,7 +196,9 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
     return _model_based(settings, settings["incorrect_damping_scale"])
 
 
-def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict:
+def model_free_setup(settings: dict, rng: np.random.Generator, options: dict):
+    """A trial's auxiliary transitions on the true wrist and the model-free oracle on them
+    (``options``: the ``model_free`` settings); returns ``(oracle, plant)``."""
     demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
     aux = settings["auxiliary"]
     plant = wrist()
@@ -204,6 +207,11 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     oracle = model_free_oracle(data, basis_from(settings), demos.start_states,
                                settings["horizon"], options, rng,
                                control_box=plant.control_bounds)
+    return oracle, plant
+
+
+def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict:
+    oracle, plant = model_free_setup(settings, rng, options)
     out = _learnt(settings, oracle)
     try:
         out["metrics"].update(oracle_check(settings, oracle, plant), oracle_check_failed=0.0)

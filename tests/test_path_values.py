@@ -14,7 +14,6 @@ from models import point_mass, wrist
 from ocp import quadratic_basis
 from studies import wrist as wrist_study
 from studies.auxiliary import auxiliary_transitions
-from studies.mf_setup import model_free_oracle
 
 STATE_BOX, U_BOX = ([-3.5, -4.0], [3.5, 4.0]), ([-6.0], [6.0])
 
@@ -42,13 +41,9 @@ def test_path_values_on_lqr_equal_riccati_and_the_rollout(w):
 
 def study_oracle(seed: int, **options):
     s = json.loads(json.dumps(wrist_study.SETTINGS))
-    demos, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
-    rng = np.random.default_rng(seed)
-    data = auxiliary_transitions(wrist(), s["dt"], 600, rng, state_box=s["auxiliary"]["state_box"],
-                                 design="halton")
-    oracle = model_free_oracle(data, wrist_study.basis_from(s), demos.start_states, s["horizon"],
-                               {**s["model_free"], **options}, rng,
-                               control_box=wrist().control_bounds)
+    _, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
+    oracle, _ = wrist_study.model_free_setup(s, np.random.default_rng(seed),
+                                             {**s["model_free"], **options})
     return oracle, s, ve
 
 
