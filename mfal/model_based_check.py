@@ -65,7 +65,8 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
     Parameters
     ----------
     oracle : ModelFreeOracle
-        Called once with ``weights``; its greedy policy then acts at the visited states.
+        Called once with ``weights``; its greedy policy then acts at the visited states
+        (with ``evaluation="plan"``, its planned controls are applied open-loop).
         Its ``last`` record and call count are restored afterwards.
     plant : Plant
         The model to roll out on (in a simulation study, the demonstrator's own), at the
@@ -111,8 +112,9 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
         oracle.last, oracle.calls = last, calls
     x = np.array(oracle.start_states, dtype=float)
     states, controls = [x], []
+    planned = record.diagnostics.get("planned_controls")  # evaluation="plan": open loop
     for t in range(oracle.horizon):
-        u = oracle.action(t, x, record)
+        u = oracle.action(t, x, record) if planned is None else planned[:, t]
         x = np.asarray(step(x.T, u.T)).T
         if not np.all(np.isfinite(x)):
             raise RolloutDiverged(f"plant: the rollout of the greedy policy left the finite "

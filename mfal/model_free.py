@@ -6,7 +6,9 @@
 backward pass (step 6); ``v_i`` is the mean of ``V_0^i`` over the
 demonstrations' start states.  With ``evaluation="path"`` step 6 instead scores
 the greedy policy's path from each start state as LSTD's regression predicts it
-(:mod:`mfal.path_values`).  Costs come from the recorded transitions through
+(:mod:`mfal.path_values`); with ``evaluation="plan"`` the policy itself is replaced by
+open-loop controls planned on that prediction (:mod:`mfal.path_planning`, beyond the
+paper), and ``v`` scores their predicted paths.  Costs come from the recorded transitions through
 the shared :class:`ocp.CostBasis` (``xdot = (xbar - x) / dt``); no dynamics
 model is evaluated anywhere in this module.
 """
@@ -22,12 +24,14 @@ from ocp.features import CostBasis
 from .bases import ValueBasis, _check_rows
 from .demonstrations import Transitions, check_flag
 from .lspi import GreedyPolicy, LSPIf
-from .path_values import path_values
+from .path_planning import PathPlanner
+from .path_values import path_values, predicted_paths
 
 __all__ = ["EVALUATIONS", "ModelFreeOracle", "OracleRecord"]
 
-# how step 6 values the greedy policy's features: LSTDf over the box, or its predicted path
-EVALUATIONS = ("lstd", "path")
+# how step 6 values the greedy policy's features: LSTDf over the box, or its predicted path;
+# or planned controls on that prediction instead of the greedy policy
+EVALUATIONS = ("lstd", "path", "plan")
 
 
 @dataclass
@@ -75,7 +79,14 @@ class ModelFreeOracle:
         ``start_leverage``, along the whole path).  Measured with
         :class:`mfal.product_basis.QuadraticInControls` (the wrist study's basis) and
         ``evaluation_ridge=1e-4``; with the graph Laplacian it was not more accurate, and
-        several times slower (docs/evidence.md).
+        several times slower (docs/evidence.md).  ``"plan"``: for each start state the
+        open-loop controls minimising ``w . xi`` of their predicted path (L-BFGS-B from the
+        greedy policy's predicted controls, :class:`mfal.path_planning.PathPlanner`), and
+        ``v`` their predicted features; needs a ``QuadraticInControls`` basis and
+        ``cross_fit=False``.  Calls record ``diagnostics["planned_states"]``,
+        ``["planned_controls"]``, ``["path_leverage"]``, ``["plan_success"]`` and
+        ``["plan_iterations"]``; ``plan_failures`` counts the calls where some start's
+        L-BFGS-B did not converge.  ``action`` stays the greedy policy's.
     candidates, refine, support_radius
         Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
         not quadratic in ``u``; an explicit candidate array also replaces the closed
@@ -112,9 +123,9 @@ class ModelFreeOracle:
         if not isinstance(evaluation, str) or evaluation not in EVALUATIONS:
             raise ValueError(f"evaluation: expected one of {', '.join(EVALUATIONS)}, got "
                              f"{evaluation!r}")
-        if evaluation == "path" and check_flag("cross_fit", cross_fit):
-            raise ValueError("evaluation: 'path' predicts with one fit of all samples; it "
-                             "takes cross_fit=False")
+        if evaluation in ("path", "plan") and check_flag("cross_fit", cross_fit):
+            raise ValueError(f"evaluation: {evaluation!r} predicts with one fit of all "
+                             f"samples; it takes cross_fit=False")
         self.evaluation = evaluation
         # LSPIf first: it checks the horizon and the bounds before any cost is computed
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,
@@ -134,7 +145,9 @@ class ModelFreeOracle:
                                  f"{transitions.dt!r}")
             self.holdout = (self.lspi.holdout(holdout.x, holdout.u, holdout.x_next),
                             *self._costs(holdout))
-        self.calls = 0
+        self.planner = (PathPlanner(self.lspi, cost_basis, transitions.dt)
+                        if evaluation == "plan" else None)
+        self.calls, self.plan_failures = 0, 0
         self.last: OracleRecord | None = None
 
     def _costs(self, data: Transitions) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +176,16 @@ class ModelFreeOracle:
         w = self._check_weights(weights)
         policy = self.lspi.optimise(self.running_costs @ w, self.terminal_costs @ w)
         diag = {}
-        if self.evaluation == "path":
+        if self.evaluation == "plan":
+            guess = predicted_paths(self.lspi, policy).controls
+            plan = self.planner(w, guess)
+            start_values = plan.values
+            self.plan_failures += int(not plan.success.all())
+            diag.update(planned_states=plan.states, planned_controls=plan.controls,
+                        path_leverage=float(self.lspi.leverage(
+                            plan.features.reshape(-1, plan.features.shape[-1])).max()),
+                        plan_success=plan.success, plan_iterations=plan.iterations)
+        elif self.evaluation == "path":
             paths = path_values(self.lspi, policy, self.cost_basis, self.transitions.dt)
             start_values = paths.values
             diag.update(predicted_states=paths.states, predicted_controls=paths.controls,

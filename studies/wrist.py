@@ -9,6 +9,9 @@ the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
   design over the ``(x, u)`` box), with a basis quadratic in the controls: a 6 x 6
   Gaussian grid of states for the value and a 4 x 3 one for the terms in ``u``
   (:class:`mfal.product_basis.QuadraticInControls`);
+- ``mf_plan``: the same data and basis, with open-loop controls planned on LSTD's
+  predicted paths in place of the greedy policy (:mod:`mfal.path_planning`; not run by
+  default yet, see docs/evidence.md);
 - ``mf_laplacian``: the same with the paper's graph-Laplacian basis over ``(x, u)``
   (not run by default: it is less accurate and slower, see docs/evidence.md);
 - ``exact``: no learning, the true weights (the "exact transfer" column).
@@ -102,6 +105,10 @@ SETTINGS = {
     # error 0.099 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials, uniform draws)
     "model_free": {"basis": "quadratic_grid", "points": 6, "u_points": [4, 3], "width": 1.0,
                    "ridge": 1e-2},
+    # mf_plan: planning on LSTD's predicted paths, MWAL's steps clipped: from w = 1/3 the plans
+    # give up accuracy for speed (as the optimum does) and MWAL ran to (1, 0, 0) in 3 of 4 trials
+    "model_free_plan": {"evaluation": "plan", "evaluation_ridge": 1e-4,
+                        "mwal": {"max_log_step": 1.0}},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
     "model_free_laplacian": {"basis": "laplacian", "n_eigenvectors": 60, "k": 30,
                              "kernel_width": 0.6, "reference": 125, "constant": True,
@@ -166,11 +173,11 @@ def transfer_metrics(settings: dict, weights) -> tuple[dict, dict]:
     return metrics, plans
 
 
-def _learnt(settings: dict, oracle, extra: dict | None = None) -> dict:
+def _learnt(settings: dict, oracle, extra: dict | None = None, mwal_options=None) -> dict:
     _, ve = demonstrations(json.dumps(settings, sort_keys=True))
     basis = basis_from(settings)
     result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
-                  **settings["mwal"])
+                  **{**settings["mwal"], **(mwal_options or {})})
     metrics, plans = transfer_metrics(settings, result.weights)
     learnt, curves = mwal_record(result, settings["true_weights"])
     metrics.update(learnt, **(extra or {}))
@@ -211,8 +218,12 @@ def model_free_setup(settings: dict, rng: np.random.Generator, options: dict):
 
 
 def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict:
+    options = dict(options)
+    mwal_options = options.pop("mwal", None)
     oracle, plant = model_free_setup(settings, rng, options)
-    out = _learnt(settings, oracle)
+    out = _learnt(settings, oracle, mwal_options=mwal_options)
+    if oracle.planner is not None:
+        out["metrics"]["plan_failures"] = float(oracle.plan_failures)
     try:
         out["metrics"].update(oracle_check(settings, oracle, plant), oracle_check_failed=0.0)
     except RolloutDiverged as err:  # a finding of the diagnostic: the learnt weights count
@@ -242,7 +253,8 @@ def oracle_check(settings: dict, oracle, plant) -> dict:
            "policy_gap": check.policy_gap.tolist()}
     # the same error estimated without the wrist, as recordings would allow: where the path
     # was measured accurate (the grid basis), and with one fit (not cross_fit)
-    if isinstance(oracle.value_basis, QuadraticInControls) and not oracle.lspi.cross_fit:
+    if (isinstance(oracle.value_basis, QuadraticInControls) and not oracle.lspi.cross_fit
+            and oracle.evaluation == "lstd"):
         estimate = evaluation_check(oracle, settings["true_weights"])
         out["lstd_minus_path"] = estimate.difference.tolist()
     return out
@@ -252,6 +264,12 @@ def mf(settings: dict, rng: np.random.Generator) -> dict:
     """Model-free MWAL, basis quadratic in u over a state grid (auxiliary data redrawn per
     trial)."""
     return _model_free(settings, rng, settings["model_free"])
+
+
+def mf_plan(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-free MWAL as ``mf`` on the same data, with open-loop controls planned on LSTD's
+    predicted paths instead of the greedy policy (``evaluation="plan"``)."""
+    return _model_free(settings, rng, {**settings["model_free"], **settings["model_free_plan"]})
 
 
 def mf_laplacian(settings: dict, rng: np.random.Generator) -> dict:
@@ -314,7 +332,8 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
             counted = f" (over {n} of {len(values)} trials: {'; '.join(notes)})" if notes else ""
             rows.append(f"- {m}: {_fmt(entry, 'value_error_true_weights')}{counted}; "
                         f"signed means v(w*) − expert {vec(entry, 'value_error_features')} = "
-                        f"LSTDf − rollout {vec(entry, 'evaluation_error')} + rollout − expert "
+                        f"{'plan' if m == 'mf_plan' else 'LSTDf'} − rollout "
+                        f"{vec(entry, 'evaluation_error')} + rollout − expert "
                         f"{vec(entry, 'policy_gap')}"
                         + _estimate_note(entry))
         elif failed:
@@ -324,13 +343,14 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
         return []
     return ["", "The oracle's value error at w* (issue 6: |v(w*) − expert| / range, the mean "
                 "over accuracy, velocity and effort), after learning; the rollout is the "
-                "oracle's greedy policy for w* on the true wrist:", ""] + rows
+                "oracle's greedy policy for w* on the true wrist (mf_plan: its planned controls, "
+                "open-loop):", ""] + rows
 
 
 def table(summary: dict) -> str:
     """Fig. 3(a)'s table, ours beside the paper's, plus behaviour on both plants."""
     methods = summary["methods"]
-    order = [m for m in ("exact", "mb_correct", "mb_incorrect", "mf", "mf_laplacian")
+    order = [m for m in ("exact", "mb_correct", "mb_incorrect", "mf", "mf_plan", "mf_laplacian")
              if m in methods]
     order += [m for m in methods if m not in order]
     head = "| | " + " | ".join(order) + " |"
@@ -373,7 +393,7 @@ STUDY = Study(
     name="wrist",
     settings=SETTINGS,
     methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf": mf,
-             "mf_laplacian": mf_laplacian},
+             "mf_plan": mf_plan, "mf_laplacian": mf_laplacian},
     default_methods=("exact", "mb_correct", "mb_incorrect", "mf"),
     table=table,
     seed_independent=("exact", "mb_correct", "mb_incorrect"),

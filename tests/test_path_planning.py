@@ -1,0 +1,143 @@
+"""Planning on LSTD's predicted paths (mfal.path_planning) against Riccati, the recursion
+it differentiates and rollouts."""
+
+import numpy as np
+import pytest
+from lqr_reference import DT, MASS, START_STATES, input_matrix
+from test_path_values import study_oracle
+
+from mfal.bases import Polynomial
+from mfal.demonstrations import Transitions
+from mfal.lspi import LSPIf
+from mfal.model_based_check import greedy_policy_check
+from mfal.model_free import ModelFreeOracle
+from mfal.path_planning import PathPlanner
+from mfal.product_basis import GaussianGrid, QuadraticInControls
+from models import point_mass
+from ocp import quadratic_basis
+from studies.auxiliary import auxiliary_transitions
+
+STATE_BOX, U_BOX, HORIZON = ([-3.5, -4.0], [3.5, 4.0]), ([-15.0], [15.0]), 8
+A = np.array([[1.0, DT], [0.0, 1.0]])
+
+
+def riccati_plan(w, x0):
+    """Optimal controls (K, N, 1) and features (K, 2) of ``w1 |x_N|^2 + w2 sum u^2 dt``."""
+    b, P, gains = input_matrix(), w[0] * np.eye(2), []
+    for _ in range(HORIZON):
+        K = np.linalg.solve(w[1] * DT + b.T @ P @ b, b.T @ P @ A)
+        P = A.T @ P @ A - A.T @ P @ b @ K
+        gains.append(K)
+    x, controls, effort = np.array(x0, float), [], np.zeros(len(x0))
+    for K in gains[::-1]:
+        u = -x @ K.T
+        controls.append(u)
+        effort += np.sum(u**2, axis=1) * DT
+        x = x @ A.T + u @ b.T
+    return np.stack(controls, 1), np.stack([np.sum(x**2, axis=1), effort], axis=1)
+
+
+def lqr_oracle(**kw):
+    data = auxiliary_transitions(point_mass(mass=MASS), DT, 60, np.random.default_rng(0),
+                                 state_box=STATE_BOX, control_box=U_BOX)
+    # psi holds 1 and x, so x' = A x + B u is in the span of psi (x) (1, u, u^2): exact
+    basis = QuadraticInControls(GaussianGrid(STATE_BOX, 2), 1, control_scale=U_BOX)
+    return ModelFreeOracle(data, quadratic_basis(), basis, START_STATES, HORIZON, U_BOX,
+                           ridge=1e-12, **kw)
+
+
+@pytest.mark.parametrize("w", [(0.8, 0.2), (0.3, 0.7)])
+def test_plan_on_lqr_equals_riccati_and_its_rollout(w):
+    oracle = lqr_oracle(evaluation="plan")
+    v = oracle(w)
+    controls, features = riccati_plan(np.array(w), START_STATES)
+    assert np.abs(controls).max() < U_BOX[1][0]  # the box does not bind
+    diag = oracle.last.diagnostics
+    assert diag["plan_success"].all() and oracle.plan_failures == 0
+    np.testing.assert_allclose(diag["planned_controls"], controls, rtol=1e-5, atol=1e-5)
+    # the optimum's cost to 1e-8 (L-BFGS-B's tolerance), its features (first-order free) to 1e-6
+    assert abs(np.dot(w, v) - np.dot(w, features.mean(axis=0))) < 1e-8 * np.dot(w, v)
+    np.testing.assert_allclose(v, features.mean(axis=0), rtol=1e-6)
+    # the plan rolled out open-loop on the plant: the prediction is exact
+    check = greedy_policy_check(oracle, point_mass(mass=MASS), w)
+    np.testing.assert_allclose(check.controls, controls, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(check.evaluation_error, 0.0, atol=1e-7)
+    assert diag["planned_states"].shape == (len(START_STATES), HORIZON + 1, 2)
+
+
+@pytest.mark.parametrize("separate", [False, True])
+@pytest.mark.parametrize("whiten", [False, True])
+def test_planners_path_is_the_recursion_on_the_features_themselves(separate, whiten):
+    """The CasADi path against ``r_{t+1} = sum_m (r_t P)_m phi(xbar_m, u_{t+1})`` formed
+    from the basis' own features, on a control box that is not [0, 1] and with whitened
+    controls (the sensor study's)."""
+    from mfal.channels import control_whitening
+
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([-1.0, -5.0]), np.array([1.0, 5.0])
+    u_box = (np.array([-2.0, 0.5]), np.array([3.0, 4.0]))
+    x = lo + rng.random((120, 2)) * (hi - lo)
+    u = u_box[0] + rng.random((120, 2)) * (u_box[1] - u_box[0])
+    x_next = x + 0.02 * np.c_[x[:, 1], np.sin(x[:, 0]) + u[:, 0] - u[:, 1] ** 2]
+    basis = QuadraticInControls(
+        GaussianGrid((lo, hi), 3), 2, control_scale=u_box,
+        control_state_basis=GaussianGrid((lo, hi), (2, 2)) if separate else None,
+        control_map=control_whitening(u).control_map if whiten else None)
+    starts = x[:2]
+    lspi = LSPIf(basis, x, u, x_next, starts, 4, u_box, ridge=1e-3)
+    planner = PathPlanner(lspi, quadratic_basis(), 0.02)
+    controls = u_box[0] + rng.random((2, 4, 2)) * (u_box[1] - u_box[0])
+    values, states, features = planner.predict(controls)
+    P = lspi.evaluation_projections[0]
+    for k in range(2):
+        r = basis(starts[k][None], controls[k, :1])[0]
+        for t in range(1, 5):
+            np.testing.assert_allclose(features[k, t - 1], r, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(states[k, t], r @ P @ x_next, rtol=1e-10, atol=1e-12)
+            if t < 4:
+                r = (r @ P) @ basis(x_next, np.repeat(controls[k, t][None], len(x), axis=0))
+    expected = quadratic_basis().evaluate(states, controls, 0.02)
+    np.testing.assert_allclose(values, expected, rtol=1e-10)
+
+
+def test_plan_on_the_wrist_lowers_the_greedy_paths_cost_and_predicts_its_rollout():
+    oracle, s, ve = study_oracle(0, evaluation="plan", evaluation_ridge=1e-4)
+    greedy, _, _ = study_oracle(0, evaluation="path", evaluation_ridge=1e-4)
+    w = np.asarray(s["true_weights"])
+    v, v_greedy = oracle(w), greedy(w)
+    # the greedy path is the plan's first guess, so planning can only lower the cost
+    assert w @ v < w @ v_greedy - 1e-3
+    diag = oracle.last.diagnostics
+    assert diag["plan_success"].all()
+    lo, hi = oracle.lspi.lower, oracle.lspi.upper
+    assert np.all(diag["planned_controls"] >= lo) and np.all(diag["planned_controls"] <= hi)
+    # seed 0: the prediction within 0.02 of the rollout, its value within 0.01 of the
+    # expert's (the greedy path's: 0.05; LSTDf's: 0.18)
+    from models import wrist
+    check = greedy_policy_check(oracle, wrist(), w, expert_values=ve)
+    assert np.abs(check.evaluation_error).max() < 0.02
+    scales = oracle.cost_basis.scales
+    assert np.mean(np.abs((v - ve) / scales)) < 0.01
+    assert np.mean(np.abs((v_greedy - ve) / scales)) > 0.03
+
+
+def test_plan_refuses_bases_it_cannot_differentiate_and_bad_input():
+    data = auxiliary_transitions(point_mass(mass=MASS), DT, 20, np.random.default_rng(0),
+                                 state_box=STATE_BOX, control_box=U_BOX)
+    poly = Polynomial(2, 1, degree=2, scale=([-3.5, -4.0, -15.0], [3.5, 4.0, 15.0]))
+    with pytest.raises(ValueError, match="^value_basis: planning needs a QuadraticInControls"):
+        ModelFreeOracle(data, quadratic_basis(), poly, START_STATES, 2, U_BOX,
+                        evaluation="plan")
+    with pytest.raises(ValueError, match="^evaluation: 'plan' predicts with one fit"):
+        lqr_oracle(evaluation="plan", cross_fit=True)
+    oracle = lqr_oracle(evaluation="plan")
+    with pytest.raises(ValueError, match="^initial_controls: expected"):
+        oracle.planner([0.5, 0.5], np.zeros((2, HORIZON, 1)))
+    with pytest.raises(ValueError, match="^controls: expected shape"):
+        oracle.planner.predict(np.zeros((len(START_STATES), HORIZON + 1, 1)))
+    for kw, field in (({"max_iterations": 0}, "max_iterations"), ({"tol": -1.0}, "tol")):
+        with pytest.raises(ValueError, match=f"^{field}: must be (a )?positive"):
+            PathPlanner(oracle.lspi, quadratic_basis(), DT, **kw)
+    with pytest.raises(ValueError, match="^dt: must be positive"):
+        PathPlanner(oracle.lspi, quadratic_basis(), 0.0)
+    assert isinstance(oracle.transitions, Transitions)
