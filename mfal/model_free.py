@@ -81,7 +81,8 @@ class ModelFreeOracle:
         ``evaluation_ridge=1e-4``; with the graph Laplacian it was not more accurate, and
         several times slower (docs/evidence.md).  ``"plan"``: for each start state the
         open-loop controls minimising ``w . xi`` of their predicted path (L-BFGS-B from the
-        greedy policy's predicted controls, :class:`mfal.path_planning.PathPlanner`), and
+        greedy policy's predicted controls or the last call's plan, whichever costs less
+        there, :class:`mfal.path_planning.PathPlanner`), and
         ``v`` their predicted features; needs a ``QuadraticInControls`` basis and
         ``cross_fit=False``.  Calls record ``diagnostics["planned_states"]``,
         ``["planned_controls"]``, ``["path_leverage"]``, ``["plan_success"]`` and
@@ -178,6 +179,9 @@ class ModelFreeOracle:
         diag = {}
         if self.evaluation == "plan":
             guess = predicted_paths(self.lspi, policy).controls
+            if self.last is not None and "planned_controls" in self.last.diagnostics:
+                # MWAL's weights move little between calls: the last plan is often closer
+                guess = np.stack([guess, self.last.diagnostics["planned_controls"]])
             plan = self.planner(w, guess)
             start_values = plan.values
             self.plan_failures += int(not plan.success.all())

@@ -183,9 +183,10 @@ class PathPlanner:
         ----------
         weights : array (size,)
             Non-negative cost weights (the oracle checks them).
-        initial_controls : array (K, N, nu)
+        initial_controls : array (K, N, nu) or (G, K, N, nu)
             L-BFGS-B's starting point per start state (e.g. the greedy policy's predicted
-            controls), clipped to the control box.
+            controls), clipped to the control box; given G guesses, each start state
+            begins from the one whose predicted path costs least.
 
         Returns
         -------
@@ -195,17 +196,21 @@ class PathPlanner:
         K, N, nu = len(lspi.start_states), lspi.horizon, lspi.lower.size
         w = np.asarray(weights, dtype=float)
         u0 = np.asarray(initial_controls, dtype=float)
-        if u0.shape != (K, N, nu) or not np.all(np.isfinite(u0)):
-            raise ValueError(f"initial_controls: expected {(K, N, nu)} finite numbers, got "
-                             f"shape {u0.shape}")
+        if u0.shape == (K, N, nu):
+            u0 = u0[None]
+        if u0.ndim != 4 or u0.shape[1:] != (K, N, nu) or not np.all(np.isfinite(u0)):
+            raise ValueError(f"initial_controls: expected {(K, N, nu)} or (G, {K}, {N}, {nu}) "
+                             f"finite numbers, got shape {u0.shape}")
+        u0 = np.clip(u0, lspi.lower, lspi.upper)
         bounds = scipy.optimize.Bounds(np.tile(lspi.lower, N), np.tile(lspi.upper, N))
         options = {"maxiter": self.max_iterations, "ftol": self.tol, "gtol": self.tol / 10}
-        controls, success, iterations, messages = np.empty_like(u0), [], [], []
+        controls, success, iterations, messages = np.empty_like(u0[0]), [], [], []
         for k, (x0, p, q) in enumerate(self._starts()):
             def fun(z, x0=x0, p=p, q=q):
                 f, g = self._objective(z, w, x0, p, q)
                 return float(f), np.asarray(g, dtype=float).ravel()
-            z0 = np.clip(u0[k], lspi.lower, lspi.upper).ravel()  # vec(U) of U (nu, N)
+            guesses = u0[:, k].reshape(len(u0), -1)  # vec(U) of U (nu, N) per guess
+            z0 = guesses[np.argmin([fun(z)[0] for z in guesses])] if len(u0) > 1 else guesses[0]
             res = scipy.optimize.minimize(fun, z0, jac=True, method="L-BFGS-B",
                                           bounds=bounds, options=options)
             controls[k] = res.x.reshape(N, nu)

@@ -95,7 +95,8 @@ def test_path_values_returns_per_start_features_and_refuses_bad_input():
         path_values(oracle.lspi, oracle.last.policy, "accuracy", DT)
     with pytest.raises(ValueError, match="^evaluation: expected one of lstd, path, plan, got 'mc'"):
         lqr_oracle(evaluation="mc")
-    with pytest.raises(ValueError, match="^evaluation: expected one of lstd, path, plan, got array"):
+    with pytest.raises(ValueError,
+                       match="^evaluation: expected one of lstd, path, plan, got array"):
         lqr_oracle(evaluation=np.array(["path", "lstd"]))
     with pytest.raises(ValueError, match="^evaluation: 'path' predicts with one fit"):
         lqr_oracle(evaluation="path", cross_fit=True)
