@@ -29,6 +29,26 @@ def timed_study(name: str, **kw) -> tuple[dict, float]:
         return summary, time.perf_counter() - t
 
 
+def arguments(doc: str, out: str, **counts: int):
+    """Parse ``--<count> N`` options (their defaults given) and ``--out FILE.md``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    for name, default in counts.items():
+        ap.add_argument(f"--{name}", type=int, default=default)
+    ap.add_argument("--out", default=out)
+    return ap.parse_args()
+
+
+def write_results(path: str, title: str, script: str, intro: str, lines: list[str]) -> None:
+    """Write a results file (title, the commit it was measured at, ``intro``, ``lines``)
+    and print it."""
+    head = [f"# {title}", "", f"Written by `benchmarks/{script}` at `{commit()}`. {intro}", ""]
+    with open(path, "w") as f:
+        f.write("\n".join(head + lines) + "\n")
+    print("\n".join(head + lines))
+
+
 def commit() -> str:
     """The short hash of HEAD, or ``"unknown"`` outside a git checkout."""
     return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,

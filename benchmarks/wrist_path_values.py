@@ -20,7 +20,6 @@ Peers in the same run, on the same draws of the auxiliary data:
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
@@ -34,13 +33,16 @@ from models import wrist
 from new_plant_mf import BASIS, DT, N, STARTS, W_TRUE, pendulum
 from studies import wrist as wrist_study
 from studies.auxiliary import auxiliary_transitions
-from timing import commit, timed_study
+from timing import arguments, timed_study, write_results
 
 EVALUATIONS = (("LSTDf (default)", {}),
                ("path, ridge 1e-2", {"evaluation": "path"}),
                ("path, ridge 1e-3", {"evaluation": "path", "evaluation_ridge": 1e-3}),
                ("path, ridge 1e-4", {"evaluation": "path", "evaluation_ridge": 1e-4}))
 WEIGHTS = ([0.5, 0.03, 0.47], [0.45, 0.03, 0.52], [0.6, 0.03, 0.37])
+INTRO = ("Errors are range-normalised, signed means (accuracy, velocity, effort); the value "
+         "error is the mean over features of their absolute sum (issue 6's measure). Times: "
+         "medians, this run")
 
 
 def signed(rows) -> str:
@@ -128,20 +130,10 @@ def pendulum_rows(draws: int = 6, samples: int = 600) -> list[str]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--draws", type=int, default=20)
-    ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--out", default="benchmarks/results/wrist_path_values.md")
-    args = ap.parse_args()
-    lines = ["# Step 6 by the predicted path against LSTDf", "",
-             f"Written by `benchmarks/wrist_path_values.py` at `{commit()}`. Errors are "
-             "range-normalised, signed means (accuracy, velocity, effort); the value error "
-             "is the mean over features of their absolute sum (issue 6's measure). Times: "
-             "medians, this run.", ""]
-    lines += oracle_rows(args.draws) + study_rows(args.trials) + pendulum_rows()
-    with open(args.out, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    args = arguments(__doc__, "benchmarks/results/wrist_path_values.md", draws=20, trials=20)
+    lines = oracle_rows(args.draws) + study_rows(args.trials) + pendulum_rows()
+    write_results(args.out, "Step 6 by the predicted path against LSTDf",
+                  "wrist_path_values.py", INTRO + ".", lines)
 
 
 if __name__ == "__main__":

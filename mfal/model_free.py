@@ -88,6 +88,9 @@ class ModelFreeOracle:
         ``["planned_controls"]``, ``["path_leverage"]``, ``["plan_success"]`` and
         ``["plan_iterations"]``; ``plan_failures`` counts the calls where some start's
         L-BFGS-B did not converge.  ``action`` stays the greedy policy's.
+    plan_leverage_weight : float
+        With ``"plan"``: the weight of the path's mean leverage in the planned cost
+        (:class:`mfal.path_planning.PathPlanner`'s ``leverage_weight``).
     candidates, refine, support_radius
         Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
         not quadratic in ``u``; an explicit candidate array also replaces the closed
@@ -107,7 +110,7 @@ class ModelFreeOracle:
                  candidates=11, refine: int = 2, support_radius: float | None = None,
                  cross_fit: bool = False, clip_values: bool | None = None,
                  evaluation_ridge: float | None = None, evaluation: str = "lstd",
-                 holdout: Transitions | None = None):
+                 plan_leverage_weight: float = 0.0, holdout: Transitions | None = None):
         if not isinstance(transitions, Transitions):
             raise TypeError(f"transitions: expected Transitions, got {type(transitions).__name__}")
         if not isinstance(cost_basis, CostBasis):
@@ -146,7 +149,8 @@ class ModelFreeOracle:
                                  f"{transitions.dt!r}")
             self.holdout = (self.lspi.holdout(holdout.x, holdout.u, holdout.x_next),
                             *self._costs(holdout))
-        self.planner = (PathPlanner(self.lspi, cost_basis, transitions.dt)
+        self.planner = (PathPlanner(self.lspi, cost_basis, transitions.dt,
+                                    leverage_weight=plan_leverage_weight)
                         if evaluation == "plan" else None)
         self.calls, self.plan_failures = 0, 0
         self.last: OracleRecord | None = None

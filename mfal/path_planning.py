@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 
 from ocp.features import CostBasis
@@ -100,10 +101,14 @@ class PathPlanner:
         L-BFGS-B's iterations per start state.
     tol : float
         L-BFGS-B's ``ftol`` (relative decrease of the objective); ``gtol`` is ``tol / 10``.
+    leverage_weight : float
+        Adds ``leverage_weight`` times the mean leverage ``r_t^T (A + ridge)^-1 r_t`` of
+        the path's features to the planned cost (not to the values): a plan that leaves
+        the data, where the prediction extrapolates, then costs more.  Default 0.
     """
 
     def __init__(self, lspi: LSPIf, cost_basis: CostBasis, dt: float, *,
-                 max_iterations: int = 1000, tol: float = 1e-10):
+                 max_iterations: int = 1000, tol: float = 1e-10, leverage_weight: float = 0.0):
         if not isinstance(lspi, LSPIf):
             raise TypeError(f"lspi: expected LSPIf, got {type(lspi).__name__}")
         if not isinstance(cost_basis, CostBasis):
@@ -122,6 +127,10 @@ class PathPlanner:
             raise ValueError(f"tol: must be positive and finite, got {tol!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: must be positive and finite, got {dt!r}")
+        if not (np.isfinite(leverage_weight) and leverage_weight >= 0):
+            raise ValueError(f"leverage_weight: must be non-negative and finite, got "
+                             f"{leverage_weight!r}")
+        self.leverage_weight = float(leverage_weight)
         self.lspi, self.cost_basis, self.dt = lspi, cost_basis, float(dt)
         self.max_iterations, self.tol = int(max_iterations), float(tol)
         self._path, self._objective = self._build()
@@ -153,6 +162,10 @@ class PathPlanner:
                            ["U", "x0", "psi0", "psiu0"], ["xi", "X", "R"])
         w = ca.MX.sym("w", self.cost_basis.size)
         f = ca.dot(w, xi)
+        if self.leverage_weight > 0:  # |L^T r|^2 with L L^T = (A + ridge)^-1
+            inverse = scipy.linalg.cho_solve(lspi._value_factors[0], np.eye(basis.size))
+            Lt = ca.DM(np.linalg.cholesky(inverse).T)
+            f = f + self.leverage_weight * sum(ca.sumsqr(Lt @ r) for r in rs) / N
         objective = ca.Function("planned_cost", [ca.vec(U), w, x0, psi0, psiu0],
                                 [f, ca.gradient(f, ca.vec(U))])
         return path, objective

@@ -15,7 +15,7 @@ from .runner import load_trials  # noqa: E402
 __all__ = ["plot_transfer", "plot_lqr_error_vs_samples", "wrist_figures", "lqr_figures",
            "sensor_figures"]
 
-ORDER = ("exact", "mb_correct", "mb_incorrect", "mf")
+ORDER = ("exact", "mb_correct", "mb_incorrect", "mf", "mf_plan")
 
 
 def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path:

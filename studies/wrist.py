@@ -10,8 +10,8 @@ the hitting cost (17) from ``K = 5`` starts.  Methods learn ``w`` with MWAL:
   Gaussian grid of states for the value and a 4 x 3 one for the terms in ``u``
   (:class:`mfal.product_basis.QuadraticInControls`);
 - ``mf_plan``: the same data and basis, with open-loop controls planned on LSTD's
-  predicted paths in place of the greedy policy (:mod:`mfal.path_planning`; not run by
-  default yet, see docs/evidence.md);
+  predicted paths in place of the greedy policy (:mod:`mfal.path_planning`, beyond the
+  paper; docs/evidence.md);
 - ``mf_laplacian``: the same with the paper's graph-Laplacian basis over ``(x, u)``
   (not run by default: it is less accurate and slower, see docs/evidence.md);
 - ``exact``: no learning, the true weights (the "exact transfer" column).
@@ -105,9 +105,11 @@ SETTINGS = {
     # error 0.099 against 0.215 for 6 x 6 throughout with ridge 2e-2, 50 trials, uniform draws)
     "model_free": {"basis": "quadratic_grid", "points": 6, "u_points": [4, 3], "width": 1.0,
                    "ridge": 1e-2},
-    # mf_plan: planning on LSTD's predicted paths, MWAL's steps clipped: from w = 1/3 the plans
-    # give up accuracy for speed (as the optimum does) and MWAL ran to (1, 0, 0) in 3 of 4 trials
-    "model_free_plan": {"evaluation": "plan", "evaluation_ridge": 1e-4,
+    # mf_plan: planning on LSTD's predicted paths; ridge 1e-5 for the prediction (20 trials per
+    # w*: 0.017-0.025 against 0.050-0.086 at 1e-4, 0.026-0.035 at 1e-6). MWAL's steps clipped:
+    # from w = 1/3 the plans trade accuracy for speed (as the optimum does), and MWAL ran to
+    # (1, 0, 0) in 3 of 4 trials
+    "model_free_plan": {"evaluation": "plan", "evaluation_ridge": 1e-5,
                         "mwal": {"max_log_step": 1.0}},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
     "model_free_laplacian": {"basis": "laplacian", "n_eigenvectors": 60, "k": 30,
@@ -394,7 +396,7 @@ STUDY = Study(
     settings=SETTINGS,
     methods={"exact": exact, "mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf": mf,
              "mf_plan": mf_plan, "mf_laplacian": mf_laplacian},
-    default_methods=("exact", "mb_correct", "mb_incorrect", "mf"),
+    default_methods=("exact", "mb_correct", "mb_incorrect", "mf", "mf_plan"),
     table=table,
     seed_independent=("exact", "mb_correct", "mb_incorrect"),
     figures=wrist_figures,

@@ -121,6 +121,22 @@ def test_plan_on_the_wrist_lowers_the_greedy_paths_cost_and_predicts_its_rollout
     assert np.mean(np.abs((v_greedy - ve) / scales)) > 0.03
 
 
+def test_leverage_weight_keeps_the_plan_nearer_the_data_at_a_price_in_cost():
+    w = (0.8, 0.2)
+    plain, held = lqr_oracle(evaluation="plan"), lqr_oracle(evaluation="plan",
+                                                            plan_leverage_weight=0.5)
+    v_plain, v_held = plain(w), held(w)
+    lev = [o.lspi.leverage(_path_features(o)).mean() for o in (plain, held)]
+    assert lev[1] < 0.9 * lev[0]
+    assert np.dot(w, v_held) > np.dot(w, v_plain) + 1e-6  # Riccati's plan is the optimum
+
+
+def _path_features(oracle):
+    planner = oracle.planner
+    return planner.predict(oracle.last.diagnostics["planned_controls"])[2].reshape(
+        -1, oracle.lspi.basis.size)
+
+
 def test_plan_refuses_bases_it_cannot_differentiate_and_bad_input():
     data = auxiliary_transitions(point_mass(mass=MASS), DT, 20, np.random.default_rng(0),
                                  state_box=STATE_BOX, control_box=U_BOX)
@@ -135,8 +151,9 @@ def test_plan_refuses_bases_it_cannot_differentiate_and_bad_input():
         oracle.planner([0.5, 0.5], np.zeros((2, HORIZON, 1)))
     with pytest.raises(ValueError, match="^controls: expected shape"):
         oracle.planner.predict(np.zeros((len(START_STATES), HORIZON + 1, 1)))
-    for kw, field in (({"max_iterations": 0}, "max_iterations"), ({"tol": -1.0}, "tol")):
-        with pytest.raises(ValueError, match=f"^{field}: must be (a )?positive"):
+    for kw, field in (({"max_iterations": 0}, "max_iterations"), ({"tol": -1.0}, "tol"),
+                      ({"leverage_weight": -0.1}, "leverage_weight")):
+        with pytest.raises(ValueError, match=f"^{field}: must be (a )?(positive|non-negative)"):
             PathPlanner(oracle.lspi, quadratic_basis(), DT, **kw)
     with pytest.raises(ValueError, match="^dt: must be positive"):
         PathPlanner(oracle.lspi, quadratic_basis(), 0.0)

@@ -1,0 +1,138 @@
+"""Planning on LSTD's predicted paths (``evaluation="plan"``) against the greedy policy, measured.
+
+Peers in the same run, on the same draws of the auxiliary data:
+
+- **A. The oracle at ``w*``** (issue 6's value error), ``--draws`` draws of the wrist
+  study's 600 Halton transitions (seeds 0..draws-1): LSTDf (the default), the greedy
+  policy's predicted path and the plan, both with LSTD's ridge at 1e-4.  Per row: the value
+  error (``mean |v(w*) - expert| / range``), its split into the estimate's error against a
+  rollout on the true wrist (the plan open-loop) and the rollout's gap to the expert
+  (signed means, accuracy / velocity / effort), and the median time of one oracle call
+  (3 per draw, cold: no earlier plan to start from) with its ratio to LSTDf's;
+- **B. The wrist study's ``mf`` and ``mf_plan``** (``run_study``, ``--trials`` trials, seed
+  0, each of three true weights): MWAL's weight error, mean weights, the study's own value
+  check and MWAL's iterations;
+- **C. One MWAL run** (learning only, demonstrations prepared once): model-based with the
+  true wrist, ``mf`` and ``mf_plan``, interleaved, ``--repeats`` data draws; medians and
+  ratios to the model-based run.
+
+    python benchmarks/wrist_plan.py [--draws 20] [--trials 20] [--repeats 5] [--out FILE.md]
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from mfal import mwal
+from mfal.model_based import ModelBasedOracle
+from mfal.model_based_check import greedy_policy_check
+from models import wrist
+from studies import wrist as wrist_study
+from timing import arguments, timed_study, write_results
+from wrist_path_values import INTRO, WEIGHTS, signed
+
+S = wrist_study.SETTINGS
+PLAN = {k: v for k, v in S["model_free_plan"].items() if k != "mwal"}
+ORACLES = (("LSTDf (default)", {}),
+           ("greedy policy's predicted path", {"evaluation": "path", "evaluation_ridge": 1e-4}),
+           ("plan on the predicted paths", PLAN))
+
+
+def oracle_rows(draws: int) -> list[str]:
+    _, ve = wrist_study.demonstrations(json.dumps(S, sort_keys=True))
+    plant, w = wrist(), S["true_weights"]
+    lines = [f"## A. The oracle at w* = {tuple(w)}, {draws} draws", "",
+             "| oracle | value error (mean ± s.d.) | estimate − rollout | rollout − expert | "
+             "call [ms] | call / LSTDf's |", "|---|---|---|---|---|---|"]
+    rows = {label: ([], [], [], []) for label, _ in ORACLES}
+    for seed in range(draws):  # interleaved: each draw's oracles one after the other
+        for label, extra in ORACLES:
+            errs, evals, gaps, times = rows[label]
+            oracle, _ = wrist_study.model_free_setup(S, np.random.default_rng(seed),
+                                                     {**S["model_free"], **extra})
+            for _ in range(3):
+                oracle.last = None  # cold: the plan starts from the greedy path alone
+                t = time.perf_counter()
+                oracle(w)
+                times.append(time.perf_counter() - t)
+            check = greedy_policy_check(oracle, plant, w, expert_values=ve)
+            evals.append(check.evaluation_error)
+            gaps.append(check.policy_gap)
+            errs.append(np.mean(np.abs(check.evaluation_error + check.policy_gap)))
+    base = float(np.median(rows[ORACLES[0][0]][3]))
+    for label, (errs, evals, gaps, times) in rows.items():
+        call = float(np.median(times))
+        lines.append(f"| {label} | {np.mean(errs):.3f} ± {np.std(errs):.3f} | {signed(evals)} "
+                     f"| {signed(gaps)} | {1e3 * call:.1f} | {call / base:.1f}x |")
+        print(lines[-1], flush=True)
+    return lines
+
+
+def study_rows(trials: int) -> list[str]:
+    lines = ["", f"## B. The wrist study's `mf` and `mf_plan`, {trials} trials (seed 0)", "",
+             "| true weights | method | weight error (mean ± s.d.) | median | mean weights | "
+             "value error at w* (the study's check) | MWAL iterations (median) | wall [s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for wt in WEIGHTS:
+        summary, wall = timed_study("wrist", methods=["mf", "mf_plan"], trials=trials,
+                                    settings={"true_weights": wt})
+        for name in ("mf", "mf_plan"):
+            m = summary["methods"][name]
+            err = m["weight_error"]
+            lines.append(f"| {tuple(wt)} | {name} | {err['mean']:.3f} ± {err['std']:.3f} | "
+                         f"{np.median(err['values']):.3f} | "
+                         f"{tuple(np.round(m['weights']['mean'], 3).tolist())} | "
+                         f"{m['value_error_true_weights']['mean']:.3f} | "
+                         f"{np.median(m['iterations']['values']):.0f} | {wall:.0f} |")
+            print(lines[-1], flush=True)
+    return lines
+
+
+def run_rows(repeats: int) -> list[str]:
+    demos, ve = wrist_study.demonstrations(json.dumps(S, sort_keys=True))
+    basis = wrist_study.basis_from(S)
+
+    def learn(make, mwal_options):
+        t = time.perf_counter()
+        res = mwal(make(), ve, ranges=basis.scales, **{**S["mwal"], **mwal_options})
+        return time.perf_counter() - t, res.iterations
+
+    def model_based():
+        return ModelBasedOracle(wrist(), basis, demos.start_states, S["dt"], S["horizon"],
+                                solver=S["solver"], warm_start=S.get("mb_warm_start", False))
+
+    def model_free(seed, extra):
+        return lambda: wrist_study.model_free_setup(S, np.random.default_rng(seed),
+                                                    {**S["model_free"], **extra})[0]
+
+    runs = {"model-based (ILQG + rollouts, true wrist)": [], "mf (greedy policy, LSTDf)": [],
+            "mf_plan (plan on the predicted paths)": []}
+    for r in range(repeats):
+        (mb, mf, plan) = runs.values()
+        mb.append(learn(model_based, {}))
+        mf.append(learn(model_free(r, {}), {}))
+        plan.append(learn(model_free(r, PLAN), S["model_free_plan"]["mwal"]))
+    lines = ["", f"## C. One MWAL run, medians of {repeats} interleaved runs (data seeds "
+             f"0..{repeats - 1}; oracle construction included)", "",
+             "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",
+             "|---|---|---|---|---|"]
+    base = float(np.median([t for t, _ in runs[next(iter(runs))]]))
+    for label, rs in runs.items():
+        t, it = float(np.median([t for t, _ in rs])), float(np.median([i for _, i in rs]))
+        lines.append(f"| {label} | {t:.2f} | {it:.0f} | {1e3 * t / it:.1f} | {t / base:.2f} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
+def main() -> None:
+    args = arguments(__doc__, "benchmarks/results/wrist_plan.md", draws=20, trials=20, repeats=5)
+    lines = oracle_rows(args.draws) + run_rows(args.repeats) + study_rows(args.trials)
+    write_results(args.out, "Planning on LSTD's predicted paths against the greedy policy",
+                  "wrist_plan.py", INTRO + ", on a shared 2-core machine.", lines)
+
+
+if __name__ == "__main__":
+    main()
