@@ -4,17 +4,18 @@ Peers in the same run, on the same draws of the auxiliary data:
 
 - **A. The oracle at ``w*``** (issue 6's value error), ``--draws`` draws of the wrist
   study's 600 Halton transitions (seeds 0..draws-1): LSTDf (the default), the greedy
-  policy's predicted path and the plan, both with LSTD's ridge at 1e-4.  Per row: the value
+  policy's predicted path (LSTD's ridge 1e-4) and the plan (``mf_plan``'s settings, ridge
+  1e-5).  Per row: the value
   error (``mean |v(w*) - expert| / range``), its split into the estimate's error against a
   rollout on the true wrist (the plan open-loop) and the rollout's gap to the expert
   (signed means, accuracy / velocity / effort), and the median time of one oracle call
   (3 per draw, cold: no earlier plan to start from) with its ratio to LSTDf's;
-- **B. The wrist study's ``mf`` and ``mf_plan``** (``run_study``, ``--trials`` trials, seed
-  0, each of three true weights): MWAL's weight error, mean weights, the study's own value
-  check and MWAL's iterations;
-- **C. One MWAL run** (learning only, demonstrations prepared once): model-based with the
+- **B. One MWAL run** (learning only, demonstrations prepared once): model-based with the
   true wrist, ``mf`` and ``mf_plan``, interleaved, ``--repeats`` data draws; medians and
-  ratios to the model-based run.
+  ratios to the model-based run;
+- **C. The wrist study's ``mf`` and ``mf_plan``** (``run_study``, ``--trials`` trials, seed
+  0, each of three true weights): MWAL's weight error, mean weights, the study's own value
+  check and MWAL's iterations.
 
     python benchmarks/wrist_plan.py [--draws 20] [--trials 20] [--repeats 5] [--out FILE.md]
 """
@@ -37,8 +38,9 @@ from wrist_path_values import INTRO, WEIGHTS, signed
 S = wrist_study.SETTINGS
 PLAN = {k: v for k, v in S["model_free_plan"].items() if k != "mwal"}
 ORACLES = (("LSTDf (default)", {}),
-           ("greedy policy's predicted path", {"evaluation": "path", "evaluation_ridge": 1e-4}),
-           ("plan on the predicted paths", PLAN))
+           ("greedy policy's predicted path (ridge 1e-4)", {"evaluation": "path",
+                                                      "evaluation_ridge": 1e-4}),
+           ("plan on the predicted paths (ridge 1e-5)", PLAN))
 
 
 def oracle_rows(draws: int) -> list[str]:
@@ -72,7 +74,7 @@ def oracle_rows(draws: int) -> list[str]:
 
 
 def study_rows(trials: int) -> list[str]:
-    lines = ["", f"## B. The wrist study's `mf` and `mf_plan`, {trials} trials (seed 0)", "",
+    lines = ["", f"## C. The wrist study's `mf` and `mf_plan`, {trials} trials (seed 0)", "",
              "| true weights | method | weight error (mean ± s.d.) | median | mean weights | "
              "value error at w* (the study's check) | MWAL iterations (median) | wall [s] |",
              "|---|---|---|---|---|---|---|---|"]
@@ -115,7 +117,7 @@ def run_rows(repeats: int) -> list[str]:
         mb.append(learn(model_based, {}))
         mf.append(learn(model_free(r, {}), {}))
         plan.append(learn(model_free(r, PLAN), S["model_free_plan"]["mwal"]))
-    lines = ["", f"## C. One MWAL run, medians of {repeats} interleaved runs (data seeds "
+    lines = ["", f"## B. One MWAL run, medians of {repeats} interleaved runs (data seeds "
              f"0..{repeats - 1}; oracle construction included)", "",
              "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",
              "|---|---|---|---|---|"]
