@@ -29,13 +29,13 @@ def timed_study(name: str, **kw) -> tuple[dict, float]:
         return summary, time.perf_counter() - t
 
 
-def arguments(doc: str, out: str, **counts: int):
-    """Parse ``--<count> N`` options (their defaults given) and ``--out FILE.md``."""
+def arguments(doc: str, out: str, **counts):
+    """Parse ``--<name> VALUE`` options of their defaults' types and ``--out FILE.md``."""
     import argparse
 
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     for name, default in counts.items():
-        ap.add_argument(f"--{name}", type=int, default=default)
+        ap.add_argument(f"--{name}", type=type(default), default=default)
     ap.add_argument("--out", default=out)
     return ap.parse_args()
 

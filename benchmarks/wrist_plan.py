@@ -15,9 +15,13 @@ Peers in the same run, on the same draws of the auxiliary data:
   ratios to the model-based run;
 - **C. The wrist study's ``mf`` and ``mf_plan``** (``run_study``, ``--trials`` trials, seed
   0, each of three true weights): MWAL's weight error, mean weights, the study's own value
-  check and MWAL's iterations.
+  check and MWAL's iterations;
+- **D. ``mf_plan``'s cost against M and the horizon N** (``--repeats`` runs per case,
+  interleaved; the N rows keep ``dt * N = 0.5 s``, so the expert changes with them):
+  medians of one MWAL run and per MWAL iteration, ratios to the study's case.
 
-    python benchmarks/wrist_plan.py [--draws 20] [--trials 20] [--repeats 5] [--out FILE.md]
+    python benchmarks/wrist_plan.py [--draws 20] [--trials 20] [--repeats 5] [--parts ABCD]
+                                    [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -129,9 +133,42 @@ def run_rows(repeats: int) -> list[str]:
     return lines
 
 
+def growth_rows(repeats: int) -> list[str]:
+    cases = [(M, S["dt"], S["horizon"]) for M in (300, 600, 1200)]
+    cases += [(600, dt, N) for dt, N in ((0.05, 10), (0.0125, 40))]
+    runs = {c: [] for c in cases}
+    for r in range(repeats):  # interleaved
+        for M, dt, N in cases:
+            s = {**S, "dt": dt, "horizon": N, "auxiliary": {**S["auxiliary"], "samples": M}}
+            _, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
+            basis = wrist_study.basis_from(s)
+            t = time.perf_counter()
+            oracle, _ = wrist_study.model_free_setup(s, np.random.default_rng(r),
+                                                     {**S["model_free"], **PLAN})
+            res = mwal(oracle, ve, ranges=basis.scales,
+                       **{**S["mwal"], **S["model_free_plan"]["mwal"]})
+            runs[(M, dt, N)].append((time.perf_counter() - t, res.iterations))
+    lines = ["", f"## D. mf_plan's cost against M and the horizon N, medians of {repeats} "
+             "interleaved runs", "", "| samples M | dt [s] | horizon N | run [s] | MWAL "
+             "iterations | per iteration [ms] | run ratio | per-iteration ratio |",
+             "|---|---|---|---|---|---|---|---|"]
+    ref = runs[(600, S["dt"], S["horizon"])]
+    ref_t, ref_per = np.median([t for t, _ in ref]), np.median([t / i for t, i in ref])
+    for (M, dt, N), rs in runs.items():
+        t, it = np.median([t for t, _ in rs]), np.median([i for _, i in rs])
+        per = np.median([t / i for t, i in rs])
+        lines.append(f"| {M} | {dt:g} | {N} | {t:.2f} | {it:.0f} | {1e3 * per:.1f} | "
+                     f"{t / ref_t:.2f} | {per / ref_per:.2f} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
 def main() -> None:
-    args = arguments(__doc__, "benchmarks/results/wrist_plan.md", draws=20, trials=20, repeats=5)
-    lines = oracle_rows(args.draws) + run_rows(args.repeats) + study_rows(args.trials)
+    args = arguments(__doc__, "benchmarks/results/wrist_plan.md", draws=20, trials=20, repeats=5,
+                     parts="ABCD")
+    parts = {"A": lambda: oracle_rows(args.draws), "B": lambda: run_rows(args.repeats),
+             "C": lambda: study_rows(args.trials), "D": lambda: growth_rows(args.repeats)}
+    lines = [line for p in args.parts for line in parts[p]()]
     write_results(args.out, "Planning on LSTD's predicted paths against the greedy policy",
                   "wrist_plan.py", INTRO + ", on a shared 2-core machine.", lines)
 
