@@ -37,9 +37,11 @@ class PolicyCheck:
     weights : array (n,)
         As given (not normalised; the greedy policy does not depend on their scale).
     estimated : array (n,)
-        The oracle's ``v(w)`` (by LSTDf, or on the predicted path with ``evaluation="path"``).
+        The oracle's ``v(w)`` (by LSTDf, on the predicted path with ``evaluation="path"``,
+        or of the planned paths with ``"plan"``).
     rolled_out : array (n,)
-        The features of the oracle's greedy policy rolled out on the plant.
+        The features of the oracle's greedy policy rolled out on the plant (with ``"plan"``,
+        of its planned controls applied open-loop).
     evaluation_error : array (n,)
         ``(estimated - rolled_out) / scales`` (the cost basis' feature ranges).
     policy_gap : array (n,) or None
@@ -103,13 +105,15 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
     if integrator not in INTEGRATORS:  # before the oracle's call, in this function's name
         raise ValueError(f"integrator: expected 'rk4' or 'euler', got {integrator!r}")
     step = plant.discretize(data.dt, integrator, substeps).map(len(oracle.start_states))
-    # the oracle is left as it was: MWAL's last record stays its last
-    last, calls = oracle.last, oracle.calls
+    # the oracle is left as it was: MWAL's last record stays its last; the call is cold (a
+    # plan oracle would start from the last plan, and the check would depend on MWAL's path)
+    last, calls, failures = oracle.last, oracle.calls, oracle.plan_failures
     try:
+        oracle.last = None
         estimated = oracle(weights)
         record = oracle.last
     finally:
-        oracle.last, oracle.calls = last, calls
+        oracle.last, oracle.calls, oracle.plan_failures = last, calls, failures
     x = np.array(oracle.start_states, dtype=float)
     states, controls = [x], []
     planned = record.diagnostics.get("planned_controls")  # evaluation="plan": open loop
@@ -117,7 +121,7 @@ def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
         u = oracle.action(t, x, record) if planned is None else planned[:, t]
         x = np.asarray(step(x.T, u.T)).T
         if not np.all(np.isfinite(x)):
-            raise RolloutDiverged(f"plant: the rollout of the greedy policy left the finite "
+            raise RolloutDiverged(f"plant: the rollout of the oracle's policy left the finite "
                                   f"states at step {t + 1} of {oracle.horizon} (the plant "
                                   f"diverges under the policy's controls)")
         states.append(x)

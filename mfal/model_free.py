@@ -70,7 +70,7 @@ class ModelFreeOracle:
         ``value_basis.default_ridge``.
     evaluation_ridge : float, optional
         A different ridge for LSTDf (step 6) than for LSPIf (step 5); default ``ridge``.
-    evaluation : {"lstd", "path"}
+    evaluation : {"lstd", "path", "plan"}
         Step 6: ``"lstd"``, LSTDf of every cost feature (the paper's); ``"path"``, the cost
         basis on the greedy policy's path from each start state as LSTD's regression
         predicts it (:mod:`mfal.path_values`; needs ``cross_fit=False``).  Calls then record
@@ -87,7 +87,11 @@ class ModelFreeOracle:
         ``cross_fit=False``.  Calls record ``diagnostics["planned_states"]``,
         ``["planned_controls"]``, ``["path_leverage"]``, ``["plan_success"]`` and
         ``["plan_iterations"]``; ``plan_failures`` counts the calls where some start's
-        L-BFGS-B did not converge.  ``action`` stays the greedy policy's.
+        L-BFGS-B did not converge.  ``action`` stays the greedy policy's, and so do the
+        diagnostics ``start_leverage``, ``fit_residual`` and ``td_error``.  Each call starts
+        from the last call's plan where that costs less, so a call's value depends (within
+        L-BFGS-B's tolerance, and where the prediction has several local optima) on the
+        calls before it: set ``last = None`` for a cold call.
     plan_leverage_weight : float
         With ``"plan"``: the weight of the path's mean leverage in the planned cost
         (:class:`mfal.path_planning.PathPlanner`'s ``leverage_weight``).
@@ -130,6 +134,10 @@ class ModelFreeOracle:
         if evaluation in ("path", "plan") and check_flag("cross_fit", cross_fit):
             raise ValueError(f"evaluation: {evaluation!r} predicts with one fit of all "
                              f"samples; it takes cross_fit=False")
+        if evaluation == "plan" and (support_radius is not None or np.ndim(candidates) > 0):
+            # the plan searches the control box; a finite action set would be ignored
+            raise ValueError("evaluation: 'plan' optimises over the control box; it takes "
+                             "neither a candidate array nor support_radius")
         self.evaluation = evaluation
         # LSPIf first: it checks the horizon and the bounds before any cost is computed
         self.lspi = LSPIf(value_basis, transitions.x, transitions.u, transitions.x_next,

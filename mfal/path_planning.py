@@ -33,6 +33,7 @@ import scipy.optimize
 
 from ocp.features import CostBasis
 
+from .demonstrations import check_real
 from .lspi import LSPIf
 from .product_basis import QuadraticInControls
 
@@ -120,17 +121,19 @@ class PathPlanner:
         if len(lspi.fold_rows) != 1:
             raise ValueError("cross_fit: planning uses one fit of all samples; give "
                              "cross_fit=False")
-        if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
+        if not (np.all(np.isfinite(lspi.lower)) and np.all(np.isfinite(lspi.upper))):
+            # the predicted path is quadratic in each u_t: without a box its cost can be
+            # unbounded below (controls of 1e14 and a value of -1e71 in a reviewer's case)
+            raise ValueError(f"control_bounds: planning needs a finite box, got "
+                             f"({lspi.lower.tolist()}, {lspi.upper.tolist()})")
+        if (isinstance(max_iterations, (bool, np.bool_))
+                or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1):
             raise ValueError(f"max_iterations: must be a positive integer, got "
                              f"{max_iterations!r}")
-        if not (np.isfinite(tol) and tol > 0):
-            raise ValueError(f"tol: must be positive and finite, got {tol!r}")
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt: must be positive and finite, got {dt!r}")
-        if not (np.isfinite(leverage_weight) and leverage_weight >= 0):
-            raise ValueError(f"leverage_weight: must be non-negative and finite, got "
-                             f"{leverage_weight!r}")
-        self.leverage_weight = float(leverage_weight)
+        tol = check_real("tol", tol, positive=True)
+        dt = check_real("dt", dt, positive=True)
+        self.leverage_weight = check_real("leverage_weight", leverage_weight, minimum=0.0,
+                                          need="must be non-negative and finite")
         self.lspi, self.cost_basis, self.dt = lspi, cost_basis, float(dt)
         self.max_iterations, self.tol = int(max_iterations), float(tol)
         self._path, self._objective = self._build()
@@ -162,10 +165,11 @@ class PathPlanner:
                            ["U", "x0", "psi0", "psiu0"], ["xi", "X", "R"])
         w = ca.MX.sym("w", self.cost_basis.size)
         f = ca.dot(w, xi)
-        if self.leverage_weight > 0:  # |L^T r|^2 with L L^T = (A + ridge)^-1
-            inverse = scipy.linalg.cho_solve(lspi._value_factors[0], np.eye(basis.size))
-            Lt = ca.DM(np.linalg.cholesky(inverse).T)
-            f = f + self.leverage_weight * sum(ca.sumsqr(Lt @ r) for r in rs) / N
+        if self.leverage_weight > 0:  # r^T (A + ridge)^-1 r = |C^-T r|^2, A + ridge = C^T C
+            factor, lower = lspi._value_factors[0]
+            C = np.triu(factor) if not lower else np.tril(factor).T
+            Ci = ca.DM(scipy.linalg.solve_triangular(C, np.eye(basis.size), trans="T"))
+            f = f + self.leverage_weight * sum(ca.sumsqr(Ci @ r) for r in rs) / N
         objective = ca.Function("planned_cost", [ca.vec(U), w, x0, psi0, psiu0],
                                 [f, ca.gradient(f, ca.vec(U))])
         return path, objective
@@ -176,18 +180,42 @@ class PathPlanner:
         return zip(self.lspi.start_states, form.psi, psi_u)
 
     def predict(self, controls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The predicted paths of given open-loop controls (K, N, nu):
-        ``(values (K, size), states (K, N + 1, nx), features (K, N, size))``."""
+        """The predicted paths of given open-loop controls.
+
+        Parameters
+        ----------
+        controls : array (K, N, nu)
+            One control sequence per start state.
+
+        Returns
+        -------
+        values : array (K, size)
+            The cost basis on each predicted path.
+        states : array (K, N + 1, nx)
+        features : array (K, N, size)
+            ``r_t``.
+
+        Raises
+        ------
+        ValueError
+            For controls of another shape or not finite, or when the prediction leaves the
+            finite numbers.
+        """
         lspi = self.lspi
         K, N, nu = len(lspi.start_states), lspi.horizon, lspi.lower.size
         controls = np.asarray(controls, dtype=float)
-        if controls.shape != (K, N, nu):
-            raise ValueError(f"controls: expected shape {(K, N, nu)}, got {controls.shape}")
+        if controls.shape != (K, N, nu) or not np.all(np.isfinite(controls)):
+            raise ValueError(f"controls: expected {(K, N, nu)} finite numbers, got shape "
+                             f"{controls.shape}")
         out = [self._path(controls[k].T, x0, p, q) for k, (x0, p, q) in
                enumerate(self._starts())]
-        return (np.stack([np.asarray(o[0]).ravel() for o in out]),
-                np.stack([np.asarray(o[1]).T for o in out]),
-                np.stack([np.asarray(o[2]).T for o in out]))
+        values, states, features = (np.stack([np.asarray(o[0]).ravel() for o in out]),
+                                    np.stack([np.asarray(o[1]).T for o in out]),
+                                    np.stack([np.asarray(o[2]).T for o in out]))
+        if not (np.all(np.isfinite(values)) and np.all(np.isfinite(states))):
+            raise ValueError("predicted path: not finite (the regression extrapolates without "
+                             "bound; add samples or ridge)")
+        return values, states, features
 
     def __call__(self, weights, initial_controls) -> PlannedPaths:
         """Plan from each start state.
@@ -195,7 +223,7 @@ class PathPlanner:
         Parameters
         ----------
         weights : array (size,)
-            Non-negative cost weights (the oracle checks them).
+            Non-negative cost weights, not all zero.
         initial_controls : array (K, N, nu) or (G, K, N, nu)
             L-BFGS-B's starting point per start state (e.g. the greedy policy's predicted
             controls), clipped to the control box; given G guesses, each start state
@@ -204,16 +232,27 @@ class PathPlanner:
         Returns
         -------
         PlannedPaths
+            ``success`` False for a start whose L-BFGS-B did not converge (its controls are
+            the last iterate).
+
+        Raises
+        ------
+        ValueError
+            For bad weights or initial controls, or a prediction that is not finite.
         """
         lspi = self.lspi
         K, N, nu = len(lspi.start_states), lspi.horizon, lspi.lower.size
-        w = np.asarray(weights, dtype=float)
+        w = self.cost_basis.check_weights(weights)
+        if np.any(w < 0) or not np.any(w > 0):
+            raise ValueError(f"weights: must be non-negative and not all zero, got {w.tolist()}")
         u0 = np.asarray(initial_controls, dtype=float)
         if u0.shape == (K, N, nu):
             u0 = u0[None]
-        if u0.ndim != 4 or u0.shape[1:] != (K, N, nu) or not np.all(np.isfinite(u0)):
-            raise ValueError(f"initial_controls: expected {(K, N, nu)} or (G, {K}, {N}, {nu}) "
-                             f"finite numbers, got shape {u0.shape}")
+        if u0.ndim != 4 or u0.shape[1:] != (K, N, nu) or len(u0) < 1:
+            raise ValueError(f"initial_controls: expected shape {(K, N, nu)} or (G >= 1, {K}, "
+                             f"{N}, {nu}), got {u0.shape}")
+        if not np.all(np.isfinite(u0)):
+            raise ValueError("initial_controls: contains NaN or inf")
         u0 = np.clip(u0, lspi.lower, lspi.upper)
         bounds = scipy.optimize.Bounds(np.tile(lspi.lower, N), np.tile(lspi.upper, N))
         options = {"maxiter": self.max_iterations, "ftol": self.tol, "gtol": self.tol / 10}
@@ -223,7 +262,8 @@ class PathPlanner:
                 f, g = self._objective(z, w, x0, p, q)
                 return float(f), np.asarray(g, dtype=float).ravel()
             guesses = u0[:, k].reshape(len(u0), -1)  # vec(U) of U (nu, N) per guess
-            z0 = guesses[np.argmin([fun(z)[0] for z in guesses])] if len(u0) > 1 else guesses[0]
+            costs = np.array([fun(z)[0] for z in guesses]) if len(u0) > 1 else np.zeros(1)
+            z0 = guesses[np.argmin(np.where(np.isfinite(costs), costs, np.inf))]
             res = scipy.optimize.minimize(fun, z0, jac=True, method="L-BFGS-B",
                                           bounds=bounds, options=options)
             controls[k] = res.x.reshape(N, nu)

@@ -17,6 +17,21 @@ from typing import Callable
 __all__ = ["run_trials"]
 
 
+def single_threaded(execute_trial: Callable, *args) -> dict:
+    """``execute_trial(*args)`` with one BLAS thread, whichever executor runs it.
+
+    Dask's workers start with one BLAS thread, local processes with the machine's count, and
+    a different count sums products in another order: the planning learner's L-BFGS-B and
+    MWAL's iterations then grew a difference of 1e-16 into 1e-4 in the learnt weights
+    (``mf_plan``, Dask against local). Trials run in parallel processes, so one thread each
+    is also what the cores allow.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return execute_trial(*args)
+
+
 def outcome(result: Callable[[], dict]) -> tuple[dict | None, Exception | None]:
     """``(record, None)`` from a trial's result getter, or ``(None, the error it raised)``."""
     try:
@@ -53,19 +68,20 @@ def run_trials(execute_trial: Callable, args: list, todo: list, client, jobs: in
     ``finish(task, record, error)`` as it completes (``todo`` names the tasks)."""
     if client is not None:
         from distributed import as_completed as dask_completed
-        futures = {client.submit(execute_trial, *a, pure=False): task
+        futures = {client.submit(single_threaded, execute_trial, *a, pure=False): task
                    for a, task in zip(args, todo)}
         for fut in dask_completed(list(futures)):
             finish(futures[fut], *outcome(fut.result))
     elif jobs == 1 or len(args) <= 1:
         for a, task in zip(args, todo):
-            finish(task, *outcome(lambda a=a: execute_trial(*a)))
+            finish(task, *outcome(lambda a=a: single_threaded(execute_trial, *a)))
     else:
         import multiprocessing as mp
         theirs = set(mp.active_children())  # the caller's own processes are left alone
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
                                  initializer=_end_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(execute_trial, *a): task for a, task in zip(args, todo)}
+            futures = {pool.submit(single_threaded, execute_trial, *a): task
+                       for a, task in zip(args, todo)}
             try:
                 for fut in as_completed(futures):
                     # exception(), not result(): the pool's one BrokenProcessPool, raised

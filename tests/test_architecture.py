@@ -33,7 +33,8 @@ def test_model_free_modules_import_nothing_from_models():
 
 def test_model_free_modules_load_no_plant_code_at_run_time():
     """The source rule above holds transitively: importing every model-free module (and
-    running an oracle on data) leaves ``models`` unloaded, in a fresh interpreter."""
+    running an oracle on data, LSTDf's and the planning one) leaves ``models`` unloaded, in a
+    fresh interpreter."""
     import subprocess
     import sys
 
@@ -51,6 +52,11 @@ def test_model_free_modules_load_no_plant_code_at_run_time():
         "oracle = ModelFreeOracle(data, quadratic_basis(), Polynomial.paper_lqr(), x[:2], 2, "
         "(-1, 1))",
         "assert np.all(np.isfinite(oracle([0.8, 0.2])))",
+        "from mfal.product_basis import GaussianGrid, QuadraticInControls",
+        "grid = QuadraticInControls(GaussianGrid(([-3, -3], [3, 3]), 2), 1, (-1, 1))",
+        "plan = ModelFreeOracle(data, quadratic_basis(), grid, x[:2], 2, (-1, 1), "
+        "evaluation='plan')",
+        "assert np.all(np.isfinite(plan([0.8, 0.2])))",
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'models'"
         " or m.startswith('mfal.model_based')))",
     ])

@@ -47,3 +47,18 @@ def test_dask_local_cluster_matches_local_run(tmp_path):
     assert _strip(on_dask) == _strip(local) == _strip(mixed)
     # mb_correct is seed-independent (one run), mf_poly runs per trial
     assert len(list((tmp_path / "dask" / "trials").glob("*/*.json"))) == 1 + 2
+
+
+def test_the_planning_learner_learns_the_same_weights_on_dask_as_locally(tmp_path):
+    """mf_plan amplifies the last bits of BLAS's sums (L-BFGS-B, then MWAL): with the
+    machine's thread count locally and one on Dask's workers its weights differed by 1e-4,
+    until every trial ran with one BLAS thread (studies.executors.single_threaded)."""
+    settings = {"mwal": {"max_iterations": 30, "tol": 1e-6}}
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        on_dask = run_study("wrist", methods=["mf_plan"], trials=1, seed=3,
+                            out=tmp_path / "dask", scheduler=cluster.scheduler_address,
+                            settings=settings, progress=False)
+    local = run_study("wrist", methods=["mf_plan"], trials=1, seed=3, out=tmp_path / "local",
+                      jobs=1, settings=settings, progress=False)
+    assert on_dask["methods"]["mf_plan"]["weights"] == local["methods"]["mf_plan"]["weights"]

@@ -111,6 +111,6 @@ def test_a_diverging_rollout_is_reported_with_its_step():
     q, qdot, f = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("f")
     blowup = Plant("blowup", ca.vertcat(q, qdot), f, ca.vertcat(qdot, 1e308 * (2 + q ** 2)),
                    (-1.0, 1.0))
-    with pytest.raises(RolloutDiverged, match=r"^plant: the rollout of the greedy policy left "
+    with pytest.raises(RolloutDiverged, match=r"^plant: the rollout of the oracle's policy left "
                                               r"the finite states at step 1 of 2"):
         greedy_policy_check(_lqr_oracle(), blowup, W)

@@ -100,6 +100,64 @@ def test_planners_path_is_the_recursion_on_the_features_themselves(separate, whi
     np.testing.assert_allclose(values, expected, rtol=1e-10)
 
 
+def _two_control_planner(**kw):
+    """A nonlinear plant with two controls on a box that is not [0, 1], separate u grid."""
+    rng = np.random.default_rng(5)
+    lo, hi = np.array([-1.0, -5.0]), np.array([1.0, 5.0])
+    u_box = (np.array([-2.0, 0.5]), np.array([3.0, 4.0]))
+    x = lo + rng.random((150, 2)) * (hi - lo)
+    u = u_box[0] + rng.random((150, 2)) * (u_box[1] - u_box[0])
+    x_next = x + 0.02 * np.c_[x[:, 1], np.sin(x[:, 0]) + u[:, 0] - 0.3 * u[:, 1] ** 2]
+    basis = QuadraticInControls(GaussianGrid((lo, hi), 3), 2, control_scale=u_box,
+                                control_state_basis=GaussianGrid((lo, hi), (2, 2)))
+    lspi = LSPIf(basis, x, u, x_next, x[:3], 5, u_box, ridge=1e-3)
+    from ocp import hitting_basis
+    cost = hitting_basis(target=0.3, Z=0.01, eps=0.15)
+    return PathPlanner(lspi, cost, 0.02, **kw), cost, rng
+
+
+def test_the_planned_cost_and_its_gradient_are_those_of_the_predicted_path():
+    """nu = 2: the objective L-BFGS-B sees is w . (the predicted path's features) plus the
+    leverage penalty, and its AD gradient matches central differences."""
+    planner, cost, rng = _two_control_planner(leverage_weight=0.2)
+    lspi, w = planner.lspi, np.array([0.5, 0.1, 0.4])
+    controls = lspi.lower + rng.random((3, 5, 2)) * (lspi.upper - lspi.lower)
+    values, _, features = planner.predict(controls)
+    for k, (x0, p, q) in enumerate(planner._starts()):
+        z = controls[k].ravel()
+        f, g = (np.asarray(a, float).ravel() for a in planner._objective(z, w, x0, p, q))
+        penalty = 0.2 * lspi.leverage(features[k]).mean()
+        assert f[0] == pytest.approx(w @ values[k] + penalty, rel=1e-10, abs=1e-12)
+        h = 1e-6
+        fd = [(float(planner._objective(z + h * e, w, x0, p, q)[0])
+               - float(planner._objective(z - h * e, w, x0, p, q)[0])) / (2 * h)
+              for e in np.eye(z.size)]
+        np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7)
+
+
+def test_each_start_begins_from_its_cheapest_guess_and_failures_are_reported():
+    planner, _, rng = _two_control_planner(max_iterations=1)
+    lspi, w = planner.lspi, np.array([0.5, 0.1, 0.4])
+    guesses = lspi.lower + rng.random((2, 3, 5, 2)) * (lspi.upper - lspi.lower)
+    values = np.stack([planner.predict(g)[0] @ w for g in guesses])   # (G, K)
+    one_step = planner(w, guesses)
+    assert not one_step.success.any() and (one_step.iterations == 1).all()
+    # from the cheaper guess, one L-BFGS-B step ends below it
+    assert np.all(one_step.values @ w <= values.min(axis=0) + 1e-12)
+    full = PathPlanner(lspi, planner.cost_basis, 0.02)(w, guesses)
+    assert full.success.all() and np.all(full.values @ w <= one_step.values @ w + 1e-12)
+
+
+def test_the_plan_oracles_check_is_cold_and_leaves_the_oracle_as_it_was():
+    oracle = lqr_oracle(evaluation="plan")
+    oracle.planner.max_iterations = 1  # every call fails to converge
+    oracle((0.8, 0.2))
+    last, calls, failures = oracle.last, oracle.calls, oracle.plan_failures
+    assert failures == 1 and not last.diagnostics["plan_success"].all()
+    greedy_policy_check(oracle, point_mass(mass=MASS), (0.3, 0.7))
+    assert (oracle.last, oracle.calls, oracle.plan_failures) == (last, calls, failures)
+
+
 def test_plan_on_the_wrist_lowers_the_greedy_paths_cost_and_predicts_its_rollout():
     oracle, s, ve = study_oracle(0, evaluation="plan", evaluation_ridge=1e-4)
     greedy, _, _ = study_oracle(0, evaluation="path", evaluation_ridge=1e-4)
@@ -149,12 +207,31 @@ def test_plan_refuses_bases_it_cannot_differentiate_and_bad_input():
     oracle = lqr_oracle(evaluation="plan")
     with pytest.raises(ValueError, match="^initial_controls: expected"):
         oracle.planner([0.5, 0.5], np.zeros((2, HORIZON, 1)))
-    with pytest.raises(ValueError, match="^controls: expected shape"):
+    with pytest.raises(ValueError, match=r"^controls: expected \(7, 8, 1\) finite"):
         oracle.planner.predict(np.zeros((len(START_STATES), HORIZON + 1, 1)))
     for kw, field in (({"max_iterations": 0}, "max_iterations"), ({"tol": -1.0}, "tol"),
-                      ({"leverage_weight": -0.1}, "leverage_weight")):
-        with pytest.raises(ValueError, match=f"^{field}: must be (a )?(positive|non-negative)"):
+                      ({"max_iterations": True}, "max_iterations"), ({"tol": None}, "tol"),
+                      ({"leverage_weight": -0.1}, "leverage_weight"),
+                      ({"leverage_weight": "1"}, "leverage_weight")):
+        with pytest.raises(ValueError, match=f"^{field}: must be"):
             PathPlanner(oracle.lspi, quadratic_basis(), DT, **kw)
     with pytest.raises(ValueError, match="^dt: must be positive"):
         PathPlanner(oracle.lspi, quadratic_basis(), 0.0)
+    good = np.zeros((len(START_STATES), HORIZON, 1))
+    with pytest.raises(ValueError, match="^initial_controls: contains NaN"):
+        oracle.planner([0.5, 0.5], np.full_like(good, np.nan))
+    with pytest.raises(ValueError, match="^initial_controls: expected shape"):
+        oracle.planner([0.5, 0.5], good[None][:0])
+    for w, message in (([0.5, np.nan], "contains NaN"), ([0.5], "basis 'quadratic' has 2"),
+                       ([0.5, -0.1], "must be non-negative")):
+        with pytest.raises(ValueError, match=f"^weights: .*{message}"):
+            oracle.planner(w, good)
+    # the box must be finite (the plan would run to the unbounded), and the plan searches it,
+    # so a finite action set or a support radius would be ignored
+    with pytest.raises(ValueError, match="^control_bounds: planning needs a finite box"):
+        ModelFreeOracle(data, quadratic_basis(), lqr_oracle().value_basis, START_STATES,
+                        HORIZON, (-np.inf, np.inf), evaluation="plan")
+    for kw in ({"candidates": np.array([[-1.0], [1.0]])}, {"support_radius": 0.3}):
+        with pytest.raises(ValueError, match="^evaluation: 'plan' optimises over the control box"):
+            lqr_oracle(evaluation="plan", **kw)
     assert isinstance(oracle.transitions, Transitions)
