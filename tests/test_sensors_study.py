@@ -187,7 +187,7 @@ def test_one_trial_gives_deviations_without_standard_errors():
 def test_the_tables_name_the_learners_basis_and_a_single_trial_shows_no_spread():
     # a reproduction review: "mf 0.081 [0.033]" set the paper's Laplacian beside another basis,
     # and one trial printed "0.87 ± 0.00" beside the paper's s.d.
-    from studies import sensors, wrist
+    from studies import sensors, wrist, wrist_table
     entry = {"weights": {"mean": [0.87, 0.02, 0.11], "std": [0.0] * 3,
                          "values": [[0.87, 0.02, 0.11]]},
              "cv_retries": {"mean": 0.0}, "hit_error_maccepa": {"mean": 1.0},
@@ -200,7 +200,7 @@ def test_the_tables_name_the_learners_basis_and_a_single_trial_shows_no_spread()
     two = {**entry, "weights": {**entry["weights"], "values": [[0.87, 0.02, 0.11]] * 2}}
     assert "| (u1) | 0.87 ± 0.00 |" in sensors.table({**summary, "methods": {
         m: two for m in sensors.COMBINATIONS}})
-    assert "mf uses the study's `quadratic_grid` value basis" in wrist._mf_basis_note(
+    assert "mf uses the study's `quadratic_grid` value basis" in wrist_table._mf_basis_note(
         {"settings": wrist.SETTINGS})
-    assert wrist._mf_basis_note({"settings": {"model_free": {"basis": "laplacian"}}}) == \
+    assert wrist_table._mf_basis_note({"settings": {"model_free": {"basis": "laplacian"}}}) == \
         "mf uses the paper's graph-Laplacian value basis."
