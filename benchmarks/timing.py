@@ -42,11 +42,12 @@ def arguments(doc: str, out: str, **counts):
 
 def write_results(path: str, title: str, script: str, intro: str, lines: list[str]) -> None:
     """Write a results file (title, the commit it was measured at, ``intro``, ``lines``)
-    and print it."""
-    head = [f"# {title}", "", f"Written by `benchmarks/{script}` at `{commit()}`. {intro}", ""]
-    with open(path, "w") as f:
-        f.write("\n".join(head + lines) + "\n")
-    print("\n".join(head + lines))
+    and print it, through :class:`Report`."""
+    report = Report(path)
+    for line in [f"# {title}", "", f"Written by `benchmarks/{script}` at `{commit()}`. {intro}",
+                 "", *lines]:
+        report(line)
+    report.save()
 
 
 def commit() -> str:

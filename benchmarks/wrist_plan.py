@@ -97,30 +97,36 @@ def study_rows(trials: int) -> list[str]:
     return lines
 
 
-def run_rows(repeats: int) -> list[str]:
-    demos, ve = wrist_study.demonstrations(json.dumps(S, sort_keys=True))
-    basis = wrist_study.basis_from(S)
+def learn(settings: dict, make, mwal_options: dict) -> tuple[float, int]:
+    """Wall time [s] of ``make()`` (an oracle) and one MWAL run on it; MWAL's iterations."""
+    _, ve = wrist_study.demonstrations(json.dumps(settings, sort_keys=True))  # untimed
+    basis = wrist_study.basis_from(settings)
+    t = time.perf_counter()
+    res = mwal(make(), ve, ranges=basis.scales, **{**settings["mwal"], **mwal_options})
+    return time.perf_counter() - t, res.iterations
 
-    def learn(make, mwal_options):
-        t = time.perf_counter()
-        res = mwal(make(), ve, ranges=basis.scales, **{**S["mwal"], **mwal_options})
-        return time.perf_counter() - t, res.iterations
+
+def model_free(settings: dict, seed: int, extra: dict):
+    """A maker of the trial's model-free oracle (its data drawn with ``seed``)."""
+    return lambda: wrist_study.model_free_setup(settings, np.random.default_rng(seed),
+                                                {**settings["model_free"], **extra})[0]
+
+
+def run_rows(repeats: int) -> list[str]:
+    demos, _ = wrist_study.demonstrations(json.dumps(S, sort_keys=True))
 
     def model_based():
-        return ModelBasedOracle(wrist(), basis, demos.start_states, S["dt"], S["horizon"],
-                                solver=S["solver"], warm_start=S.get("mb_warm_start", False))
-
-    def model_free(seed, extra):
-        return lambda: wrist_study.model_free_setup(S, np.random.default_rng(seed),
-                                                    {**S["model_free"], **extra})[0]
+        return ModelBasedOracle(wrist(), wrist_study.basis_from(S), demos.start_states,
+                                S["dt"], S["horizon"], solver=S["solver"],
+                                warm_start=S.get("mb_warm_start", False))
 
     runs = {"model-based (ILQG + rollouts, true wrist)": [], "mf (greedy policy, LSTDf)": [],
             "mf_plan (plan on the predicted paths)": []}
     for r in range(repeats):
         (mb, mf, plan) = runs.values()
-        mb.append(learn(model_based, {}))
-        mf.append(learn(model_free(r, {}), {}))
-        plan.append(learn(model_free(r, PLAN), S["model_free_plan"]["mwal"]))
+        mb.append(learn(S, model_based, {}))
+        mf.append(learn(S, model_free(S, r, {}), {}))
+        plan.append(learn(S, model_free(S, r, PLAN), S["model_free_plan"]["mwal"]))
     lines = ["", f"## B. One MWAL run, medians of {repeats} interleaved runs (data seeds "
              f"0..{repeats - 1}; oracle construction included)", "",
              "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",
@@ -140,14 +146,8 @@ def growth_rows(repeats: int) -> list[str]:
     for r in range(repeats):  # interleaved
         for M, dt, N in cases:
             s = {**S, "dt": dt, "horizon": N, "auxiliary": {**S["auxiliary"], "samples": M}}
-            _, ve = wrist_study.demonstrations(json.dumps(s, sort_keys=True))
-            basis = wrist_study.basis_from(s)
-            t = time.perf_counter()
-            oracle, _ = wrist_study.model_free_setup(s, np.random.default_rng(r),
-                                                     {**S["model_free"], **PLAN})
-            res = mwal(oracle, ve, ranges=basis.scales,
-                       **{**S["mwal"], **S["model_free_plan"]["mwal"]})
-            runs[(M, dt, N)].append((time.perf_counter() - t, res.iterations))
+            runs[(M, dt, N)].append(learn(s, model_free(s, r, PLAN),
+                                          S["model_free_plan"]["mwal"]))
     lines = ["", f"## D. mf_plan's cost against M and the horizon N, medians of {repeats} "
              "interleaved runs", "", "| samples M | dt [s] | horizon N | run [s] | MWAL "
              "iterations | per iteration [ms] | run ratio | per-iteration ratio |",

@@ -195,21 +195,20 @@ class ModelFreeOracle:
                 # MWAL's weights move little between calls: the last plan is often closer
                 guess = np.stack([guess, self.last.diagnostics["planned_controls"]])
             plan = self.planner(w, guess)
-            start_values = plan.values
+            start_values, path_features = plan.values, plan.features
             self.plan_failures += int(not plan.success.all())
             diag.update(planned_states=plan.states, planned_controls=plan.controls,
-                        path_leverage=float(self.lspi.leverage(
-                            plan.features.reshape(-1, plan.features.shape[-1])).max()),
                         plan_success=plan.success, plan_iterations=plan.iterations)
         elif self.evaluation == "path":
             paths = path_values(self.lspi, policy, self.cost_basis, self.transitions.dt)
-            start_values = paths.values
-            diag.update(predicted_states=paths.states, predicted_controls=paths.controls,
-                        path_leverage=float(self.lspi.leverage(
-                            paths.features.reshape(-1, paths.features.shape[-1])).max()))
+            start_values, path_features = paths.values, paths.features
+            diag.update(predicted_states=paths.states, predicted_controls=paths.controls)
         else:
             start_values, _ = self.lspi.evaluate(policy, self.running_costs,
                                                  self.terminal_costs)
+        if self.evaluation != "lstd":  # the largest leverage along the paths' features
+            diag["path_leverage"] = float(self.lspi.leverage(
+                path_features.reshape(-1, path_features.shape[-1])).max())
         v = start_values.mean(axis=0)
         diag.update(condition_number=self.condition_number,
                     fit_residual=policy.info["fit_residual"],

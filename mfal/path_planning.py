@@ -135,14 +135,18 @@ class PathPlanner:
         self.leverage_weight = check_real("leverage_weight", leverage_weight, minimum=0.0,
                                           need="must be non-negative and finite")
         self.lspi, self.cost_basis, self.dt = lspi, cost_basis, float(dt)
-        self.max_iterations, self.tol = int(max_iterations), float(tol)
+        self.max_iterations, self.tol = int(max_iterations), tol
         self._path, self._objective = self._build()
+        # per start state, the path's constant inputs: x_0, psi(x_0), psi_u(x_0)
+        form = lspi.greedy_start.form
+        psi_u = np.zeros((len(form.psi), 0)) if form.psi_u is None else form.psi_u
+        self._starts = list(zip(lspi.start_states, form.psi, psi_u))
 
     def _build(self) -> tuple[ca.Function, ca.Function]:
         lspi, basis = self.lspi, self.lspi.basis
         N, nx, nu = lspi.horizon, lspi.x.shape[1], lspi.lower.size
         P = lspi.evaluation_projections[0]                        # (size, M)
-        nxt = basis.u_quadratic_form(lspi.x_next)                 # psi, psi_u at Xbar
+        nxt = lspi.greedy_next.form                               # psi, psi_u at Xbar
         Q0 = ca.DM((P @ nxt.psi).T)                               # r -> sum_m (rP)_m psi_m
         Qu = None if nxt.psi_u is None else ca.DM((P @ nxt.psi_u).T)
         readout = ca.DM((P @ lspi.x_next).T)                      # r -> xhat_next
@@ -174,11 +178,6 @@ class PathPlanner:
                                 [f, ca.gradient(f, ca.vec(U))])
         return path, objective
 
-    def _starts(self):
-        form = self.lspi.basis.u_quadratic_form(self.lspi.start_states)
-        psi_u = (np.zeros((len(form.psi), 0)) if form.psi_u is None else form.psi_u)
-        return zip(self.lspi.start_states, form.psi, psi_u)
-
     def predict(self, controls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The predicted paths of given open-loop controls.
 
@@ -208,7 +207,7 @@ class PathPlanner:
             raise ValueError(f"controls: expected {(K, N, nu)} finite numbers, got shape "
                              f"{controls.shape}")
         out = [self._path(controls[k].T, x0, p, q) for k, (x0, p, q) in
-               enumerate(self._starts())]
+               enumerate(self._starts)]
         values, states, features = (np.stack([np.asarray(o[0]).ravel() for o in out]),
                                     np.stack([np.asarray(o[1]).T for o in out]),
                                     np.stack([np.asarray(o[2]).T for o in out]))
@@ -257,7 +256,7 @@ class PathPlanner:
         bounds = scipy.optimize.Bounds(np.tile(lspi.lower, N), np.tile(lspi.upper, N))
         options = {"maxiter": self.max_iterations, "ftol": self.tol, "gtol": self.tol / 10}
         controls, success, iterations, messages = np.empty_like(u0[0]), [], [], []
-        for k, (x0, p, q) in enumerate(self._starts()):
+        for k, (x0, p, q) in enumerate(self._starts):
             def fun(z, x0=x0, p=p, q=q):
                 f, g = self._objective(z, w, x0, p, q)
                 return float(f), np.asarray(g, dtype=float).ravel()

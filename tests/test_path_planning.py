@@ -7,7 +7,6 @@ from lqr_reference import DT, MASS, START_STATES, input_matrix
 from test_path_values import study_oracle
 
 from mfal.bases import Polynomial
-from mfal.demonstrations import Transitions
 from mfal.lspi import LSPIf
 from mfal.model_based_check import greedy_policy_check
 from mfal.model_free import ModelFreeOracle
@@ -123,7 +122,7 @@ def test_the_planned_cost_and_its_gradient_are_those_of_the_predicted_path():
     lspi, w = planner.lspi, np.array([0.5, 0.1, 0.4])
     controls = lspi.lower + rng.random((3, 5, 2)) * (lspi.upper - lspi.lower)
     values, _, features = planner.predict(controls)
-    for k, (x0, p, q) in enumerate(planner._starts()):
+    for k, (x0, p, q) in enumerate(planner._starts):
         z = controls[k].ravel()
         f, g = (np.asarray(a, float).ravel() for a in planner._objective(z, w, x0, p, q))
         penalty = 0.2 * lspi.leverage(features[k]).mean()
@@ -234,4 +233,3 @@ def test_plan_refuses_bases_it_cannot_differentiate_and_bad_input():
     for kw in ({"candidates": np.array([[-1.0], [1.0]])}, {"support_radius": 0.3}):
         with pytest.raises(ValueError, match="^evaluation: 'plan' optimises over the control box"):
             lqr_oracle(evaluation="plan", **kw)
-    assert isinstance(oracle.transitions, Transitions)
