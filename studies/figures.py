@@ -116,7 +116,7 @@ def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
                     fmt="s--", color="0.5", capsize=3,
                     label="paper (mean, s.d.; lower bars cut at 0.9 mean for the log axis)")
         refs = [f"{ref} {1e3 * summary['methods'][ref][key]['mean']:.1e}"
-                for ref in ("mb_correct", "mf_poly") if ref in summary["methods"]]
+                for ref in ("mb_correct", "mf_poly", "mf_plan_300") if ref in summary["methods"]]
         if refs:
             ax.plot([], [], " ", label="this toolkit: " + "; ".join(refs))
         ax.set_xlabel("auxiliary samples M")

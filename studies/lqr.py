@@ -23,6 +23,7 @@ from mfal.bases import GraphLaplacian, Polynomial
 from mfal.model_free import ModelFreeOracle
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
 from mfal.mwal import mwal
+from mfal.product_basis import GaussianGrid, QuadraticInControls
 from ocp import quadratic_basis
 
 from .auxiliary import DESIGNS, auxiliary_transitions
@@ -73,6 +74,13 @@ SETTINGS = {
     # value error 0.12 / 0.065 / 0.048 -> 0.075 / 0.049 / 0.039; M = 300 on seed 1 0.018 ->
     # 0.016; 20 trials at M = 300: L = 200 / 400 / 600 give 0.013 / 0.013 / 0.015 against
     # 0.011; the study 5 min 36 s against 3 min 22 s)
+    # mf_plan_300: planning on LSTD's predicted paths (evaluation="plan") with the generic
+    # Gaussian grid times (1, u, u^2), M = 300.  The plan needs only E[x' | x, u] in the
+    # features' span, not Q: the grid's linear terms hold the point mass's linear step, so
+    # with a small ridge the prediction is exact (20 trials, throw-away runs: weight error
+    # 7e-6 at evaluation_ridge 1e-9, 2.6e-4 at 1e-7, 6.9e-3 at 1e-5); without the linear
+    # terms (bumps only) 0.05-0.25 at ridge 1e-3 to 1e-9, 6 or 10 points
+    "plan": {"samples": 300, "points": 6, "ridge": 1e-2, "evaluation_ridge": 1e-9},
     "laplacian": {"reference": 300, "n_eigenvectors": 100, "k": 299, "kernel_width": 0.5,
                   "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
 }
@@ -206,6 +214,21 @@ def _mf_laplacian(samples: int):
     return method
 
 
+def mf_plan_300(settings: dict, rng: np.random.Generator) -> dict:
+    """Model-free MWAL planning on LSTD's predicted paths: a Gaussian grid over the state box
+    times ``(1, u, u^2)``, ``M = plan["samples"]`` (300) transitions (beyond the paper)."""
+    demos, _ = _demonstrations(json.dumps(settings, sort_keys=True))
+    opts = dict(settings["plan"])
+    data = _auxiliary(settings, opts.pop("samples"), rng)
+    state = GaussianGrid(settings["state_box"], opts.pop("points"), opts.pop("width", 1.0),
+                         linear=opts.pop("linear", True))
+    basis = QuadraticInControls(state, data.nu, control_scale=settings["control_box"])
+    oracle = ModelFreeOracle(data, quadratic_basis(), basis, demos.start_states,
+                             settings["horizon"], settings["control_box"], evaluation="plan",
+                             **opts)
+    return learn(settings, oracle)
+
+
 def _cell(entry: dict | None, key: str) -> str:
     if not entry or key not in entry or entry[key]["mean"] is None:
         return "-"
@@ -237,9 +260,10 @@ STUDY = Study(
     name="lqr",
     settings=SETTINGS,
     methods={"mb_correct": mb_correct, "mb_incorrect": mb_incorrect, "mf_poly": mf_poly,
-             **{f"mf_laplacian_{M}": _mf_laplacian(M) for M in (300, 600, 900)}},
+             **{f"mf_laplacian_{M}": _mf_laplacian(M) for M in (300, 600, 900)},
+             "mf_plan_300": mf_plan_300},
     default_methods=("mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300",
-                     "mf_laplacian_600", "mf_laplacian_900"),
+                     "mf_laplacian_600", "mf_laplacian_900", "mf_plan_300"),
     table=table,
     seed_independent=("mb_correct", "mb_incorrect"),
     check=check_settings,

@@ -13,7 +13,8 @@ W_STAR = np.array([0.8, 0.2])
 @pytest.fixture(scope="module")
 def summary(tmp_path_factory):
     # DMS solves the same OCPs as ILQG (the study default); it keeps this test independent.
-    return run_study("lqr", methods=["mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300"],
+    return run_study("lqr", methods=["mb_correct", "mb_incorrect", "mf_poly", "mf_laplacian_300",
+                                         "mf_plan_300"],
                      trials=2, seed=1, out=tmp_path_factory.mktemp("lqr"), jobs=1,
                      settings={"solver": "dms"}, progress=False)
 
@@ -48,6 +49,16 @@ def test_laplacian_weight_error_level(summary):
     assert np.all(np.isfinite(err))
     assert err.max() < 0.08
     assert err.mean() < 0.05
+
+
+def test_planning_on_the_grid_basis_recovers_the_weights_at_300_samples(summary):
+    # Issue 6's LQR goal: M = 300 as good as the paper's M = 900 (0.0036 +- 0.0039).  The plan
+    # needs the point mass's linear step in the features' span, which the grid's linear terms
+    # give; measured here 7.1e-6 and 5.7e-6 (seed 1), 7e-6 +- 4e-6 over 20 trials (seed 0)
+    err = np.array(summary["methods"]["mf_plan_300"]["weight_error"]["values"])
+    assert err.shape == (2,) and np.all(err < 1e-3)
+    w = _weights(summary, "mf_plan_300")
+    np.testing.assert_allclose(w, np.broadcast_to(W_STAR, w.shape), atol=1e-3)
 
 
 def test_the_table_counts_runs_at_the_iteration_cap(summary):
