@@ -121,12 +121,15 @@ def run_rows(repeats: int) -> list[str]:
                                 warm_start=S.get("mb_warm_start", False))
 
     runs = {"model-based (ILQG + rollouts, true wrist)": [], "mf (greedy policy, LSTDf)": [],
-            "mf_plan (plan on the predicted paths)": []}
+            "mf_plan (plan on the predicted paths; warm calls <= 10 L-BFGS-B iterations)": [],
+            "mf_plan, every call to convergence (plan_warm_iterations None)": []}
     for r in range(repeats):
-        (mb, mf, plan) = runs.values()
+        (mb, mf, plan, full) = runs.values()
         mb.append(learn(S, model_based, {}))
         mf.append(learn(S, model_free(S, r, {}), {}))
         plan.append(learn(S, model_free(S, r, PLAN), S["model_free_plan"]["mwal"]))
+        full.append(learn(S, model_free(S, r, {**PLAN, "plan_warm_iterations": None}),
+                          S["model_free_plan"]["mwal"]))
     lines = ["", f"## B. One MWAL run, medians of {repeats} interleaved runs (data seeds "
              f"0..{repeats - 1}; oracle construction included)", "",
              "| method | run [s] | MWAL iterations | per iteration [ms] | time ratio to MB |",

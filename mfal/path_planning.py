@@ -57,6 +57,10 @@ class PlannedPaths:
         Whether L-BFGS-B converged for that start.
     iterations : array (K,) of int
     messages : list of str
+    status : array (K,) of int
+        L-BFGS-B's status (``scipy.optimize.OptimizeResult.status``): 0 converged, 1 stopped
+        at the iteration limit, 2 stopped otherwise (e.g. an abnormal line search); 2 also
+        for a cost that is not finite.
     """
 
     states: np.ndarray
@@ -66,6 +70,7 @@ class PlannedPaths:
     success: np.ndarray
     iterations: np.ndarray
     messages: list
+    status: np.ndarray
 
 
 def _monomials(basis: QuadraticInControls, u) -> ca.MX:
@@ -136,7 +141,7 @@ class PathPlanner:
                                           need="must be non-negative and finite")
         self.lspi, self.cost_basis, self.dt = lspi, cost_basis, float(dt)
         self.max_iterations, self.tol = int(max_iterations), tol
-        self._path, self._objective = self._build()
+        self._path, self._objective, self._cost = self._build()
         # per start state, the path's constant inputs: x_0, psi(x_0), psi_u(x_0)
         form = lspi.greedy_start.form
         psi_u = np.zeros((len(form.psi), 0)) if form.psi_u is None else form.psi_u
@@ -176,7 +181,9 @@ class PathPlanner:
             f = f + self.leverage_weight * sum(ca.sumsqr(Ci @ r) for r in rs) / N
         objective = ca.Function("planned_cost", [ca.vec(U), w, x0, psi0, psiu0],
                                 [f, ca.gradient(f, ca.vec(U))])
-        return path, objective
+        # the cost alone, to pick among guesses: a third of the objective's time
+        cost = ca.Function("planned_cost_only", [ca.vec(U), w, x0, psi0, psiu0], [f])
+        return path, objective, cost
 
     def predict(self, controls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The predicted paths of given open-loop controls.
@@ -216,7 +223,8 @@ class PathPlanner:
                              "bound; add samples or ridge)")
         return values, states, features
 
-    def __call__(self, weights, initial_controls) -> PlannedPaths:
+    def __call__(self, weights, initial_controls, max_iterations: int | None = None
+                 ) -> PlannedPaths:
         """Plan from each start state.
 
         Parameters
@@ -227,6 +235,8 @@ class PathPlanner:
             L-BFGS-B's starting point per start state (e.g. the greedy policy's predicted
             controls), clipped to the control box; given G guesses, each start state
             begins from the one whose predicted path costs least.
+        max_iterations : int, optional
+            L-BFGS-B's iterations per start for this call; default the planner's.
 
         Returns
         -------
@@ -253,22 +263,28 @@ class PathPlanner:
         if not np.all(np.isfinite(u0)):
             raise ValueError("initial_controls: contains NaN or inf")
         u0 = np.clip(u0, lspi.lower, lspi.upper)
+        limit = self.max_iterations if max_iterations is None else max_iterations
+        if (isinstance(limit, (bool, np.bool_)) or not isinstance(limit, (int, np.integer))
+                or limit < 1):
+            raise ValueError(f"max_iterations: must be a positive integer, got {limit!r}")
         bounds = scipy.optimize.Bounds(np.tile(lspi.lower, N), np.tile(lspi.upper, N))
-        options = {"maxiter": self.max_iterations, "ftol": self.tol, "gtol": self.tol / 10}
-        controls, success, iterations, messages = np.empty_like(u0[0]), [], [], []
+        options = {"maxiter": int(limit), "ftol": self.tol, "gtol": self.tol / 10}
+        controls, success, iterations, messages, status = np.empty_like(u0[0]), [], [], [], []
         for k, (x0, p, q) in enumerate(self._starts):
             def fun(z, x0=x0, p=p, q=q):
                 f, g = self._objective(z, w, x0, p, q)
                 return float(f), np.asarray(g, dtype=float).ravel()
             guesses = u0[:, k].reshape(len(u0), -1)  # vec(U) of U (nu, N) per guess
-            costs = np.array([fun(z)[0] for z in guesses]) if len(u0) > 1 else np.zeros(1)
+            costs = (np.array([float(self._cost(z, w, x0, p, q)) for z in guesses])
+                     if len(u0) > 1 else np.zeros(1))
             z0 = guesses[np.argmin(np.where(np.isfinite(costs), costs, np.inf))]
             res = scipy.optimize.minimize(fun, z0, jac=True, method="L-BFGS-B",
                                           bounds=bounds, options=options)
             controls[k] = res.x.reshape(N, nu)
             success.append(bool(res.success) and np.isfinite(res.fun))
+            status.append(int(res.status) if np.isfinite(res.fun) else 2)
             iterations.append(int(res.nit))
             messages.append(str(res.message))
         values, states, features = self.predict(controls)
         return PlannedPaths(states, controls, features, values, np.array(success),
-                            np.array(iterations), messages)
+                            np.array(iterations), messages, np.array(status))

@@ -109,9 +109,12 @@ SETTINGS = {
     # mf_plan: planning on LSTD's predicted paths; ridge 1e-5 for the prediction (20 trials per
     # w*: 0.017-0.025 against 0.050-0.086 at 1e-4, 0.026-0.035 at 1e-6). MWAL's steps clipped:
     # from w = 1/3 the plans trade accuracy for speed (as the optimum does), and MWAL ran to
-    # (1, 0, 0) in 3 of 4 trials
+    # (1, 0, 0) in 3 of 4 trials.  Warm calls (from the last call's plan) take at most 10
+    # L-BFGS-B iterations per start: 20 trials at w*, weight error 0.0170 against 0.0174 with
+    # every call to convergence, 39 MWAL iterations against 39.5, 2376 L-BFGS-B iterations per
+    # run against 8779 (budget 5: 0.0166 but 70 MWAL iterations; 20: 0.0172, 4845)
     "model_free_plan": {"evaluation": "plan", "evaluation_ridge": 1e-5,
-                        "mwal": {"max_log_step": 1.0}},
+                        "plan_warm_iterations": 10, "mwal": {"max_log_step": 1.0}},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
     "model_free_laplacian": {"basis": "laplacian", "n_eigenvectors": 60, "k": 30,
                              "kernel_width": 0.6, "reference": 125, "constant": True,

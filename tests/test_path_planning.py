@@ -147,6 +147,44 @@ def test_each_start_begins_from_its_cheapest_guess_and_failures_are_reported():
     assert full.success.all() and np.all(full.values @ w <= one_step.values @ w + 1e-12)
 
 
+def test_a_call_can_set_its_own_iteration_limit_and_says_why_it_stopped():
+    planner, _, rng = _two_control_planner()
+    lspi, w = planner.lspi, np.array([0.5, 0.1, 0.4])
+    guess = lspi.lower + rng.random((3, 5, 2)) * (lspi.upper - lspi.lower)
+    short, full = planner(w, guess, 2), planner(w, guess)
+    assert (short.status == 1).all() and (short.iterations == 2).all()
+    assert not short.success.any() and full.success.all() and (full.status == 0).all()
+    assert planner.max_iterations == 1000  # the call's limit is not kept
+    assert np.all(full.values @ w <= short.values @ w + 1e-12)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="^max_iterations: must be a positive integer"):
+            planner(w, guess, bad)
+
+
+def test_warm_calls_stop_at_their_budget_without_failing_and_cold_calls_converge():
+    oracle = lqr_oracle(evaluation="plan", plan_warm_iterations=3)
+    w = np.array([0.8, 0.2])
+    v_cold = oracle(w)
+    cold = oracle.last.diagnostics
+    assert cold["plan_success"].all() and cold["plan_iterations"].max() > 1
+    controls, features = riccati_plan(w, START_STATES)
+    np.testing.assert_allclose(v_cold, features.mean(axis=0), rtol=1e-6)
+    oracle((0.3, 0.7))  # warm: three L-BFGS-B steps per start from the last plan
+    warm = oracle.last.diagnostics
+    assert warm["plan_iterations"].max() == 3 and not warm["plan_success"].all()
+    assert oracle.plan_failures == 0, "a warm call's budget is not a failure"
+    # the calls go on from each other's plans: back at w the cost falls call by call
+    # (never above the last plan's) towards Riccati's (LQR, 3 iterations per call: 2e-5 of
+    # the features after 30 calls)
+    costs = [float(w @ oracle(w)) for _ in range(30)]
+    assert np.all(np.diff(costs) <= 1e-12 * costs[0])
+    np.testing.assert_allclose(oracle.last.values, features.mean(axis=0), rtol=1e-4)
+    assert costs[-1] >= w @ v_cold - 1e-10  # the optimum's cost is the floor
+    for bad, evaluation in ((0, "plan"), (True, "plan"), (2.0, "plan"), (10, "lstd")):
+        with pytest.raises(ValueError, match="^plan_warm_iterations: a positive integer"):
+            lqr_oracle(evaluation=evaluation, plan_warm_iterations=bad)
+
+
 def test_the_plan_oracles_check_is_cold_and_leaves_the_oracle_as_it_was():
     oracle = lqr_oracle(evaluation="plan")
     oracle.planner.max_iterations = 1  # every call fails to converge

@@ -12,7 +12,7 @@ from studies.wrist import SETTINGS, basis_from, demonstrations, oracle_check, wr
 
 # measured at seed 1: mf 0.062 from w*, plans within 0.8 % (wrist) and 0.2 % (MACCEPA) of
 # exact transfer's cost; over seeds 0-7 the weight error reaches 0.288 and the gaps 1.6 %
-# and 3.1 %; mf_laplacian after 4 MWAL iterations 2.5 % and 0.9 %; mf_plan 0.018 from w*, within
+# and 3.1 %; mf_laplacian after 4 MWAL iterations 2.5 % and 0.9 %; mf_plan 0.017 from w*, within
 # 0.003 % and 0.03 %
 @pytest.mark.parametrize("method, iterations, max_error, cost_gap", [
     ("mf", 150, 0.35, 0.03), ("mf_plan", 150, 0.1, 0.03), ("mf_laplacian", 4, None, 0.05)])
