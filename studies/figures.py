@@ -92,13 +92,14 @@ def sensor_figures(summary: dict, out: Path) -> list[Path]:
 
 
 def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
-    """Table I as a plot: weight and value error of the Laplacian basis against M."""
+    """Table I as a plot: weight and value error of the Laplacian basis against M (and of
+    ``mf_plan_300``, planning with a Gaussian grid, at M = 300 when the study ran it)."""
     entries = {int(m.rsplit("_", 1)[1]): e for m, e in summary["methods"].items()
                if m.startswith("mf_laplacian_")}
     if not entries:
         return None
     Ms = sorted(entries)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 5))
     from .lqr import PAPER_TABLE  # here: the lqr module imports this one
 
     cells = [[[float(v) for v in PAPER_TABLE[f"mf_laplacian_{M}"][i].split(" ± ")]
@@ -110,20 +111,26 @@ def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
         mean = np.array([1e3 * entries[M][key]["mean"] for M in Ms])
         std = np.array([1e3 * entries[M][key]["std"] for M in Ms])
         lower = np.minimum(std, 0.9 * mean)           # log axis: keep bars positive
-        ax.errorbar(Ms, mean, yerr=[lower, std], marker="o", capsize=4, label="this toolkit")
+        ax.errorbar(Ms, mean, yerr=[lower, std], marker="o", capsize=4,
+                    label="this toolkit: graph Laplacian (mf_laplacian_M)")
         p_mean, p_sd = np.array(paper[key]), np.array(paper_sd[key])
         ax.errorbar([300, 600, 900], p_mean, yerr=[np.minimum(p_sd, 0.9 * p_mean), p_sd],
                     fmt="s--", color="0.5", capsize=3,
                     label="paper (mean, s.d.; lower bars cut at 0.9 mean for the log axis)")
+        plan = summary["methods"].get("mf_plan_300")
+        if plan and plan.get(key, {}).get("mean") is not None:  # beyond the paper, M = 300
+            ax.plot([300], [1e3 * plan[key]["mean"]], "*", color="C3", ms=11,
+                    label=f"planning on the predicted paths (mf_plan_300) "
+                          f"{1e3 * plan[key]['mean']:.1e}")
         refs = [f"{ref} {1e3 * summary['methods'][ref][key]['mean']:.1e}"
-                for ref in ("mb_correct", "mf_poly", "mf_plan_300") if ref in summary["methods"]]
+                for ref in ("mb_correct", "mf_poly") if ref in summary["methods"]]
         if refs:
             ax.plot([], [], " ", label="this toolkit: " + "; ".join(refs))
         ax.set_xlabel("auxiliary samples M")
         ax.set_ylabel(f"{key.replace('_', ' ')} x 1e-3")
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2))  # below: the points
     fig.suptitle("LQR study: graph-Laplacian error against sample size (Table I)")
     fig.tight_layout()
     path = Path(out) / "lqr_error_vs_samples.png"

@@ -68,3 +68,26 @@ def test_the_table_counts_runs_at_the_iteration_cap(summary):
     converged = summary["methods"]["mb_correct"]["converged"]["values"]
     row = next(line for line in text.splitlines() if line.startswith("| mb_correct |"))
     assert row.endswith(f"| {sum(not c for c in converged)} / {len(converged)} |")
+
+
+def test_the_error_plot_draws_the_laplacian_against_m_and_the_plan_at_300(summary, tmp_path):
+    import matplotlib.pyplot as plt
+
+    from studies import figures
+    drawn = []
+    real = plt.Axes.plot
+
+    def spy(ax, *args, **kw):
+        drawn.append(kw.get("label", ""))
+        return real(ax, *args, **kw)
+
+    plt.Axes.plot = spy
+    try:
+        path = figures.plot_lqr_error_vs_samples(summary, tmp_path)
+    finally:
+        plt.Axes.plot = real
+    assert path.exists() and path.stat().st_size > 10_000
+    # one star per panel for the plan, at its own error
+    plan = [label for label in drawn if label.startswith("planning on the predicted paths")]
+    err = summary["methods"]["mf_plan_300"]["weight_error"]["mean"]
+    assert len(plan) == 2 and plan[1].endswith(f"{1e3 * err:.1e}")
