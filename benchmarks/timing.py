@@ -51,8 +51,9 @@ def write_results(path: str, title: str, script: str, intro: str, lines: list[st
 
 
 def commit() -> str:
-    """The short hash of HEAD, or ``"unknown"`` outside a git checkout."""
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+    """The short hash of HEAD, ``-dirty`` when the tree has uncommitted changes (the code
+    measured may then not be HEAD's), or ``"unknown"`` outside a git checkout."""
+    return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
                           text=True).stdout.strip() or "unknown"
 
 

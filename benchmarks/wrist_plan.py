@@ -11,17 +11,22 @@ Peers in the same run, on the same draws of the auxiliary data:
   (signed means, accuracy / velocity / effort), and the median time of one oracle call
   (3 per draw, cold: no earlier plan to start from) with its ratio to LSTDf's;
 - **B. One MWAL run** (learning only, demonstrations prepared once): model-based with the
-  true wrist, ``mf`` and ``mf_plan``, interleaved, ``--repeats`` data draws; medians and
-  ratios to the model-based run;
+  true wrist, ``mf``, ``mf_plan`` and ``mf_plan`` with every call planned to convergence
+  (``plan_warm_iterations=None``), interleaved, ``--repeats`` data draws; medians and ratios
+  to the model-based run;
 - **C. The wrist study's ``mf`` and ``mf_plan``** (``run_study``, ``--trials`` trials, seed
   0, each of three true weights): MWAL's weight error, mean weights, the study's own value
   check and MWAL's iterations;
 - **D. ``mf_plan``'s cost against M and the horizon N** (``--repeats`` runs per case,
   interleaved; the N rows keep ``dt * N = 0.5 s``, so the expert changes with them):
-  medians of one MWAL run and per MWAL iteration, ratios to the study's case.
+  medians of one MWAL run and per MWAL iteration, ratios to the study's case;
+- **E. ``mf_plan``'s warm budget** (``plan_warm_iterations``: None, 5, 10, 20), ``--trials``
+  data draws at ``w*`` (seeds 0..trials-1), interleaved: MWAL's weight error, its
+  iterations, L-BFGS-B's iterations per run and the run's time (median).
 
     python benchmarks/wrist_plan.py [--draws 20] [--trials 20] [--repeats 5] [--parts ABCD]
                                     [--out FILE.md]
+    python benchmarks/wrist_plan.py --parts E --out benchmarks/results/wrist_plan_budget.md
 """
 
 from __future__ import annotations
@@ -166,11 +171,42 @@ def growth_rows(repeats: int) -> list[str]:
     return lines
 
 
+def budget_rows(trials: int) -> list[str]:
+    _, ve = wrist_study.demonstrations(json.dumps(S, sort_keys=True))
+    scales, w_star = wrist_study.basis_from(S).scales, np.asarray(S["true_weights"])
+    budgets = (None, 5, 10, 20)
+    rows = {b: [] for b in budgets}
+    for seed in range(trials):  # interleaved: each draw's budgets one after the other
+        for b in budgets:
+            t = time.perf_counter()
+            oracle = model_free(S, seed, {**PLAN, "plan_warm_iterations": b})()
+            spent = []
+
+            def counted(w, oracle=oracle, spent=spent):
+                v = oracle(w)
+                spent.append(int(oracle.last.diagnostics["plan_iterations"].sum()))
+                return v
+            res = mwal(counted, ve, ranges=scales, **{**S["mwal"], **S["model_free_plan"]["mwal"]})
+            rows[b].append((float(np.linalg.norm(res.weights - w_star)), res.iterations,
+                            sum(spent), time.perf_counter() - t))
+    lines = ["", f"## E. mf_plan's warm budget, {trials} data draws at w* = {tuple(w_star)}", "",
+             "| plan_warm_iterations | weight error (mean ± s.d.) | MWAL iterations (median) | "
+             "L-BFGS-B iterations per run (median) | run [s] (median) |", "|---|---|---|---|---|"]
+    for b, rs in rows.items():
+        err, it, lb, t = (np.array(c, float) for c in zip(*rs))
+        lines.append(f"| {b if b is not None else 'None (every call to convergence)'} | "
+                     f"{err.mean():.4f} ± {err.std():.4f} | {np.median(it):.0f} | "
+                     f"{np.median(lb):.0f} | {np.median(t):.2f} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
 def main() -> None:
     args = arguments(__doc__, "benchmarks/results/wrist_plan.md", draws=20, trials=20, repeats=5,
                      parts="ABCD")
     parts = {"A": lambda: oracle_rows(args.draws), "B": lambda: run_rows(args.repeats),
-             "C": lambda: study_rows(args.trials), "D": lambda: growth_rows(args.repeats)}
+             "C": lambda: study_rows(args.trials), "D": lambda: growth_rows(args.repeats),
+             "E": lambda: budget_rows(args.trials)}
     lines = [line for p in args.parts for line in parts[p]()]
     write_results(args.out, "Planning on LSTD's predicted paths against the greedy policy",
                   "wrist_plan.py", INTRO + ", on a shared 2-core machine.", lines)

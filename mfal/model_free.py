@@ -97,12 +97,14 @@ class ModelFreeOracle:
         With ``"plan"``: the weight of the path's mean leverage in the planned cost
         (:class:`mfal.path_planning.PathPlanner`'s ``leverage_weight``).
     plan_warm_iterations : int, optional
-        With ``"plan"``: L-BFGS-B's iterations per start in a call that starts from the last
-        call's plan; a cold call (``last`` None) plans to convergence.  MWAL's weights move
-        little between calls, so the plan goes on converging over them instead of within
-        each (wrist, 20 trials: 10 iterations give MWAL's weight error 0.0178 against
-        0.0174 to convergence, with a quarter of the L-BFGS-B iterations).  Default None:
-        every call to convergence.
+        With ``"plan"``: L-BFGS-B's iterations per start in a warm call, one made when the
+        last call left a plan (whichever guess each start then begins from, the last plan
+        or the greedy path); a cold call (``last`` None) plans to convergence.  MWAL's
+        weights move little between calls, so the plan goes on converging over them
+        instead of within each (wrist, 20 trials: 10 iterations give MWAL's weight error
+        0.0170 against 0.0174 to convergence, with a quarter of the L-BFGS-B iterations).
+        ``plan_budget_stops`` counts the warm starts that stopped at the budget.  Default
+        None: every call to convergence.
     candidates, refine, support_radius
         Greedy step options (:class:`mfal.lspi.GreedyStep`): the candidate search of bases
         not quadratic in ``u``; an explicit candidate array also replaces the closed
@@ -176,7 +178,7 @@ class ModelFreeOracle:
         self.planner = (PathPlanner(self.lspi, cost_basis, transitions.dt,
                                     leverage_weight=plan_leverage_weight)
                         if evaluation == "plan" else None)
-        self.calls, self.plan_failures = 0, 0
+        self.calls, self.plan_failures, self.plan_budget_stops = 0, 0, 0
         self.last: OracleRecord | None = None
 
     def _costs(self, data: Transitions) -> tuple[np.ndarray, np.ndarray]:
@@ -214,8 +216,9 @@ class ModelFreeOracle:
             plan = self.planner(w, guess, budget)
             start_values, path_features = plan.values, plan.features
             # a warm call's budget is not a failure: the next call goes on from its plan
-            failed = plan.status == 2 if budget is not None else ~plan.success
+            failed = ~plan.success & ((plan.status != 1) if budget is not None else True)
             self.plan_failures += int(failed.any())
+            self.plan_budget_stops += int(np.sum(plan.status == 1)) if budget is not None else 0
             diag.update(planned_states=plan.states, planned_controls=plan.controls,
                         plan_success=plan.success, plan_iterations=plan.iterations)
         elif self.evaluation == "path":

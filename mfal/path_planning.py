@@ -54,13 +54,15 @@ class PlannedPaths:
     values : array (K, size)
         The cost basis on each predicted path, terminal features first.
     success : array (K,) of bool
-        Whether L-BFGS-B converged for that start.
+        Whether L-BFGS-B converged for that start: its own test, or a line search that
+        could not lower the cost at a point whose projected gradient is below
+        ``1e-6 max(1, |cost|)`` (rounding, where the warm start is already optimal).
     iterations : array (K,) of int
     messages : list of str
     status : array (K,) of int
         L-BFGS-B's status (``scipy.optimize.OptimizeResult.status``): 0 converged, 1 stopped
-        at the iteration limit, 2 stopped otherwise (e.g. an abnormal line search); 2 also
-        for a cost that is not finite.
+        at the iteration (or function-evaluation) limit, 2 stopped otherwise (e.g. an
+        abnormal line search).
     """
 
     states: np.ndarray
@@ -90,6 +92,14 @@ def _features(basis: QuadraticInControls, psi, psi_u, u) -> ca.MX:
     """``phi = psi (x) m(u)``, or ``(psi, psi_u (x) m(u)[1:])`` (the basis' column order)."""
     m = _monomials(basis, u)
     return ca.kron(psi, m) if psi_u is None else ca.vertcat(psi, ca.kron(psi_u, m[1:]))
+
+
+def _stationary(res, bounds: scipy.optimize.Bounds) -> bool:
+    """Whether L-BFGS-B's point is first-order optimal in the box to ``1e-6`` of the cost."""
+    g = np.asarray(res.jac, dtype=float)
+    # the gradient's part that a feasible move can follow: none outward at an active bound
+    g = np.where((res.x <= bounds.lb) & (g > 0) | (res.x >= bounds.ub) & (g < 0), 0.0, g)
+    return bool(np.isfinite(res.fun) and np.max(np.abs(g)) <= 1e-6 * max(1.0, abs(res.fun)))
 
 
 class PathPlanner:
@@ -147,7 +157,7 @@ class PathPlanner:
         psi_u = np.zeros((len(form.psi), 0)) if form.psi_u is None else form.psi_u
         self._starts = list(zip(lspi.start_states, form.psi, psi_u))
 
-    def _build(self) -> tuple[ca.Function, ca.Function]:
+    def _build(self) -> tuple[ca.Function, ca.Function, ca.Function]:
         lspi, basis = self.lspi, self.lspi.basis
         N, nx, nu = lspi.horizon, lspi.x.shape[1], lspi.lower.size
         P = lspi.evaluation_projections[0]                        # (size, M)
@@ -181,7 +191,7 @@ class PathPlanner:
             f = f + self.leverage_weight * sum(ca.sumsqr(Ci @ r) for r in rs) / N
         objective = ca.Function("planned_cost", [ca.vec(U), w, x0, psi0, psiu0],
                                 [f, ca.gradient(f, ca.vec(U))])
-        # the cost alone, to pick among guesses: a third of the objective's time
+        # the cost alone, to pick among guesses: about half the objective's time
         cost = ca.Function("planned_cost_only", [ca.vec(U), w, x0, psi0, psiu0], [f])
         return path, objective, cost
 
@@ -281,8 +291,8 @@ class PathPlanner:
             res = scipy.optimize.minimize(fun, z0, jac=True, method="L-BFGS-B",
                                           bounds=bounds, options=options)
             controls[k] = res.x.reshape(N, nu)
-            success.append(bool(res.success) and np.isfinite(res.fun))
-            status.append(int(res.status) if np.isfinite(res.fun) else 2)
+            success.append(bool(res.success or res.status == 2 and _stationary(res, bounds)))
+            status.append(int(res.status))
             iterations.append(int(res.nit))
             messages.append(str(res.message))
         values, states, features = self.predict(controls)

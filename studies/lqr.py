@@ -77,9 +77,9 @@ SETTINGS = {
     # mf_plan_300: planning on LSTD's predicted paths (evaluation="plan") with the generic
     # Gaussian grid times (1, u, u^2), M = 300.  The plan needs only E[x' | x, u] in the
     # features' span, not Q: the grid's linear terms hold the point mass's linear step, so
-    # with a small ridge the prediction is exact (20 trials, throw-away runs: weight error
-    # 7e-6 at evaluation_ridge 1e-9, 2.6e-4 at 1e-7, 6.9e-3 at 1e-5); without the linear
-    # terms (bumps only) 0.05-0.25 at ridge 1e-3 to 1e-9, 6 or 10 points
+    # with a small ridge the prediction is exact (20 trials, benchmarks/results/lqr_plan.md:
+    # weight error 7e-6 at evaluation_ridge 1e-9, 1.9e-4 at 1e-7, 6.7e-3 at 1e-5); without
+    # the linear terms (bumps only) 0.07 at ridge 1e-3, 0.18 at 1e-5
     "plan": {"samples": 300, "points": 6, "ridge": 1e-2, "evaluation_ridge": 1e-9},
     "laplacian": {"reference": 300, "n_eigenvectors": 100, "k": 299, "kernel_width": 0.5,
                   "constant": True, "scale_factor": 3.0, "candidates": 41, "refine": 1},
@@ -175,10 +175,21 @@ def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
 
 
 def check_settings(settings: dict) -> None:
-    """Refuse an unknown auxiliary design before any trial runs."""
+    """Refuse an unknown auxiliary design, or an incomplete ``plan``, before any trial runs."""
     if settings.get("design") not in DESIGNS:
         raise ValueError(f"design: must be one of {', '.join(DESIGNS)}, "
                          f"got {settings.get('design')!r}")
+    plan = settings.get("plan")
+    if not isinstance(plan, dict):
+        raise ValueError(f"plan: expected a dict of mf_plan_300's options, got {plan!r}")
+    # an override replaces the whole dict (settings merge one level deep)
+    missing = sorted({"samples", "points"} - plan.keys())
+    unknown = sorted(plan.keys() - set(PLAN_KEYS))
+    if missing or unknown:
+        raise ValueError(f"plan: {'missing ' + ', '.join(missing) if missing else ''}"
+                         f"{'; ' if missing and unknown else ''}"
+                         f"{'unknown ' + ', '.join(unknown) if unknown else ''} (give the whole "
+                         f"dict, keys {', '.join(PLAN_KEYS)})")
 
 
 def _z_box(settings: dict, factor: float = 1.0):
@@ -214,6 +225,11 @@ def _mf_laplacian(samples: int):
     return method
 
 
+# mf_plan_300's options: the grid's, then ModelFreeOracle's
+PLAN_KEYS = ("samples", "points", "width", "linear", "ridge", "evaluation_ridge",
+             "plan_warm_iterations", "plan_leverage_weight")
+
+
 def mf_plan_300(settings: dict, rng: np.random.Generator) -> dict:
     """Model-free MWAL planning on LSTD's predicted paths: a Gaussian grid over the state box
     times ``(1, u, u^2)``, ``M = plan["samples"]`` (300) transitions (beyond the paper)."""
@@ -226,7 +242,10 @@ def mf_plan_300(settings: dict, rng: np.random.Generator) -> dict:
     oracle = ModelFreeOracle(data, quadratic_basis(), basis, demos.start_states,
                              settings["horizon"], settings["control_box"], evaluation="plan",
                              **opts)
-    return learn(settings, oracle)
+    out = learn(settings, oracle)
+    out["metrics"].update(plan_failures=float(oracle.plan_failures),
+                          plan_budget_stops=float(oracle.plan_budget_stops))
+    return out
 
 
 def _cell(entry: dict | None, key: str) -> str:

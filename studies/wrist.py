@@ -133,13 +133,19 @@ def design(settings: dict) -> str:
 
 
 def check_settings(settings: dict) -> None:
-    """Refuse an unknown auxiliary design before any trial runs."""
+    """Refuse an unknown auxiliary design, or a ``model_free_plan`` that does not plan,
+    before any trial runs."""
     if not isinstance(settings.get("auxiliary"), dict):
         raise ValueError(f"auxiliary: expected a dict (samples, state_box, design), "
                          f"got {settings.get('auxiliary')!r}")
     if design(settings) not in DESIGNS:
         raise ValueError(f"auxiliary.design: must be one of {', '.join(DESIGNS)}, "
                          f"got {design(settings)!r}")
+    plan = settings.get("model_free_plan")
+    # an override replaces the whole dict: without evaluation "plan", mf_plan would be mf
+    if not isinstance(plan, dict) or plan.get("evaluation") != "plan":
+        raise ValueError(f"model_free_plan: expected a dict with evaluation 'plan' (an "
+                         f"override replaces the whole dict), got {plan!r}")
 
 
 @functools.lru_cache(maxsize=4)
@@ -222,7 +228,8 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     oracle, plant = model_free_setup(settings, rng, options)
     out = _learnt(settings, oracle, mwal_options=mwal_options)
     if oracle.planner is not None:
-        out["metrics"]["plan_failures"] = float(oracle.plan_failures)
+        out["metrics"].update(plan_failures=float(oracle.plan_failures),
+                              plan_budget_stops=float(oracle.plan_budget_stops))
     try:
         out["metrics"].update(oracle_check(settings, oracle, plant), oracle_check_failed=0.0)
     except RolloutDiverged as err:  # a finding of the diagnostic: the learnt weights count

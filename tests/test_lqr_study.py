@@ -55,10 +55,13 @@ def test_planning_on_the_grid_basis_recovers_the_weights_at_300_samples(summary)
     # Issue 6's LQR goal: M = 300 as good as the paper's M = 900 (0.0036 +- 0.0039).  The plan
     # needs the point mass's linear step in the features' span, which the grid's linear terms
     # give; measured here 7.1e-6 and 5.7e-6 (seed 1), 7e-6 +- 4e-6 over 20 trials (seed 0)
-    err = np.array(summary["methods"]["mf_plan_300"]["weight_error"]["values"])
-    assert err.shape == (2,) and np.all(err < 1e-3)
-    w = _weights(summary, "mf_plan_300")
-    np.testing.assert_allclose(w, np.broadcast_to(W_STAR, w.shape), atol=1e-3)
+    entry = summary["methods"]["mf_plan_300"]
+    err = np.array(entry["weight_error"]["values"])
+    assert err.shape == (2,) and np.all(err < 5e-5)
+    # the value error is left where the iterates' Riccati controls leave the data's box
+    # (measured 2.63e-3 here; 2.64e-3 over 50 trials)
+    assert np.all(np.array(entry["value_error"]["values"]) < 4e-3)
+    assert entry["plan_failures"]["mean"] == 0
 
 
 def test_the_table_counts_runs_at_the_iteration_cap(summary):

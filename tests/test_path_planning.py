@@ -173,6 +173,7 @@ def test_warm_calls_stop_at_their_budget_without_failing_and_cold_calls_converge
     warm = oracle.last.diagnostics
     assert warm["plan_iterations"].max() == 3 and not warm["plan_success"].all()
     assert oracle.plan_failures == 0, "a warm call's budget is not a failure"
+    assert oracle.plan_budget_stops == int(np.sum(warm["plan_iterations"] == 3))
     # the calls go on from each other's plans: back at w the cost falls call by call
     # (never above the last plan's) towards Riccati's (LQR, 3 iterations per call: 2e-5 of
     # the features after 30 calls)
@@ -183,6 +184,39 @@ def test_warm_calls_stop_at_their_budget_without_failing_and_cold_calls_converge
     for bad, evaluation in ((0, "plan"), (True, "plan"), (2.0, "plan"), (10, "lstd")):
         with pytest.raises(ValueError, match="^plan_warm_iterations: a positive integer"):
             lqr_oracle(evaluation=evaluation, plan_warm_iterations=bad)
+
+
+@pytest.mark.parametrize("gradient, counted", [(1.0, True), (0.0, False)])
+def test_an_abnormal_stop_fails_a_warm_call_unless_the_point_is_stationary(monkeypatch,
+                                                                           gradient, counted):
+    import scipy.optimize
+
+    oracle = lqr_oracle(evaluation="plan", plan_warm_iterations=3)
+    oracle((0.8, 0.2))  # cold, converged
+    real = scipy.optimize.minimize
+
+    def abnormal(fun, x0, **kw):  # scipy's L-BFGS-B stopping in its line search
+        res = real(fun, x0, **{**kw, "options": {**kw["options"], "maxiter": 1}})
+        res.status, res.success, res.message = 2, False, "ABNORMAL: "
+        res.jac = np.full_like(res.x, gradient)
+        return res
+
+    monkeypatch.setattr(scipy.optimize, "minimize", abnormal)
+    oracle((0.3, 0.7))
+    assert (oracle.last.diagnostics["plan_success"] == (not counted)).all()
+    assert oracle.plan_failures == int(counted) and oracle.plan_budget_stops == 0
+
+
+def test_the_check_plans_to_convergence_after_warm_calls_that_did_not():
+    oracle = lqr_oracle(evaluation="plan", plan_warm_iterations=1)
+    for w in ((0.5, 0.5), (0.3, 0.7)):
+        oracle(w)
+    assert oracle.plan_budget_stops > 0 and oracle.plan_failures == 0
+    stops = oracle.plan_budget_stops
+    check = greedy_policy_check(oracle, point_mass(mass=MASS), (0.8, 0.2))
+    controls, _ = riccati_plan(np.array([0.8, 0.2]), START_STATES)
+    np.testing.assert_allclose(check.controls, controls, rtol=1e-5, atol=1e-5)
+    assert oracle.plan_budget_stops == stops
 
 
 def test_the_plan_oracles_check_is_cold_and_leaves_the_oracle_as_it_was():

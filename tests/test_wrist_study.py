@@ -67,7 +67,13 @@ def test_study_default_basis_is_the_grid_and_the_laplacian_stays_available():
     ("wrist", {"auxiliary": {"samples": 600, "state_box": SETTINGS["auxiliary"]["state_box"],
                              "design": "sobbol"}}, "auxiliary.design: must be one of"),
     ("wrist", {"auxiliary": None}, "auxiliary: expected a dict"),
-    ("lqr", {"design": "grid"}, "design: must be one of")])
+    ("lqr", {"design": "grid"}, "design: must be one of"),
+    # settings merge one level deep: a partial dict would drop the method's own keys
+    ("wrist", {"model_free_plan": {"evaluation_ridge": 1e-4}},
+     "model_free_plan: expected a dict with evaluation 'plan'"),
+    ("lqr", {"plan": {"evaluation_ridge": 1e-7}}, "plan: missing points, samples"),
+    ("lqr", {"plan": {"samples": 300, "points": 6, "ridg": 1.0}}, "plan: unknown ridg"),
+    ("lqr", {"plan": None}, "plan: expected a dict")])
 def test_an_unknown_design_is_refused_before_anything_is_written(tmp_path, study, bad, message):
     with pytest.raises(ValueError, match=message):
         run_study(study, methods=["mb_correct"], trials=1, out=tmp_path / "s", jobs=1,
