@@ -189,7 +189,8 @@ def budget_rows(trials: int) -> list[str]:
             res = mwal(counted, ve, ranges=scales, **{**S["mwal"], **S["model_free_plan"]["mwal"]})
             rows[b].append((float(np.linalg.norm(res.weights - w_star)), res.iterations,
                             sum(spent), time.perf_counter() - t))
-    lines = ["", f"## E. mf_plan's warm budget, {trials} data draws at w* = {tuple(w_star)}", "",
+    lines = ["", f"## E. mf_plan's warm budget, {trials} data draws at w* = "
+             f"{tuple(S['true_weights'])}", "",
              "| plan_warm_iterations | weight error (mean ± s.d.) | MWAL iterations (median) | "
              "L-BFGS-B iterations per run (median) | run [s] (median) |", "|---|---|---|---|---|"]
     for b, rs in rows.items():
