@@ -24,7 +24,7 @@ from ocp.features import CostBasis
 from .bases import ValueBasis, _check_rows
 from .demonstrations import Transitions, check_flag
 from .lspi import GreedyPolicy, LSPIf
-from .path_planning import PathPlanner
+from .path_planning import PathPlanner, is_positive_integer
 from .path_values import path_values, predicted_paths
 
 __all__ = ["EVALUATIONS", "ModelFreeOracle", "OracleRecord"]
@@ -150,9 +150,7 @@ class ModelFreeOracle:
             raise ValueError("evaluation: 'plan' optimises over the control box; it takes "
                              "neither a candidate array nor support_radius")
         if plan_warm_iterations is not None and (
-                evaluation != "plan" or isinstance(plan_warm_iterations, (bool, np.bool_))
-                or not isinstance(plan_warm_iterations, (int, np.integer))
-                or plan_warm_iterations < 1):
+                evaluation != "plan" or not is_positive_integer(plan_warm_iterations)):
             raise ValueError(f"plan_warm_iterations: a positive integer with evaluation='plan', "
                              f"got {plan_warm_iterations!r} with {evaluation!r}")
         self.plan_warm_iterations = plan_warm_iterations
@@ -216,9 +214,9 @@ class ModelFreeOracle:
             plan = self.planner(w, guess, budget)
             start_values, path_features = plan.values, plan.features
             # a warm call's budget is not a failure: the next call goes on from its plan
-            failed = ~plan.success & ((plan.status != 1) if budget is not None else True)
-            self.plan_failures += int(failed.any())
-            self.plan_budget_stops += int(np.sum(plan.status == 1)) if budget is not None else 0
+            at_budget = (plan.status == 1) & (budget is not None)
+            self.plan_failures += int(np.any(~plan.success & ~at_budget))
+            self.plan_budget_stops += int(at_budget.sum())
             diag.update(planned_states=plan.states, planned_controls=plan.controls,
                         plan_success=plan.success, plan_iterations=plan.iterations)
         elif self.evaluation == "path":

@@ -94,6 +94,18 @@ def _features(basis: QuadraticInControls, psi, psi_u, u) -> ca.MX:
     return ca.kron(psi, m) if psi_u is None else ca.vertcat(psi, ca.kron(psi_u, m[1:]))
 
 
+def is_positive_integer(value) -> bool:
+    """An int (not a bool, not a float) >= 1: an L-BFGS-B iteration limit."""
+    return (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+            and value >= 1)
+
+
+def _check_iterations(value) -> int:
+    if not is_positive_integer(value):
+        raise ValueError(f"max_iterations: must be a positive integer, got {value!r}")
+    return int(value)
+
+
 def _stationary(res, bounds: scipy.optimize.Bounds) -> bool:
     """Whether L-BFGS-B's point is first-order optimal in the box to ``1e-6`` of the cost."""
     g = np.asarray(res.jac, dtype=float)
@@ -141,16 +153,13 @@ class PathPlanner:
             # unbounded below (controls of 1e14 and a value of -1e71 in a reviewer's case)
             raise ValueError(f"control_bounds: planning needs a finite box, got "
                              f"({lspi.lower.tolist()}, {lspi.upper.tolist()})")
-        if (isinstance(max_iterations, (bool, np.bool_))
-                or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1):
-            raise ValueError(f"max_iterations: must be a positive integer, got "
-                             f"{max_iterations!r}")
+        max_iterations = _check_iterations(max_iterations)
         tol = check_real("tol", tol, positive=True)
         dt = check_real("dt", dt, positive=True)
         self.leverage_weight = check_real("leverage_weight", leverage_weight, minimum=0.0,
                                           need="must be non-negative and finite")
         self.lspi, self.cost_basis, self.dt = lspi, cost_basis, float(dt)
-        self.max_iterations, self.tol = int(max_iterations), tol
+        self.max_iterations, self.tol = max_iterations, tol
         self._path, self._objective, self._cost = self._build()
         # per start state, the path's constant inputs: x_0, psi(x_0), psi_u(x_0)
         form = lspi.greedy_start.form
@@ -273,12 +282,10 @@ class PathPlanner:
         if not np.all(np.isfinite(u0)):
             raise ValueError("initial_controls: contains NaN or inf")
         u0 = np.clip(u0, lspi.lower, lspi.upper)
-        limit = self.max_iterations if max_iterations is None else max_iterations
-        if (isinstance(limit, (bool, np.bool_)) or not isinstance(limit, (int, np.integer))
-                or limit < 1):
-            raise ValueError(f"max_iterations: must be a positive integer, got {limit!r}")
+        limit = _check_iterations(self.max_iterations if max_iterations is None
+                                  else max_iterations)
         bounds = scipy.optimize.Bounds(np.tile(lspi.lower, N), np.tile(lspi.upper, N))
-        options = {"maxiter": int(limit), "ftol": self.tol, "gtol": self.tol / 10}
+        options = {"maxiter": limit, "ftol": self.tol, "gtol": self.tol / 10}
         controls, success, iterations, messages, status = np.empty_like(u0[0]), [], [], [], []
         for k, (x0, p, q) in enumerate(self._starts):
             def fun(z, x0=x0, p=p, q=q):

@@ -183,13 +183,12 @@ def check_settings(settings: dict) -> None:
     if not isinstance(plan, dict):
         raise ValueError(f"plan: expected a dict of mf_plan_300's options, got {plan!r}")
     # an override replaces the whole dict (settings merge one level deep)
-    missing = sorted({"samples", "points"} - plan.keys())
-    unknown = sorted(plan.keys() - set(PLAN_KEYS))
-    if missing or unknown:
-        raise ValueError(f"plan: {'missing ' + ', '.join(missing) if missing else ''}"
-                         f"{'; ' if missing and unknown else ''}"
-                         f"{'unknown ' + ', '.join(unknown) if unknown else ''} (give the whole "
-                         f"dict, keys {', '.join(PLAN_KEYS)})")
+    problems = [f"{kind} {', '.join(sorted(keys))}" for kind, keys in (
+        ("missing", {"samples", "points"} - plan.keys()), ("unknown", plan.keys() - set(PLAN_KEYS)))
+        if keys]
+    if problems:
+        raise ValueError(f"plan: {'; '.join(problems)} (give the whole dict, keys "
+                         f"{', '.join(PLAN_KEYS)})")
 
 
 def _z_box(settings: dict, factor: float = 1.0):
