@@ -29,7 +29,7 @@ from ocp import quadratic_basis
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import lqr_figures
 from .plants import point_mass
-from .records import capped_runs, mwal_record
+from .records import capped_runs, coverage, mwal_record
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
@@ -154,7 +154,10 @@ def _model_based(settings: dict, input_scale: float) -> dict:
     oracle = ModelBasedOracle(model, quadratic_basis(), demos.start_states, settings["dt"],
                               settings["horizon"], solver=settings["solver"],
                               **settings.get("solver_options", {}).get(settings["solver"], {}))
-    return learn(settings, oracle)
+    out = learn(settings, oracle)
+    # solves that did not converge: MWAL then used their last iterates (as the wrist study)
+    out["metrics"]["solver_failures"] = float(oracle.failures)
+    return out
 
 
 def mb_correct(settings: dict, rng: np.random.Generator) -> dict:
@@ -251,7 +254,8 @@ def _cell(entry: dict | None, key: str) -> str:
     if not entry or key not in entry or entry[key]["mean"] is None:
         return "-"
     m, s = 1e3 * entry[key]["mean"], 1e3 * entry[key]["std"]
-    return f"{m:.3g} ± {s:.2g}" if s > 1e-3 * abs(m) + 1e-12 else f"{m:.3g}"
+    cell = f"{m:.3g} ± {s:.2g}" if s > 1e-3 * abs(m) + 1e-12 else f"{m:.3g}"
+    return cell + coverage(entry, key)
 
 
 def table(summary: dict) -> str:
@@ -271,6 +275,11 @@ def table(summary: dict) -> str:
                      f"{_cell(entry, 'weight_error')} | {pw} | {it:.0f} | "
                      f"{capped_runs(entry)} |")
     lines += ["", "A run at the iteration cap counts with its last iterate, not a fixed point."]
+    failed = {name: entry["solver_failures"]["mean"] for name, entry in methods.items()
+              if (entry.get("solver_failures", {}).get("mean") or 0) > 0}
+    if failed:
+        lines.append("Solves that did not converge (MWAL used their last iterates): " + ", ".join(
+            f"{name} {n:.0f}" for name, n in failed.items()) + ".")
     return "\n".join(lines) + "\n"
 
 

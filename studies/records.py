@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["mwal_record", "edge_runs", "capped_runs", "read_record", "read_trial"]
+__all__ = ["mwal_record", "edge_runs", "capped_runs", "coverage", "read_record", "read_trial"]
 
 TRIAL_KEYS = ("method", "trial", "seed", "metrics", "curves")
 
@@ -123,3 +123,12 @@ def _runs(entry: dict, metric: str, counts: Callable[[float], bool]) -> str:
     """``"k / n"``: ``k`` of the ``n`` runs that recorded ``metric`` count; ``"-"`` for none."""
     values = [v for v in entry.get(metric, {}).get("values", []) if v is not None]
     return f"{sum(1 for v in values if counts(v))} / {len(values)}" if values else "-"
+
+
+def coverage(entry: dict, key: str) -> str:
+    """``" (k of n trials)"`` when only ``k`` of a metric's ``n`` trials gave a finite value
+    (the others recorded NaN, inf or nothing, and are not in its mean); ``""`` otherwise."""
+    metric = entry.get(key, {})
+    n = len(metric.get("values", []))
+    k = metric.get("count", sum(v is not None for v in metric.get("values", [])))
+    return f" ({k} of {n} trials)" if k < n else ""

@@ -133,7 +133,12 @@ def execute_trial(study: str | Study, method: str, trial: int, seed: int, settin
 
 
 def _aggregate(values: list, name: str = "metric"):
-    """Mean, s.d. and values of one metric over trials; a trial without it counts as NaN."""
+    """Mean, s.d. and values of one metric over trials; a trial without it counts as NaN.
+
+    ``count`` is the number of trials whose value is finite (all entries, for a vector):
+    a trial that recorded NaN or inf (stored as ``null``) leaves the mean, and the tables
+    say "k of n" (:func:`studies.records.coverage`) rather than average it away silently.
+    """
     try:
         present = [np.asarray(v, dtype=float) for v in values if v is not None]
     except (TypeError, ValueError):  # ragged lists: no array
@@ -145,14 +150,15 @@ def _aggregate(values: list, name: str = "metric"):
     shape = shapes[0] if shapes else ()
     arr = np.array([np.full(shape, np.nan) if v is None else np.asarray(v, dtype=float)
                     for v in values])
+    count = int(np.isfinite(arr).reshape(len(arr), -1).all(axis=1).sum()) if len(arr) else 0
     if arr.ndim == 1:
         return {"mean": float(np.nanmean(arr)) if np.isfinite(arr).any() else None,
                 "std": float(np.nanstd(arr)) if np.isfinite(arr).any() else None,
-                "values": values}
+                "count": count, "values": values}
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a column without finite values: NaN
         return {"mean": np.nanmean(arr, axis=0).tolist(), "std": np.nanstd(arr, axis=0).tolist(),
-                "values": values}
+                "count": count, "values": values}
 
 
 def summarise(study_name: str, seed: int, trials: int, settings: dict,

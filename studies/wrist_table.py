@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from mfal.mwal import BOUNDARY
 
-from .records import capped_runs, edge_runs
+from .records import capped_runs, coverage, edge_runs
 
 __all__ = ["PAPER", "table"]
 
@@ -17,11 +17,13 @@ PAPER = {"weight_error": {"mb_correct": "0.002", "mb_incorrect": "0.452",
                           "mf": "-0.030 ± 0.000"}}
 
 
-def _fmt(entry: dict, key: str, digits: int = 3) -> str:
+def _fmt(entry: dict, key: str, digits: int = 3, counted: bool = True) -> str:
+    """``mean ± s.d.``, with "(k of n trials)" when some trials gave no finite value
+    (``counted=False`` where the caller says so itself)."""
     if key not in entry or entry[key]["mean"] is None:
         return "-"
     m, s = entry[key]["mean"], entry[key]["std"]
-    return f"{m:.{digits}f} ± {s:.{digits}f}"
+    return f"{m:.{digits}f} ± {s:.{digits}f}" + (coverage(entry, key) if counted else "")
 
 
 def _mf_basis_note(summary: dict) -> str:
@@ -67,7 +69,8 @@ def _oracle_lines(methods: dict, order: list) -> list[str]:
             if len(values) - n - failed > 0:
                 notes.append(f"{len(values) - n - failed} ran before the check")
             counted = f" (over {n} of {len(values)} trials: {'; '.join(notes)})" if notes else ""
-            rows.append(f"- {m}: {_fmt(entry, 'value_error_true_weights')}{counted}; "
+            error = _fmt(entry, 'value_error_true_weights', counted=False)
+            rows.append(f"- {m}: {error}{counted}; "
                         f"signed means v(w*) − expert {vec(entry, 'value_error_features')} = "
                         f"{'plan' if m == 'mf_plan' else 'LSTDf'} − rollout "
                         f"{vec(entry, 'evaluation_error')} + rollout − expert "

@@ -7,6 +7,7 @@ with numpy's or Python's own errors instead of naming the file.
 
 import json
 
+import numpy as np
 import pytest
 
 from studies.records import read_trial
@@ -145,3 +146,25 @@ def test_a_trial_whose_metrics_are_null_resumes_and_counts_as_nan(tmp_path):
     summary = run(tmp_path)
     assert summary["methods"]["a"]["x"]["values"][1] is None
     assert summary["methods"]["a"]["weights"]["mean"] == [0.5, 0.5]
+
+
+def test_a_nan_metric_is_counted_and_the_tables_say_k_of_n():
+    """A reviewer's case: costs (-0.5, NaN, -0.7) averaged to -0.6 with nothing saying one
+    trial failed.  The aggregate now counts the finite trials and both tables show it."""
+    from studies import lqr, wrist_table
+    from studies.records import coverage
+    from studies.runner import _aggregate, _jsonable
+
+    values = _jsonable([-0.5, float("nan"), -0.7])
+    entry = {"cost_human": _aggregate(values), "weights": _aggregate(
+        _jsonable([[0.5, 0.5], [np.nan, 0.5], [0.3, 0.7]]))}
+    assert entry["cost_human"]["mean"] == pytest.approx(-0.6)
+    assert entry["cost_human"]["count"] == 2 and entry["weights"]["count"] == 2
+    assert coverage(entry, "cost_human") == " (2 of 3 trials)"
+    assert wrist_table._fmt(entry, "cost_human") == "-0.600 ± 0.100 (2 of 3 trials)"
+    assert lqr._cell(entry, "cost_human") == "-600 ± 1e+02 (2 of 3 trials)"
+    complete = {"x": _aggregate([1.0, 2.0])}
+    assert complete["x"]["count"] == 2 and coverage(complete, "x") == ""
+    # summaries written before the count existed: the nulls still show
+    assert coverage({"x": {"mean": 1.0, "std": 0.0, "values": [1.0, None]}}, "x") \
+        == " (1 of 2 trials)"
