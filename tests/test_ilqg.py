@@ -81,8 +81,9 @@ def test_hitting_reaches_dms_cost_within_bounds(make_plant, options, starts):
         problem = _hitting(plant, q0)
         ilqg, dms = solve_ilqg(problem, **options), solve_dms(problem)
         assert ilqg.success, (np.rad2deg(q0), ilqg.message)
-        # the same optimum: costs within 4e-10 and joint angles within 2e-5 rad measured
-        # (MACCEPA's motor velocity differs by up to 0.017 along a direction the cost barely sees)
+        # the same optimum: costs within 4e-10 and joint angles within 2e-5 rad measured, the
+        # bounds below with margin for other CPUs (MACCEPA's motor velocity differs by up to
+        # 0.017 along a direction the cost barely sees)
         assert abs(ilqg.cost - dms.cost) <= 1e-8 * abs(dms.cost), (np.rad2deg(q0), ilqg.cost,
                                                                     dms.cost)
         assert np.abs(ilqg.x[:, 0] - dms.x[:, 0]).max() < 1e-4

@@ -1,6 +1,7 @@
 """Regression tests of review 3 (findings 1-8 of the review of the numerical core), one
 section per finding: each test failed on the code before its fix."""
 
+import ast
 import os
 import shutil
 import subprocess
@@ -59,7 +60,7 @@ def test_dms_from_two_threads_gives_the_sequential_costs():
                          cwd=ROOT, env=env, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     lines = run.stdout.strip().splitlines()
-    sequential, threaded = eval(lines[-2]), eval(lines[-1])  # reprs of float lists
+    sequential, threaded = ast.literal_eval(lines[-2]), ast.literal_eval(lines[-1])
     assert len(threaded) == 8 and all(np.isfinite(sequential))
     assert sequential[1] < -0.4  # the hit from 0 deg is a real solution (cost -0.49)
     for costs in threaded:

@@ -11,11 +11,12 @@ from studies.wrist import SETTINGS, basis_from, demonstrations, oracle_check, wr
 
 
 # measured at seed 1: mf 0.062 from w*, plans within 0.8 % (wrist) and 0.2 % (MACCEPA) of
-# exact transfer's cost; over seeds 0-7 the weight error reaches 0.288 and the gaps 1.6 %
-# and 3.1 %; mf_laplacian after 4 MWAL iterations 2.5 % and 0.9 %; mf_plan 0.017 from w*, within
-# 0.003 % and 0.03 %
+# exact transfer's cost; mf_laplacian after 4 MWAL iterations 2.5 % and 0.9 %; mf_plan 0.017
+# from w*, within 0.003 % and 0.03 %.  The bounds sit above the worst of the 50-trial study
+# (mf 0.19, mf_plan 0.042), since another CPU's rounding can send MWAL down another path;
+# mf_laplacian's 4 iterations are not a converged run, so only its transfer is bounded
 @pytest.mark.parametrize("method, iterations, max_error, cost_gap", [
-    ("mf", 150, 0.35, 0.03), ("mf_plan", 150, 0.1, 0.03), ("mf_laplacian", 4, None, 0.05)])
+    ("mf", 150, 0.2, 0.03), ("mf_plan", 150, 0.05, 0.03), ("mf_laplacian", 4, None, 0.05)])
 def test_model_free_methods_learn_and_transfer(tmp_path, method, iterations, max_error,
                                                cost_gap):
     summary = run_study("wrist", methods=["exact", method], trials=1, seed=1, out=tmp_path,
