@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 import ocp
 from models.plant import Plant
@@ -107,8 +108,8 @@ class ModelBasedOracle:
     total_iterations : int
     """
 
-    def __init__(self, plant: Plant, basis: CostBasis, start_states, dt: float, horizon: int,
-                 *, integrator: str = "rk4", substeps: int = 1, solver="ilqg",
+    def __init__(self, plant: Plant, basis: CostBasis, start_states: ArrayLike, dt: float,
+                 horizon: int, *, integrator: str = "rk4", substeps: int = 1, solver="ilqg",
                  rollouts: int = 1, process_noise=0.0, seed: int = 0,
                  warm_start: bool = True, **solver_options):
         starts = np.atleast_2d(np.asarray(start_states, dtype=float))
@@ -125,7 +126,7 @@ class ModelBasedOracle:
         self.total_iterations = 0
         self.calls = 0
 
-    def plan(self, weights) -> list[OCPResult]:
+    def plan(self, weights: ArrayLike) -> list[OCPResult]:
         """Optimal plans for ``weights`` from every start state."""
         for i, base in enumerate(self.problems):
             problem = base.replace(weights=weights)
@@ -137,7 +138,10 @@ class ModelBasedOracle:
         self.calls += 1
         return self.plans
 
-    def __call__(self, weights) -> np.ndarray:
+    def __call__(self, weights: ArrayLike) -> np.ndarray:
+        """The value vector ``v`` (size,) for ``weights``: the mean over the start states of
+        the cost features of each plan, the mean over ``rollouts`` noisy rollouts of its
+        feedback policy when there is process noise (Algorithm 1's Monte Carlo step)."""
         plans = self.plan(weights)
         noisy = np.any(np.asarray(self.process_noise) != 0)
         values = []

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ocp.features import CostBasis
 
@@ -120,8 +121,10 @@ class ModelFreeOracle:
     """
 
     def __init__(self, transitions: Transitions, cost_basis: CostBasis, value_basis: ValueBasis,
-                 start_states, horizon: int, control_bounds, *, ridge: float | None = None,
-                 candidates=11, refine: int = 2, support_radius: float | None = None,
+                 start_states: ArrayLike, horizon: int,
+                 control_bounds: tuple[ArrayLike, ArrayLike], *, ridge: float | None = None,
+                 candidates: int | ArrayLike = 11, refine: int = 2,
+                 support_radius: float | None = None,
                  cross_fit: bool = False, clip_values: bool | None = None,
                  evaluation_ridge: float | None = None, evaluation: str = "lstd",
                  plan_leverage_weight: float = 0.0, plan_warm_iterations: int | None = None,
@@ -193,7 +196,7 @@ class ModelFreeOracle:
 
     condition_number = property(lambda self: self.lspi.condition_number)
 
-    def __call__(self, weights) -> np.ndarray:
+    def __call__(self, weights: ArrayLike) -> np.ndarray:
         """The value vector ``v`` (size,) of the greedy policy for ``weights``.
 
         ``weights`` must be non-negative numbers, not all zero (MWAL's simplex; the scale

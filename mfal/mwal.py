@@ -24,8 +24,10 @@ sign flips are the cheapest reliable curvature signal an oracle gives.  Near
 the solution the steps shrink geometrically, so the iterate converges instead
 of cycling, and ``tol`` on the weight change is a meaningful stop.
 
-``step_rule="mwal"`` is the printed rule, ``w_i <- w_i beta^(alpha (ve_i - v_i)/range_i)``
-with ``beta = 1 / (1 + sqrt(2 ln n / L))`` (Syed & Schapire 2008); its output
+``step_rule="mwal"`` is the printed rule, ``w_i <- w_i beta^(alpha g_i)`` with
+``g = d / max(1, |d|_inf)``, ``d_i = (v_i - ve_i) / range_i`` (the sign of notes.md's
+erratum, and the paper's ``[-1, 1]`` bound on the scaled gap) and
+``beta = 1 / (1 + sqrt(2 ln n / L))`` (Syed & Schapire 2008); its output
 is the average of the iterates (MWAL's mixed policy) when ``average=True``.
 """
 
@@ -36,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .demonstrations import check_flag, check_numbers, check_real, check_whole
 
@@ -111,11 +114,12 @@ def simplex_weights(weights, n: int, *, name: str = "weights",
     return w / w.sum()
 
 
-def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 200,
+def mwal(oracle: Oracle, expert_values: ArrayLike, *, ranges: ArrayLike | None = None,
+         max_iterations: int = 200,
          tol: float = 1e-6, step_rule: str = "adaptive", eta: float = 0.5,
          grow: float = 1.5, shrink: float = 0.5, eta_max: float = 30.0,
-         alpha: float = 1.0, average: bool = False, initial_weights=None,
-         true_weights=None, callback: Callable | None = None,
+         alpha: float = 1.0, average: bool = False, initial_weights: ArrayLike | None = None,
+         true_weights: ArrayLike | None = None, callback: Callable | None = None,
          cycle_tol: float | None = None, cycle_window: int = 10,
          max_log_step: float | None = None) -> MWALResult:
     """Learn cost weights whose optimal policy matches the expert's feature values.
@@ -153,7 +157,8 @@ def mwal(oracle: Oracle, expert_values, *, ranges=None, max_iterations: int = 20
         large ``eta_max`` grow the steps along directions where ``v`` barely moves with
         ``w`` without overshooting elsewhere.  Default: off.  On the README's
         pendulum with the true model, ``eta_max=1e4, max_log_step=1.0`` needs 382 / 80 /
-        44 / 26 iterations where the default needs 1353 / 385 / 48 / 54 (true weights
+        44 / 26 iterations where the default needs 1353 / 385 / 48 / 54 (run with
+        ``max_iterations`` 2000 rather than the default cap of 200; true weights
         (0.6, 0.02, 0.38), (0.5, 0.03, 0.47), (0.3, 0.1, 0.6), (0.2, 0.05, 0.75)), while
         ``eta_max=3000`` alone jumps to the vertex ``(1, 0, 0)`` at the first two.  In the
         wrist study's model-free runs the clip does not bind (``eta_max=1e4`` alone gives

@@ -210,11 +210,9 @@ def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
         ``hessian`` ("gauss-newton" or "exact"), ``second_order`` (False; the
         MACCEPA hitting task needs True or "rhs", "rhs" is faster), ``box_iterations``,
         ``box_line_search``, ``expand`` (not ``compile``), ``node_shift`` (True),
-        ``compile`` (default: True when ``gcc`` is on the PATH; C code
-        cached on disk; solves 7-10x faster than the SX ones on the hitting tasks, a
-        cold build of 0.7-1.8 s against 0.2-0.7 s for flattening the SX graph, 0.02-0.08 s
-        from the disk cache; ``benchmarks/results/ilqg.md`` (a), (f); False: CasADi's SX virtual
-        machine), ``cache_dir``.
+        ``compile`` (default: True when ``gcc`` is on the PATH, C code cached on disk;
+        its build times and speed-ups are in ``build_ilqg``'s docstring; False: CasADi's
+        SX virtual machine), ``cache_dir``.
 
     The compiled functions of each problem structure (plant, basis, dt, horizon, build
     options) stay loaded for the life of the process, as DMS's solvers do per thread:

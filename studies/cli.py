@@ -50,7 +50,8 @@ def _check_start(name: str, q0_deg: float) -> None:
         raise ValueError(f"--q0: {q0_deg:g} deg is outside [-{limit:g}, {limit:g}] deg ({why})")
 
 
-def cmd_solve(args) -> int:
+def cmd_solve(args: argparse.Namespace) -> int:
+    """``mfal solve``: one OCP on a plant by ILQG or DMS; prints the result, 0 on success."""
     from mfal.model_based import get_solver
 
     default_w = POINT_MASS_WEIGHTS if args.plant == "point-mass" else HITTING_WEIGHTS
@@ -131,7 +132,8 @@ def _run_failure_code(exc: Exception) -> int:
     return 2 if isinstance(exc, ValueError) else 1
 
 
-def cmd_study(args) -> int:
+def cmd_study(args: argparse.Namespace) -> int:
+    """``mfal study``: run (or resume) a registered study; 0 when every trial finished."""
     from .runner import TrialsFailed, get_study, run_study
 
     settings = {}
@@ -168,7 +170,8 @@ def cmd_study(args) -> int:
     return 0
 
 
-def cmd_reproduce(args) -> int:
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``mfal reproduce``: the paper's studies and figures into one folder."""
     from .reproduce import reproduce
     from .runner import TrialsFailed
 
@@ -184,6 +187,7 @@ def cmd_reproduce(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``mfal`` argument parser: ``solve``, ``study`` and ``reproduce``."""
     p = argparse.ArgumentParser(prog="mfal", description=__doc__.replace("``", ""))
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -231,7 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mfal`` command; returns the exit code."""
     args = build_parser().parse_args(argv)
     return args.func(args)
 

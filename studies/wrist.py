@@ -111,8 +111,9 @@ SETTINGS = {
     # from w = 1/3 the plans trade accuracy for speed (as the optimum does), and MWAL ran to
     # (1, 0, 0) in 3 of 4 trials.  Warm calls (from the last call's plan) take at most 10
     # L-BFGS-B iterations per start: 20 trials at w*, weight error 0.0170 against 0.0174 with
-    # every call to convergence, 39 MWAL iterations against 39.5, 2376 L-BFGS-B iterations per
-    # run against 8779 (budget 5: 0.0166 but 70 MWAL iterations; 20: 0.0172, 4845)
+    # every call to convergence, 39 MWAL iterations against 40, 2376 L-BFGS-B iterations per
+    # run against 8779 (budget 5: 0.0166 but 70 MWAL iterations; 20: 0.0172, 4844; medians,
+    # benchmarks/results/wrist_plan_budget.md)
     "model_free_plan": {"evaluation": "plan", "evaluation_ridge": 1e-5,
                         "plan_warm_iterations": 10, "mwal": {"max_log_step": 1.0}},
     # the paper's basis; a refinement round costs 10x per call for no accuracy
