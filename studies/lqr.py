@@ -185,13 +185,11 @@ def check_settings(settings: dict) -> None:
     plan = settings.get("plan")
     if not isinstance(plan, dict):
         raise ValueError(f"plan: expected a dict of mf_plan_300's options, got {plan!r}")
-    # an override replaces the whole dict (settings merge one level deep)
     problems = [f"{kind} {', '.join(sorted(keys))}" for kind, keys in (
         ("missing", {"samples", "points"} - plan.keys()), ("unknown", plan.keys() - set(PLAN_KEYS)))
         if keys]
     if problems:
-        raise ValueError(f"plan: {'; '.join(problems)} (give the whole dict, keys "
-                         f"{', '.join(PLAN_KEYS)})")
+        raise ValueError(f"plan: {'; '.join(problems)} (its keys: {', '.join(PLAN_KEYS)})")
 
 
 def _z_box(settings: dict, factor: float = 1.0):

@@ -175,6 +175,46 @@ def summarise(study_name: str, seed: int, trials: int, settings: dict,
                       "methods": methods})
 
 
+def merge_settings(defaults: dict, overrides: dict | None) -> dict:
+    """A study's settings with ``overrides`` merged in, dict by dict.
+
+    A nested dict is merged key by key (``{"model_free": {"ridge": 1e-3}}`` keeps the
+    other ``model_free`` options), except where the override names another ``basis`` than
+    the default's: its options belong to that basis, so it replaces the dict.  Top-level
+    keys the study does not have are refused (a misspelt key would otherwise run the
+    defaults), and so are non-finite numbers, which JSON would store as ``null``.
+    """
+    if overrides is None:
+        overrides = {}
+    if not isinstance(overrides, dict):
+        raise ValueError(f"settings: expected a dict of overrides, got {overrides!r}")
+    unknown = sorted(map(str, set(overrides) - set(defaults)))
+    if unknown and defaults:
+        raise ValueError(f"settings: unknown key(s) {unknown}; the study's: {sorted(defaults)}")
+    # true_weights has its own check in run_study, which quotes the weights as given
+    _check_finite_settings({k: v for k, v in overrides.items() if k != "true_weights"}, "")
+
+    def merge(default, override):
+        if not (isinstance(default, dict) and isinstance(override, dict)) or (
+                override.get("basis", default.get("basis")) != default.get("basis")):
+            return override
+        return {**default, **{k: merge(default.get(k), v) for k, v in override.items()}}
+
+    return {**defaults, **{k: merge(defaults.get(k), v) for k, v in overrides.items()}}
+
+
+def _check_finite_settings(value, name: str) -> None:
+    """Refuse NaN and inf anywhere in a settings override, naming the key."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite_settings(v, f"{name}.{k}" if name else str(k))
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_finite_settings(v, f"{name}[{i}]")
+    elif isinstance(value, (float, np.floating)) and not np.isfinite(value):
+        raise ValueError(f"{name}: must be finite, got {value}")
+
+
 def _client(scheduler: str):
     try:
         from distributed import Client
@@ -279,7 +319,7 @@ def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int =
     # checked before study.json is written: a bad seed is no failed trial to rerun
     seed = check_count("seed", seed, 0)
     jobs = (os.cpu_count() or 1) if jobs is None else check_count("jobs", jobs, 1)
-    merged = {**spec.settings, **(settings or {})}
+    merged = merge_settings(spec.settings, settings)
     unrounded = None
     if "true_weights" in merged:  # checked before JSON turns inf into null
         from mfal.mwal import simplex_weights
@@ -310,6 +350,9 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
         older = {**identity, "settings": {**cfg, "true_weights": unrounded}}
         if unrounded is not None and stored == older:
             cfg = stored["settings"]
+        elif stored != identity and not any((out / "trials").glob("*/*.json")):
+            # no finished trial to protect (e.g. every trial of bad settings failed)
+            write_json(ident_path, identity)
         elif stored != identity:
             raise ValueError(f"out: {out} holds a study with other settings or seed "
                              f"({_differences(stored, identity)}); choose another --out or "

@@ -143,10 +143,10 @@ def check_settings(settings: dict) -> None:
         raise ValueError(f"auxiliary.design: must be one of {', '.join(DESIGNS)}, "
                          f"got {design(settings)!r}")
     plan = settings.get("model_free_plan")
-    # an override replaces the whole dict: without evaluation "plan", mf_plan would be mf
+    # without evaluation "plan", mf_plan would be mf
     if not isinstance(plan, dict) or plan.get("evaluation") != "plan":
-        raise ValueError(f"model_free_plan: expected a dict with evaluation 'plan' (an "
-                         f"override replaces the whole dict), got {plan!r}")
+        raise ValueError(f"model_free_plan: expected a dict with evaluation 'plan', "
+                         f"got {plan!r}")
 
 
 @functools.lru_cache(maxsize=4)

@@ -137,3 +137,22 @@ def test_a_failed_trial_keeps_the_others_and_a_rerun_retries_it(tmp_path, jobs):
     with pytest.raises(TrialsFailed, match="1 of 1 trials failed"):   # only trial 2 reruns
         run_study(FLAKY, trials=5, out=tmp_path, jobs=jobs, settings=settings, progress=False)
     assert all(p.stat().st_mtime_ns == m for p, m in stamps.items())
+
+
+def test_a_folder_whose_every_trial_failed_takes_new_settings(tmp_path):
+    """A reviewer's case: horizon 0 failed every trial, and the folder then refused the
+    corrected settings although it held nothing to resume."""
+    with pytest.raises(TrialsFailed, match="0 finished trials"):
+        run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False,
+                  settings={"fail_draws": [round(_first_draw(0), 12)]})
+    summary = run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False)
+    assert summary["settings"]["fail_draws"] == [] and len(summary["methods"]["a"]
+                                                         ["weight_error"]["values"]) == 1
+    # once a trial finished, other settings are refused as before
+    with pytest.raises(ValueError, match="other settings or seed"):
+        run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False,
+                  settings={"fail_draws": [0.5]})
+
+
+def _first_draw(seed):
+    return float(np.random.default_rng(trial_seed(seed, 0)).random())

@@ -61,7 +61,7 @@ def test_bad_sensor_settings_are_refused_before_anything_is_written(tmp_path):
              ({"sensor": {"mixing": [[1, 0], [0, 1]]}}, r"sensor.mixing: expected shape \(3, 2\)"),
              ({"sensor": {"noise_std": [0.1, -0.1, 0]}}, "sensor.noise_std: must be non-negative"),
              ({"sensor": {"mixing": [[1, 0], [0, 1], [float("nan"), 0]]}},
-              "sensor.mixing: expected finite shares"))
+              r"sensor.mixing\[2\]\[0\]: must be finite, got nan"))
     for bad, message in cases:
         with pytest.raises(ValueError, match=message):
             run_study("sensors", methods=["u1"], trials=1, out=tmp_path / "s", jobs=1,

@@ -206,3 +206,36 @@ def test_report_tables_sit_under_their_section(tmp_path):
 
     text = write_report(tmp_path, [("wrist study", "# Wrist study\n\n| a |\n", [])]).read_text()
     assert "## wrist study\n\n### Wrist study\n" in text and "\n# Wrist" not in text
+
+
+def test_a_partial_override_keeps_the_dicts_other_defaults():
+    """A reviewer's cases: {"model_free": {"ridge": 1e-3}} fell back to the Laplacian basis
+    (KeyError 'n_eigenvectors' in every trial), {"mwal": {"max_iterations": 3}} dropped the
+    LQR study's ranges (KeyError 'ranges')."""
+    from studies import lqr, wrist
+    from studies.runner import merge_settings
+
+    s = merge_settings(wrist.SETTINGS, {"model_free": {"ridge": 1e-3},
+                                        "model_free_plan": {"mwal": {"max_log_step": 0.5}}})
+    assert s["model_free"] == {**wrist.SETTINGS["model_free"], "ridge": 1e-3}
+    assert s["model_free_plan"] == {**wrist.SETTINGS["model_free_plan"],
+                                    "mwal": {"max_log_step": 0.5}}
+    assert s["mwal"] == wrist.SETTINGS["mwal"] and wrist.SETTINGS["model_free"]["ridge"] == 1e-2
+    s = merge_settings(lqr.SETTINGS, {"mwal": {"max_iterations": 3}})
+    assert s["mwal"] == {**lqr.SETTINGS["mwal"], "max_iterations": 3}
+    # another basis brings its own options: the dict is replaced, not merged
+    other = {"basis": "laplacian", "n_eigenvectors": 20}
+    assert merge_settings(wrist.SETTINGS, {"model_free": other})["model_free"] == other
+    with pytest.raises(ValueError, match=r"settings: unknown key\(s\) \['horizn'\]"):
+        merge_settings(lqr.SETTINGS, {"horizn": 3})
+    with pytest.raises(ValueError, match=r"mwal.tol: must be finite, got inf"):
+        merge_settings(lqr.SETTINGS, {"mwal": {"tol": float("inf")}})
+
+
+def test_a_partial_override_runs(tmp_path):
+    from studies import lqr
+
+    summary = run_study("lqr", methods=["mb_correct"], trials=1, jobs=1, out=tmp_path,
+                        progress=False, settings={"mwal": {"max_iterations": 3}})
+    assert summary["methods"]["mb_correct"]["iterations"]["mean"] <= 3
+    assert summary["settings"]["mwal"]["ranges"] == lqr.SETTINGS["mwal"]["ranges"]

@@ -69,11 +69,13 @@ def test_study_default_basis_is_the_grid_and_the_laplacian_stays_available():
                              "design": "sobbol"}}, "auxiliary.design: must be one of"),
     ("wrist", {"auxiliary": None}, "auxiliary: expected a dict"),
     ("lqr", {"design": "grid"}, "design: must be one of"),
-    # settings merge one level deep: a partial dict would drop the method's own keys
-    ("wrist", {"model_free_plan": {"evaluation_ridge": 1e-4}},
+    # settings merge dict by dict, so only a plan that does not plan, or an unknown key,
+    # is left to refuse
+    ("wrist", {"model_free_plan": {"evaluation": "lstd"}},
      "model_free_plan: expected a dict with evaluation 'plan'"),
-    ("lqr", {"plan": {"evaluation_ridge": 1e-7}}, "plan: missing points, samples"),
     ("lqr", {"plan": {"samples": 300, "points": 6, "ridg": 1.0}}, "plan: unknown ridg"),
+    ("lqr", {"horizn": 3}, r"settings: unknown key\(s\) \['horizn'\]"),
+    ("lqr", {"dt": float("nan")}, "dt: must be finite, got nan"),
     ("lqr", {"plan": None}, "plan: expected a dict")])
 def test_an_unknown_design_is_refused_before_anything_is_written(tmp_path, study, bad, message):
     with pytest.raises(ValueError, match=message):
