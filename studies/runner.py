@@ -194,13 +194,35 @@ def merge_settings(defaults: dict, overrides: dict | None) -> dict:
     # true_weights has its own check in run_study, which quotes the weights as given
     _check_finite_settings({k: v for k, v in overrides.items() if k != "true_weights"}, "")
 
-    def merge(default, override):
+    def merge(default, override, name):
+        _check_kind(default, override, name)
         if not (isinstance(default, dict) and isinstance(override, dict)) or (
                 override.get("basis", default.get("basis")) != default.get("basis")):
             return override
-        return {**default, **{k: merge(default.get(k), v) for k, v in override.items()}}
+        return {**default, **{k: merge(default.get(k), v, f"{name}.{k}")
+                              for k, v in override.items()}}
 
-    return {**defaults, **{k: merge(defaults.get(k), v) for k, v in overrides.items()}}
+    return {**defaults, **{k: merge(defaults.get(k), v, str(k)) for k, v in overrides.items()}}
+
+
+def _kind(value) -> str | None:
+    if isinstance(value, (bool, np.bool_)):
+        return "true or false"
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return "a number"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    return {str: "a string", dict: "a dict"}.get(type(value))
+
+
+def _check_kind(default, override, name: str) -> None:
+    """Refuse an override of another kind than the default (a string for a number, a
+    number for a list), which would fail inside every trial with numpy's message."""
+    want = _kind(default)
+    if want is not None and override is not None and _kind(override) != want and not (
+            want == "a list" and isinstance(override, np.ndarray)):
+        raise ValueError(f"{name}: expected {want} (the default is {default!r}), got "
+                         f"{override!r}")
 
 
 def _check_finite_settings(value, name: str) -> None:

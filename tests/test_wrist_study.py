@@ -76,6 +76,10 @@ def test_study_default_basis_is_the_grid_and_the_laplacian_stays_available():
     ("lqr", {"plan": {"samples": 300, "points": 6, "ridg": 1.0}}, "plan: unknown ridg"),
     ("lqr", {"horizn": 3}, r"settings: unknown key\(s\) \['horizn'\]"),
     ("lqr", {"dt": float("nan")}, "dt: must be finite, got nan"),
+    # a string for a number, or for a list, failed inside every trial with numpy's message
+    ("wrist", {"target_deg": "18"}, r"target_deg: expected a number \(the default is"),
+    ("wrist", {"starts_deg": "0"}, r"starts_deg: expected a list \(the default is"),
+    ("wrist", {"mwal": {"tol": [1e-6]}}, r"mwal.tol: expected a number"),
     ("lqr", {"plan": None}, "plan: expected a dict")])
 def test_an_unknown_design_is_refused_before_anything_is_written(tmp_path, study, bad, message):
     with pytest.raises(ValueError, match=message):
