@@ -15,7 +15,7 @@ errs as much as LSTDf does, and the difference means nothing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -57,7 +57,7 @@ class EvaluationCheck:
     path: np.ndarray
     difference: np.ndarray
     path_leverage: float
-    paths: PredictedPaths
+    paths: PredictedPaths = field(repr=False)  # arrays of every path: not in the repr
 
 
 def evaluation_check(oracle: ModelFreeOracle, weights, *,

@@ -19,6 +19,7 @@ from models.plant import Plant
 from ocp.features import CostBasis
 from ocp.problem import OCP, OCPResult
 
+from .bases import _check_rows
 from .demonstrations import Demonstrations, check_whole
 
 __all__ = ["ModelBasedOracle", "expert_demonstrations", "policy_rollouts", "get_solver"]
@@ -112,9 +113,10 @@ class ModelBasedOracle:
                  horizon: int, *, integrator: str = "rk4", substeps: int = 1, solver="ilqg",
                  rollouts: int = 1, process_noise=0.0, seed: int = 0,
                  warm_start: bool = True, **solver_options):
-        starts = np.atleast_2d(np.asarray(start_states, dtype=float))
+        starts = _check_rows("start_states", start_states, plant.nx)  # as ModelFreeOracle
         self.problems = [OCP(plant, basis, np.ones(basis.size) / basis.size, x0, dt, horizon,
                              integrator, substeps) for x0 in starts]
+        self.cost_basis = basis
         self.solve = get_solver(solver)
         self.solver_options = solver_options
         self.rollouts = check_whole("rollouts", rollouts, 1)
@@ -177,7 +179,7 @@ def expert_demonstrations(plant: Plant, basis: CostBasis, weights, start_states:
         raise ValueError(f"sensor_noise: must be a non-negative finite std, got {sensor_noise!r}")
     solve = get_solver(solver)
     X, U = [], []
-    for x0 in np.atleast_2d(np.asarray(start_states, dtype=float)):
+    for x0 in _check_rows("start_states", start_states, plant.nx):
         result = solve(OCP(plant, basis, weights, x0, dt, horizon, integrator),
                        **solver_options)
         if not result.success:

@@ -12,7 +12,7 @@ nothing on the model-free side imports it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -55,8 +55,9 @@ class PolicyCheck:
     rolled_out: np.ndarray
     evaluation_error: np.ndarray
     policy_gap: np.ndarray | None
-    states: np.ndarray
-    controls: np.ndarray
+    # the trajectories stay out of the repr, which shows the feature vectors only
+    states: np.ndarray = field(repr=False)
+    controls: np.ndarray = field(repr=False)
 
 
 def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,

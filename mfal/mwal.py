@@ -191,7 +191,14 @@ def mwal(oracle: Oracle, expert_values: ArrayLike, *, ranges: ArrayLike | None =
     if not np.all(np.isfinite(ve)):
         raise ValueError("expert_values: contains NaN or inf")
     ranges = np.ones(n) if ranges is None else check_numbers("ranges", ranges).ravel()
-    if ranges.size != n or not np.all(np.isfinite(ranges) & (ranges > 0)):
+    basis = getattr(oracle, "cost_basis", None)  # the model-free oracle knows its features
+    if isinstance(getattr(basis, "size", None), int) and basis.size != n:
+        raise ValueError(f"expert_values: {n} values, but the oracle's cost basis has "
+                         f"{basis.size} features")
+    if ranges.size != n:
+        raise ValueError(f"expert_values and ranges: {n} expert values but {ranges.size} "
+                         f"ranges; both need one entry per cost feature")
+    if not np.all(np.isfinite(ranges) & (ranges > 0)):
         raise ValueError(f"ranges: need {n} positive finite scales, got {ranges}")
     eta = check_real("eta", eta, positive=True)
     eta_max = check_real("eta_max", eta_max, positive=True)

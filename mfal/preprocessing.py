@@ -177,6 +177,9 @@ def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T
     last sample kept) is extrapolated from the last sample with its acceleration.
     """
     steps = _steps(dt, T)
+    if target is not None and (isinstance(target, (bool, np.bool_)) or not isinstance(
+            target, (int, float, np.integer, np.floating)) or not np.isfinite(target)):
+        raise ValueError(f"target: must be a finite angle [rad] or None, got {target!r}")
     rec = recording.select(channels)
     try:
         q, qd, emg = smoothed_signals(rec, smoothing)

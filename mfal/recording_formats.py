@@ -134,7 +134,8 @@ def _read_npz(path: Path) -> dict:
     with f:
         stored = {k: _npz_array(path, f, k) for k in f.files}
     for name in ("time", "angle", "emg"):
-        if name in stored and stored[name].dtype.kind not in "biuf":  # text, complex, ...
+        # text, complex, ...; and booleans, which are no measurement
+        if name in stored and stored[name].dtype.kind not in "iuf":
             raise ValueError(f"{path}: {name}: expected real numbers, got dtype "
                              f"{stored[name].dtype}")
     missing = [k for k in _ARRAYS if k not in stored]

@@ -116,7 +116,12 @@ class Recording:
         """The same trial with only ``channels`` (in that order), or all when ``None``."""
         if channels is None:
             return self
+        if isinstance(channels, str):  # tuple("u1") would be ("u", "1")
+            raise ValueError(f"channels: expected a list of channel names, got the string "
+                             f"{channels!r} (give [{channels!r}])")
         channels = tuple(channels)
+        if not all(isinstance(c, str) for c in channels):
+            raise ValueError(f"channels: expected channel names (strings), got {list(channels)}")
         missing = [c for c in channels if c not in self.channels]
         if missing:
             raise ValueError(f"{self.source}: channels: missing {missing}; "
@@ -211,6 +216,11 @@ def load_recording(path, channels: Sequence[str] | None = None,
 
 
 def _check_arguments(expected_rate, min_duration) -> None:
+    for name, value in (("expected_rate", expected_rate), ("min_duration", min_duration)):
+        if value is not None and (isinstance(value, (bool, np.bool_))
+                                  or not isinstance(value, (int, float, np.integer, np.floating))):
+            raise ValueError(f"{name}: must be a number [{'Hz' if name[0] == 'e' else 's'}], "
+                             f"got {value!r}")
     if expected_rate is not None and not (np.isfinite(expected_rate) and expected_rate > 0):
         raise ValueError(f"expected_rate: must be positive and finite, got {expected_rate}")
     if min_duration is not None and not (np.isfinite(min_duration) and min_duration >= 0):

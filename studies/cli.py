@@ -63,7 +63,10 @@ def cmd_solve(args: argparse.Namespace) -> int:
         problem = _plant_problem(args.plant, args.weights or default_w, args.q0, args.dt,
                                  args.horizon)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        # the OCP names its field "weights"; the user typed --weights
+        message = str(exc)
+        print(f"error: {'--' if message.startswith('weights:') else ''}{message}",
+              file=sys.stderr)
         return 2
     from .plants import MACCEPA_ILQG_OPTIONS
 

@@ -29,7 +29,7 @@ from ocp import quadratic_basis
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import lqr_figures
 from .plants import point_mass
-from .records import capped_runs, coverage, mwal_record
+from .records import capped_runs, coverage, mwal_record, trials_text
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "riccati_values", "learn"]
@@ -259,7 +259,7 @@ def _cell(entry: dict | None, key: str) -> str:
 def table(summary: dict) -> str:
     """Table I layout (values x 1e-3), ours beside the paper's."""
     methods = summary["methods"]
-    lines = [f"# LQR study (Table I), {summary['trials']} trials, seed {summary['seed']}, "
+    lines = [f"# LQR study (Table I), {trials_text(summary['trials'])}, seed {summary['seed']}, "
              f"true weights {summary['true_weights']}", "",
              "Values are (mean ± s.d. over trials, population s.d.) x 1e-3; the paper's "
              "beside them; model-based methods are one seed-independent run.", "",

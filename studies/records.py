@@ -9,7 +9,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["mwal_record", "edge_runs", "capped_runs", "coverage", "read_record", "read_trial"]
+__all__ = ["mwal_record", "edge_runs", "capped_runs", "coverage", "read_record", "read_trial",
+           "trials_text"]
 
 TRIAL_KEYS = ("method", "trial", "seed", "metrics", "curves")
 
@@ -132,3 +133,8 @@ def coverage(entry: dict, key: str) -> str:
     n = len(metric.get("values", []))
     k = metric.get("count", sum(v is not None for v in metric.get("values", [])))
     return f" ({k} of {n} trials)" if k < n else ""
+
+
+def trials_text(n: int) -> str:
+    """``"1 trial"``, ``"50 trials"``: a table heading's count."""
+    return f"{n} trial" + ("" if n == 1 else "s")

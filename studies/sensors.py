@@ -36,7 +36,7 @@ from .mf_setup import TDScore, model_free_oracle
 from .figures import sensor_figures
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_behaviour
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
-from .records import capped_runs, edge_runs, mwal_record
+from .records import capped_runs, edge_runs, mwal_record, trials_text
 from .runner import Study
 
 __all__ = ["STUDY", "SETTINGS", "COMBINATIONS", "table_two_deviations",
@@ -241,7 +241,7 @@ def table(summary: dict) -> str:
     """Table II layout: learnt weights per channel combination, ours beside the paper's."""
     methods = summary["methods"]
     basis = summary.get("settings", {}).get("model_free", {}).get("basis", "laplacian")
-    lines = [f"# Sensor-placement study (Table II), {summary['trials']} trials, "
+    lines = [f"# Sensor-placement study (Table II), {trials_text(summary['trials'])}, "
              f"seed {summary['seed']}, true weights {summary['true_weights']}", "",
              "Mean ± s.d. over trials (no ± with one trial). The learner's value basis is "
              + ("the paper's graph Laplacian." if basis == "laplacian" else
@@ -291,7 +291,10 @@ def method_name(name: str) -> str:
     """The study's name of a channel set given in any order, with spaces: "u2 + u1" is
     "u1+u2"; any other name unchanged (the runner then calls it unknown)."""
     channels = [c.strip() for c in name.split("+")]
-    if set(channels) <= set(CHANNELS) and len(set(channels)) == len(channels):
+    if set(channels) <= set(CHANNELS):
+        twice = sorted({c for c in channels if channels.count(c) > 1})
+        if twice:
+            raise ValueError(f"methods: {name!r} names {', '.join(twice)} more than once")
         return "+".join(c for c in CHANNELS if c in channels)
     return name
 

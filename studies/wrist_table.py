@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from mfal.mwal import BOUNDARY
 
-from .records import capped_runs, coverage, edge_runs
+from .records import capped_runs, coverage, edge_runs, trials_text
 
 __all__ = ["PAPER", "table"]
 
@@ -95,7 +95,7 @@ def table(summary: dict) -> str:
     order += [m for m in methods if m not in order]
     head = "| | " + " | ".join(order) + " |"
     rule = "|---|" + "---|" * len(order)
-    lines = [f"# Wrist study (Fig. 3a), {summary['trials']} trials, seed {summary['seed']}, "
+    lines = [f"# Wrist study (Fig. 3a), {trials_text(summary['trials'])}, seed {summary['seed']}, "
              f"true weights {summary['true_weights']}", "",
              "Mean ± s.d. over trials (population s.d.; exact, mb_correct and mb_incorrect "
              "use no random data and run once); the paper's value in brackets (its task "

@@ -52,7 +52,7 @@ def test_solve_maccepa_with_ilqg_converges(capsys):
 
 def test_solve_rejects_wrong_number_of_weights(capsys):
     assert main(["solve", "wrist", "--weights", "0.5", "0.5"]) == 2
-    assert "weights: basis 'hitting' has 3 features" in capsys.readouterr().err
+    assert "error: --weights: basis 'hitting' has 3 features" in capsys.readouterr().err
 
 
 def test_unknown_plant_is_an_argparse_error(capsys):

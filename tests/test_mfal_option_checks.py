@@ -56,6 +56,7 @@ def transitions():
     ("ranges", ["a", "b"], r"^ranges: expected numbers, got \['a', 'b'\]"),
     ("ranges", [True, True], r"^ranges: expected numbers"),
     ("ranges", [1.0, 0.0], r"^ranges: need 2 positive finite scales"),
+    ("ranges", [1.0, 1.0, 1.0], r"^expert_values and ranges: 2 expert values but 3 ranges"),
     ("initial_weights", ["0.5", "0.5"], r"^initial_weights: expected numbers"),
     ("true_weights", ["a", 1.0], r"^true_weights: expected numbers"),
     ("step_rule", ["mwal"], r"^step_rule: expected 'adaptive' or 'mwal'"),
@@ -315,3 +316,35 @@ def test_the_oracle_holds_recorded_actions_near_the_data(transitions):
         chosen.append(distance(oracle.last.policy.next_actions[0]))
     np.testing.assert_array_less(chosen[0], bound)
     assert np.any(chosen[1] > bound)
+
+
+def test_expert_values_of_another_size_than_the_oracles_basis_are_named():
+    """A reviewer's case: two expert values with three ranges blamed the ranges."""
+    class Oracle:
+        cost_basis = type("Basis", (), {"size": 3})()
+
+        def __call__(self, w):
+            return np.zeros(3)
+    with pytest.raises(ValueError, match=r"^expert_values: 2 values, but the oracle's cost "
+                                         r"basis has 3 features"):
+        mwal(Oracle(), [0.1, 0.2], ranges=[1.0, 1.0, 1.0])
+
+
+def test_start_states_are_rows_for_both_oracles_and_the_expert():
+    """A reviewer's case: a flat [0.1, 0.3] was one start for the model-based side and
+    refused by the model-free one; both now want (K, nx), named in the message."""
+    from models.wrist import wrist
+    from mfal.model_based import ModelBasedOracle, expert_demonstrations
+    from ocp.features import hitting_basis
+
+    plant, basis = wrist(), hitting_basis()
+    for make in (lambda s: ModelBasedOracle(plant, basis, s, 0.02, 25),
+                 lambda s: expert_demonstrations(plant, basis, [0.6, 0.02, 0.38], s, 0.02, 25)):
+        with pytest.raises(ValueError, match=r"^start_states: expected a 2-D array \(M, dim\), "
+                                             r"got shape \(2,\)"):
+            make([0.1, 0.3])
+        with pytest.raises(ValueError, match=r"^start_states: expected 2 columns, got shape "
+                                             r"\(2, 1\)"):
+            make([[0.1], [0.3]])
+    assert ModelBasedOracle(plant, basis, [[0.1, 0.0]], 0.02, 25).problems[0].x0.tolist() \
+        == [0.1, 0.0]

@@ -146,6 +146,9 @@ def test_evaluation_check_estimates_lstdf_error_without_a_model():
         assert 0 < estimate.path_leverage < 1  # measured 0.39 at seed 0: on the data
         if seed == 0:
             assert np.min(estimate.difference[[0, 2]]) > 0.15
+            # the results print their feature vectors, not every path's arrays
+            assert "states" not in repr(check) and "evaluation_error=" in repr(check)
+            assert "paths" not in repr(estimate) and len(repr(estimate)) < 400
     with pytest.raises(TypeError, match="^oracle: expected a ModelFreeOracle"):
         evaluation_check("oracle", s["true_weights"])
     with pytest.raises(ValueError, match="^path_ridge"):

@@ -140,3 +140,33 @@ def test_a_csv_that_is_not_utf8_is_named_with_the_remedy(tmp_path):
     message = _error(path)
     assert "cp1252.csv: not UTF-8 text (byte 43: invalid start byte); save the CSV as UTF-8" \
         in message
+
+
+def test_a_reviewers_argument_mistakes_are_named(tmp_path):
+    """A channel given as a string was split into letters, a rate given as text failed in
+    numpy, a NaN target passed, and a boolean angle array loaded as data."""
+    from mfal.recordings import load_recordings
+    from mfal.preprocessing import preprocess_trial
+
+    t = np.arange(200) / RATE
+    rec = Recording(t, 0.3 * np.sin(t), np.column_stack([0.5 + t, 0.2 + 0 * t]), ("u1", "u2"),
+                    RATE, "demonstration", "-20")
+    path = save_recording(rec, tmp_path / "demo.csv")
+    with pytest.raises(ValueError, match=r"^channels: expected a list of channel names, got the "
+                                         r"string 'u1' \(give \['u1'\]\)"):
+        load_recording(path, channels="u1")
+    with pytest.raises(ValueError, match=r"channels: expected channel names \(strings\)"):
+        rec.select([1])
+    assert load_recording(path, channels=["u2"]).channels == ("u2",)
+    with pytest.raises(ValueError, match=r"^expected_rate: must be a number \[Hz\], got '500'"):
+        load_recordings([path], expected_rate="500")
+    with pytest.raises(ValueError, match=r"^min_duration: must be a number \[s\], got True"):
+        load_recordings([path], min_duration=True)
+    with pytest.raises(ValueError, match=r"^target: must be a finite angle \[rad\] or None, "
+                                         r"got nan"):
+        preprocess_trial(rec, ["u1"], 0.02, 0.2, target=float("nan"))
+    arrays = dict(np.load(save_recording(rec, tmp_path / "demo.npz"), allow_pickle=False))
+    np.savez(tmp_path / "bool.npz", **{**arrays, "angle": arrays["angle"] > 0})
+    with pytest.raises(ValueError, match=r"bool.npz: angle: expected real numbers, got dtype "
+                                         r"bool"):
+        load_recording(tmp_path / "bool.npz")

@@ -205,3 +205,14 @@ def test_the_tables_name_the_learners_basis_and_a_single_trial_shows_no_spread()
         {"settings": wrist.SETTINGS})
     assert wrist_table._mf_basis_note({"settings": {"model_free": {"basis": "laplacian"}}}) == \
         "mf uses the paper's graph-Laplacian value basis."
+
+
+def test_a_channel_named_twice_is_said_so_and_one_trial_is_one_trial():
+    import pytest
+    from studies import sensors
+
+    with pytest.raises(ValueError, match=r"^methods: 'u2\+u1\+u2' names u2 more than once"):
+        sensors.method_name("u2+u1+u2")
+    assert sensors.method_name(" u2 + u1 ") == "u1+u2" and sensors.method_name("u4") == "u4"
+    text = sensors.table({"methods": {}, "trials": 1, "seed": 0, "true_weights": [1, 0, 0]})
+    assert text.startswith("# Sensor-placement study (Table II), 1 trial, ")
