@@ -47,10 +47,14 @@ def test_an_empty_method_name_names_the_option(tmp_path, capsys, methods):
 
 @pytest.mark.parametrize("given, name", [("u2+u1", "u1+u2"), (" u3 + u1 ", "u1+u3"),
                                          ("u3+u1+u2", "u1+u2+u3"), ("u2", "u2"),
-                                         ("u1+u1", "u1+u1"), ("u1+u4", "u1+u4"),
-                                         ("u1+", "u1+")])
+                                         ("u1+u4", "u1+u4"), ("u1+", "u1+")])
 def test_sensor_method_names_are_canonical(given, name):
     assert sensors.method_name(given) == name
+
+
+def test_a_channel_named_twice_in_one_set_is_refused_as_such():
+    with pytest.raises(ValueError, match=r"^methods: 'u1\+u1' names u1 more than once"):
+        sensors.method_name("u1+u1")
 
 
 def _fake_trial(settings, rng):
