@@ -31,7 +31,9 @@ class OCP:
     plant : Plant
     basis : CostBasis
     weights : array (basis.size,)
-        Follow the basis's feature order: terminal first, then running.
+        Follow the basis's feature order: terminal first, then running.  Any finite
+        numbers: a negative weight rewards its feature, which can make the problem
+        unbounded (``mfal solve`` and MWAL take non-negative weights only).
     x0 : array (nx,)
     dt : float
         Control period [s].
