@@ -31,12 +31,15 @@ from studies.sensors import COMBINATIONS, SETTINGS, table_two_deviations  # noqa
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 3
 ONLY = sys.argv[2] if len(sys.argv) > 2 else ""
-LAPLACIAN = {"n_eigenvectors": 60, "k": 10, "kernel_width": 0.6, "reference": 125,
-             "constant": True, "candidates": 5, "refine": 0}
-GRID = {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2}
+# settings overrides merge into the study's dicts: each row says what it turns off
+LAPLACIAN = {"basis": "laplacian", "n_eigenvectors": 60, "k": 10, "kernel_width": 0.6,
+             "reference": 125, "constant": True, "candidates": 5, "refine": 0}
+# the study's basis as it was: no whitening, the greedy step over the box of channel ranges
+GRID = {"basis": "quadratic_grid", "points": 6, "width": 1.0, "ridge": 2e-2,
+        "whiten_controls": False, "action_candidates": None, "action_candidates_space": "action"}
 RAW = {**SETTINGS["model_free"], "whiten_controls": False}  # the channels as recorded
 # MWAL without cycle_tol, as the rows above the whitened ones were measured
-ASIS = {"mwal": {"max_iterations": 150, "tol": 1e-6}}
+ASIS = {"mwal": {"max_iterations": 150, "tol": 1e-6, "cycle_tol": None}}
 OLD = {"model_free": LAPLACIAN, "babbling": {"anticorrelation": 0.0, "gain": 4.0},
        "subsample_space": "state-action", **ASIS}
 ROWS = [  # (label, settings overrides)

@@ -191,10 +191,11 @@ def mwal(oracle: Oracle, expert_values: ArrayLike, *, ranges: ArrayLike | None =
     if not np.all(np.isfinite(ve)):
         raise ValueError("expert_values: contains NaN or inf")
     ranges = np.ones(n) if ranges is None else check_numbers("ranges", ranges).ravel()
-    basis = getattr(oracle, "cost_basis", None)  # the model-free oracle knows its features
-    if isinstance(getattr(basis, "size", None), int) and basis.size != n:
+    basis = getattr(oracle, "cost_basis", None)  # both oracles know their features
+    size = getattr(basis, "size", None)
+    if isinstance(size, (int, np.integer)) and not isinstance(size, bool) and size != n:
         raise ValueError(f"expert_values: {n} values, but the oracle's cost basis has "
-                         f"{basis.size} features")
+                         f"{size} features")
     if ranges.size != n:
         raise ValueError(f"expert_values and ranges: {n} expert values but {ranges.size} "
                          f"ranges; both need one entry per cost feature")

@@ -135,9 +135,10 @@ def execute_trial(study: str | Study, method: str, trial: int, seed: int, settin
 def _aggregate(values: list, name: str = "metric"):
     """Mean, s.d. and values of one metric over trials; a trial without it counts as NaN.
 
-    ``count`` is the number of trials whose value is finite (all entries, for a vector):
-    a trial that recorded NaN or inf (stored as ``null``) leaves the mean, and the tables
-    say "k of n" (:func:`studies.records.coverage`) rather than average it away silently.
+    ``count`` is the number of trials whose value is finite (every entry, for a vector,
+    whose mean is taken entry by entry over the trials finite there): a trial that
+    recorded NaN or inf (stored as ``null``) leaves the mean, and the tables say "k of n"
+    (:func:`studies.records.coverage`) rather than average it away silently.
     """
     try:
         present = [np.asarray(v, dtype=float) for v in values if v is not None]
@@ -175,6 +176,10 @@ def summarise(study_name: str, seed: int, trials: int, settings: dict,
                       "methods": methods})
 
 
+# in a study folder: the last run ended with no finished trial, so other settings may take it
+NOTHING_FINISHED = "no_finished_trials"
+
+
 def merge_settings(defaults: dict, overrides: dict | None) -> dict:
     """A study's settings with ``overrides`` merged in, dict by dict.
 
@@ -196,6 +201,7 @@ def merge_settings(defaults: dict, overrides: dict | None) -> dict:
 
     def merge(default, override, name):
         _check_kind(default, override, name)
+        # a dict that leaves "basis" out tunes the default's basis (give "basis" to switch)
         if not (isinstance(default, dict) and isinstance(override, dict)) or (
                 override.get("basis", default.get("basis")) != default.get("basis")):
             return override
@@ -205,24 +211,21 @@ def merge_settings(defaults: dict, overrides: dict | None) -> dict:
     return {**defaults, **{k: merge(defaults.get(k), v, str(k)) for k, v in overrides.items()}}
 
 
-def _kind(value) -> str | None:
-    if isinstance(value, (bool, np.bool_)):
-        return "true or false"
-    if isinstance(value, (int, float, np.integer, np.floating)):
-        return "a number"
-    if isinstance(value, (list, tuple)):
-        return "a list"
-    return {str: "a string", dict: "a dict"}.get(type(value))
-
-
 def _check_kind(default, override, name: str) -> None:
-    """Refuse an override of another kind than the default (a string for a number, a
-    number for a list), which would fail inside every trial with numpy's message."""
-    want = _kind(default)
-    if want is not None and override is not None and _kind(override) != want and not (
-            want == "a list" and isinstance(override, np.ndarray)):
-        raise ValueError(f"{name}: expected {want} (the default is {default!r}), got "
-                         f"{override!r}")
+    """Refuse a string where the default is a number or a list, and a non-dict where it is
+    a dict: such an override fails inside every trial with numpy's message.  Numbers and
+    lists stand for each other (a grid takes one count or one per dimension), and a bool
+    may stand for a string (``second_order``: False or "rhs")."""
+    numeric = (isinstance(default, (int, float, np.number, list, tuple, np.ndarray))
+               and not isinstance(default, (bool, np.bool_)))
+    if numeric and isinstance(override, (str, bytes)):
+        want = "a list" if isinstance(default, (list, tuple, np.ndarray)) else "a number"
+    elif isinstance(default, dict) and override is not None and not isinstance(override, dict):
+        want = "a dict"
+    else:
+        return
+    raise ValueError(f"{name}: expected {want} (the default is {default!r}), got "
+                     f"{override!r}")
 
 
 def _check_finite_settings(value, name: str) -> None:
@@ -233,6 +236,9 @@ def _check_finite_settings(value, name: str) -> None:
     elif isinstance(value, (list, tuple)):
         for i, v in enumerate(value):
             _check_finite_settings(v, f"{name}[{i}]")
+    elif isinstance(value, np.ndarray) and value.dtype.kind in "fc" and not np.all(
+            np.isfinite(value)):
+        raise ValueError(f"{name}: must be finite, got {value.tolist()}")
     elif isinstance(value, (float, np.floating)) and not np.isfinite(value):
         raise ValueError(f"{name}: must be finite, got {value}")
 
@@ -372,8 +378,10 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
         older = {**identity, "settings": {**cfg, "true_weights": unrounded}}
         if unrounded is not None and stored == older:
             cfg = stored["settings"]
-        elif stored != identity and not any((out / "trials").glob("*/*.json")):
-            # no finished trial to protect (e.g. every trial of bad settings failed)
+        elif stored != identity and (out / NOTHING_FINISHED).exists() and not any(
+                (out / "trials").glob("*/*")):
+            # a run that ended with no trial finished (bad settings): nothing to resume.  The
+            # marker, not an empty folder, says so: a run still going has no trial files yet
             write_json(ident_path, identity)
         elif stored != identity:
             raise ValueError(f"out: {out} holds a study with other settings or seed "
@@ -381,6 +389,7 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
                              f"delete it")
     else:
         write_json(ident_path, identity)
+    (out / NOTHING_FINISHED).unlink(missing_ok=True)  # this run may finish trials
     records: dict[str, list[dict]] = {m: [] for m in methods}
     todo = []
     for m in methods:
@@ -420,7 +429,10 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
     with progress_bar as bar:  # closed before the summary and the figures
         run_trials(execute_trial, args, todo, client, jobs, finish)
     if failed:
-        raise failed.error(len(todo), sum(map(len, records.values())), out / "trials")
+        finished = sum(map(len, records.values()))
+        if not finished and not any((out / "trials").glob("*/*")):
+            (out / NOTHING_FINISHED).touch()
+        raise failed.error(len(todo), finished, out / "trials")
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
     for m in methods:
         if m in spec.seed_independent:

@@ -112,8 +112,9 @@ def module_imports(source: str, module: str) -> set[str]:
         if isinstance(node, ast.Import):
             for a in node.names:
                 targets.append((a.name, []))
-                if a.asname or "." not in a.name:
-                    aliases[a.asname or a.name] = a.name
+                # "import ocp.features" binds ocp itself: ocp.OCP then reaches the package
+                aliases[a.asname or a.name.split(".")[0]] = a.name if a.asname else \
+                    a.name.split(".")[0]
         elif isinstance(node, ast.ImportFrom):
             base = (node.module or "") if node.level == 0 else ".".join(
                 package[:len(package) - (node.level - 1)] + ([node.module] if node.module else []))
@@ -125,6 +126,8 @@ def module_imports(source: str, module: str) -> set[str]:
             if _as_module(dotted):
                 found.add(_as_module(dotted))
             lazy = _lazy_names(dotted) if _as_module(dotted) == dotted + ".__init__" else {}
+            if "*" in names:  # a star import reads __all__, which names the lazy ones too
+                names = [n for n in names if n != "*"] + list(lazy)
             for name in names:
                 sub = _as_module(f"{dotted}.{name}")
                 if sub:
@@ -187,6 +190,9 @@ def _chain(graph: dict[str, set[str]], start: str) -> list[str]:
     ("from ocp import features\n", {"ocp.__init__", "ocp.features"}),
     ("from ocp.features import CostBasis\n", {"ocp.features"}),
     ("from .model_based import ModelBasedOracle\n", {"mfal.model_based"}),
+    ("import ocp.features\n\ndef f():\n    return ocp.solve_ilqg\n",
+     {"ocp.features", "ocp.__init__", "ocp.ilqg"}),
+    ("from ocp import *\n", {"ocp.__init__", "ocp.problem", "ocp.dms", "ocp.ilqg"}),
     ("import numpy as np\nx = np.linalg\n", set()),
 ])
 def test_the_module_resolver_sees_indirect_and_lazy_imports(source, expected):

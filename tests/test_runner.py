@@ -148,6 +148,7 @@ def test_a_folder_whose_every_trial_failed_takes_new_settings(tmp_path):
     summary = run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False)
     assert summary["settings"]["fail_draws"] == [] and len(summary["methods"]["a"]
                                                          ["weight_error"]["values"]) == 1
+    assert not (tmp_path / "no_finished_trials").exists()
     # once a trial finished, other settings are refused as before
     with pytest.raises(ValueError, match="other settings or seed"):
         run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False,
@@ -156,3 +157,21 @@ def test_a_folder_whose_every_trial_failed_takes_new_settings(tmp_path):
 
 def _first_draw(seed):
     return float(np.random.default_rng(trial_seed(seed, 0)).random())
+
+
+def test_a_run_still_going_keeps_its_folder(tmp_path):
+    """A reviewer's race: a second run with other settings rewrote study.json while the
+    first, which had not finished a trial yet, went on writing trials under it.  Only a run
+    that ended with nothing finished leaves the marker that lets other settings in."""
+    run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False)
+    for f in (tmp_path / "trials").glob("*/*.json"):
+        f.unlink()  # as a run that has started but finished nothing yet
+    with pytest.raises(ValueError, match="other settings or seed"):
+        run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False,
+                  settings={"fail_draws": [0.5]})
+    # the marker beside a trial still being saved: refused too
+    (tmp_path / "no_finished_trials").touch()
+    (tmp_path / "trials" / "a" / "0000.json.tmp-1").write_text("{}")  # a trial being saved
+    with pytest.raises(ValueError, match="other settings or seed"):
+        run_study(FLAKY, trials=1, seed=0, out=tmp_path, jobs=1, progress=False,
+                  settings={"fail_draws": [0.5]})

@@ -239,3 +239,23 @@ def test_a_partial_override_runs(tmp_path):
                         progress=False, settings={"mwal": {"max_iterations": 3}})
     assert summary["methods"]["mb_correct"]["iterations"]["mean"] <= 3
     assert summary["settings"]["mwal"]["ranges"] == lqr.SETTINGS["mwal"]["ranges"]
+
+
+def test_numbers_and_lists_stand_for_each_other_and_a_bool_for_an_option_string():
+    """A reviewer's false refusals: a grid count per dimension where the default is one
+    count, second_order False where the default is "rhs", a NaN inside an array."""
+    from studies import sensors, wrist
+    from studies.runner import merge_settings
+
+    s = merge_settings(wrist.SETTINGS, {"model_free": {"points": [6, 5]},
+                                        "maccepa_solver_options": {"ilqg": {"second_order":
+                                                                            False}}})
+    assert s["model_free"]["points"] == [6, 5]
+    assert s["maccepa_solver_options"]["ilqg"]["second_order"] is False
+    assert merge_settings(sensors.SETTINGS, {"model_free": {"points": 10}})["model_free"][
+        "points"] == 10
+    with pytest.raises(ValueError, match=r"starts_deg: must be finite, got \[nan, 0.0\]"):
+        merge_settings(wrist.SETTINGS, {"starts_deg": np.array([np.nan, 0.0])})
+    # naming the basis switches it, and the dict is the override's alone
+    lap = {"basis": "laplacian", "n_eigenvectors": 60, "k": 10}
+    assert merge_settings(wrist.SETTINGS, {"model_free": lap})["model_free"] == lap

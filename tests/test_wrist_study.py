@@ -79,7 +79,7 @@ def test_study_default_basis_is_the_grid_and_the_laplacian_stays_available():
     # a string for a number, or for a list, failed inside every trial with numpy's message
     ("wrist", {"target_deg": "18"}, r"target_deg: expected a number \(the default is"),
     ("wrist", {"starts_deg": "0"}, r"starts_deg: expected a list \(the default is"),
-    ("wrist", {"mwal": {"tol": [1e-6]}}, r"mwal.tol: expected a number"),
+    ("wrist", {"auxiliary": [600]}, r"auxiliary: expected a dict \(the default is"),
     ("lqr", {"plan": None}, "plan: expected a dict")])
 def test_an_unknown_design_is_refused_before_anything_is_written(tmp_path, study, bad, message):
     with pytest.raises(ValueError, match=message):
