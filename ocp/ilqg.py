@@ -39,57 +39,9 @@ positive definite is shifted alone (``node_shift``, a Gershgorin bound), so
 the pass does not fail; with ``node_shift=False`` it fails and raises ``mu``
 (on MACCEPA a third of the passes failed that way).  ``mu > mu_max`` ends the solve as failed.
 
-Measured on the hitting tasks (both task scalings, 5 starts, wrist and MACCEPA),
-none of these cut the iteration count: Tassa's schedule (any accepted step
-lowers ``mu``, floor 0 or ``mu_min``), a trust-region ratio rule, Levenberg-
-Marquardt on ``mu`` alone without line search (2-3x more passes), ``mu_power``
-0 / 0.5 / 2, ``mu_min`` 3e-5 to 3e-4, ``pick="first"``, sequential Armijo
-backtracking, second-order terms on the wrist.  Some of them land in worse local
-minima (1-5 % cost).  The count comes from the eps-absolute features, which are
-linear outside their band: the model holds only near the current active sets.
-Nor did (iterations summed over the stages, 5 starts): a continuation in eps,
-solving at a larger eps first and warm-starting at the problem's (notes.md
-scaling, eps 0.1 then 0.01: wrist 42-53 instead of 78-92, MACCEPA 49-90
-instead of 77-92; studies/wrist.py scaling, eps 1 or 0.3 then 0.1: wrist 52-128
-instead of 57-66, MACCEPA 43-80 instead of 23-45), so no continuation is
-kept; giving ``|a|`` the curvature ``1 / |a0|`` of its IRLS majorant in the
-model (exact gradient; scale 1, 0.3 or 0.1 of it): MACCEPA (notes) 32-55, but
-the wrist lands 1-6 % higher from some starts and the study scaling needs more
-(re-measured per group, 5 starts: majorant on the running features only cuts the
-wrist 23-29 % on both scalings, on the terminal only cuts MACCEPA 9-31 %, but
-with 6 random weight vectors x 3 starts x both scalings the running-only wrist
-lands > 1e-4 above DMS in 20 of 36 solves against 5, and MACCEPA needs 8-17 %
-more iterations under any of full, terminal-only or (0.3, 1) scaled majorants);
-on MACCEPA the exact cost Hessian (``hessian="exact"``, with ``second_order`` "rhs"
-or True): study 21-33 iterations instead of 22-48, notes 59-118 instead of 77-92;
-line-search grids of 5 or 12 step lengths; a quadratic interpolation of the step
-after a rejected full step, tried before the shorter grid steps (2.1-2.6 rollouts per
-iteration instead of 2.5-3.4, but 1.2-2.8x the iterations, 2026-12-17); starting the
-scan one grid step above the last accepted short step (0.3-0.4 fewer rollouts per
-iteration, 3-17 % more iterations; on MACCEPA (notes) 5 % more rollouts).  Also measured
-without a gain (same rows): ``full_step_ratio`` 0.1 / 0.25 / 0.75, ``accept_ratio`` 0.01 / 0.1,
-``mu_factor`` 1.3 / 2.5 (MACCEPA within +-10 %, no row better on all starts);
-dropping the ``mu_min`` floor once the expected decrease is below 1e-6 or 1e-5
-of the cost (the linear tail: 1-5 iterations fewer on MACCEPA (notes), up to
-9 more on the wrist); a trust box ``|du_i| <= r (hi_i - lo_i)`` intersected with
-the control bounds in the box-QP, ``r`` from the ratio of actual to expected
-decrease (most solves hit the 200-iteration cap: the model holds only for
-``r ~ 3e-3``, so every control moves a little); a multiple-shooting prototype
-(Gauss-Newton multiple shooting: gaps in the backward pass, states updated by
-the linearised dynamics, l1 merit on the gaps): on MACCEPA (notes) from 0 deg
-it crawled (cost -0.037 after 60 iterations; this loop is at -0.2897 by then,
-optimum -0.2899).
-FDDP-style gap closing (crocoddyl's SolverFDDP) equals this DDP from a
-feasible initial rollout, which the solver always starts from.  For
-reference, IPOPT single shooting (controls only) needs 55-63 iterations on
-MACCEPA (notes) where DMS needs 28-44 and this loop 77-92 (study: 21-28, 18-27,
-23-45; wrist (notes): 89-112, 88-181, 78-92).  Per call from Python (compiled with
-the reassociating flags of :mod:`ocp.ilqg_build`, 2026-12-17): MACCEPA (notes) 9.4 us
-backward, 2.1 us per rollout, 3.0 rollouts per iteration; wrist (study) 5.5 and 1.2 us
-(MACCEPA's backward later 6.6 us: the 5-candidate box-QP of :mod:`ocp.ilqg_boxqp`, a
-cheaper value-Hessian update and the library's in-place sweep);
-the Python loop adds about 7 us per iteration; around the C loop a solve spends about
-0.15 ms in Python (0.06 ms of it building the log's dicts).
+Levers measured without a gain in iterations (other ``mu`` schedules, continuation in eps,
+IRLS curvature, exact Hessians, line-search variants, trust boxes, multiple shooting)
+and the per-call costs are in ``docs/evidence.md`` (ILQG's levers).
 
 The solve converges when the expected decrease of a full step falls below
 ``tol * max(1, |cost|)``; a looser ``tol`` buys little (1e-8: 1-3 iterations
