@@ -73,8 +73,9 @@ def test_bad_sensor_settings_are_refused_before_anything_is_written(tmp_path):
 def test_the_sensor_setting_reaches_the_simulated_recordings():
     from studies import sensors
 
-    base = {**sensors.SETTINGS, "babbling": {**sensors.SETTINGS["babbling"], "samples": 2000,
-                                             "bursts": 2}}
+    # one start position (3 demonstrations, not 15) and short babbling: the gains are the point
+    base = {**sensors.SETTINGS, "starts_deg": [0.0],
+            "babbling": {**sensors.SETTINGS["babbling"], "samples": 2000, "bursts": 2}}
     _, default = sensors._recordings(4, sensors._key(base))
     _, doubled = sensors._recordings(4, sensors._key(
         {**base, "sensor": {"gains": [2.0, 1.6, 2.6], "noise_std": [0.0, 0.0, 0.0]}}))
