@@ -19,8 +19,10 @@ def test_readme_has_python_examples():
 
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
-def test_readme_block_runs(index):
-    """Block ``index`` after the blocks above it, in one namespace, as a reader runs them."""
+def test_readme_block_runs(index, tmp_path, monkeypatch):
+    """Block ``index`` after the blocks above it, in one namespace, as a reader runs them
+    (in a fresh folder: the study block writes results/)."""
+    monkeypatch.chdir(tmp_path)
     scope = {"__name__": "readme"}
     for i in range(index + 1):
         exec(compile(BLOCKS[i], f"README.md[block {i}]", "exec"), scope)
