@@ -43,22 +43,26 @@ def _check_rows(name: str, value, width: int | None = None) -> np.ndarray:
     return arr
 
 
-def _check_scale(scale, n: int | None) -> tuple[np.ndarray, np.ndarray]:
+def _check_scale(scale, n: int | None, name: str = "scale") -> tuple[np.ndarray, np.ndarray]:
     try:
         lo, hi = scale
     except (TypeError, ValueError):
-        raise ValueError("scale: expected a pair (lo, hi) of per-dimension bounds") from None
-    lo, hi = np.atleast_1d(check_numbers("scale", lo)), np.atleast_1d(check_numbers("scale", hi))
+        raise ValueError(f"{name}: expected a pair (lo, hi) of per-dimension bounds") from None
+    lo, hi = np.atleast_1d(check_numbers(name, lo)), np.atleast_1d(check_numbers(name, hi))
     if n is not None:
         if lo.ndim != 1 or hi.ndim != 1 or lo.size not in (1, n) or hi.size not in (1, n):
-            raise ValueError(f"scale: expected lo and hi of length {n} (or scalars), got "
+            raise ValueError(f"{name}: expected lo and hi of length {n} (or scalars), got "
                              f"shapes {lo.shape}, {hi.shape}")
         lo, hi = np.broadcast_to(lo, (n,)).copy(), np.broadcast_to(hi, (n,)).copy()
     if lo.shape != hi.shape or lo.ndim != 1:
-        raise ValueError(f"scale: lo and hi must be 1-D of equal length, "
+        raise ValueError(f"{name}: lo and hi must be 1-D of equal length, "
                          f"got {lo.shape}, {hi.shape}")
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
-        raise ValueError(f"scale: need finite lo < hi in every dimension, got lo={lo}, hi={hi}")
+        # one (lo, hi) pair per dimension reads as lo = the first pair, hi = the second
+        hint = (f" (the pair is (lo, hi) of arrays, e.g. ({[0.0] * len(lo)}, {[1.0] * len(lo)}),"
+                f" not one (lo, hi) per dimension)" if len(lo) > 1 else "")
+        raise ValueError(f"{name}: need finite lo < hi in every dimension, got lo={lo}, "
+                         f"hi={hi}{hint}")
     return lo, hi
 
 

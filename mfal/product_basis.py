@@ -170,7 +170,7 @@ class QuadraticInControls(ValueBasis):
             raise ValueError(f"nu: must be a positive integer, got {nu}")
         nu = int(nu)
         ulo, uhi = _check_scale(control_scale if control_scale is not None
-                                else (np.zeros(nu), np.ones(nu)), nu)
+                                else (np.zeros(nu), np.ones(nu)), nu, "control_scale")
         self.state_basis, self.nx, self.nu = state_basis, state_basis.n_inputs, nu
         super().__init__(self.nx + nu, (np.r_[state_basis.lower, ulo],
                                         np.r_[state_basis.upper, uhi]))

@@ -348,3 +348,15 @@ def test_start_states_are_rows_for_both_oracles_and_the_expert():
             make([[0.1], [0.3]])
     assert ModelBasedOracle(plant, basis, [[0.1, 0.0]], 0.02, 25).problems[0].x0.tolist() \
         == [0.1, 0.0]
+
+
+def test_control_scale_given_as_one_pair_per_control_says_how_to_write_it():
+    """A new user's slip: [(lo0, hi0), (lo1, hi1)] read as lo = (lo0, hi0), hi = (lo1, hi1)."""
+    from mfal.product_basis import GaussianGrid, QuadraticInControls
+
+    grid = GaussianGrid(([-1, -1], [1, 1]), 3)
+    with pytest.raises(ValueError, match=r"^control_scale: need finite lo < hi in every "
+                                         r"dimension, .* \(the pair is \(lo, hi\) of arrays, "
+                                         r"e.g. \(\[0.0, 0.0\], \[1.0, 1.0\]\)"):
+        QuadraticInControls(grid, 2, control_scale=[(0, 1), (0, 1)])
+    assert QuadraticInControls(grid, 2, control_scale=([0, 0], [1, 1])).size > 0
