@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from .demonstrations import Transitions
@@ -84,7 +85,7 @@ SPACES = ("state-action", "state-change")
 METHODS = ("grid", "kdtree")  # subsample_uniform's methods
 
 
-def scaled_points(transitions: Transitions, bounds=None,
+def scaled_points(transitions: Transitions, bounds: tuple[ArrayLike, ArrayLike] | None = None,
                   space: str = "state-action") -> np.ndarray:
     """Points of the transitions scaled to ``[0, 1]`` per dimension.
 
@@ -158,7 +159,8 @@ def _kdtree_subsample(z: np.ndarray, n: int, rng: np.random.Generator) -> np.nda
 
 def subsample_uniform(transitions: Transitions, n: int, rng: np.random.Generator, *,
                       method: str = "grid", bins: int | None = None,
-                      bounds=None, space: str = "state-action") -> np.ndarray:
+                      bounds: tuple[ArrayLike, ArrayLike] | None = None,
+                      space: str = "state-action") -> np.ndarray:
     """Indices of ``n`` transitions covering a scaled space roughly uniformly.
 
     ``space``: the state-action space, or the state-change space of

@@ -16,10 +16,13 @@ rescaled to ``[-1, 1]`` per dimension of ``z = (x, u)`` by a box ``scale = (lo, 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
@@ -76,7 +79,7 @@ class ValueBasis:
     default_clip_values: bool = False  # LSPIf's clip_values unless told otherwise
     unpenalised: tuple = ()  # columns LSPIf's ridge leaves alone (a low-order trend)
 
-    def __init__(self, n_inputs: int, scale):
+    def __init__(self, n_inputs: int, scale: tuple[ArrayLike, ArrayLike]):
         self.n_inputs = int(n_inputs)
         self.lower, self.upper = _check_scale(scale, self.n_inputs)
 
@@ -84,7 +87,7 @@ class ValueBasis:
         """Map ``z = (x, u)`` from the box ``scale`` to ``[-1, 1]`` per dimension."""
         return 2.0 * (z - self.lower) / (self.upper - self.lower) - 1.0
 
-    def inputs(self, x, u) -> np.ndarray:
+    def inputs(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """Validated, stacked ``z = (x, u)`` (M, n_inputs)."""
         x, u = _check_rows("basis input x", x), _check_rows("basis input u", u)
         if x.shape[0] != u.shape[0]:
@@ -94,7 +97,7 @@ class ValueBasis:
                              f"have {self.n_inputs} columns together")
         return np.hstack([x, u])
 
-    def __call__(self, x, u) -> np.ndarray:
+    def __call__(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """Features ``Phi`` (M, size) of state-action pairs."""
         return self._features(self.scaled(self.inputs(x, u)))
 
@@ -112,13 +115,14 @@ class QuadraticInU:
     def __init__(self, H: np.ndarray, g: np.ndarray, c: np.ndarray):
         self.H, self.g, self.c = H, g, c
 
-    def coefficients(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def coefficients(self, theta: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(H (P, nu, nu), g (P, nu), c (P,))`` of ``phi(x, u)^T theta``."""
         theta = np.asarray(theta, float)
         return (np.einsum("pfij,f->pij", self.H, theta), np.einsum("pfi,f->pi", self.g, theta),
                 self.c @ theta)
 
-    def values(self, u, theta, rows=slice(None)) -> np.ndarray:
+    def values(self, u: ArrayLike, theta: ArrayLike,
+               rows: slice | ArrayLike = slice(None)) -> np.ndarray:
         """``phi(x, u)^T theta`` at these states (or the ``rows`` of them) for controls
         ``u``, one row each; theta (size,) or (size, F)."""
         u, theta = np.asarray(u, float), np.asarray(theta, float)
@@ -142,7 +146,8 @@ def _monomial_tensors(monomials, k: int):
     return Hs, gs, cs
 
 
-def control_quadratics(monomials, a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def control_quadratics(monomials: Sequence[tuple[int, ...]], a: ArrayLike,
+                       b: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Monomials of scaled controls ``s = a u + b`` as quadratics in raw ``u``.
 
     ``monomials``: one tuple of control indices per monomial, ``()`` (1), ``(i,)``
@@ -199,7 +204,8 @@ class GraphLaplacian(ValueBasis):
     """
 
     def __init__(self, n_eigenvectors: int, k: int = 10, kernel_width: float = 0.5, *,
-                 reference, scale, rng: np.random.Generator | None = None,
+                 reference: ArrayLike | int, scale: tuple[ArrayLike, ArrayLike],
+                 rng: np.random.Generator | None = None,
                  constant: bool = False, dense: bool | None = None):
         lo, hi = _check_scale(scale, None)
         super().__init__(lo.size, (lo, hi))
@@ -369,7 +375,8 @@ class Stacked(ValueBasis):
     def __repr__(self) -> str:
         return "Stacked(" + ", ".join(map(repr, self.bases)) + ")"
 
-    def __call__(self, x, u) -> np.ndarray:
+    def __call__(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
+        """Features ``Phi`` (M, size): the parts' columns side by side."""
         return np.hstack([b(x, u) for b in self.bases])
 
     def _features(self, zs: np.ndarray) -> np.ndarray:
@@ -377,7 +384,8 @@ class Stacked(ValueBasis):
         z = self.lower + (np.asarray(zs) + 1.0) * (self.upper - self.lower) / 2.0
         return np.hstack([b._features(b.scaled(z)) for b in self.bases])
 
-    def u_quadratic_form(self, x) -> QuadraticInU:
+    def u_quadratic_form(self, x: ArrayLike) -> QuadraticInU:
+        """The parts' quadratic forms in ``u`` at states ``x``, features side by side."""
         forms = [b.u_quadratic_form(x) for b in self.bases]
         return QuadraticInU(*(np.concatenate([getattr(f, a) for f in forms], axis=1)
                               for a in ("H", "g", "c")))

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .demonstrations import check_array
 
@@ -58,7 +59,7 @@ class ControlWhitening:
         """``(A, center)`` for :class:`~mfal.product_basis.QuadraticInControls`."""
         return self.A, self.center
 
-    def __call__(self, u) -> np.ndarray:
+    def __call__(self, u: ArrayLike) -> np.ndarray:
         """Whitened coordinates ``(P, k)`` of controls ``u`` (P, nu)."""
         u = check_array("u", u, 2)
         if u.shape[1] != self.center.size:
@@ -66,7 +67,7 @@ class ControlWhitening:
         return (u - self.center) @ self.A.T
 
 
-def control_whitening(u, *, min_variance_ratio: float = 1e-3) -> ControlWhitening:
+def control_whitening(u: ArrayLike, *, min_variance_ratio: float = 1e-3) -> ControlWhitening:
     """Fit the whitening of recorded controls ``u`` (M, nu).
 
     Parameters

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ocp.features import CostBasis
 
@@ -21,7 +22,7 @@ __all__ = ["Demonstrations", "Transitions", "feature_expectations",
            "check_whole"]
 
 
-def check_array(name: str, value, ndim: int) -> np.ndarray:
+def check_array(name: str, value: ArrayLike, ndim: int) -> np.ndarray:
     """A finite float array with ``ndim`` dimensions, or a ``ValueError`` naming ``name``."""
     if isinstance(value, (list, tuple)) and len(value) and hasattr(value[0], "__len__"):
         lengths = {np.shape(v) for v in value}
@@ -43,14 +44,14 @@ def _scalar(value):
     return value
 
 
-def check_flag(name: str, value) -> bool:
+def check_flag(name: str, value: object) -> bool:
     """``value`` as a bool: only True or False (``"no"`` would read as True)."""
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name}: expected True or False, got {value!r}")
     return bool(value)
 
 
-def check_real(name: str, value, *, minimum: float | None = None, positive: bool = False,
+def check_real(name: str, value: object, *, minimum: float | None = None, positive: bool = False,
                need: str | None = None) -> float:
     """``value`` as a finite float (not a bool or a string), at least ``minimum`` or > 0
     with ``positive``; ValueError naming ``name`` otherwise (``need``, e.g. ``"must be a
@@ -67,7 +68,7 @@ def check_real(name: str, value, *, minimum: float | None = None, positive: bool
     return v
 
 
-def check_numbers(name: str, value) -> np.ndarray:
+def check_numbers(name: str, value: ArrayLike) -> np.ndarray:
     """``value`` as a float array, or a ValueError naming ``name`` (numpy would read
     ``"1"`` and ``True`` as numbers; they are not here)."""
     try:
@@ -79,7 +80,7 @@ def check_numbers(name: str, value) -> np.ndarray:
         raise ValueError(f"{name}: expected numbers, got {value!r}"[:300]) from None
 
 
-def check_whole(name: str, value, minimum: int, need: str | None = None) -> int:
+def check_whole(name: str, value: object, minimum: int, need: str | None = None) -> int:
     """``value`` as an int >= ``minimum`` (an int or a whole float); ValueError naming
     ``name`` otherwise (``need`` words it, e.g. ``"must be a positive integer"``)."""
     value = _scalar(value)
@@ -126,7 +127,7 @@ class Demonstrations:
     horizon = property(lambda self: self.u.shape[1])
     start_states = property(lambda self: self.x[:, 0])
 
-    def save(self, path) -> Path:
+    def save(self, path: str | Path) -> Path:
         """Write an ``.npz`` file (no pickled objects); returns its path.
 
         ``.npz`` is appended when missing, as :func:`numpy.savez` does, and the
@@ -139,7 +140,7 @@ class Demonstrations:
         return path
 
 
-def load_demonstrations(path) -> Demonstrations:
+def load_demonstrations(path: str | Path) -> Demonstrations:
     """Read demonstrations from ``.npz`` (keys ``x``, ``u``, ``dt``) or CSV.
 
     CSV columns: ``trajectory, step, x0..x{nx-1}, u0..u{nu-1}`` (in any order, numbered
@@ -246,7 +247,8 @@ class Transitions:
     nx = property(lambda self: self.x.shape[1])
     nu = property(lambda self: self.u.shape[1])
 
-    def subset(self, index) -> "Transitions":
+    def subset(self, index: slice | ArrayLike) -> "Transitions":
+        """The transitions at rows ``index``, as a new :class:`Transitions`."""
         return Transitions(self.x[index], self.u[index], self.x_next[index], self.dt)
 
     def running_costs(self, basis: CostBasis) -> np.ndarray:

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .demonstrations import check_real
 from .model_free import ModelFreeOracle
@@ -60,7 +61,7 @@ class EvaluationCheck:
     paths: PredictedPaths = field(repr=False)  # arrays of every path: not in the repr
 
 
-def evaluation_check(oracle: ModelFreeOracle, weights, *,
+def evaluation_check(oracle: ModelFreeOracle, weights: ArrayLike, *,
                      path_ridge: float = 1e-4) -> EvaluationCheck:
     """LSTDf's values of the oracle's greedy policy for ``weights`` against its predicted path.
 

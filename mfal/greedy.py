@@ -9,6 +9,7 @@ extrapolation.  This is the hot loop of the model-free learner.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from . import compiled_box_qp
@@ -18,7 +19,7 @@ from .demonstrations import check_flag, check_real, check_whole
 __all__ = ["GreedyStep", "box_qp_argmin", "candidate_grid"]
 
 
-def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
+def candidate_grid(lower: ArrayLike, upper: ArrayLike, points_per_dim: int) -> np.ndarray:
     """Full grid of ``points_per_dim`` values per control dimension: (n^nu, nu)."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
@@ -29,7 +30,8 @@ def candidate_grid(lower, upper, points_per_dim: int) -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lower.size)
 
 
-def box_qp_argmin(H, g, c, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+def box_qp_argmin(H: np.ndarray, g: np.ndarray, c: np.ndarray, lower: ArrayLike,
+                  upper: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Exact ``argmin_u u^T H u + g^T u + c`` over a box, per row, for small ``nu``.
 
     Every face of the box (each coordinate free, at ``lo`` or at ``hi``) is tried:
@@ -237,9 +239,10 @@ class GreedyStep:
         set; with the closed form over the box it is a ``ValueError``.
     """
 
-    def __init__(self, basis: ValueBasis, states, lower, upper, *, candidates=11,
-                 refine: int = 2, closed_form: bool | None = None, support=None,
-                 support_radius: float | None = None):
+    def __init__(self, basis: ValueBasis, states: ArrayLike, lower: ArrayLike,
+                 upper: ArrayLike, *, candidates: int | ArrayLike = 11,
+                 refine: int = 2, closed_form: bool | None = None,
+                 support: ArrayLike | None = None, support_radius: float | None = None):
         self.basis, self.states = basis, np.asarray(states, float)
         self.lower, self.upper = _check_box(lower, upper, np.atleast_1d(lower).size)
         self.nu = self.lower.size
@@ -319,7 +322,8 @@ class GreedyStep:
         far[np.arange(P), np.argmin(dist, axis=1)] = False  # never leave a state without one
         self.inadmissible = np.where(far, np.inf, 0.0)
 
-    def __call__(self, theta, features: bool = True):
+    def __call__(self, theta: ArrayLike, features: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
         """Greedy actions (P, nu), their features (P, size) and values (P,).
 
         With ``features=False`` the closed form returns ``None`` for the features
@@ -364,7 +368,8 @@ class GreedyStep:
             h = h / 2.0
         return u, phi, q
 
-    def values(self, u, theta, rows=slice(None)) -> np.ndarray:
+    def values(self, u: ArrayLike, theta: ArrayLike,
+               rows: slice | ArrayLike = slice(None)) -> np.ndarray:
         """``phi(x, u)^T theta`` at these states (or the ``rows`` of them) for actions ``u``
         (one per state): (P,) or (P, F) for theta (size, F)."""
         if self.closed_form:

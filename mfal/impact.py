@@ -11,6 +11,7 @@ low-pass across the step moves the strongest deceleration (see its docstring).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 __all__ = ["contact_time", "detect_impact", "peak_time"]
@@ -21,7 +22,7 @@ __all__ = ["contact_time", "detect_impact", "peak_time"]
 _DEGREE = 3
 
 
-def detect_impact(time, angle, qdot, method: str = "deceleration",
+def detect_impact(time: ArrayLike, angle: ArrayLike, qdot: ArrayLike, method: str = "deceleration",
                   target: float | None = None) -> float:
     """Impact time [s] on smoothed signals, to sub-sample precision.
 
@@ -61,7 +62,7 @@ def detect_impact(time, angle, qdot, method: str = "deceleration",
                      f"got {method!r}")
 
 
-def peak_time(time, y) -> float:
+def peak_time(time: ArrayLike, y: ArrayLike) -> float:
     """Time of the maximum of ``y``, refined by a parabola through its neighbours.
 
     A maximum at the first or last sample is returned as that sample's time.
@@ -86,7 +87,8 @@ def _kink_residual(s: np.ndarray, q: np.ndarray) -> float:
     return float(r @ r)
 
 
-def contact_time(time, angle, guess: float, half_width: int, search: int = 3) -> float:
+def contact_time(time: ArrayLike, angle: ArrayLike, guess: float, half_width: int,
+                 search: int = 3) -> float:
     """Time [s] of the velocity step in the raw ``angle`` near ``guess``.
 
     The angle over ``half_width`` samples either side of ``guess`` (fewer where the

@@ -20,8 +20,11 @@ states, so their candidate features are computed once in the constructor.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from .bases import ValueBasis, _check_rows
 from .demonstrations import check_array, check_flag, check_real
@@ -96,8 +99,10 @@ class LSPIf:
         the clip, values can grow geometrically over the backups.
     """
 
-    def __init__(self, basis: ValueBasis, x, u, x_next, start_states, horizon: int,
-                 control_bounds, *, ridge: float | None = None, candidates=11,
+    def __init__(self, basis: ValueBasis, x: ArrayLike, u: ArrayLike, x_next: ArrayLike,
+                 start_states: ArrayLike, horizon: int,
+                 control_bounds: tuple[ArrayLike, ArrayLike], *, ridge: float | None = None,
+                 candidates: int | ArrayLike = 11,
                  refine: int = 2, support_radius: float | None = None,
                  cross_fit: bool = False, clip_values: bool | None = None,
                  evaluation_ridge: float | None = None):
@@ -220,7 +225,7 @@ class LSPIf:
             raise ValueError("cross_fit: a projection of all samples needs one fold")
         return self._at_ridge(ridge)[0][0]
 
-    def leverage(self, features, ridge: float | None = None) -> np.ndarray:
+    def leverage(self, features: ArrayLike, ridge: float | None = None) -> np.ndarray:
         """``phi^T (A + ridge)^-1 phi`` per row of ``features`` (P, size), for LSTDf's ridge
         or the given relative ``ridge`` (the largest over the folds): about ``size / M``
         where the samples are, above 1 where a value is extrapolated (it then moves more
@@ -236,7 +241,8 @@ class LSPIf:
         return np.max([np.einsum("pi,pi->p", phi @ inv, phi) for inv in self._value_inverses],
                       axis=0)
 
-    def solve(self, targets, fold: int = 0, projections: list | None = None) -> np.ndarray:
+    def solve(self, targets: ArrayLike, fold: int = 0,
+              projections: list | None = None) -> np.ndarray:
         """``theta = A^-1 Phi^T targets`` (eq. 11) for a vector or a matrix of targets.
 
         ``targets`` has one row per sample of ``fold`` (all samples without cross-fitting);
@@ -244,7 +250,7 @@ class LSPIf:
         """
         return (projections or self.projections)[fold] @ targets
 
-    def optimise(self, running_cost, terminal_cost) -> GreedyPolicy:
+    def optimise(self, running_cost: ArrayLike, terminal_cost: ArrayLike) -> GreedyPolicy:
         """LSPIf: the greedy policy for costs ``j_m`` (M,) and ``h(xbar_m)`` (M,)."""
         j = np.asarray(running_cost, float).ravel()
         h = np.asarray(terminal_cost, float).ravel()
@@ -303,7 +309,8 @@ class LSPIf:
                              "next_states": self.greedy_next,
                              "start_states": self.start_states})
 
-    def evaluate(self, policy: GreedyPolicy, running_costs, terminal_costs):
+    def evaluate(self, policy: GreedyPolicy, running_costs: ArrayLike,
+                 terminal_costs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """LSTDf of a fixed policy for every column of the costs (M, F).
 
         Returns
@@ -344,7 +351,7 @@ class LSPIf:
         step = policy.info["next_states"]  # the greedy step that made the policy
         return step.values(policy.next_actions[t][rows], theta, rows=rows)
 
-    def fixed_policy(self, policy_fn) -> GreedyPolicy:
+    def fixed_policy(self, policy_fn: Callable[[int, np.ndarray], ArrayLike]) -> GreedyPolicy:
         """Any policy ``policy_fn(t, states (P, nx)) -> actions (P, nu)`` as LSTDf input.
 
         Evaluates the policy at the samples' next states (``t = 1..N-1``) and at the
@@ -364,7 +371,7 @@ class LSPIf:
                             self.basis(self.start_states, u0), np.full(len(u0), np.nan),
                             {"next_states": self.greedy_next, "start_states": self.start_states})
 
-    def act(self, policy: GreedyPolicy, t: int, states) -> np.ndarray:
+    def act(self, policy: GreedyPolicy, t: int, states: ArrayLike) -> np.ndarray:
         """``pi_t(x)`` at arbitrary states (K, nx) -> (K, nu), e.g. for rollouts."""
         N = self.horizon
         if not (isinstance(t, (int, np.integer)) and not isinstance(t, bool) and 0 <= t < N):
@@ -373,7 +380,7 @@ class LSPIf:
                           self.lower, self.upper, **self.greedy_options)
         return step(policy.theta[t])[0]
 
-    def holdout(self, x, u, x_next) -> tuple:
+    def holdout(self, x: ArrayLike, u: ArrayLike, x_next: ArrayLike) -> tuple:
         """Precompute held-out transitions for :meth:`td_error`: (features, greedy step)."""
         x, u = (_check_rows("holdout x", x, self.x.shape[1]),
                 _check_rows("holdout u", u, self.lower.size))
@@ -381,7 +388,8 @@ class LSPIf:
         return self.basis(x, u), GreedyStep(self.basis, x_next, self.lower, self.upper,
                                             **self.greedy_options)
 
-    def td_error(self, policy: GreedyPolicy, holdout: tuple, running_cost, terminal_cost) -> float:
+    def td_error(self, policy: GreedyPolicy, holdout: tuple, running_cost: ArrayLike,
+                 terminal_cost: ArrayLike) -> float:
         """Relative TD error of ``policy`` on held-out transitions, all steps pooled.
 
         ``sqrt(mean (phi(x,u)^T theta_t - j - V_{t+1}(xbar))^2) / sqrt(mean target^2)``

@@ -48,7 +48,7 @@ def _process_noise(process_noise, nx: int) -> np.ndarray:
     return np.broadcast_to(sigma.ravel(), (nx,))
 
 
-def policy_rollouts(problem: OCP, plan: OCPResult, rollouts: int, process_noise,
+def policy_rollouts(problem: OCP, plan: OCPResult, rollouts: int, process_noise: ArrayLike,
                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Monte Carlo rollouts of a plan's policy on ``problem``'s model.
 
@@ -110,8 +110,9 @@ class ModelBasedOracle:
     """
 
     def __init__(self, plant: Plant, basis: CostBasis, start_states: ArrayLike, dt: float,
-                 horizon: int, *, integrator: str = "rk4", substeps: int = 1, solver="ilqg",
-                 rollouts: int = 1, process_noise=0.0, seed: int = 0,
+                 horizon: int, *, integrator: str = "rk4", substeps: int = 1,
+                 solver: str | Callable = "ilqg", rollouts: int = 1,
+                 process_noise: ArrayLike = 0.0, seed: int = 0,
                  warm_start: bool = True, **solver_options):
         starts = _check_rows("start_states", start_states, plant.nx)  # as ModelFreeOracle
         self.problems = [OCP(plant, basis, np.ones(basis.size) / basis.size, x0, dt, horizon,
@@ -157,8 +158,9 @@ class ModelBasedOracle:
         return np.mean(values, axis=0)
 
 
-def expert_demonstrations(plant: Plant, basis: CostBasis, weights, start_states: Sequence,
-                          dt: float, horizon: int, *, solver="ilqg", integrator: str = "rk4",
+def expert_demonstrations(plant: Plant, basis: CostBasis, weights: ArrayLike,
+                          start_states: Sequence, dt: float, horizon: int, *,
+                          solver: str | Callable = "ilqg", integrator: str = "rk4",
                           sensor_noise: float = 0.0, rng: np.random.Generator | None = None,
                           **solver_options) -> Demonstrations:
     """Optimal trajectories under the true weights on the true plant (the simulated expert).

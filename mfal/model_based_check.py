@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from models.plant import INTEGRATORS, Plant
 
@@ -60,8 +61,8 @@ class PolicyCheck:
     controls: np.ndarray = field(repr=False)
 
 
-def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights, *,
-                        expert_values=None, integrator: str = "rk4",
+def greedy_policy_check(oracle: ModelFreeOracle, plant: Plant, weights: ArrayLike, *,
+                        expert_values: ArrayLike | None = None, integrator: str = "rk4",
                         substeps: int = 1) -> PolicyCheck:
     """Roll the oracle's greedy policy for ``weights`` out on ``plant`` and compare.
 

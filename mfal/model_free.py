@@ -253,7 +253,7 @@ class ModelFreeOracle:
                              f"simplex), got {w.tolist()}")
         return w
 
-    def action(self, t: int, states, record: OracleRecord | None = None) -> np.ndarray:
+    def action(self, t: int, states: ArrayLike, record: OracleRecord | None = None) -> np.ndarray:
         """The greedy policy ``pi_t`` of the last (or given) call at states (K, nx)."""
         record = record or self.last
         if record is None:

@@ -97,7 +97,7 @@ class MWALResult:
 BOUNDARY = 1e-3
 
 
-def simplex_weights(weights, n: int, *, name: str = "weights",
+def simplex_weights(weights: ArrayLike, n: int, *, name: str = "weights",
                     positive: bool = False) -> np.ndarray:
     """``weights`` checked (``n`` finite entries, non-negative or with ``positive``
     strictly positive, not all zero) and scaled to sum 1.

@@ -30,6 +30,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 import scipy.optimize
+from numpy.typing import ArrayLike
 
 from ocp.features import CostBasis
 
@@ -94,7 +95,7 @@ def _features(basis: QuadraticInControls, psi, psi_u, u) -> ca.MX:
     return ca.kron(psi, m) if psi_u is None else ca.vertcat(psi, ca.kron(psi_u, m[1:]))
 
 
-def is_positive_integer(value) -> bool:
+def is_positive_integer(value: object) -> bool:
     """An int (not a bool, not a float) >= 1: an L-BFGS-B iteration limit."""
     return (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
             and value >= 1)
@@ -204,7 +205,7 @@ class PathPlanner:
         cost = ca.Function("planned_cost_only", [ca.vec(U), w, x0, psi0, psiu0], [f])
         return path, objective, cost
 
-    def predict(self, controls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def predict(self, controls: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The predicted paths of given open-loop controls.
 
         Parameters
@@ -242,7 +243,8 @@ class PathPlanner:
                              "bound; add samples or ridge)")
         return values, states, features
 
-    def __call__(self, weights, initial_controls, max_iterations: int | None = None
+    def __call__(self, weights: ArrayLike, initial_controls: ArrayLike,
+                 max_iterations: int | None = None
                  ) -> PlannedPaths:
         """Plan from each start state.
 

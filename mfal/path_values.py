@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ocp.features import CostBasis
 
@@ -64,7 +65,8 @@ def _averaged_next_features(lspi: LSPIf, weights: np.ndarray, u: np.ndarray) -> 
     return np.einsum("km,kms->ks", weights, phi.reshape(K, M, -1))
 
 
-def predicted_paths(lspi: LSPIf, policy: GreedyPolicy, projection=None) -> PredictedPaths:
+def predicted_paths(lspi: LSPIf, policy: GreedyPolicy,
+                    projection: ArrayLike | None = None) -> PredictedPaths:
     """The greedy policy's path from each start state, predicted by LSTD's regression.
 
     Parameters
@@ -118,7 +120,7 @@ def predicted_paths(lspi: LSPIf, policy: GreedyPolicy, projection=None) -> Predi
 
 
 def path_values(lspi: LSPIf, policy: GreedyPolicy, cost_basis: CostBasis, dt: float,
-                projection=None) -> PredictedPaths:
+                projection: ArrayLike | None = None) -> PredictedPaths:
     """The cost features of the greedy policy's predicted path from each start state.
 
     Parameters

@@ -32,7 +32,7 @@ class GreedyPolicy:
     info: dict = field(default_factory=dict)
 
 
-def check_policy(lspi, policy: GreedyPolicy) -> None:
+def check_policy(lspi: object, policy: GreedyPolicy) -> None:
     """Refuse a policy made for another horizon, other samples or other start states."""
     if not isinstance(policy, GreedyPolicy):
         raise ValueError(f"policy: expected a GreedyPolicy, got {type(policy).__name__}")

@@ -10,6 +10,7 @@ import itertools
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .bases import QuadraticInU, ValueBasis, _check_rows, control_quadratics
 from .demonstrations import check_whole
@@ -41,7 +42,8 @@ class Polynomial(ValueBasis):
     default_ridge = 0.0
 
     def __init__(self, nx: int, nu: int, *, monomials: Sequence[Sequence[int]] | None = None,
-                 degree: int | None = None, max_u_degree: int | None = None, scale=None):
+                 degree: int | None = None, max_u_degree: int | None = None,
+                 scale: tuple[ArrayLike, ArrayLike] | None = None):
         if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
                    for v in (nx, nu)) or nx < 1 or nu < 0:
             # nu = 0: a state basis, e.g. inside QuadraticInControls
@@ -76,7 +78,7 @@ class Polynomial(ValueBasis):
         self.quadratic_in_u = bool(np.all(self.exponents[:, nx:].sum(axis=1) <= 2))
 
     @classmethod
-    def paper_lqr(cls, scale=None) -> Polynomial:
+    def paper_lqr(cls, scale: tuple[ArrayLike, ArrayLike] | None = None) -> Polynomial:
         """The paper's ``(q^2, qdot^2, u^2, q qdot, q u, qdot u)`` for ``x = (q, qdot)``,
         scalar ``u``."""
         return cls(2, 1, monomials=[(2, 0, 0), (0, 2, 0), (0, 0, 2), (1, 1, 0), (1, 0, 1),
@@ -88,7 +90,7 @@ class Polynomial(ValueBasis):
     def _features(self, zs: np.ndarray) -> np.ndarray:
         return np.prod(zs[:, None, :] ** self.exponents[None], axis=2)
 
-    def u_quadratic_form(self, x) -> QuadraticInU:
+    def u_quadratic_form(self, x: ArrayLike) -> QuadraticInU:
         """Per-state coefficients of every feature as a quadratic in raw ``u``.
 
         With ``s = a * u + b`` the scaled controls, a monomial's control part is

@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.integrate import cumulative_trapezoid
 
 from .demonstrations import Demonstrations
@@ -49,7 +50,8 @@ __all__ = [
 _AT_CONTACT = 1e-3
 
 
-def window_means(time, signal, starts, ends) -> np.ndarray:
+def window_means(time: ArrayLike, signal: ArrayLike, starts: ArrayLike,
+                 ends: ArrayLike) -> np.ndarray:
     """Mean of the linearly interpolated ``signal`` (n, c) over each ``[starts[k], ends[k]]``.
 
     Exact for the piecewise-linear interpolant: the integral up to a point between two
@@ -73,14 +75,15 @@ def window_means(time, signal, starts, ends) -> np.ndarray:
     return (integral_at(ends) - integral_at(starts)) / (ends - starts)[:, None]
 
 
-def interval_means(time, signal, edges) -> np.ndarray:
+def interval_means(time: ArrayLike, signal: ArrayLike, edges: ArrayLike) -> np.ndarray:
     """Mean of the linearly interpolated ``signal`` (n, c) over each ``[edges[k], edges[k+1]]``."""
     edges = np.asarray(edges, dtype=float)
     return window_means(time, signal, edges[:-1], edges[1:])
 
 
-def resample_window(time, angle, qdot, emg, start: float, dt: float,
-                    steps: int, source: str = "<memory>") -> tuple[np.ndarray, np.ndarray]:
+def resample_window(time: ArrayLike, angle: ArrayLike, qdot: ArrayLike, emg: ArrayLike,
+                    start: float, dt: float, steps: int,
+                    source: str = "<memory>") -> tuple[np.ndarray, np.ndarray]:
     """States (steps+1, 2) at ``start + k dt`` and interval-mean controls (steps, c)."""
     grid = start + dt * np.arange(steps + 1)
     if grid[0] < time[0] - 1e-9 or grid[-1] > time[-1] + 1e-9:
@@ -234,8 +237,8 @@ def sorted_labels(labels: Sequence[str]) -> list[str]:
     return sorted(first.values())
 
 
-def average_trials(x_trials, u_trials, labels: Sequence[str]) -> tuple[np.ndarray, np.ndarray,
-                                                                      list[str]]:
+def average_trials(x_trials: ArrayLike, u_trials: ArrayLike,
+                   labels: Sequence[str]) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Mean trajectory per start position: ``x`` (K, N+1, nx), ``u`` (K, N, nu), labels.
 
     Trials are grouped by :func:`label_key`; the labels are those of :func:`sorted_labels`.
@@ -255,7 +258,8 @@ def average_trials(x_trials, u_trials, labels: Sequence[str]) -> tuple[np.ndarra
 def demonstrations_from_recordings(recordings: Sequence[Recording], channels: Sequence[str],
                                    dt: float, T: float, target: float | None = None, *,
                                    smoothing: Smoothing = Smoothing(), impact: str = "deceleration",
-                                   cut_at_impact: bool = True, return_labels: bool = False):
+                                   cut_at_impact: bool = True, return_labels: bool = False
+                                   ) -> Demonstrations | tuple[Demonstrations, list[str]]:
     """The ``K`` mean demonstrations ``eD`` from raw demonstration trials.
 
     Parameters

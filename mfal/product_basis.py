@@ -23,8 +23,10 @@ a :class:`mfal.bases.GraphLaplacian` on reference states).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .bases import QuadraticInU, ValueBasis, _check_rows, _check_scale, control_quadratics
 
@@ -51,7 +53,8 @@ class GaussianGrid(ValueBasis):
         Include the scaled state itself (after the constant).
     """
 
-    def __init__(self, scale, points=6, width: float = 1.0, *, linear: bool = True):
+    def __init__(self, scale: tuple[ArrayLike, ArrayLike], points: int | Sequence[int] = 6,
+                 width: float = 1.0, *, linear: bool = True):
         lo, hi = _check_scale(scale, None)
         super().__init__(lo.size, (lo, hi))
         if np.ndim(points) > 1 or np.size(points) not in (1, self.n_inputs):
@@ -153,9 +156,10 @@ class QuadraticInControls(ValueBasis):
     default_ridge = 2e-2       # benchmarks/results/wrist_value_accuracy.md, wrist_mf_mwal.md
     default_clip_values = True
 
-    def __init__(self, state_basis: ValueBasis, nu: int, control_scale=None, *,
+    def __init__(self, state_basis: ValueBasis, nu: int,
+                 control_scale: tuple[ArrayLike, ArrayLike] | None = None, *,
                  penalise_trend: bool = True, control_state_basis: ValueBasis | None = None,
-                 control_map=None):
+                 control_map: tuple[ArrayLike, ArrayLike] | None = None):
         for name, b in (("state_basis", state_basis), ("control_state_basis",
                                                         control_state_basis or state_basis)):
             if not isinstance(b, ValueBasis):
@@ -250,7 +254,7 @@ class QuadraticInControls(ValueBasis):
             return self._product(psi, self._unit_controls(u), psi_u)
         return self._product(psi, 0.5 * (zs[:, self.nx:] + 1.0), psi_u)
 
-    def u_quadratic_form(self, x) -> QuadraticInU:
+    def u_quadratic_form(self, x: ArrayLike) -> QuadraticInU:
         """The quadratic form in raw ``u`` of every feature at states ``x`` (P, nx).
 
         Returned in factored form (``psi(x)`` and the monomials' coefficients), so

@@ -131,7 +131,7 @@ class Recording:
                          self.kind, self.start_label, self.source, self.metadata)
 
 
-def label_key(label) -> float | str:
+def label_key(label: object) -> float | str:
     """What identifies a start position: its number if the (stripped) label is a finite
     number, so ``"-20"``, ``"-20.0"`` and ``" -20 "`` are one start, else its stripped text."""
     text = str(label).strip()
@@ -174,7 +174,7 @@ def _check_clock(where: str, t: np.ndarray, rate: float) -> None:
                          f"sample {i + 1} (expected {period:.6g} s)")
 
 
-def load_recording(path, channels: Sequence[str] | None = None,
+def load_recording(path: str | Path, channels: Sequence[str] | None = None,
                    expected_rate: float | None = None,
                    min_duration: float | None = None) -> Recording:
     """Read and validate one trial (``.csv`` or ``.npz``).
@@ -238,7 +238,7 @@ def _checked(rec: Recording, channels, expected_rate, min_duration) -> Recording
     return rec.select(channels)
 
 
-def save_recording(recording: Recording, path) -> Path:
+def save_recording(recording: Recording, path: str | Path) -> Path:
     """Write ``recording`` as ``.csv`` or ``.npz`` (chosen by the suffix); returns the path."""
     path = Path(path)
     meta = {"sample_rate": repr(recording.sample_rate), "kind": recording.kind,
@@ -272,7 +272,8 @@ def save_recording(recording: Recording, path) -> Path:
     return path
 
 
-def load_recordings(source, channels: Sequence[str] | None = None,
+def load_recordings(source: str | Path | Iterable[str | Path],
+                    channels: Sequence[str] | None = None,
                     expected_rate: float | None = None, kind: str | None = None,
                     min_duration: float | None = None) -> list[Recording]:
     """Load every trial of a directory (``*.csv``, ``*.npz``, sorted by name) or of a list of paths.

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 
 from .recordings import Recording
@@ -55,7 +56,7 @@ class Smoothing:
             raise ValueError(f"edge: must be 'odd' or 'quadratic', got {self.edge!r}")
 
 
-def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
+def smooth(signal: ArrayLike, sample_rate: float, cutoff: float, order: int = 4,
            edge: str = "quadratic", *, name: str | Sequence[str] = "signal") -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0 (``butter(output='sos')`` + ``sosfiltfilt``).
 
@@ -113,7 +114,7 @@ def smooth(signal, sample_rate: float, cutoff: float, order: int = 4,
     return out[padlen:-padlen].reshape(x.shape)
 
 
-def velocity(angle, sample_rate: float, method: str = "gradient",
+def velocity(angle: ArrayLike, sample_rate: float, method: str = "gradient",
              savgol_window: int = 11) -> np.ndarray:
     """Angular velocity [rad/s] of an (already smoothed) angle sampled at ``sample_rate``."""
     angle = np.asarray(angle, dtype=float)

@@ -13,6 +13,7 @@ from typing import Sequence
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["INTEGRATORS", "Plant", "check_finite", "check_parameters", "function_name"]
 
@@ -20,7 +21,8 @@ __all__ = ["INTEGRATORS", "Plant", "check_finite", "check_parameters", "function
 INTEGRATORS = ("rk4", "euler")
 
 
-def check_parameters(plant: str, params: dict, positive=(), non_negative=()) -> None:
+def check_parameters(plant: str, params: dict, positive: Sequence[str] = (),
+                     non_negative: Sequence[str] = ()) -> None:
     """Refuse non-finite parameters, and signs that make no physical sense, by name."""
     bad = [k for k, v in params.items() if not np.isfinite(v)]
     if bad:
@@ -41,7 +43,7 @@ def function_name(label: str) -> str:
     return name if name[:1].isalpha() else f"p_{name}".rstrip("_")
 
 
-def check_finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
+def check_finite(name: str, value: ArrayLike, shape: tuple[int, ...] | None = None) -> np.ndarray:
     """Return ``value`` as a float array, raising ``ValueError`` naming ``name``.
 
     Checks the shape (when given; ``-1`` matches any size) and that every entry
@@ -98,7 +100,10 @@ class Plant:
     """
 
     def __init__(self, name: str, state: ca.SX, control: ca.SX, rhs: ca.SX,
-                 control_bounds, state_names=None, control_names=None, control_units=None):
+                 control_bounds: tuple[ArrayLike, ArrayLike],
+                 state_names: Sequence[str] | None = None,
+                 control_names: Sequence[str] | None = None,
+                 control_units: Sequence[str] | None = None):
         for field, sym in (("state", state), ("control", control)):
             if not isinstance(sym, ca.SX) or not sym.is_column() or not sym.is_valid_input():
                 raise ValueError(f"{field}: must be a column casadi.SX of pure symbols")
@@ -164,6 +169,7 @@ class Plant:
 
     @property
     def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The control box ``(lo, hi)``, each of length ``nu``."""
         return self.control_lower, self.control_upper
 
     def discretize(self, dt: float, method: str = "rk4", substeps: int = 1) -> ca.Function:
@@ -198,7 +204,7 @@ class Plant:
             self._discrete[key] = fn.expand() if not fn.is_a("SXFunction") else fn
         return self._discrete[key]
 
-    def simulate(self, x0, controls, dt: float, method: str = "rk4",
+    def simulate(self, x0: ArrayLike, controls: ArrayLike, dt: float, method: str = "rk4",
                  substeps: int = 1) -> np.ndarray:
         """Simulate an open-loop control sequence.
 

@@ -19,6 +19,7 @@ import time
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .ilqg_gcc import build_library, default_cache_dir, gcc_failure, generated_code
 from .problem import OCP, OCPResult, check_problem, initial_controls, scalar
@@ -133,8 +134,8 @@ def _solver(problem: OCP, ipopt: dict, compile: bool = False) -> ca.Function:
     return cache[key]
 
 
-def solve_dms(problem: OCP, *, initial_guess=None, compile: bool = False,
-              **ipopt_options) -> OCPResult:
+def solve_dms(problem: OCP, *, initial_guess: OCPResult | ArrayLike | None = None,
+              compile: bool = False, **ipopt_options) -> OCPResult:
     """Solve ``problem`` by direct multiple shooting with IPOPT.
 
     Parameters

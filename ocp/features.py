@@ -13,6 +13,7 @@ from typing import Callable, Mapping
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["eps_abs", "CostBasis", "hitting_basis", "quadratic_basis"]
 
@@ -25,7 +26,8 @@ def _eps_abs_expr(x, eps: float):
     return ca.if_else(ca.fabs(x) < eps, a * x**4 + b * x**2, ca.fabs(x) + c)
 
 
-def eps_abs(x, eps: float):
+def eps_abs(x: ArrayLike | ca.SX | ca.MX | ca.DM,
+            eps: float) -> np.ndarray | float | ca.SX | ca.MX | ca.DM:
     """The epsilon-absolute value of footnote 2, C2-continuous at ``|x| = eps``.
 
     ``a x^4 + b x^2`` for ``|x| < eps``, else ``|x| + c`` with
@@ -97,7 +99,7 @@ class CostBasis:
         return (f"CostBasis({self.name!r}, terminal={list(self.terminal)}, "
                 f"running={list(self.running)})")
 
-    def check_weights(self, weights) -> np.ndarray:
+    def check_weights(self, weights: ArrayLike) -> np.ndarray:
         """Validate a weight vector against this basis (length, finiteness)."""
         try:  # a copy: later edits of the caller's array do not reach the problem
             w = np.array(weights, dtype=float).ravel()
@@ -172,13 +174,14 @@ class CostBasis:
         _, lf = self.functions(x.numel(), u.numel())
         return ca.Function("running_step", [x, u], [lf(x, u, (step(x, u) - x) / dt)])
 
-    def terminal_values(self, x) -> np.ndarray:
+    def terminal_values(self, x: ArrayLike) -> np.ndarray:
         """Terminal features at states ``x`` (M, nx) -> (M, n_terminal)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         hf = self._terminal_function(x.shape[1])
         return np.asarray(hf.map(x.shape[0])(x.T)).T.reshape(x.shape[0], self.n_terminal)
 
-    def running_values(self, x, u, x_next, dt: float) -> np.ndarray:
+    def running_values(self, x: ArrayLike, u: ArrayLike, x_next: ArrayLike,
+                       dt: float) -> np.ndarray:
         """Running-feature rates of transitions (M, nx), (M, nu), (M, nx) -> (M, n_running).
 
         Multiply by ``dt`` for each transition's contribution to ``xi``.
@@ -193,7 +196,7 @@ class CostBasis:
         out = lf.map(x.shape[0])(x.T, u.T, xd.T)
         return np.asarray(out).T.reshape(x.shape[0], self.n_running)
 
-    def evaluate(self, x, u, dt: float) -> np.ndarray:
+    def evaluate(self, x: ArrayLike, u: ArrayLike, dt: float) -> np.ndarray:
         """Feature vector ``xi`` of trajectories.
 
         Parameters

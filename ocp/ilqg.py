@@ -57,6 +57,7 @@ import time
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .ilqg_build import build_ilqg
 from .ilqg_fused import LOG_ROWS, REASONS, STATE, build_chunks, layout, unpack
@@ -140,7 +141,8 @@ def _solve_fused(chunks, ws: Workspace, opt):
     return log, int(get["it"][0, 0]), reason == 1, message
 
 
-def solve_ilqg(problem: OCP, *, initial_guess=None, **options) -> OCPResult:
+def solve_ilqg(problem: OCP, *, initial_guess: OCPResult | ArrayLike | None = None,
+               **options) -> OCPResult:
     """Solve ``problem`` by box-constrained ILQG.
 
     Parameters

@@ -14,6 +14,7 @@ from typing import Sequence
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from models.plant import Plant, check_finite
 
@@ -103,12 +104,12 @@ class OCP:
         """A copy with fields changed, e.g. ``problem.replace(weights=w)``."""
         return dataclasses.replace(self, **changes)
 
-    def rollout(self, u) -> np.ndarray:
+    def rollout(self, u: ArrayLike) -> np.ndarray:
         """States (N + 1, nx) under the open-loop controls ``u`` (N, nu)."""
         u = check_finite("u", u, (self.horizon, self.plant.nu))
         return self.plant.simulate(self.x0, u, self.dt, self.integrator, self.substeps)
 
-    def evaluate(self, u) -> tuple[np.ndarray, float, np.ndarray]:
+    def evaluate(self, u: ArrayLike) -> tuple[np.ndarray, float, np.ndarray]:
         """Roll out ``u`` and return ``(x, cost, features)``."""
         x = self.rollout(u)
         xi = self.basis.evaluate(x, u, self.dt)
@@ -181,18 +182,19 @@ def _numbers(name: str, value, shape: str) -> np.ndarray:
     return arr
 
 
-def scalar(value):
+def scalar(value: object) -> object:
     """A 0-d array as its Python scalar, for option checks (``np.array(50)`` is a number)."""
     return value.item() if isinstance(value, np.ndarray) and value.ndim == 0 else value
 
 
-def check_problem(problem) -> None:
+def check_problem(problem: object) -> None:
     """A ``TypeError`` naming ``problem`` unless it is an :class:`OCP` (for the solvers)."""
     if not isinstance(problem, OCP):
         raise TypeError(f"problem: expected an OCP, got {type(problem).__name__}")
 
 
-def initial_controls(problem: OCP, initial_guess=None) -> np.ndarray:
+def initial_controls(problem: OCP,
+                     initial_guess: OCPResult | ArrayLike | None = None) -> np.ndarray:
     """Controls (N, nu) to start from: a previous result, an array, or the box midpoint.
 
     An array must have shape (N, nu), or (N,) for a single control: any other shape

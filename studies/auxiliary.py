@@ -9,6 +9,7 @@ lives with the studies; the learner sees only the resulting :class:`Transitions`
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.stats import qmc
 
 from mfal.demonstrations import Transitions
@@ -37,8 +38,9 @@ DESIGNS = ("uniform", "halton")
 
 
 def auxiliary_transitions(plant: Plant, dt: float, samples: int, rng: np.random.Generator, *,
-                          state_box, control_box=None, method: str = "rk4",
-                          substeps: int = 1, design: str = "uniform",
+                          state_box: tuple[ArrayLike, ArrayLike],
+                          control_box: tuple[ArrayLike, ArrayLike] | None = None,
+                          method: str = "rk4", substeps: int = 1, design: str = "uniform",
                           keep_next_in_box: bool = False) -> Transitions:
     """``samples`` ``(x, u)`` spread over a box, each stepped once through ``plant``.
 
@@ -119,7 +121,7 @@ def _kept_in_box(plant: Plant, dt: float, samples: int, rng: np.random.Generator
                          for k in ("x", "u", "x_next")), dt)
 
 
-def step_transitions(plant: Plant, dt: float, x, u, method: str = "rk4",
+def step_transitions(plant: Plant, dt: float, x: ArrayLike, u: ArrayLike, method: str = "rk4",
                      substeps: int = 1) -> Transitions:
     """One step of ``plant`` from each row of ``x`` (M, nx) under ``u`` (M, nu)."""
     x, u = np.asarray(x, float), np.asarray(u, float)

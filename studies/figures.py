@@ -81,6 +81,7 @@ def plot_transfer(summary: dict, out: Path, plant: str, ball_deg: float) -> Path
 
 
 def wrist_figures(summary: dict, out: Path) -> list[Path]:
+    """The wrist study's transfer figures (human and MACCEPA) in ``out``; their paths."""
     ball = np.rad2deg(summary["settings"]["eps"])
     return [plot_transfer(summary, Path(out), p, ball) for p in ("human", "maccepa")]
 
@@ -140,5 +141,6 @@ def plot_lqr_error_vs_samples(summary: dict, out: Path) -> Path | None:
 
 
 def lqr_figures(summary: dict, out: Path) -> list[Path]:
+    """The LQR study's error-against-samples figure in ``out``, if any; its path."""
     path = plot_lqr_error_vs_samples(summary, out)
     return [path] if path else []

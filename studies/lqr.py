@@ -17,12 +17,13 @@ import json
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mfal import feature_expectations
 from mfal.bases import GraphLaplacian, Polynomial
 from mfal.model_free import ModelFreeOracle
 from mfal.model_based import ModelBasedOracle, expert_demonstrations
-from mfal.mwal import mwal
+from mfal.mwal import Oracle, mwal
 from mfal.product_basis import GaussianGrid, QuadraticInControls
 from ocp import quadratic_basis
 
@@ -102,7 +103,7 @@ def _linear_model(mass: float, dt: float, input_scale: float = 1.0):
     return A, B
 
 
-def riccati_values(weights, settings: dict = SETTINGS) -> np.ndarray:
+def riccati_values(weights: ArrayLike, settings: dict = SETTINGS) -> np.ndarray:
     """``v*(w)``: mean features of the Riccati-optimal policy from the study's starts."""
     A, B = _linear_model(settings["mass"], settings["dt"])
     dt, N = settings["dt"], settings["horizon"]
@@ -134,7 +135,7 @@ def _demonstrations(settings_json: str):
     return demos, feature_expectations(demos, basis)
 
 
-def learn(settings: dict, oracle) -> dict:
+def learn(settings: dict, oracle: Oracle) -> dict:
     """Run MWAL with ``oracle`` against the study's demonstrations; Table I's metrics."""
     _, ve = _demonstrations(json.dumps(settings, sort_keys=True))
     opts = dict(settings["mwal"])

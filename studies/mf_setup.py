@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mfal.babbling import action_candidates
 from mfal.bases import GraphLaplacian
@@ -26,7 +27,8 @@ ORACLE_KEYS = tuple(name for name, p in inspect.signature(ModelFreeOracle).param
                     if p.kind is p.KEYWORD_ONLY and name != "holdout")
 
 
-def data_box(transitions: Transitions, margin: float = 0.05):
+def data_box(transitions: Transitions,
+             margin: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
     """Per-dimension box of ``z = (x, u)`` spanned by the data, widened by ``margin``."""
     z = np.hstack([transitions.x, transitions.u])
     lo, hi = z.min(axis=0), z.max(axis=0)
@@ -79,9 +81,10 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
 BASES = {"laplacian": _laplacian, "quadratic_grid": _quadratic_grid}
 
 
-def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_states,
+def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_states: ArrayLike,
                       horizon: int, options: dict, rng: np.random.Generator,
-                      holdout: Transitions | None = None, control_box=None) -> ModelFreeOracle:
+                      holdout: Transitions | None = None,
+                      control_box: tuple[ArrayLike, ArrayLike] | None = None) -> ModelFreeOracle:
     """A :class:`ModelFreeOracle` whose value basis and options come from ``options``.
 
     ``options["basis"]`` names the value basis (default ``"laplacian"``):
@@ -133,12 +136,13 @@ def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_sta
 class TDScore:
     """``(train, test) -> held-out TD error`` of the oracle at ``weights`` (cross-validation)."""
 
-    def __init__(self, cost_basis: CostBasis, start_states, horizon: int, options: dict,
-                 rng: np.random.Generator, weights):
+    def __init__(self, cost_basis: CostBasis, start_states: ArrayLike, horizon: int,
+                 options: dict, rng: np.random.Generator, weights: ArrayLike):
         self.args = (cost_basis, start_states, horizon, options, rng)
         self.weights = np.asarray(weights, dtype=float)
 
     def __call__(self, train: Transitions, test: Transitions) -> float:
+        """The held-out TD error on ``test`` of the oracle fitted on ``train``."""
         oracle = model_free_oracle(train, *self.args, holdout=test)
         oracle(self.weights)
         return float(oracle.last.diagnostics["td_error"])

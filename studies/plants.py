@@ -8,12 +8,14 @@ the wrist, 1.3 s for MACCEPA).
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 import models
 from models.plant import Plant
-from ocp import OCP
+from ocp import OCP, CostBasis, OCPResult
 
 __all__ = ["wrist", "maccepa", "point_mass", "MACCEPA_ILQG_OPTIONS", "planned_behaviour",
            "wrist_starts", "maccepa_starts"]
@@ -27,16 +29,19 @@ MACCEPA_ILQG_OPTIONS = {"second_order": "rhs"}
 
 @functools.lru_cache(maxsize=None)
 def wrist(damping_scale: float = 1.0) -> Plant:
+    """The wrist plant (:func:`models.wrist`), one object per ``damping_scale``."""
     return models.wrist(damping_scale=damping_scale)
 
 
 @functools.lru_cache(maxsize=None)
 def maccepa() -> Plant:
+    """The MACCEPA plant (:func:`models.maccepa`), one object per process."""
     return models.maccepa()
 
 
 @functools.lru_cache(maxsize=None)
 def point_mass(mass: float, input_scale: float = 1.0) -> Plant:
+    """The point-mass plant (:func:`models.point_mass`), one object per parameter set."""
     return models.point_mass(mass, input_scale)
 
 
@@ -52,8 +57,9 @@ def maccepa_starts(settings: dict) -> np.ndarray:
                      for q in settings["starts_deg"]])
 
 
-def planned_behaviour(plant: Plant, basis, weights, starts, dt: float, horizon: int, solve,
-                      options: dict, true_weights, target_deg: float,
+def planned_behaviour(plant: Plant, basis: CostBasis, weights: ArrayLike, starts: ArrayLike,
+                      dt: float, horizon: int, solve: Callable[..., OCPResult],
+                      options: dict, true_weights: ArrayLike, target_deg: float,
                       label: str) -> tuple[dict, np.ndarray]:
     """Plan ``plant`` under ``weights`` from each start; score the plans (Fig. 3d/e, 4d).
 

@@ -20,13 +20,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 from scipy.signal import butter, sosfiltfilt
 
 from mfal.demonstrations import Demonstrations
 from mfal.recordings import Recording, save_recording
-from models import wrist
-from ocp import OCP, hitting_basis, solve_dms
+from models import Plant, wrist
+from ocp import OCP, CostBasis, hitting_basis, solve_dms
 
 __all__ = [
     "ExperimentSettings",
@@ -70,7 +71,7 @@ class SensorModel:
         if np.any(np.asarray(self.noise_std) < 0):
             raise ValueError("noise_std: must be non-negative")
 
-    def measure(self, activations, rng: np.random.Generator) -> np.ndarray:
+    def measure(self, activations: ArrayLike, rng: np.random.Generator) -> np.ndarray:
         """Channels (n, c) for activations (n, 2)."""
         a = np.asarray(activations, dtype=float)
         clean = a @ np.asarray(self.mixing).T * np.asarray(self.gains) + np.asarray(self.offsets)
@@ -129,6 +130,7 @@ class ExperimentSettings:
 
     @property
     def horizon(self) -> int:
+        """Control steps ``N`` in ``duration`` (a whole number of ``dt``)."""
         n = round(self.duration / self.dt)
         if n < 1 or abs(n * self.dt - self.duration) > 1e-9:
             raise ValueError(f"duration: {self.duration} s is not a whole number of dt={self.dt}")
@@ -136,17 +138,19 @@ class ExperimentSettings:
 
     @property
     def substeps(self) -> int:
+        """Sensor samples per control step (``dt * sample_rate``, a whole number)."""
         s = round(self.dt * self.sample_rate)
         if s < 1 or abs(s - self.dt * self.sample_rate) > 1e-9:
             raise ValueError(f"sample_rate: {self.sample_rate} Hz is not a whole multiple of "
                              f"1/dt = {1 / self.dt:g} Hz")
         return s
 
-    def basis(self):
+    def basis(self) -> CostBasis:
+        """The hitting basis (17) of the task's target, ``Z`` and ``eps``."""
         return hitting_basis(target=np.deg2rad(self.target_deg), Z=self.Z, eps=self.eps)
 
 
-def holding_activation(plant, angle: float) -> np.ndarray:
+def holding_activation(plant: Plant, angle: float) -> np.ndarray:
     """Activations that hold the wrist still at ``angle`` [rad], one muscle relaxed.
 
     The passive muscles pull towards 0; the flexor holds positive angles, the
@@ -177,7 +181,7 @@ def _solve(problem: OCP, guess=None):
     return result
 
 
-def hitting_problem(s: ExperimentSettings, plant, start_rad: float) -> OCP:
+def hitting_problem(s: ExperimentSettings, plant: Plant, start_rad: float) -> OCP:
     """The expert's OCP from ``(start_rad, 0)``: eq. (17) under ``s.weights``, sub-stepped at
     the sensor rate."""
     return OCP(plant, s.basis(), np.asarray(s.weights, float), [start_rad, 0.0], s.dt,
@@ -252,7 +256,7 @@ def simulate_babbling(settings: ExperimentSettings, sensor: SensorModel,
     return recordings
 
 
-def write_simulated_recordings(directory, seed: int,
+def write_simulated_recordings(directory: str | Path, seed: int,
                                settings: ExperimentSettings = ExperimentSettings(),
                                sensor: SensorModel = SensorModel(),
                                fmt: str = "csv") -> list[Path]:

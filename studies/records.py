@@ -5,9 +5,13 @@ from __future__ import annotations
 import json
 from numbers import Real
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # annotations only: the runner does not load mfal
+    from mfal.mwal import MWALResult
 
 __all__ = ["mwal_record", "edge_runs", "capped_runs", "coverage", "read_record", "read_trial",
            "trials_text"]
@@ -77,7 +81,7 @@ def read_trial(path: Path, method: str, trial: int, seed: int | None) -> dict:
     return rec
 
 
-def mwal_record(result, true_weights) -> tuple[dict, dict]:
+def mwal_record(result: MWALResult, true_weights: ArrayLike) -> tuple[dict, dict]:
     """A trial's metrics and learning curves from one :class:`mfal.mwal.MWALResult`.
 
     ``result`` must come from a run given ``true_weights`` (for its weight-error curve).

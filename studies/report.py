@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -10,10 +11,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+if TYPE_CHECKING:  # annotations only
+    from ocp import OCP, OCPResult
+
 __all__ = ["plot_solution", "plot_learning_curves", "write_report"]
 
 
-def plot_solution(problem, result, path, title: str | None = None) -> Path:
+def plot_solution(problem: OCP, result: OCPResult, path: str | Path,
+                  title: str | None = None) -> Path:
     """State, control and feature panels of one OCP solution."""
     plant, basis = problem.plant, problem.basis
     t = np.arange(problem.horizon + 1) * problem.dt
@@ -53,7 +58,7 @@ def plot_solution(problem, result, path, title: str | None = None) -> Path:
     return path
 
 
-def plot_learning_curves(curves: dict[str, list[dict]], path, title: str = "") -> Path:
+def plot_learning_curves(curves: dict[str, list[dict]], path: str | Path, title: str = "") -> Path:
     """``J_MWAL`` and weight error against MWAL iteration: median and spread per method.
 
     ``curves`` maps method -> list of per-trial dicts with ``J_MWAL`` and
@@ -92,7 +97,7 @@ def plot_learning_curves(curves: dict[str, list[dict]], path, title: str = "") -
     return path
 
 
-def write_report(out, sections: list[tuple[str, str, list]]) -> Path:
+def write_report(out: str | Path, sections: list[tuple[str, str, list]]) -> Path:
     """``out/report.md`` from (title, markdown table, figure paths) sections."""
     out = Path(out)
     lines = ["# Reproduction report", "",

@@ -26,7 +26,7 @@ import warnings
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -82,7 +82,7 @@ def trial_seed(seed: int, trial: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(trial)]).generate_state(1)[0])
 
 
-def write_json(path: Path, data) -> None:
+def write_json(path: Path, data: object) -> None:
     """Write JSON atomically (temporary file in the same folder, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
@@ -270,7 +270,7 @@ def _differences(stored, wanted, limit: int = 3) -> str:
     return "; ".join(found[:limit]) + more
 
 
-def check_count(name: str, value, minimum: int) -> int:
+def check_count(name: str, value: object, minimum: int) -> int:
     """``value`` as an int >= ``minimum``; ValueError naming ``name`` otherwise."""
     try:
         if isinstance(value, bool):
@@ -293,7 +293,8 @@ def make_out_folder(out: Path) -> None:
         raise ValueError(f"out: cannot use {str(out)!r} as the output folder ({err})") from None
 
 
-def run_study(study: str | Study, *, methods=None, trials: int = 50, seed: int = 0,
+def run_study(study: str | Study, *, methods: Sequence[str] | None = None,
+              trials: int = 50, seed: int = 0,
               out: str | Path = "results/study", jobs: int | None = None,
               scheduler: str | None = None, settings: dict | None = None,
               progress: bool = True) -> dict:

@@ -57,14 +57,18 @@ import json
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mfal import feature_expectations
+from mfal.demonstrations import Demonstrations
 from mfal.evaluation_check import evaluation_check
 from mfal.model_based import ModelBasedOracle, expert_demonstrations, get_solver
 from mfal.model_based_check import RolloutDiverged, greedy_policy_check
+from mfal.model_free import ModelFreeOracle
 from mfal.mwal import mwal
 from mfal.product_basis import QuadraticInControls
-from ocp import hitting_basis
+from models.plant import Plant
+from ocp import CostBasis, hitting_basis
 
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
@@ -123,7 +127,7 @@ SETTINGS = {
 }
 
 
-def basis_from(settings: dict):
+def basis_from(settings: dict) -> CostBasis:
     """The hitting basis (17) of the study's task scaling."""
     return hitting_basis(np.deg2rad(settings["target_deg"]), settings["Z"], settings["eps"])
 
@@ -150,7 +154,7 @@ def check_settings(settings: dict) -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def demonstrations(settings_json: str):
+def demonstrations(settings_json: str) -> tuple[Demonstrations, np.ndarray]:
     """The expert's demonstrations and feature expectations (cached per process)."""
     s = json.loads(settings_json)
     basis = basis_from(s)
@@ -159,7 +163,7 @@ def demonstrations(settings_json: str):
     return demos, feature_expectations(demos, basis)
 
 
-def transfer_metrics(settings: dict, weights) -> tuple[dict, dict]:
+def transfer_metrics(settings: dict, weights: ArrayLike) -> tuple[dict, dict]:
     """Plan with ``weights`` on the wrist and on MACCEPA; score under the true weights.
 
     Returns metrics (``cost_human``, ``hit_error_human`` [deg], ``impact_velocity_human``
@@ -209,7 +213,8 @@ def mb_incorrect(settings: dict, rng: np.random.Generator) -> dict:
     return _model_based(settings, settings["incorrect_damping_scale"])
 
 
-def model_free_setup(settings: dict, rng: np.random.Generator, options: dict):
+def model_free_setup(settings: dict, rng: np.random.Generator,
+                     options: dict) -> tuple[ModelFreeOracle, Plant]:
     """A trial's auxiliary transitions on the true wrist and the model-free oracle on them
     (``options``: the ``model_free`` settings); returns ``(oracle, plant)``."""
     demos, _ = demonstrations(json.dumps(settings, sort_keys=True))
@@ -239,7 +244,7 @@ def _model_free(settings: dict, rng: np.random.Generator, options: dict) -> dict
     return out
 
 
-def oracle_check(settings: dict, oracle, plant) -> dict:
+def oracle_check(settings: dict, oracle: ModelFreeOracle, plant: Plant) -> dict:
     """Issue 6's diagnostic at ``w*``, after learning (simulation only: it rolls out on the
     true wrist, so nothing learnt depends on it).
 
