@@ -102,10 +102,9 @@ class LSPIf:
     def __init__(self, basis: ValueBasis, x: ArrayLike, u: ArrayLike, x_next: ArrayLike,
                  start_states: ArrayLike, horizon: int,
                  control_bounds: tuple[ArrayLike, ArrayLike], *, ridge: float | None = None,
-                 candidates: int | ArrayLike = 11,
-                 refine: int = 2, support_radius: float | None = None,
-                 cross_fit: bool = False, clip_values: bool | None = None,
-                 evaluation_ridge: float | None = None):
+                 candidates: int | ArrayLike = 11, refine: int = 2,
+                 support_radius: float | None = None, cross_fit: bool = False,
+                 clip_values: bool | None = None, evaluation_ridge: float | None = None):
         x, u = _check_rows("x", x), _check_rows("u", u)
         x_next = _check_rows("x_next", x_next, x.shape[1])
         if not (x.shape[0] == u.shape[0] == x_next.shape[0]):
