@@ -378,29 +378,3 @@ class LSPIf:
         step = GreedyStep(self.basis, _check_rows("states", states, self.x.shape[1]),
                           self.lower, self.upper, **self.greedy_options)
         return step(policy.theta[t])[0]
-
-    def holdout(self, x: ArrayLike, u: ArrayLike, x_next: ArrayLike) -> tuple:
-        """Precompute held-out transitions for :meth:`td_error`: (features, greedy step)."""
-        x, u = (_check_rows("holdout x", x, self.x.shape[1]),
-                _check_rows("holdout u", u, self.lower.size))
-        x_next = _check_rows("holdout x_next", x_next, self.x.shape[1])
-        return self.basis(x, u), GreedyStep(self.basis, x_next, self.lower, self.upper,
-                                            **self.greedy_options)
-
-    def td_error(self, policy: GreedyPolicy, holdout: tuple, running_cost: ArrayLike,
-                 terminal_cost: ArrayLike) -> float:
-        """Relative TD error of ``policy`` on held-out transitions, all steps pooled.
-
-        ``sqrt(mean (phi(x,u)^T theta_t - j - V_{t+1}(xbar))^2) / sqrt(mean target^2)``
-        with ``V_{t+1}`` the greedy value and ``V_N = h`` (the paper's cross-validation).
-        """
-        phi, greedy = holdout
-        j = np.asarray(running_cost, float).ravel()
-        h = np.asarray(terminal_cost, float).ravel()
-        res, tgt = [], []
-        for t in range(self.horizon):
-            target = j + (h if t == self.horizon - 1 else greedy(policy.theta[t + 1])[2])
-            res.append(phi @ policy.theta[t] - target)
-            tgt.append(target)
-        res, tgt = np.concatenate(res), np.concatenate(tgt)
-        return float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(tgt**2)), 1e-300))

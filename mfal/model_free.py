@@ -27,6 +27,7 @@ from .demonstrations import Transitions, check_flag
 from .lspi import GreedyPolicy, LSPIf
 from .path_planning import PathPlanner, is_positive_integer
 from .path_values import path_values, predicted_paths
+from .td_error import holdout_transitions, td_error
 
 __all__ = ["EVALUATIONS", "ModelFreeOracle", "OracleRecord"]
 
@@ -174,7 +175,8 @@ class ModelFreeOracle:
             if not np.isclose(holdout.dt, transitions.dt, rtol=1e-9, atol=0.0):
                 raise ValueError(f"holdout: dt {holdout.dt!r} differs from the transitions' "
                                  f"{transitions.dt!r}")
-            self.holdout = (self.lspi.holdout(holdout.x, holdout.u, holdout.x_next),
+            self.holdout = (holdout_transitions(self.lspi, holdout.x, holdout.u,
+                                                holdout.x_next),
                             *self._costs(holdout))
         self.planner = (PathPlanner(self.lspi, cost_basis, transitions.dt,
                                     leverage_weight=plan_leverage_weight)
@@ -238,7 +240,7 @@ class ModelFreeOracle:
                     start_leverage=float(self.lspi.leverage(policy.start_features).max()))
         if self.holdout is not None:
             prepared, run, term = self.holdout
-            diag["td_error"] = self.lspi.td_error(policy, prepared, run @ w, term @ w)
+            diag["td_error"] = td_error(self.lspi, policy, prepared, run @ w, term @ w)
         self.calls += 1
         self.last = OracleRecord(w, v, start_values, policy, diag)
         return v

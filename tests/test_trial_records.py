@@ -153,7 +153,7 @@ def test_a_nan_metric_is_counted_and_the_tables_say_k_of_n():
     trial failed.  The aggregate now counts the finite trials and both tables show it."""
     from studies import lqr, wrist_table
     from studies.records import coverage
-    from studies.runner import _aggregate, _jsonable
+    from studies.summary import _aggregate, _jsonable
 
     values = _jsonable([-0.5, float("nan"), -0.7])
     entry = {"cost_human": _aggregate(values), "weights": _aggregate(
