@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.integrate import cumulative_trapezoid
 
-from .demonstrations import Demonstrations
+from .demonstrations import Demonstrations, check_real
 from .impact import contact_time, detect_impact, peak_time
 from .recordings import Recording, label_key
 from .smoothing import Smoothing, smooth, smoothed_signals, velocity
@@ -180,9 +180,8 @@ def preprocess_trial(recording: Recording, channels: Sequence[str], dt: float, T
     last sample kept) is extrapolated from the last sample with its acceleration.
     """
     steps = _steps(dt, T)
-    if target is not None and (isinstance(target, (bool, np.bool_)) or not isinstance(
-            target, (int, float, np.integer, np.floating)) or not np.isfinite(target)):
-        raise ValueError(f"target: must be a finite angle [rad] or None, got {target!r}")
+    if target is not None:
+        check_real("target", target, need="must be a finite angle [rad] or None")
     rec = recording.select(channels)
     try:
         q, qd, emg = smoothed_signals(rec, smoothing)

@@ -179,18 +179,18 @@ def _auxiliary(settings: dict, samples: int, rng: np.random.Generator):
 
 
 def check_settings(settings: dict) -> None:
-    """Refuse an unknown auxiliary design, or an incomplete ``plan``, before any trial runs."""
+    """Refuse an unknown auxiliary design, or ``plan`` options mf_plan_300 does not take,
+    before any trial runs."""
     if settings.get("design") not in DESIGNS:
         raise ValueError(f"design: must be one of {', '.join(DESIGNS)}, "
                          f"got {settings.get('design')!r}")
     plan = settings.get("plan")
     if not isinstance(plan, dict):
         raise ValueError(f"plan: expected a dict of mf_plan_300's options, got {plan!r}")
-    problems = [f"{kind} {', '.join(sorted(keys))}" for kind, keys in (
-        ("missing", {"samples", "points"} - plan.keys()), ("unknown", plan.keys() - set(PLAN_KEYS)))
-        if keys]
-    if problems:
-        raise ValueError(f"plan: {'; '.join(problems)} (its keys: {', '.join(PLAN_KEYS)})")
+    # samples and points come from the defaults: overrides merge into them
+    unknown = sorted(plan.keys() - set(PLAN_KEYS))
+    if unknown:
+        raise ValueError(f"plan: unknown {', '.join(unknown)} (its keys: {', '.join(PLAN_KEYS)})")
 
 
 def _z_box(settings: dict, factor: float = 1.0):

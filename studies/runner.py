@@ -121,6 +121,11 @@ def execute_trial(study: str | Study, method: str, trial: int, seed: int, settin
 NOTHING_FINISHED = "no_finished_trials"
 
 
+def _trial_files(out: Path) -> bool:
+    """Whether ``out`` holds any trial file, finished or being saved."""
+    return any((out / "trials").glob("*/*"))
+
+
 def _client(scheduler: str):
     try:
         from distributed import Client
@@ -241,8 +246,7 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
         older = {**identity, "settings": {**cfg, "true_weights": unrounded}}
         if unrounded is not None and stored == older:
             cfg = stored["settings"]
-        elif stored != identity and (out / NOTHING_FINISHED).exists() and not any(
-                (out / "trials").glob("*/*")):
+        elif stored != identity and (out / NOTHING_FINISHED).exists() and not _trial_files(out):
             # a run that ended with no trial finished (bad settings): nothing to resume.  The
             # marker, not an empty folder, says so: a run still going has no trial files yet
             write_json(ident_path, identity)
@@ -293,7 +297,7 @@ def _run(spec, methods, trials, seed, out, jobs, client, cfg, unrounded, progres
         run_trials(execute_trial, args, todo, client, jobs, finish)
     if failed:
         finished = sum(map(len, records.values()))
-        if not finished and not any((out / "trials").glob("*/*")):
+        if not finished and not _trial_files(out):
             (out / NOTHING_FINISHED).touch()
         raise failed.error(len(todo), finished, out / "trials")
     summary = summarise(spec.name, int(seed), int(trials), cfg, records)
