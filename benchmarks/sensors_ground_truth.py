@@ -28,6 +28,7 @@ from mfal.preprocessing import demonstrations_from_recordings  # noqa: E402
 from models import wrist  # noqa: E402
 from ocp import OCP, solve_dms  # noqa: E402
 from studies import sensors as S  # noqa: E402
+from studies.learn import cost_basis  # noqa: E402
 from studies.mf_setup import model_free_oracle  # noqa: E402
 
 TRIALS = int(sys.argv[1]) if len(sys.argv) > 1 else 2
@@ -39,12 +40,13 @@ def trial(seed: int, settings: dict) -> dict:
     sensor = S._sensor(settings.get("sensor", {}))  # the study's, as its recordings use
     G = (np.asarray(sensor.mixing) * np.asarray(sensor.gains)[:, None])[:2]
     offset = np.asarray(sensor.offsets)[:2]
-    basis, dt, T = S._basis(settings), settings["dt"], settings["duration"]
+    basis, dt, T = cost_basis(settings), settings["dt"], settings["duration"]
     demo_recs, babbling = S._recordings(seed, S._key(settings))
     demos = demonstrations_from_recordings(demo_recs, CHANNELS, dt, T,
                                            np.deg2rad(settings["target_deg"]))
     data = transitions_from_recordings(babbling, CHANNELS, dt)
-    train, test, *_ = S._validated_subsample(seed, json.dumps(settings, sort_keys=True))
+    sub = S._validated_subsample(seed, json.dumps(settings, sort_keys=True))
+    train, test = sub.train_index, sub.test_index
     w = np.asarray(settings["true_weights"])
     orc = model_free_oracle(data.subset(train), basis, demos.start_states, demos.horizon,
                             settings["model_free"], np.random.default_rng(seed),

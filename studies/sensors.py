@@ -23,18 +23,14 @@ from itertools import combinations
 
 import numpy as np
 
-from mfal import feature_expectations
-from mfal.babbling import (METHODS, SPACES, subsample_with_validation,
-                           transitions_from_recordings)
-from mfal.model_based import get_solver
-from mfal.mwal import mwal
+from mfal.babbling import METHODS, SPACES, transitions_from_recordings
 from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import load_recordings
-from ocp import hitting_basis
 
-from .mf_setup import TDScore, model_free_oracle
 from .figures import sensor_figures
-from .plants import MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_behaviour
+from .learn import LEARNER, TASK, Subsample, learn_from_recordings, maccepa_transfer
+from .learn import SETTINGS as LEARN_SETTINGS
+from .learn import validated_subsample
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .records import capped_runs, edge_runs, mwal_record, trials_text
 from .runner import Study
@@ -45,13 +41,11 @@ __all__ = ["STUDY", "SETTINGS", "COMBINATIONS", "table_two_deviations",
 CHANNELS = ("u1", "u2", "u3")
 COMBINATIONS = {"+".join(c): c for n in (1, 2, 3) for c in combinations(CHANNELS, n)}
 
+# the task and the learner's pipeline are studies.learn's (what `mfal learn` runs on a
+# user's files); the rest configures the simulated experiment
 SETTINGS = {
     "true_weights": list(ExperimentSettings().weights),
-    "target_deg": ExperimentSettings().target_deg,
-    "duration": ExperimentSettings().duration,
-    "dt": ExperimentSettings().dt,
-    "Z": ExperimentSettings().Z,
-    "eps": ExperimentSettings().eps,
+    **{k: TASK[k] for k in ("target_deg", "duration", "dt", "Z", "eps")},
     "starts_deg": list(ExperimentSettings().starts_deg),
     # babbling drives the muscles mostly reciprocally, as back-and-forth movement does: with
     # independent drives the wrist rarely moves as fast as a hit (ExperimentSettings)
@@ -59,27 +53,7 @@ SETTINGS = {
     # the simulated sensors: SensorModel fields (mixing, gains, offsets, noise_std) that
     # replace its defaults (u1 mostly flexor, u2 mostly extensor, u3 a mixture)
     "sensor": {},
-    "n_train": 900,
-    "n_test": 200,
-    # subsampled in (x, xdot change), the same transitions for every channel combination
-    "subsample_space": "state-change",
-    # stratified over grid cells; "kdtree" (Poisson-disc thinning) does no better
-    # (benchmarks/results/sensors.md: pairs 0.162 from all three channels against 0.164)
-    "subsample_method": "grid",
-    "cross_validation": {"threshold": 0.05, "max_retries": 5},
-    # benchmarks/results/sensors.md: a 14 x 5 state grid (the babbling spans +-90 deg, the
-    # accuracy cost's quadratic zone is 6 deg) times (1, u, u u^T), the greedy step over 64
-    # recorded actions (of transitions picked in the state-change space, so the same
-    # actions for every combination) instead of the box of channel ranges; the control terms
-    # on whitened channels (mfal.channels), so that a fit does not depend on how a channel set
-    # mixes the two muscles (3 trials: pairs 0.061 from all three channels against 0.164)
-    "model_free": {"basis": "quadratic_grid", "points": [14, 5], "width": 1.0, "ridge": 2e-2,
-                   "action_candidates": 64, "action_candidates_space": "state-change",
-                   "whiten_controls": True},
-    # cycle_tol as in the wrist study (studies/wrist.py): MWAL circles jumps of v(w)
-    "mwal": {"max_iterations": 150, "tol": 1e-6, "cycle_tol": 1e-3},
-    "solver": "ilqg",
-    "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
+    **LEARNER,
 }
 
 PAPER = {"u1+u2": "0.49 ± 0.03, 0.01 ± 0.02, 0.50 ± 0.03",
@@ -89,10 +63,6 @@ PAPER = {"u1+u2": "0.49 ± 0.03, 0.01 ± 0.02, 0.50 ± 0.03",
          "u1": "0.59 ± 0.20, 0.15 ± 0.27, 0.26 ± 0.12",
          "u2": "0.58 ± 0.25, 0.23 ± 0.30, 0.20 ± 0.12",
          "u3": "0.51 ± 0.01, 0.02 ± 0.02, 0.47 ± 0.04"}
-
-
-def _basis(s: dict):
-    return hitting_basis(np.deg2rad(s["target_deg"]), s["Z"], s["eps"])
 
 
 @functools.lru_cache(maxsize=2)
@@ -128,65 +98,42 @@ def _sensor(fields: dict) -> SensorModel:
 
 
 @functools.lru_cache(maxsize=2)
-def _validated_subsample(seed: int, settings_json: str) -> tuple:
+def _validated_subsample(seed: int, settings_json: str) -> Subsample:
     """The trial's cross-validated subsample, chosen once with all channels.
 
     Every combination then learns from the same transitions: validated per
     combination, one that retries would learn from other data than one that does
     not, and the comparison of Table II would mix data draws with channel sets.
-    Returns (train rows, test rows, retries, accepted, held-out TD error).
     """
     s = json.loads(settings_json)
     demo_recs, babbling_recs = _recordings(seed, _key(s))
-    basis, dt = _basis(s), s["dt"]
-    demos = demonstrations_from_recordings(demo_recs, CHANNELS, dt, s["duration"],
+    demos = demonstrations_from_recordings(demo_recs, CHANNELS, s["dt"], s["duration"],
                                            np.deg2rad(s["target_deg"]))
-    data = transitions_from_recordings(babbling_recs, CHANNELS, dt)
-    rng = np.random.default_rng([seed, 1])
-    score = TDScore(basis, demos.start_states, demos.horizon, s["model_free"], rng,
-                    np.ones(basis.size) / basis.size)
-    cv = s["cross_validation"]
-    sub = subsample_with_validation(data, s["n_train"], s["n_test"], score, cv["threshold"],
-                                    cv["max_retries"], rng, space=s["subsample_space"],
-                                    method=s["subsample_method"])
-    return sub.train_index, sub.test_index, sub.retries, sub.accepted, sub.score
+    data = transitions_from_recordings(babbling_recs, CHANNELS, s["dt"])
+    return validated_subsample(demos, data, s, np.random.default_rng([seed, 1]))
+
+
+def _pipeline(settings: dict) -> dict:
+    """The settings of studies.learn's pipeline (the study's others describe the simulation)."""
+    return {k: v for k, v in settings.items() if k in LEARN_SETTINGS}
 
 
 def _method(channels: tuple):
     def method(settings: dict, rng: np.random.Generator) -> dict:
         seed = int(rng.integers(2**31))
         demo_recs, babbling_recs = _recordings(seed, _key(settings))
-        basis, dt, T = _basis(settings), settings["dt"], settings["duration"]
-        demos = demonstrations_from_recordings(demo_recs, channels, dt, T,
-                                               np.deg2rad(settings["target_deg"]))
-        ve = feature_expectations(demos, basis)
-        data = transitions_from_recordings(babbling_recs, channels, dt)
-        train, test, retries, accepted, cv_score = _validated_subsample(
-            seed, json.dumps(settings, sort_keys=True))
-        oracle = model_free_oracle(data.subset(train), basis, demos.start_states,
-                                   demos.horizon, settings["model_free"], rng,
-                                   holdout=data.subset(test))
-        oracle(np.ones(basis.size) / basis.size)  # this channel set's held-out TD error
-        td_error = oracle.last.diagnostics["td_error"]
-        result = mwal(oracle, ve, ranges=basis.scales, true_weights=settings["true_weights"],
-                      **settings["mwal"])
-        metrics, curves = mwal_record(result, settings["true_weights"])
-        transfer, plans = _maccepa(settings, result.weights)
-        metrics.update(cv_retries=retries, cv_accepted=float(accepted), cv_td_error=cv_score,
-                       td_error=td_error, **transfer)
+        sub = _validated_subsample(seed, json.dumps(settings, sort_keys=True))
+        learnt = learn_from_recordings(demo_recs, babbling_recs, channels,
+                                       _pipeline(settings), rng, subsample=sub,
+                                       true_weights=settings["true_weights"])
+        metrics, curves = mwal_record(learnt.mwal, settings["true_weights"])
+        transfer, plans = maccepa_transfer(_pipeline(settings), learnt.weights,
+                                           settings["starts_deg"], settings["true_weights"])
+        metrics.update(cv_retries=sub.retries, cv_accepted=float(sub.accepted),
+                       cv_td_error=sub.score, td_error=learnt.td_error, **transfer)
         return {"metrics": metrics, "curves": {**curves, "plans": {"maccepa": plans}}}
     method.__doc__ = f"Model-free MWAL from recordings with EMG channels {'+'.join(channels)}."
     return method
-
-
-def _maccepa(settings: dict, weights) -> tuple[dict, np.ndarray]:
-    """Plan MACCEPA under ``weights`` (Fig. 4d): behaviour and true-weight cost, and the
-    planned angles (starts, N + 1) [deg] for the figure."""
-    return planned_behaviour(maccepa(), _basis(settings), weights, maccepa_starts(settings),
-                             settings["dt"], round(settings["duration"] / settings["dt"]),
-                             get_solver(settings["solver"]),
-                             settings["maccepa_solver_options"].get(settings["solver"], {}),
-                             settings["true_weights"], settings["target_deg"], "maccepa")
 
 
 def table_two_deviations(methods: dict) -> dict | None:

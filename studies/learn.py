@@ -1,0 +1,247 @@
+"""Cost weights learnt from recording files: Section IV-B's pipeline on a user's data.
+
+``mfal learn DIR`` and :func:`learn_from_recordings` run what the sensor study
+(:mod:`studies.sensors`) runs on its simulated files, on any folder of recordings in the
+format of ``docs/recordings.md``:
+
+1. the demonstrations: zero-phase Butterworth smoothing, impact alignment, trimming to
+   ``duration``, resampling to ``dt`` and averaging per start label
+   (:func:`mfal.preprocessing.demonstrations_from_recordings`), then their feature
+   expectations (eq. 5);
+2. the babbling: transitions at ``dt``, subsampled to ``n_train`` + ``n_test`` points
+   with the paper's TD-error cross-validation (:func:`validated_subsample`);
+3. model-free MWAL (Algorithms 2-3) on the chosen EMG channels;
+4. optionally (:func:`maccepa_transfer`), ILQG plans on MACCEPA under the learnt weights.
+
+The learner sees the recordings and the cost basis only, never a model of the human.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mfal import feature_expectations
+from mfal.babbling import subsample_with_validation, transitions_from_recordings
+from mfal.demonstrations import Demonstrations, Transitions
+from mfal.model_based import get_solver
+from mfal.mwal import MWALResult, mwal
+from mfal.preprocessing import demonstrations_from_recordings
+from mfal.recordings import Recording
+from ocp import CostBasis, hitting_basis
+
+from .mf_setup import TDScore, model_free_oracle
+from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour
+from .recordings_sim import ExperimentSettings
+from .settings import merge_settings
+
+__all__ = ["SETTINGS", "LearntWeights", "Subsample", "cost_basis", "learn_from_recordings",
+           "maccepa_transfer", "validated_subsample"]
+
+_TASK = ExperimentSettings()
+# the hitting task of Section IV-B: target angle [deg], movement time before the impact T
+# [s], control period [s], and the cost basis' effort scale Z and quadratic zone eps [rad]
+TASK = {"target_deg": _TASK.target_deg, "duration": _TASK.duration, "dt": _TASK.dt,
+        "Z": _TASK.Z, "eps": _TASK.eps}
+
+LEARNER = {
+    "n_train": 900,
+    "n_test": 200,
+    # subsampled in (x, xdot change), the same transitions for every channel combination
+    "subsample_space": "state-change",
+    # stratified over grid cells; "kdtree" (Poisson-disc thinning) does no better
+    # (benchmarks/results/sensors.md: pairs 0.162 from all three channels against 0.164)
+    "subsample_method": "grid",
+    "cross_validation": {"threshold": 0.05, "max_retries": 5},
+    # benchmarks/results/sensors.md: a 14 x 5 state grid (the babbling spans +-90 deg, the
+    # accuracy cost's quadratic zone is 6 deg) times (1, u, u u^T), the greedy step over 64
+    # recorded actions (of transitions picked in the state-change space, so the same
+    # actions for every combination) instead of the box of channel ranges; the control terms
+    # on whitened channels (mfal.channels), so that a fit does not depend on how a channel set
+    # mixes the two muscles (3 trials: pairs 0.061 from all three channels against 0.164)
+    "model_free": {"basis": "quadratic_grid", "points": [14, 5], "width": 1.0, "ridge": 2e-2,
+                   "action_candidates": 64, "action_candidates_space": "state-change",
+                   "whiten_controls": True},
+    # cycle_tol as in the wrist study (studies/wrist.py): MWAL circles jumps of v(w)
+    "mwal": {"max_iterations": 150, "tol": 1e-6, "cycle_tol": 1e-3},
+    "solver": "ilqg",
+    "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
+}
+
+SETTINGS = {**TASK, **LEARNER}
+
+
+@dataclass
+class Subsample:
+    """The cross-validated subsample of the babbling transitions (the paper's 900 + 200).
+
+    Attributes
+    ----------
+    train_index, test_index : arrays of int
+        Rows of the transitions for the fit and for the held-out TD error.
+    retries : int
+        Resamplings after the first draw.
+    accepted : bool
+        Whether the held-out TD error fell below the threshold (else the best attempt).
+    score : float
+        Its held-out relative TD error.
+    """
+
+    train_index: np.ndarray
+    test_index: np.ndarray
+    retries: int
+    accepted: bool
+    score: float
+
+
+@dataclass
+class LearntWeights:
+    """Outcome of :func:`learn_from_recordings`.
+
+    Attributes
+    ----------
+    weights : array (3,)
+        The learnt cost weights (accuracy, impact velocity, effort), on the simplex.
+    channels : tuple of str
+    mwal : MWALResult
+    expert_values : array (3,)
+        The demonstrations' feature expectations.
+    demonstrations : Demonstrations
+        The ``K`` mean demonstrations, one per start label.
+    labels : list of str
+        Their start labels.
+    transitions : int
+        Babbling transitions extracted, before the subsample.
+    subsample : Subsample
+    td_error : float
+        The oracle's held-out relative TD error at equal weights, on these channels.
+    """
+
+    weights: np.ndarray
+    channels: tuple
+    mwal: MWALResult
+    expert_values: np.ndarray
+    demonstrations: Demonstrations
+    labels: list
+    transitions: int
+    subsample: Subsample
+    td_error: float
+
+    def summary(self) -> dict:
+        """The result as plain JSON types (``mfal learn --out``)."""
+        return {"weights": self.weights.tolist(), "channels": list(self.channels),
+                "mwal": {"iterations": self.mwal.iterations, "status": self.mwal.status,
+                         "converged": self.mwal.converged,
+                         "on_boundary": self.mwal.on_boundary, "message": self.mwal.message,
+                         "values": self.mwal.values.tolist()},
+                "expert_values": self.expert_values.tolist(),
+                "demonstrations": {"labels": list(self.labels),
+                                   "start_states": self.demonstrations.start_states.tolist()},
+                "transitions": self.transitions,
+                "subsample": {"train": len(self.subsample.train_index),
+                              "test": len(self.subsample.test_index),
+                              "retries": self.subsample.retries,
+                              "accepted": self.subsample.accepted,
+                              "td_error": self.subsample.score},
+                "td_error": self.td_error}
+
+
+def cost_basis(settings: dict) -> CostBasis:
+    """The hitting task's cost basis (eq. 17) of ``settings``' target, ``Z`` and ``eps``."""
+    return hitting_basis(np.deg2rad(settings["target_deg"]), settings["Z"], settings["eps"])
+
+
+def validated_subsample(demonstrations: Demonstrations, transitions: Transitions,
+                        settings: dict, rng: np.random.Generator) -> Subsample:
+    """``n_train`` + ``n_test`` transitions whose held-out TD error passes the threshold.
+
+    The score is LSPIf's relative TD error at equal weights on the test points
+    (:class:`studies.mf_setup.TDScore`); above ``cross_validation.threshold`` the
+    subsample is drawn again, up to ``max_retries`` times (the paper's procedure).
+    """
+    basis = cost_basis(settings)
+    score = TDScore(basis, demonstrations.start_states, demonstrations.horizon,
+                    settings["model_free"], rng, np.ones(basis.size) / basis.size)
+    cv = settings["cross_validation"]
+    sub = subsample_with_validation(transitions, settings["n_train"], settings["n_test"],
+                                    score, cv["threshold"], cv["max_retries"], rng,
+                                    space=settings["subsample_space"],
+                                    method=settings["subsample_method"])
+    return Subsample(sub.train_index, sub.test_index, sub.retries, sub.accepted, sub.score)
+
+
+def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequence[Recording],
+                          channels: Sequence[str], settings: dict | None = None,
+                          rng: np.random.Generator | None = None, *,
+                          subsample: Subsample | None = None,
+                          true_weights: ArrayLike | None = None) -> LearntWeights:
+    """Model-free MWAL on recorded demonstrations and babbling, with EMG ``channels`` as ``u``.
+
+    Parameters
+    ----------
+    demonstrations, babbling : sequences of Recording
+        From :func:`mfal.recordings.load_recordings` (``kind="demonstration"`` and
+        ``"babbling"``).
+    channels : sequence of str
+        The EMG channels that form the control, in this order.
+    settings : dict, optional
+        Overrides of :data:`SETTINGS`, merged as a study's
+        (:func:`studies.settings.merge_settings`).
+    rng : numpy Generator, optional
+        For the greedy step's recorded actions (default ``default_rng(0)``); the
+        subsample draws from a generator spawned from it.
+    subsample : Subsample, optional
+        A subsample chosen already (the sensor study picks one per trial, with all
+        channels, so that every channel set learns from the same transitions).
+    true_weights : array, optional
+        Known only in simulation: MWAL then records its weight error per iteration.
+
+    Returns
+    -------
+    LearntWeights
+
+    Raises
+    ------
+    ValueError
+        For bad settings, recordings without a demonstration or babbling trial, missing
+        channels, or trials too short for ``duration``.
+    """
+    s = merge_settings(SETTINGS, settings)
+    rng = np.random.default_rng(0) if rng is None else rng
+    channels = tuple(channels)
+    basis, dt = cost_basis(s), s["dt"]
+    demos, labels = demonstrations_from_recordings(
+        demonstrations, channels, dt, s["duration"], np.deg2rad(s["target_deg"]),
+        return_labels=True)
+    ve = feature_expectations(demos, basis)
+    data = transitions_from_recordings(babbling, channels, dt)
+    if subsample is None:
+        subsample = validated_subsample(demos, data, s, rng.spawn(1)[0])
+    oracle = model_free_oracle(data.subset(subsample.train_index), basis, demos.start_states,
+                               demos.horizon, s["model_free"], rng,
+                               holdout=data.subset(subsample.test_index))
+    oracle(np.ones(basis.size) / basis.size)  # this channel set's held-out TD error
+    td_error = float(oracle.last.diagnostics["td_error"])
+    result = mwal(oracle, ve, ranges=basis.scales, true_weights=true_weights, **s["mwal"])
+    return LearntWeights(result.weights, channels, result, ve, demos, list(labels),
+                         len(data.x), subsample, td_error)
+
+
+def maccepa_transfer(settings: dict, weights: ArrayLike, starts_deg: ArrayLike,
+                     cost_weights: ArrayLike) -> tuple[dict, np.ndarray]:
+    """ILQG plans of MACCEPA under ``weights`` from rest at ``starts_deg`` (Fig. 4d).
+
+    Returns :func:`studies.plants.planned_behaviour`'s metrics (hit error [deg], impact
+    velocity [rad/s], effort; ``cost_maccepa`` under ``cost_weights``) and the planned
+    angles (starts, N + 1) [deg].
+    """
+    s = merge_settings(SETTINGS, {k: v for k, v in settings.items() if k in SETTINGS})
+    starts = np.array([[np.deg2rad(q), 0.0, np.deg2rad(q), 0.0, 0.0, 0.0]
+                       for q in np.atleast_1d(np.asarray(starts_deg, dtype=float))])
+    return planned_behaviour(maccepa(), cost_basis(s), weights, starts, s["dt"],
+                             round(s["duration"] / s["dt"]), get_solver(s["solver"]),
+                             s["maccepa_solver_options"].get(s["solver"], {}), cost_weights,
+                             s["target_deg"], "maccepa")
