@@ -26,7 +26,7 @@ def merge_settings(defaults: dict, overrides: dict | None) -> dict:
         raise ValueError(f"settings: expected a dict of overrides, got {overrides!r}")
     unknown = sorted(map(str, set(overrides) - set(defaults)))
     if unknown and defaults:
-        raise ValueError(f"settings: unknown key(s) {unknown}; the study's: {sorted(defaults)}")
+        raise ValueError(f"settings: unknown key(s) {unknown}; known: {sorted(defaults)}")
     # true_weights has its own check in run_study, which quotes the weights as given
     _check_finite_settings({k: v for k, v in overrides.items() if k != "true_weights"}, "")
 

@@ -34,7 +34,7 @@ def test_recordings_guide_runs_in_order_on_simulated_files(tmp_path, monkeypatch
 
     guide = ROOT / "docs" / "recordings.md"
     blocks = re.findall(r"```python\n(.*?)```", guide.read_text(), flags=re.S)
-    assert len(blocks) == 4
+    assert len(blocks) == 5
     monkeypatch.chdir(tmp_path)
     write_simulated_recordings("data/", seed=0)
     scope = {"__name__": "guide"}
@@ -44,6 +44,12 @@ def test_recordings_guide_runs_in_order_on_simulated_files(tmp_path, monkeypatch
     result = scope["result"]
     assert len(result.train_index) == 900 and len(result.test_index) == 200
     assert 0 <= result.retries <= 5 and np.isfinite(result.score)
+    learnt = scope["learnt"]
+    assert learnt.channels == ("u1", "u3") and learnt.demonstrations.u.shape[-1] == 2
+    np.testing.assert_allclose(learnt.weights.sum(), 1.0, atol=1e-12)
+    assert learnt.mwal.iterations <= 100 and np.isfinite(learnt.td_error)
+    assert scope["behaviour"]["plans_converged_maccepa"] == 1.0
+    assert scope["angles"].shape == (5, 13)
 
 
 def _quick_start() -> list[str]:

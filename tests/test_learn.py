@@ -1,0 +1,106 @@
+"""`mfal learn` and studies.learn: cost weights from a folder of recording files."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from mfal.recordings import load_recordings
+from studies.cli import main
+from studies.learn import SETTINGS, learn_from_recordings
+from studies.recordings_sim import write_simulated_recordings
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("recordings")
+    write_simulated_recordings(folder, seed=3)
+    return folder
+
+
+def test_mfal_learn_equals_the_python_call_and_plans_maccepa(recordings, tmp_path, capsys):
+    """The command loads the folder, learns with the default settings and seed 0, and writes
+    what learn_from_recordings returns; MACCEPA then plans from the demonstrations' starts."""
+    out = tmp_path / "learnt.json"
+    assert main(["learn", str(recordings), "--channels", "u1, u2", "--maccepa",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    result = json.loads(out.read_text())
+    learnt = learn_from_recordings(load_recordings(recordings, kind="demonstration"),
+                                   load_recordings(recordings, kind="babbling"),
+                                   ["u1", "u2"], None, np.random.default_rng(0))
+    assert result["weights"] == learnt.weights.tolist()
+    assert f"{learnt.weights[0]:.4f}" in printed and "from u1, u2:" in printed
+    assert result["channels"] == ["u1", "u2"] and result["settings"] == SETTINGS
+    np.testing.assert_allclose(sum(result["weights"]), 1.0, atol=1e-12)
+    assert result["mwal"]["status"] == "converged"
+    # the paper's 900 + 200 of the babbling's 5 x 3000 samples (one lost per trial to dt)
+    assert result["subsample"]["train"] == 900 and result["subsample"]["test"] == 200
+    assert result["transitions"] == 5 * (3000 - 10)
+    assert result["demonstrations"]["labels"] == ["10", "0", "-10", "-20", "-30"]
+    np.testing.assert_allclose(np.rad2deg(result["demonstrations"]["start_states"])[:, 0],
+                               [10, 0, -10, -20, -30], atol=1.5)
+    maccepa = result["maccepa"]
+    assert maccepa["plans_converged_maccepa"] == 1.0
+    # the plans' cost is under the learnt weights, the only ones a user has
+    assert np.isfinite(maccepa["cost_maccepa"]) and 0 <= maccepa["hit_error_maccepa"] < 90
+    # the true weights (0.5, 0.03, 0.47) are not the learner's input, and it is no oracle of
+    # them: the sensor study's pairs err by about 0.4 (docs/evidence.md)
+    assert np.linalg.norm(learnt.weights - [0.5, 0.03, 0.47]) < 0.7
+
+
+def test_mfal_learn_settings_file_overrides_merge(recordings, tmp_path):
+    """A settings file tunes one option and keeps the others; --dt wins over the defaults."""
+    settings = tmp_path / "s.json"
+    settings.write_text(json.dumps({"mwal": {"max_iterations": 3}}))
+    out = tmp_path / "learnt.json"
+    assert main(["learn", str(recordings), "--settings", str(settings), "--dt", "0.03",
+                 "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["mwal"]["iterations"] == 3 and result["mwal"]["status"] == "max_iterations"
+    assert result["settings"]["mwal"]["cycle_tol"] == SETTINGS["mwal"]["cycle_tol"]
+    assert result["settings"]["dt"] == 0.03 and result["channels"] == ["u1", "u2", "u3"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--channels", "u1,u9"], "channels: missing ['u9']"),
+    (["--channels", "u1,,u2"], "--channels: an empty channel name"),
+    (["--channels", "u2,u2"], "--channels: u2 named more than once"),
+    (["--dt", "-0.02"], "--dt: must be positive and finite"),
+    (["--duration", "nan"], "--duration: must be positive and finite"),
+    (["--duration", "0.25"], "not a whole number of control periods"),
+    (["--duration", "30"], "shorter than the required 30 s"),
+    (["--rate", "1000"], "sample_rate: 500 Hz, expected 1000 Hz"),
+    (["--target-deg", "inf"], "target_deg: must be finite"),
+])
+def test_mfal_learn_names_bad_arguments(recordings, capsys, args, message):
+    assert main(["learn", str(recordings), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+
+
+@pytest.mark.parametrize("text, message", [
+    ('{"horizn": 3}', r"settings: unknown key(s) ['horizn']; known:"),
+    ('{"model_free": {"ridge": "x"}}', "model_free.ridge: expected a number"),
+    ("nope", "is not JSON"),
+    ("[1]", "must hold a JSON object of overrides, got list"),
+])
+def test_mfal_learn_names_bad_settings_files(recordings, tmp_path, capsys, text, message):
+    path = tmp_path / "s.json"
+    path.write_text(text)
+    assert main(["learn", str(recordings), "--settings", str(path)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_mfal_learn_names_missing_folders_files_and_kinds(recordings, tmp_path, capsys):
+    assert main(["learn", str(tmp_path / "none")]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert main(["learn", str(recordings), "--settings", str(tmp_path / "none.json")]) == 2
+    assert "--settings: cannot read" in capsys.readouterr().err
+    demos_only = tmp_path / "demos"
+    demos_only.mkdir()
+    for f in recordings.glob("demo_*"):
+        shutil.copy(f, demos_only)
+    assert main(["learn", str(demos_only)]) == 2
+    assert "holds no babbling trial (metadata kind=babbling)" in capsys.readouterr().err
