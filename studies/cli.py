@@ -233,14 +233,17 @@ def _learn_inputs(args: argparse.Namespace) -> tuple:
         twice = sorted({c for c in channels if channels.count(c) > 1})
         if twice:
             raise ValueError(f"--channels: {', '.join(twice)} named more than once")
-    demos = load_recordings(source, channels, args.rate, "demonstration",
-                            min_duration=settings["duration"])
-    babbling = load_recordings(source, channels, args.rate, "babbling")
-    for kind, recs in (("demonstration", demos), ("babbling", babbling)):
-        if not recs:
+    loaded = {}
+    for kind in ("demonstration", "babbling"):
+        shortest = settings["duration"] if kind == "demonstration" else None
+        loaded[kind] = load_recordings(source, channels, args.rate, kind, shortest)
+        if not loaded[kind]:
             raise ValueError(f"recordings: {args.recordings!r} holds no {kind} trial "
                              f"(metadata kind={kind})")
-    return demos, babbling, tuple(channels or demos[0].channels), settings
+        if channels is None:  # the first demonstration's, required of every file
+            channels = list(loaded[kind][0].channels)
+            loaded[kind] = load_recordings(source, channels, args.rate, kind, shortest)
+    return loaded["demonstration"], loaded["babbling"], tuple(channels), settings
 
 
 def cmd_learn(args: argparse.Namespace) -> int:

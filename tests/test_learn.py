@@ -1,12 +1,13 @@
 """`mfal learn` and studies.learn: cost weights from a folder of recording files."""
 
+import dataclasses
 import json
 import shutil
 
 import numpy as np
 import pytest
 
-from mfal.recordings import load_recordings
+from mfal.recordings import load_recording, load_recordings, save_recording
 from studies.cli import main
 from studies.learn import SETTINGS, learn_from_recordings
 from studies.recordings_sim import write_simulated_recordings
@@ -104,3 +105,16 @@ def test_mfal_learn_names_missing_folders_files_and_kinds(recordings, tmp_path, 
         shutil.copy(f, demos_only)
     assert main(["learn", str(demos_only)]) == 2
     assert "holds no babbling trial (metadata kind=babbling)" in capsys.readouterr().err
+
+
+def test_mfal_learn_requires_the_demonstrations_channels_of_every_file(recordings, tmp_path,
+                                                                       capsys):
+    """Without --channels the control is every channel of the demonstrations: a babbling
+    file that lacks one is named, rather than learning from fewer channels unnoticed."""
+    for f in recordings.iterdir():
+        shutil.copy(f, tmp_path)
+    r = load_recording(tmp_path / "babbling_0.csv")
+    save_recording(dataclasses.replace(r, emg=r.emg[:, :2], channels=r.channels[:2]),
+                   tmp_path / "babbling_0.csv")
+    assert main(["learn", str(tmp_path)]) == 2
+    assert "babbling_0.csv: channels: missing ['u3']" in capsys.readouterr().err
