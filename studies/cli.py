@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_learn import add_learn_parser
+
 __all__ = ["main"]
 
 PLANTS = ("wrist", "maccepa", "point-mass")
@@ -189,100 +191,6 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_settings(path: str | None) -> dict:
-    """A JSON object of settings overrides from ``path`` (none without a path)."""
-    if path is None:
-        return {}
-    try:
-        text = Path(path).read_text()
-    except OSError as err:
-        raise ValueError(f"--settings: cannot read {path!r} ({err.strerror})") from None
-    try:
-        settings = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ValueError(f"--settings: {path!r} is not JSON ({err})") from None
-    if not isinstance(settings, dict):
-        raise ValueError(f"--settings: {path!r} must hold a JSON object of overrides, "
-                         f"got {type(settings).__name__}")
-    return settings
-
-
-def _learn_inputs(args: argparse.Namespace) -> tuple:
-    """The recordings, channels and settings of ``mfal learn``, checked before learning."""
-    from mfal.recordings import load_recordings
-
-    from .learn import SETTINGS
-    from .settings import merge_settings
-
-    source = Path(args.recordings)
-    if not source.is_dir():
-        raise ValueError(f"recordings: {args.recordings!r} is not a folder")
-    settings = _read_settings(args.settings)
-    for key, value in (("target_deg", args.target_deg), ("duration", args.duration),
-                       ("dt", args.dt)):
-        if value is not None:
-            if key != "target_deg" and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"--{key}: must be positive and finite, got {value:g}")
-            settings[key] = value
-    settings = merge_settings(SETTINGS, settings)
-    channels = None
-    if args.channels is not None:
-        channels = [c.strip() for c in args.channels.split(",")]
-        if not all(channels):
-            raise ValueError(f"--channels: an empty channel name in {args.channels!r}")
-        twice = sorted({c for c in channels if channels.count(c) > 1})
-        if twice:
-            raise ValueError(f"--channels: {', '.join(twice)} named more than once")
-    loaded = {}
-    for kind in ("demonstration", "babbling"):
-        shortest = settings["duration"] if kind == "demonstration" else None
-        loaded[kind] = load_recordings(source, channels, args.rate, kind, shortest)
-        if not loaded[kind]:
-            raise ValueError(f"recordings: {args.recordings!r} holds no {kind} trial "
-                             f"(metadata kind={kind})")
-        if channels is None:  # the first demonstration's, required of every file
-            channels = list(loaded[kind][0].channels)
-            loaded[kind] = load_recordings(source, channels, args.rate, kind, shortest)
-    return loaded["demonstration"], loaded["babbling"], tuple(channels), settings
-
-
-def cmd_learn(args: argparse.Namespace) -> int:
-    """``mfal learn``: cost weights from a folder of recordings; 0 unless the oracle failed."""
-    from .learn import learn_from_recordings, maccepa_transfer
-
-    try:
-        demos, babbling, channels, settings = _learn_inputs(args)
-        learnt = learn_from_recordings(demos, babbling, channels, settings,
-                                       np.random.default_rng(args.seed))
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    out = learnt.summary()
-    r, sub = learnt.mwal, learnt.subsample
-    print(f"learnt weights (accuracy, impact velocity, effort) from {', '.join(channels)}: "
-          + " ".join(f"{w:.4f}" for w in learnt.weights))
-    print(f"MWAL: {r.status}, {r.iterations} iterations ({r.message})")
-    print(f"demonstrations: {len(demos)} trials, {len(learnt.labels)} start positions "
-          f"({', '.join(learnt.labels)}); babbling: {len(babbling)} trials, "
-          f"{learnt.transitions} transitions, {len(sub.train_index)} + {len(sub.test_index)} "
-          f"subsampled after {sub.retries} retries (held-out TD error {sub.score:.3g}, "
-          f"{'accepted' if sub.accepted else 'above the threshold: the best attempt'})")
-    if args.maccepa:
-        starts = np.rad2deg(learnt.demonstrations.start_states[:, 0])
-        transfer, _ = maccepa_transfer(settings, learnt.weights, starts, learnt.weights)
-        out["maccepa"] = transfer
-        print(f"MACCEPA (ILQG from the demonstrations' {len(starts)} start angles): hit error "
-              f"{transfer['hit_error_maccepa']:.2f} deg, impact velocity "
-              f"{transfer['impact_velocity_maccepa']:.2f} rad/s, effort "
-              f"{transfer['effort_maccepa']:.3f}, plans converged "
-              f"{bool(transfer['plans_converged_maccepa'])}")
-    if args.out:
-        out["settings"] = settings
-        Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
-        print(f"result: {args.out}")
-    return 1 if r.status == "oracle_failed" else 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``mfal`` argument parser: ``solve``, ``study``, ``learn`` and ``reproduce``."""
     p = argparse.ArgumentParser(prog="mfal", description=__doc__.replace("``", ""))
@@ -322,24 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_study)
 
-    s = sub.add_parser("learn", help="learn cost weights from a folder of recordings")
-    s.add_argument("recordings", help="folder of .csv / .npz trials (docs/recordings.md)")
-    s.add_argument("--channels", help="comma-separated EMG channels that form the control "
-                                      "(default: all of the demonstrations')")
-    s.add_argument("--target-deg", type=float, dest="target_deg",
-                   help="the ball's angle [deg] (default: 18.4, the paper's)")
-    s.add_argument("--duration", type=float,
-                   help="movement time before the impact [s] (default: 0.24)")
-    s.add_argument("--dt", type=float, help="control period [s] (default: 0.02)")
-    s.add_argument("--rate", type=float,
-                   help="required sample rate [Hz] of every file (default: any)")
-    s.add_argument("--settings", metavar="FILE.json",
-                   help="overrides of studies.learn.SETTINGS, merged key by key")
-    s.add_argument("--seed", type=int, default=0, help="(default: 0)")
-    s.add_argument("--maccepa", action="store_true",
-                   help="also plan MACCEPA under the learnt weights")
-    s.add_argument("--out", metavar="FILE.json", help="write the result as JSON")
-    s.set_defaults(func=cmd_learn)
+    add_learn_parser(sub)
 
     s = sub.add_parser("reproduce", help="run every study and write DIR/report.md")
     s.add_argument("--quick", action="store_true", help="few trials (minutes, not an hour)")

@@ -18,6 +18,7 @@ The learner sees the recordings and the cost basis only, never a model of the hu
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -25,7 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mfal import feature_expectations
-from mfal.babbling import subsample_with_validation, transitions_from_recordings
+from mfal.babbling import (METHODS, SPACES, subsample_with_validation,
+                           transitions_from_recordings)
 from mfal.demonstrations import Demonstrations, Transitions
 from mfal.model_based import get_solver
 from mfal.mwal import MWALResult, mwal
@@ -38,10 +40,10 @@ from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour
 from .recordings_sim import ExperimentSettings
 from .settings import merge_settings
 
-__all__ = ["SETTINGS", "LearntWeights", "Subsample", "cost_basis", "learn_from_recordings",
-           "maccepa_transfer", "validated_subsample"]
+__all__ = ["SETTINGS", "LearntWeights", "Subsample", "check_settings", "cost_basis",
+           "learn_from_recordings", "maccepa_transfer", "validated_subsample"]
 
-_TASK = ExperimentSettings()
+_TASK = ExperimentSettings()  # the simulated experiment is Section IV-B's task
 # the hitting task of Section IV-B: target angle [deg], movement time before the impact T
 # [s], control period [s], and the cost basis' effort scale Z and quadratic zone eps [rad]
 TASK = {"target_deg": _TASK.target_deg, "duration": _TASK.duration, "dt": _TASK.dt,
@@ -149,8 +151,71 @@ class LearntWeights:
                 "td_error": self.td_error}
 
 
+# MWAL's options a settings dict may give: all but the data, the truth and the callback
+MWAL_OPTIONS = tuple(name for name, p in inspect.signature(mwal).parameters.items()
+                     if p.kind is p.KEYWORD_ONLY
+                     and name not in ("ranges", "true_weights", "callback"))
+
+
+def check_settings(settings: dict) -> None:
+    """Refuse pipeline settings that would fail inside the learner, naming the key.
+
+    Parameters
+    ----------
+    settings : dict
+        :data:`SETTINGS` with overrides merged in.
+
+    Raises
+    ------
+    ValueError
+        For unknown ``mwal`` or ``cross_validation`` options, a non-positive or
+        non-integer ``n_train``, ``n_test`` or ``max_retries``, a threshold that is not a
+        finite number, an unknown subsample space or method, or solver.
+    """
+    for key in ("mwal", "cross_validation", "model_free", "maccepa_solver_options"):
+        if not isinstance(settings.get(key), dict):
+            raise ValueError(f"{key}: expected a dict, got {settings.get(key)!r}")
+    unknown = sorted(set(settings["mwal"]) - set(MWAL_OPTIONS))
+    if unknown:
+        raise ValueError(f"mwal: unknown option(s) {unknown}; known: {list(MWAL_OPTIONS)}")
+    cv = settings["cross_validation"]
+    if set(cv) != {"threshold", "max_retries"}:
+        raise ValueError(f"cross_validation: expected the keys threshold and max_retries, "
+                         f"got {sorted(cv)}")
+    for name, value, floor in (("n_train", settings["n_train"], 1),
+                               ("n_test", settings["n_test"], 1),
+                               ("cross_validation.max_retries", cv["max_retries"], 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < floor:
+            raise ValueError(f"{name}: must be an integer >= {floor}, got {value!r}")
+    threshold = cv["threshold"]
+    # a negative threshold is allowed: every attempt then fails, and the best one is kept
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not (
+            np.isfinite(threshold)):
+        raise ValueError(f"cross_validation.threshold: must be a finite number (a relative "
+                         f"TD error), got {threshold!r}")
+    if settings["subsample_space"] not in SPACES:
+        raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
+                         f"got {settings['subsample_space']!r}")
+    if settings["subsample_method"] not in METHODS:
+        raise ValueError(f"subsample_method: must be {' or '.join(map(repr, METHODS))}, "
+                         f"got {settings['subsample_method']!r}")
+    get_solver(settings["solver"])
+
+
 def cost_basis(settings: dict) -> CostBasis:
-    """The hitting task's cost basis (eq. 17) of ``settings``' target, ``Z`` and ``eps``."""
+    """The hitting task's cost basis (eq. 17).
+
+    Parameters
+    ----------
+    settings : dict
+        With ``target_deg`` [deg], ``Z`` (the effort scale) and ``eps`` [rad] (the
+        quadratic zone of the epsilon-absolute value).
+
+    Returns
+    -------
+    CostBasis
+        Accuracy, impact velocity, effort.
+    """
     return hitting_basis(np.deg2rad(settings["target_deg"]), settings["Z"], settings["eps"])
 
 
@@ -161,6 +226,21 @@ def validated_subsample(demonstrations: Demonstrations, transitions: Transitions
     The score is LSPIf's relative TD error at equal weights on the test points
     (:class:`studies.mf_setup.TDScore`); above ``cross_validation.threshold`` the
     subsample is drawn again, up to ``max_retries`` times (the paper's procedure).
+
+    Parameters
+    ----------
+    demonstrations : Demonstrations
+        Their start states and horizon are the oracle's.
+    transitions : Transitions
+        Every babbling transition.
+    settings : dict
+        :data:`SETTINGS`, merged.
+    rng : numpy Generator
+        For the subsample and the greedy step's recorded actions of each fit.
+
+    Returns
+    -------
+    Subsample
     """
     basis = cost_basis(settings)
     score = TDScore(basis, demonstrations.start_states, demonstrations.horizon,
@@ -192,7 +272,7 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
         (:func:`studies.settings.merge_settings`).
     rng : numpy Generator, optional
         For the greedy step's recorded actions (default ``default_rng(0)``); the
-        subsample draws from a generator spawned from it.
+        subsample draws from a generator seeded by it.
     subsample : Subsample, optional
         A subsample chosen already (the sensor study picks one per trial, with all
         channels, so that every channel set learns from the same transitions).
@@ -210,6 +290,7 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
         channels, or trials too short for ``duration``.
     """
     s = merge_settings(SETTINGS, settings)
+    check_settings(s)
     rng = np.random.default_rng(0) if rng is None else rng
     channels = tuple(channels)
     basis, dt = cost_basis(s), s["dt"]
@@ -219,7 +300,8 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
     ve = feature_expectations(demos, basis)
     data = transitions_from_recordings(babbling, channels, dt)
     if subsample is None:
-        subsample = validated_subsample(demos, data, s, rng.spawn(1)[0])
+        subsample = validated_subsample(demos, data, s,
+                                        np.random.default_rng(rng.integers(2**63)))
     oracle = model_free_oracle(data.subset(subsample.train_index), basis, demos.start_states,
                                demos.horizon, s["model_free"], rng,
                                holdout=data.subset(subsample.test_index))
@@ -232,11 +314,27 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
 
 def maccepa_transfer(settings: dict, weights: ArrayLike, starts_deg: ArrayLike,
                      cost_weights: ArrayLike) -> tuple[dict, np.ndarray]:
-    """ILQG plans of MACCEPA under ``weights`` from rest at ``starts_deg`` (Fig. 4d).
+    """Plans of MACCEPA under ``weights`` from rest at ``starts_deg`` (Fig. 4d).
 
-    Returns :func:`studies.plants.planned_behaviour`'s metrics (hit error [deg], impact
-    velocity [rad/s], effort; ``cost_maccepa`` under ``cost_weights``) and the planned
-    angles (starts, N + 1) [deg].
+    Parameters
+    ----------
+    settings : dict
+        Overrides of :data:`SETTINGS` (the task, ``solver`` and
+        ``maccepa_solver_options``); other keys, such as a study's, are ignored.
+    weights : array (3,)
+        The cost weights planned under.
+    starts_deg : array (K,)
+        Start angles [deg], at rest, within MACCEPA's servo range.
+    cost_weights : array (3,)
+        The weights ``cost_maccepa`` is scored under (the true ones, where known).
+
+    Returns
+    -------
+    metrics : dict
+        :func:`studies.plants.planned_behaviour`'s hit error [deg], impact velocity
+        [rad/s], effort, ``cost_maccepa`` and ``plans_converged_maccepa``.
+    angles : array (K, N + 1)
+        The planned joint angles [deg].
     """
     s = merge_settings(SETTINGS, {k: v for k, v in settings.items() if k in SETTINGS})
     starts = np.array([[np.deg2rad(q), 0.0, np.deg2rad(q), 0.0, 0.0, 0.0]

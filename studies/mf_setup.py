@@ -39,6 +39,12 @@ def data_box(transitions: Transitions,
 def _laplacian(transitions: Transitions, options: dict, rng: np.random.Generator,
                control_box=None):
     lo, hi = data_box(transitions)
+    if "n_eigenvectors" not in options:
+        raise ValueError("model_free: the laplacian basis needs n_eigenvectors")
+    known = set(inspect.signature(GraphLaplacian).parameters) - {"rng", "scale"}
+    if set(options) - known:
+        raise ValueError(f"model_free: unknown option(s) {sorted(set(options) - known)} for "
+                         f"the laplacian basis")
     return GraphLaplacian(options.pop("n_eigenvectors"), rng=rng, scale=(lo, hi), **options)
 
 

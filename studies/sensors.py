@@ -23,13 +23,14 @@ from itertools import combinations
 
 import numpy as np
 
-from mfal.babbling import METHODS, SPACES, transitions_from_recordings
+from mfal.babbling import transitions_from_recordings
 from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import load_recordings
 
 from .figures import sensor_figures
 from .learn import LEARNER, TASK, Subsample, learn_from_recordings, maccepa_transfer
 from .learn import SETTINGS as LEARN_SETTINGS
+from .learn import check_settings as check_pipeline
 from .learn import validated_subsample
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .records import capped_runs, edge_runs, mwal_record, trials_text
@@ -247,8 +248,8 @@ def method_name(name: str) -> str:
 
 
 def check_settings(settings: dict) -> None:
-    """Refuse babbling options ``ExperimentSettings`` lacks and unknown subsample spaces or
-    methods."""
+    """Refuse babbling options ``ExperimentSettings`` lacks, sensor fields ``SensorModel``
+    lacks, and pipeline settings :func:`studies.learn.check_settings` refuses."""
     babbling = settings.get("babbling")
     if not isinstance(babbling, dict):
         raise ValueError(f"babbling: expected a dict of ExperimentSettings.babbling_* "
@@ -269,12 +270,7 @@ def check_settings(settings: dict) -> None:
         _sensor(sensor)
     except (ValueError, TypeError) as error:
         raise ValueError(f"sensor.{error}") from None
-    if settings.get("subsample_space") not in SPACES:
-        raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
-                         f"got {settings.get('subsample_space')!r}")
-    if settings.get("subsample_method") not in METHODS:
-        raise ValueError(f"subsample_method: must be {' or '.join(map(repr, METHODS))}, "
-                         f"got {settings.get('subsample_method')!r}")
+    check_pipeline(_pipeline(settings))
 
 
 STUDY = Study(

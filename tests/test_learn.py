@@ -9,7 +9,7 @@ import pytest
 
 from mfal.recordings import load_recording, load_recordings, save_recording
 from studies.cli import main
-from studies.learn import SETTINGS, learn_from_recordings
+from studies.learn import SETTINGS, learn_from_recordings, maccepa_transfer
 from studies.recordings_sim import write_simulated_recordings
 
 
@@ -42,13 +42,24 @@ def test_mfal_learn_equals_the_python_call_and_plans_maccepa(recordings, tmp_pat
     assert result["demonstrations"]["labels"] == ["10", "0", "-10", "-20", "-30"]
     np.testing.assert_allclose(np.rad2deg(result["demonstrations"]["start_states"])[:, 0],
                                [10, 0, -10, -20, -30], atol=1.5)
-    maccepa = result["maccepa"]
-    assert maccepa["plans_converged_maccepa"] == 1.0
-    # the plans' cost is under the learnt weights, the only ones a user has
-    assert np.isfinite(maccepa["cost_maccepa"]) and 0 <= maccepa["hit_error_maccepa"] < 90
-    # the true weights (0.5, 0.03, 0.47) are not the learner's input, and it is no oracle of
-    # them: the sensor study's pairs err by about 0.4 (docs/evidence.md)
-    assert np.linalg.norm(learnt.weights - [0.5, 0.03, 0.47]) < 0.7
+    # MACCEPA plans from the demonstrations' start angles, scored under the learnt weights
+    starts = np.rad2deg(learnt.demonstrations.start_states[:, 0])
+    behaviour, angles = maccepa_transfer({}, learnt.weights, starts, learnt.weights)
+    assert result["maccepa"] == behaviour and behaviour["plans_converged_maccepa"] == 1.0
+    np.testing.assert_allclose(angles[:, 0], starts, atol=1e-9)
+    np.testing.assert_allclose(np.mean(np.abs(angles[:, -1] - 18.4)),
+                               behaviour["hit_error_maccepa"], rtol=1e-12)
+
+
+def test_mfal_learn_same_seed_same_weights_other_seed_other_draw(recordings, tmp_path):
+    runs = {}
+    for name, seed in (("a", "1"), ("b", "1"), ("c", "2")):
+        out = tmp_path / f"{name}.json"
+        assert main(["learn", str(recordings), "--seed", seed, "--out", str(out)]) == 0
+        runs[name] = json.loads(out.read_text())
+    assert runs["a"] == runs["b"]
+    # the seed draws the greedy step's recorded actions (the subsample here passes at once)
+    assert runs["a"]["weights"] != runs["c"]["weights"]
 
 
 def test_mfal_learn_settings_file_overrides_merge(recordings, tmp_path):
@@ -73,7 +84,11 @@ def test_mfal_learn_settings_file_overrides_merge(recordings, tmp_path):
     (["--duration", "0.25"], "not a whole number of control periods"),
     (["--duration", "30"], "shorter than the required 30 s"),
     (["--rate", "1000"], "sample_rate: 500 Hz, expected 1000 Hz"),
-    (["--target-deg", "inf"], "target_deg: must be finite"),
+    (["--target-deg", "inf"], "--target-deg: must be finite"),
+    (["--rate", "-5"], "--rate: must be positive and finite"),
+    (["--seed", "-1"], "--seed: must be a non-negative integer"),
+    (["--out", "/nonexistent/learnt.json"], "--out: folder '/nonexistent' does not exist"),
+    (["--out", "/tmp"], "--out: '/tmp' is a folder"),
 ])
 def test_mfal_learn_names_bad_arguments(recordings, capsys, args, message):
     assert main(["learn", str(recordings), *args]) == 2
@@ -86,6 +101,17 @@ def test_mfal_learn_names_bad_arguments(recordings, capsys, args, message):
     ('{"model_free": {"ridge": "x"}}', "model_free.ridge: expected a number"),
     ("nope", "is not JSON"),
     ("[1]", "must hold a JSON object of overrides, got list"),
+    ('{"mwal": {"max_iter": 5}}', "mwal: unknown option(s) ['max_iter']"),
+    ('{"mwal": null}', "mwal: expected a dict, got None"),
+    ('{"cross_validation": {"treshold": 0.5}}', "cross_validation: expected the keys"),
+    ('{"cross_validation": {"threshold": true, "max_retries": 1}}',
+     "threshold: must be a finite number"),
+    ('{"n_train": 0}', "n_train: must be an integer >= 1"),
+    ('{"subsample_space": "x"}', "subsample_space: must be one of"),
+    ('{"solver": "foo"}', "solver: unknown solver 'foo'"),
+    ('{"model_free": {"basis": "laplacian"}}', "laplacian basis needs n_eigenvectors"),
+    ('{"model_free": {"basis": "laplacian", "n_eigenvectors": 9, "kk": 3}}',
+     "model_free: unknown option(s) ['kk'] for the laplacian basis"),
 ])
 def test_mfal_learn_names_bad_settings_files(recordings, tmp_path, capsys, text, message):
     path = tmp_path / "s.json"
@@ -118,3 +144,16 @@ def test_mfal_learn_requires_the_demonstrations_channels_of_every_file(recording
                    tmp_path / "babbling_0.csv")
     assert main(["learn", str(tmp_path)]) == 2
     assert "babbling_0.csv: channels: missing ['u3']" in capsys.readouterr().err
+
+
+def test_mfal_learn_keeps_the_weights_when_the_maccepa_plans_fail(recordings, tmp_path, capsys):
+    """A MACCEPA solver option that ILQG refuses fails the transfer, not the learning: the
+    weights are printed and written, and the exit code says what failed."""
+    settings, out = tmp_path / "s.json", tmp_path / "learnt.json"
+    settings.write_text(json.dumps({"maccepa_solver_options": {"ilqg": {"bogus": 1}},
+                                    "mwal": {"max_iterations": 2}}))
+    assert main(["learn", str(recordings), "--settings", str(settings), "--maccepa",
+                 "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert "learnt weights" in captured.out and "bogus" in captured.err
+    assert "maccepa" not in json.loads(out.read_text())
