@@ -35,7 +35,7 @@ from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import Recording
 from ocp import CostBasis, hitting_basis
 
-from .mf_setup import TDScore, model_free_oracle
+from .mf_setup import TDScore, check_options, model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour
 from .recordings_sim import ExperimentSettings
 from .settings import merge_settings
@@ -200,6 +200,7 @@ def check_settings(settings: dict) -> None:
         raise ValueError(f"subsample_method: must be {' or '.join(map(repr, METHODS))}, "
                          f"got {settings['subsample_method']!r}")
     get_solver(settings["solver"])
+    check_options(settings["model_free"])
 
 
 def cost_basis(settings: dict) -> CostBasis:

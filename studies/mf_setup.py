@@ -20,7 +20,7 @@ from mfal.model_free import ModelFreeOracle
 from mfal.product_basis import GaussianGrid, QuadraticInControls
 from ocp.features import CostBasis
 
-__all__ = ["BASES", "TDScore", "data_box", "model_free_oracle"]
+__all__ = ["BASES", "TDScore", "check_options", "data_box", "model_free_oracle"]
 
 # keyword options of the oracle itself; every other option configures the basis
 ORACLE_KEYS = tuple(name for name, p in inspect.signature(ModelFreeOracle).parameters.items()
@@ -85,6 +85,41 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
 
 # basis name -> builder(transitions, basis options, rng); the box comes from the data
 BASES = {"laplacian": _laplacian, "quadratic_grid": _quadratic_grid}
+# the options each builder takes (it refuses others, but only once it has data)
+BASIS_OPTIONS = {
+    "laplacian": tuple(set(inspect.signature(GraphLaplacian).parameters) - {"rng", "scale"}),
+    "quadratic_grid": ("points", "width", "linear", "u_points", "u_width", "u_linear",
+                       "penalise_trend", "whiten_controls", "whiten_min_variance"),
+}
+
+
+def check_options(options: dict, name: str = "model_free") -> None:
+    """Refuse an unknown basis or option of :func:`model_free_oracle` before any data.
+
+    Parameters
+    ----------
+    options : dict
+        As :func:`model_free_oracle` takes them.
+    name : str
+        The settings key, for the message.
+
+    Raises
+    ------
+    ValueError
+        Naming the basis' and the oracle's options.
+    """
+    if not isinstance(options, dict):
+        raise ValueError(f"{name}: expected a dict of options, got {options!r}")
+    basis = options.get("basis", "laplacian")
+    if basis not in BASES:
+        raise ValueError(f"{name}.basis: unknown value basis {basis!r}; expected one of "
+                         f"{sorted(BASES)}")
+    known = {"basis", "action_candidates", "action_candidates_space", *ORACLE_KEYS,
+             *BASIS_OPTIONS[basis]}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"{name}: unknown option(s) {unknown} for the {basis} basis; known: "
+                         f"{sorted(known)}")
 
 
 def model_free_oracle(transitions: Transitions, cost_basis: CostBasis, start_states: ArrayLike,

@@ -30,7 +30,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .executors import run_trials
-from .settings import differences, merge_settings
+from .settings import check_mwal_options, differences, merge_settings
 from .summary import _jsonable, summarise
 from .records import capped_runs, edge_runs, mwal_record, read_record, read_trial
 from .trial_failures import FailedTrials, TrialsFailed, WorkerPoolBroken
@@ -226,6 +226,7 @@ def run_study(study: str | Study, *, methods: Sequence[str] | None = None,
         merged["true_weights"] = [float(f"{v:.12g}") for v in w]
         unrounded = w.tolist()
     cfg = _jsonable(merged)
+    check_mwal_options(cfg)
     if spec.check is not None:
         spec.check(cfg)
     # connect first, so that a bad address leaves no output folder behind and a failure

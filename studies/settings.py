@@ -6,9 +6,11 @@ a NaN or a string where a number belongs is refused at once rather than in every
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
-__all__ = ["differences", "merge_settings"]
+__all__ = ["check_mwal_options", "differences", "merge_settings"]
 
 
 def merge_settings(defaults: dict, overrides: dict | None) -> dict:
@@ -40,6 +42,27 @@ def merge_settings(defaults: dict, overrides: dict | None) -> dict:
                               for k, v in override.items()}}
 
     return {**defaults, **{k: merge(defaults.get(k), v, str(k)) for k, v in overrides.items()}}
+
+
+def check_mwal_options(settings: dict, name: str = "") -> None:
+    """Refuse options :func:`mfal.mwal.mwal` does not take, in any dict keyed ``"mwal"``.
+
+    A study passes such a dict on as keyword arguments: a misspelt option would fail
+    every trial with a TypeError, after the trials that do not learn had run.
+    """
+    from mfal.mwal import mwal
+
+    known = {n for n, p in inspect.signature(mwal).parameters.items()
+             if p.kind is p.KEYWORD_ONLY} - {"true_weights", "callback"}
+    for key, value in settings.items():
+        where = f"{name}.{key}" if name else str(key)
+        if key == "mwal" and isinstance(value, dict):
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ValueError(f"{where}: unknown option(s) {unknown}; mwal() takes "
+                                 f"{sorted(known)}")
+        elif isinstance(value, dict):
+            check_mwal_options(value, where)
 
 
 def _check_kind(default, override, name: str) -> None:

@@ -72,7 +72,7 @@ from ocp import CostBasis, hitting_basis
 
 from .auxiliary import DESIGNS, auxiliary_transitions
 from .figures import wrist_figures
-from .mf_setup import model_free_oracle
+from .mf_setup import check_options, model_free_oracle
 from .plants import (MACCEPA_ILQG_OPTIONS, maccepa, maccepa_starts, planned_behaviour,
                      wrist, wrist_starts)
 from .records import mwal_record
@@ -138,8 +138,8 @@ def design(settings: dict) -> str:
 
 
 def check_settings(settings: dict) -> None:
-    """Refuse an unknown auxiliary design, or a ``model_free_plan`` that does not plan,
-    before any trial runs."""
+    """Refuse an unknown auxiliary design, a ``model_free_plan`` that does not plan, or an
+    unknown model-free option, before any trial runs."""
     if not isinstance(settings.get("auxiliary"), dict):
         raise ValueError(f"auxiliary: expected a dict (samples, state_box, design), "
                          f"got {settings.get('auxiliary')!r}")
@@ -151,6 +151,11 @@ def check_settings(settings: dict) -> None:
     if not isinstance(plan, dict) or plan.get("evaluation") != "plan":
         raise ValueError(f"model_free_plan: expected a dict with evaluation 'plan', "
                          f"got {plan!r}")
+    check_options(settings["model_free"])
+    # mf_plan's options are model_free's with model_free_plan's merged in
+    check_options({**settings["model_free"], **{k: v for k, v in plan.items() if k != "mwal"}},
+                  "model_free_plan")
+    check_options(settings["model_free_laplacian"], "model_free_laplacian")
 
 
 @functools.lru_cache(maxsize=4)

@@ -259,3 +259,27 @@ def test_numbers_and_lists_stand_for_each_other_and_a_bool_for_an_option_string(
     # naming the basis switches it, and the dict is the override's alone
     lap = {"basis": "laplacian", "n_eigenvectors": 60, "k": 10}
     assert merge_settings(wrist.SETTINGS, {"model_free": lap})["model_free"] == lap
+
+
+@pytest.mark.parametrize("study, settings, message", [
+    ("wrist", {"mwal": {"max_iter": 5}}, r"mwal: unknown option\(s\) \['max_iter'\]"),
+    ("lqr", {"mwal": {"max_iter": 5}}, r"mwal: unknown option\(s\) \['max_iter'\]"),
+    ("wrist", {"model_free_plan": {"mwal": {"tolerance": 1}}},
+     r"model_free_plan.mwal: unknown option\(s\) \['tolerance'\]"),
+    ("wrist", {"model_free": {"ridgee": 1}},
+     r"model_free: unknown option\(s\) \['ridgee'\] for the quadratic_grid basis"),
+    ("wrist", {"model_free_plan": {"plan_warm_iter": 1}},
+     r"model_free_plan: unknown option\(s\) \['plan_warm_iter'\]"),
+    ("wrist", {"model_free_laplacian": {"kk": 1}},
+     r"model_free_laplacian: unknown option\(s\) \['kk'\] for the laplacian basis"),
+    ("sensors", {"model_free": {"pointz": 3}}, r"model_free: unknown option\(s\) \['pointz'\]"),
+    ("sensors", {"mwal": {"cycle": 1}}, r"mwal: unknown option\(s\) \['cycle'\]"),
+])
+def test_misspelt_nested_options_are_refused_before_any_trial(tmp_path, study, settings,
+                                                               message):
+    """Options passed on as keyword arguments (MWAL's, the model-free oracle's) used to fail
+    every learning trial with a TypeError, after the trials that do not learn had run."""
+    with pytest.raises(ValueError, match=message):
+        run_study(study, trials=1, jobs=1, out=tmp_path / "out", progress=False,
+                  settings=settings)
+    assert not (tmp_path / "out").exists()
