@@ -288,7 +288,8 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
     ------
     ValueError
         For bad settings, recordings without a demonstration or babbling trial, missing
-        channels, or trials too short for ``duration``.
+        channels, trials too short for ``duration``, a ``dt`` shorter than the sample
+        period, or fewer transitions than ``n_train + n_test``.
     """
     s = merge_settings(SETTINGS, settings)
     check_settings(s)
@@ -299,7 +300,14 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
         demonstrations, channels, dt, s["duration"], np.deg2rad(s["target_deg"]),
         return_labels=True)
     ve = feature_expectations(demos, basis)
+    period = max(1.0 / r.sample_rate for r in (*demonstrations, *babbling))
+    if dt < period * (1 - 1e-9):  # a control period between samples holds no measurement
+        raise ValueError(f"dt: {dt:g} s is shorter than the recordings' sample period "
+                         f"{period:g} s")
     data = transitions_from_recordings(babbling, channels, dt)
+    if subsample is None and s["n_train"] + s["n_test"] > len(data.x):
+        raise ValueError(f"n_train, n_test: {s['n_train']} + {s['n_test']} exceed the "
+                         f"babbling's {len(data.x)} transitions")
     if subsample is None:
         subsample = validated_subsample(demos, data, s,
                                         np.random.default_rng(rng.integers(2**63)))
