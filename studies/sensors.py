@@ -28,10 +28,10 @@ from mfal.preprocessing import demonstrations_from_recordings
 from mfal.recordings import load_recordings
 
 from .figures import sensor_figures
-from .learn import LEARNER, TASK, Subsample, learn_from_recordings, maccepa_transfer
+from .learn import (LEARNER, TASK, Subsample, learn_from_recordings, maccepa_transfer,
+                    validated_subsample)
 from .learn import SETTINGS as LEARN_SETTINGS
 from .learn import check_settings as check_pipeline
-from .learn import validated_subsample
 from .recordings_sim import ExperimentSettings, SensorModel, write_simulated_recordings
 from .records import capped_runs, edge_runs, mwal_record, trials_text
 from .runner import Study
