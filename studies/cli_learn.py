@@ -124,7 +124,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         return 2
     out, code = learnt.summary(), 1 if learnt.mwal.status == "oracle_failed" else 0
     r, sub = learnt.mwal, learnt.subsample
-    print(f"learnt weights (accuracy, impact velocity, effort) from {', '.join(channels)}: "
+    print(f"learnt weights ({', '.join(learnt.features)}) from {', '.join(channels)}: "
           + " ".join(f"{w:.4f}" for w in learnt.weights))
     print(f"MWAL: {r.status}, {r.iterations} iterations ({r.message})")
     print(f"demonstrations: {len(demos)} trials, {len(learnt.labels)} start positions "

@@ -105,11 +105,13 @@ class LearntWeights:
 
     Attributes
     ----------
-    weights : array (3,)
-        The learnt cost weights (accuracy, impact velocity, effort), on the simplex.
+    weights : array (n,)
+        The learnt cost weights, on the simplex, in the order of ``features``.
+    features : tuple of str
+        The cost basis' feature names (the hitting task's: accuracy, velocity, effort).
     channels : tuple of str
     mwal : MWALResult
-    expert_values : array (3,)
+    expert_values : array (n,)
         The demonstrations' feature expectations.
     demonstrations : Demonstrations
         The ``K`` mean demonstrations, one per start label.
@@ -123,6 +125,7 @@ class LearntWeights:
     """
 
     weights: np.ndarray
+    features: tuple
     channels: tuple
     mwal: MWALResult
     expert_values: np.ndarray
@@ -134,7 +137,8 @@ class LearntWeights:
 
     def summary(self) -> dict:
         """The result as plain JSON types (``mfal learn --out``)."""
-        return {"weights": self.weights.tolist(), "channels": list(self.channels),
+        return {"weights": self.weights.tolist(), "features": list(self.features),
+                "channels": list(self.channels),
                 "mwal": {"iterations": self.mwal.iterations, "status": self.mwal.status,
                          "converged": self.mwal.converged,
                          "on_boundary": self.mwal.on_boundary, "message": self.mwal.message,
@@ -221,7 +225,8 @@ def cost_basis(settings: dict) -> CostBasis:
 
 
 def validated_subsample(demonstrations: Demonstrations, transitions: Transitions,
-                        settings: dict, rng: np.random.Generator) -> Subsample:
+                        settings: dict, rng: np.random.Generator,
+                        basis: CostBasis | None = None) -> Subsample:
     """``n_train`` + ``n_test`` transitions whose held-out TD error passes the threshold.
 
     The score is LSPIf's relative TD error at equal weights on the test points
@@ -238,12 +243,14 @@ def validated_subsample(demonstrations: Demonstrations, transitions: Transitions
         :data:`SETTINGS`, merged.
     rng : numpy Generator
         For the subsample and the greedy step's recorded actions of each fit.
+    basis : CostBasis, optional
+        Default the hitting task's (:func:`cost_basis`).
 
     Returns
     -------
     Subsample
     """
-    basis = cost_basis(settings)
+    basis = cost_basis(settings) if basis is None else basis
     score = TDScore(basis, demonstrations.start_states, demonstrations.horizon,
                     settings["model_free"], rng, np.ones(basis.size) / basis.size)
     cv = settings["cross_validation"]
@@ -258,7 +265,8 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
                           channels: Sequence[str], settings: dict | None = None,
                           rng: np.random.Generator | None = None, *,
                           subsample: Subsample | None = None,
-                          true_weights: ArrayLike | None = None) -> LearntWeights:
+                          true_weights: ArrayLike | None = None,
+                          basis: CostBasis | None = None) -> LearntWeights:
     """Model-free MWAL on recorded demonstrations and babbling, with EMG ``channels`` as ``u``.
 
     Parameters
@@ -279,6 +287,10 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
         channels, so that every channel set learns from the same transitions).
     true_weights : array, optional
         Known only in simulation: MWAL then records its weight error per iteration.
+    basis : CostBasis, optional
+        The features the cost is learnt over; default the hitting task's
+        (:func:`cost_basis` of the settings).  Any basis of ``x = (q, qdot)`` and the
+        channels ``u`` will do.
 
     Returns
     -------
@@ -295,7 +307,9 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
     check_settings(s)
     rng = np.random.default_rng(0) if rng is None else rng
     channels = tuple(channels)
-    basis, dt = cost_basis(s), s["dt"]
+    basis, dt = cost_basis(s) if basis is None else basis, s["dt"]
+    if not isinstance(basis, CostBasis):
+        raise TypeError(f"basis: expected a CostBasis, got {type(basis).__name__}")
     demos, labels = demonstrations_from_recordings(
         demonstrations, channels, dt, s["duration"], np.deg2rad(s["target_deg"]),
         return_labels=True)
@@ -310,20 +324,21 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
                          f"babbling's {len(data.x)} transitions")
     if subsample is None:
         subsample = validated_subsample(demos, data, s,
-                                        np.random.default_rng(rng.integers(2**63)))
+                                        np.random.default_rng(rng.integers(2**63)), basis)
     oracle = model_free_oracle(data.subset(subsample.train_index), basis, demos.start_states,
                                demos.horizon, s["model_free"], rng,
                                holdout=data.subset(subsample.test_index))
     oracle(np.ones(basis.size) / basis.size)  # this channel set's held-out TD error
     td_error = float(oracle.last.diagnostics["td_error"])
     result = mwal(oracle, ve, ranges=basis.scales, true_weights=true_weights, **s["mwal"])
-    return LearntWeights(result.weights, channels, result, ve, demos, list(labels),
+    return LearntWeights(result.weights, basis.names, channels, result, ve, demos, list(labels),
                          len(data.x), subsample, td_error)
 
 
 def maccepa_transfer(settings: dict, weights: ArrayLike, starts_deg: ArrayLike,
                      cost_weights: ArrayLike) -> tuple[dict, np.ndarray]:
-    """Plans of MACCEPA under ``weights`` from rest at ``starts_deg`` (Fig. 4d).
+    """Plans of MACCEPA under ``weights`` of the hitting task's basis, from rest at
+    ``starts_deg`` (Fig. 4d).
 
     Parameters
     ----------

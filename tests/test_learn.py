@@ -159,3 +159,34 @@ def test_mfal_learn_keeps_the_weights_when_the_maccepa_plans_fail(recordings, tm
     captured = capsys.readouterr()
     assert "learnt weights" in captured.out and "bogus" in captured.err
     assert "maccepa" not in json.loads(out.read_text())
+
+
+def test_learn_from_recordings_takes_another_cost_basis(recordings):
+    """The pipeline is not tied to the hitting task: a basis of final angle and speed,
+    and of effort, learns its own weights (names and size from the basis)."""
+    from ocp import CostBasis, eps_abs
+
+    def final_angle(x):
+        return eps_abs(x[0] - np.deg2rad(18.4), 0.1)
+
+    def speed(x):
+        return x[1] ** 2 / 900
+
+    def effort(x, u, xdot):
+        return u[0] ** 2 + u[1] ** 2
+
+    basis = CostBasis(terminal={"angle": final_angle, "speed": speed},
+                      running={"effort": effort})
+    learnt = learn_from_recordings(load_recordings(recordings, kind="demonstration"),
+                                   load_recordings(recordings, kind="babbling"),
+                                   ["u1", "u2"], {"mwal": {"max_iterations": 40}},
+                                   np.random.default_rng(0), basis=basis)
+    assert learnt.features == ("angle", "speed", "effort")
+    assert learnt.weights.shape == (3,) and np.isclose(learnt.weights.sum(), 1.0)
+    # the expert's features under the new basis, not the hitting basis'
+    from mfal import feature_expectations
+    np.testing.assert_allclose(learnt.expert_values,
+                               feature_expectations(learnt.demonstrations, basis))
+    assert learnt.summary()["features"] == ["angle", "speed", "effort"]
+    with pytest.raises(TypeError, match="basis: expected a CostBasis"):
+        learn_from_recordings([], [], ["u1"], basis="hitting")
