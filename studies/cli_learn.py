@@ -42,6 +42,10 @@ def _check_flags(args: argparse.Namespace) -> None:
         raise ValueError(f"--target-deg: must be finite, got {args.target_deg:g}")
     if args.seed < 0:
         raise ValueError(f"--seed: must be a non-negative integer, got {args.seed}")
+    if args.plot is not None:
+        from .cli import _check_plot_path
+
+        _check_plot_path(args.plot)
     if args.out is not None:
         out = Path(args.out)
         if out.is_dir():
@@ -86,7 +90,7 @@ def _inputs(args: argparse.Namespace) -> tuple:
     return loaded["demonstration"], loaded["babbling"], tuple(channels), settings
 
 
-def _maccepa(learnt, settings: dict) -> dict:
+def _maccepa(learnt, settings: dict) -> tuple[dict, np.ndarray]:
     """MACCEPA's plans under the learnt weights from the demonstrations' start angles."""
     from models.maccepa import MaccepaParameters
 
@@ -98,13 +102,13 @@ def _maccepa(learnt, settings: dict) -> dict:
     if outside:  # its equilibrium servo starts at the joint angle
         raise ValueError(f"--maccepa: start angle(s) {', '.join(outside)} deg outside "
                          f"MACCEPA's servo range ±{limit:g} deg")
-    transfer, _ = maccepa_transfer(settings, learnt.weights, starts, learnt.weights)
+    transfer, angles = maccepa_transfer(settings, learnt.weights, starts, learnt.weights)
     print(f"MACCEPA ({settings['solver'].upper()} from the demonstrations' {len(starts)} start "
           f"angles): hit error {transfer['hit_error_maccepa']:.2f} deg, impact velocity "
           f"{transfer['impact_velocity_maccepa']:.2f} rad/s, effort "
           f"{transfer['effort_maccepa']:.3f}, plans converged "
           f"{bool(transfer['plans_converged_maccepa'])}")
-    return transfer
+    return transfer, angles
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
@@ -132,11 +136,23 @@ def cmd_learn(args: argparse.Namespace) -> int:
           f"{learnt.transitions} transitions, {len(sub.train_index)} + {len(sub.test_index)} "
           f"subsampled after {sub.retries} retries (held-out TD error {sub.score:.3g}, "
           f"{'accepted' if sub.accepted else 'above the threshold: the best attempt'})")
+    angles = None
     if args.maccepa:
         try:
-            out["maccepa"] = _maccepa(learnt, settings)
+            out["maccepa"], angles = _maccepa(learnt, settings)
         except ValueError as exc:  # e.g. a solver option; the weights stand
             print(f"error: {exc}", file=sys.stderr)
+            code = 2
+    if args.plot:
+        from .learn import cost_basis
+        from .report import plot_learnt
+
+        try:
+            figure = plot_learnt(learnt, args.plot, cost_basis(settings).scales, angles,
+                                 settings["dt"], settings["target_deg"])
+            print(f"plot: {figure}")
+        except OSError as err:  # checked up front, but a folder may still refuse the file
+            print(f"error: --plot: cannot write {args.plot!r} ({err})", file=sys.stderr)
             code = 2
     if args.out:
         out["settings"] = settings
@@ -169,4 +185,7 @@ def add_learn_parser(sub) -> None:
     s.add_argument("--maccepa", action="store_true",
                    help="also plan MACCEPA under the learnt weights")
     s.add_argument("--out", metavar="FILE.json", help="write the result as JSON")
+    s.add_argument("--plot", metavar="FILE.png",
+                   help="save MWAL's weights and feature gaps per iteration (and with "
+                        "--maccepa its planned angles)")
     s.set_defaults(func=cmd_learn)

@@ -14,7 +14,9 @@ import numpy as np  # noqa: E402
 if TYPE_CHECKING:  # annotations only
     from ocp import OCP, OCPResult
 
-__all__ = ["plot_solution", "plot_learning_curves", "write_report"]
+    from .learn import LearntWeights
+
+__all__ = ["plot_solution", "plot_learning_curves", "plot_learnt", "write_report"]
 
 
 def plot_solution(problem: OCP, result: OCPResult, path: str | Path,
@@ -90,6 +92,58 @@ def plot_learning_curves(curves: dict[str, list[dict]], path: str | Path, title:
     what = "median over trials, 10-90 % band; a finished trial is held at its last value"
     axes[0].set_title(f"{title}\n({what})" if title else f"learning curves ({what})",
                       fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_learnt(learnt: LearntWeights, path: str | Path, ranges: np.ndarray,
+                plans: np.ndarray | None = None, dt: float | None = None,
+                target_deg: float | None = None) -> Path:
+    """``mfal learn --plot``: MWAL's weights and feature gaps per iteration, and MACCEPA's plans.
+
+    Parameters
+    ----------
+    learnt : LearntWeights
+    path : str or Path
+        A figure file (the suffix picks the format).
+    ranges : array (n,)
+        The features' ranges, to show the gaps ``(v - ve) / range`` on one scale.
+    plans : array (K, N + 1), optional
+        MACCEPA's planned angles [deg] (:func:`studies.learn.maccepa_transfer`), with
+        the control period ``dt`` [s] and the ball's angle ``target_deg``.
+    """
+    history, names = learnt.mwal.history, learnt.features
+    rows = 3 if plans is not None else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 2.6 * rows), squeeze=False)
+    axes = axes[:, 0]
+    it = np.arange(1, len(history["weights"]) + 1)
+    for i, name in enumerate(names):
+        axes[0].plot(it, history["weights"][:, i], color=f"C{i}", label=name)
+        gap = (history["values"][:, i] - learnt.expert_values[i]) / ranges[i]
+        axes[1].plot(it, gap, color=f"C{i}", label=name)
+    axes[0].set_ylabel("weight")
+    axes[0].set_title(f"learnt from {', '.join(learnt.channels)}: "
+                      + ", ".join(f"{n} {w:.3f}" for n, w in zip(names, learnt.weights)),
+                      fontsize=10)
+    axes[1].axhline(0.0, color="0.5", lw=0.8)
+    axes[1].set_ylabel("(v - ve) / range")
+    axes[1].set_xlabel("MWAL iteration")
+    for ax in axes[:2]:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if plans is not None:
+        t = np.arange(plans.shape[1]) * dt
+        for q in plans:
+            axes[2].plot(t, q, color="C0", lw=1.2)
+        if target_deg is not None:
+            axes[2].axhline(target_deg, color="0.4", ls="--", lw=0.8, label="ball")
+            axes[2].legend(fontsize=8)
+        axes[2].set_xlabel("t [s]")
+        axes[2].set_ylabel("MACCEPA angle [deg]")
+        axes[2].grid(alpha=0.3)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)

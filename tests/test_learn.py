@@ -23,9 +23,10 @@ def recordings(tmp_path_factory):
 def test_mfal_learn_equals_the_python_call_and_plans_maccepa(recordings, tmp_path, capsys):
     """The command loads the folder, learns with the default settings and seed 0, and writes
     what learn_from_recordings returns; MACCEPA then plans from the demonstrations' starts."""
-    out = tmp_path / "learnt.json"
+    out, plot = tmp_path / "learnt.json", tmp_path / "learnt.png"
     assert main(["learn", str(recordings), "--channels", "u1, u2", "--maccepa",
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--plot", str(plot)]) == 0
+    assert plot.stat().st_size > 20_000
     printed = capsys.readouterr().out
     result = json.loads(out.read_text())
     learnt = learn_from_recordings(load_recordings(recordings, kind="demonstration"),
@@ -90,6 +91,7 @@ def test_mfal_learn_settings_file_overrides_merge(recordings, tmp_path):
     (["--seed", "-1"], "--seed: must be a non-negative integer"),
     (["--out", "/nonexistent/learnt.json"], "--out: folder '/nonexistent' does not exist"),
     (["--out", "/tmp"], "--out: '/tmp' is a folder"),
+    (["--plot", "learnt.txt"], "plot: 'learnt.txt' needs a figure suffix"),
 ])
 def test_mfal_learn_names_bad_arguments(recordings, capsys, args, message):
     assert main(["learn", str(recordings), *args]) == 2
