@@ -73,7 +73,12 @@ LEARNER = {
     "maccepa_solver_options": {"ilqg": MACCEPA_ILQG_OPTIONS},
 }
 
-SETTINGS = {**TASK, **LEARNER}
+# mfal learn's learner is the sensor study's with its greedy step held near the recorded
+# (x, u) (support_radius, in the basis' scaled units): over 8 simulated experiments it errs
+# by 0.28 / 0.24 / 0.27 from the true weights with channels (u1, u2, u3) / (u1, u2) /
+# (u2, u3), against 0.55 / 0.52 / 0.55 without (docs/evidence.md).
+# The sensor study keeps it off: it moves the channel sets apart (Table II's pattern)
+SETTINGS = {**TASK, **LEARNER, "model_free": {**LEARNER["model_free"], "support_radius": 0.15}}
 
 
 @dataclass

@@ -115,8 +115,12 @@ def _validated_subsample(seed: int, settings_json: str) -> Subsample:
 
 
 def _pipeline(settings: dict) -> dict:
-    """The settings of studies.learn's pipeline (the study's others describe the simulation)."""
-    return {k: v for k, v in settings.items() if k in LEARN_SETTINGS}
+    """The settings of studies.learn's pipeline (the study's others describe the simulation),
+    with the greedy step over every recorded candidate unless the study says otherwise
+    (``mfal learn`` holds it near the data by default)."""
+    pipeline = {k: v for k, v in settings.items() if k in LEARN_SETTINGS}
+    pipeline["model_free"] = {"support_radius": None, **settings["model_free"]}
+    return pipeline
 
 
 def _method(channels: tuple):
