@@ -228,6 +228,9 @@ def _split_indices(transitions, n_train, n_test, rng, method, space):
         if int(v) != v or v < 1:
             raise ValueError(f"{name}: must be a positive integer, got {v}")
     n_train, n_test = int(n_train), int(n_test)
+    if n_train + n_test > transitions.M:
+        raise ValueError(f"n_train, n_test: {n_train} + {n_test} exceed the babbling's "
+                         f"{transitions.M} transitions")
     idx = subsample_uniform(transitions, n_train + n_test, rng, method=method, space=space)
     idx = rng.permutation(idx)
     return idx[:n_train], idx[n_train:]

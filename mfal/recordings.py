@@ -26,7 +26,7 @@ from .recording_formats import (_ARRAYS, _from_columns, _metadata, _read_csv, _r
                                 _reserved_variant)
 
 __all__ = ["KINDS", "Recording", "label_key", "load_recording", "load_recordings",
-           "save_recording"]
+           "save_recording", "select_recordings"]
 
 KINDS = ("demonstration", "babbling")
 # Largest tolerated deviation of one sampling interval from 1 / sample_rate (relative).
@@ -296,8 +296,21 @@ def load_recordings(source: str | Path | Iterable[str | Path],
     if kind is None:
         return [load_recording(p, channels, expected_rate, min_duration) for p in paths]
     # the kind first: files of the other kind may hold other channels or be shorter
-    recs = [load_recording(p) for p in paths]
-    return [_checked(r, channels, expected_rate, min_duration) for r in recs if r.kind == kind]
+    return select_recordings([load_recording(p) for p in paths], kind, channels,
+                             expected_rate, min_duration)
+
+
+def select_recordings(recordings: Iterable[Recording], kind: str | None = None,
+                      channels: Sequence[str] | None = None,
+                      expected_rate: float | None = None,
+                      min_duration: float | None = None) -> list[Recording]:
+    """The loaded trials of ``kind`` (all when None), checked as :func:`load_recording`
+    checks a file, with only ``channels``: one read of a folder serves both kinds."""
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"kind: must be one of {KINDS}, got {kind!r}")
+    _check_arguments(expected_rate, min_duration)
+    return [_checked(r, channels, expected_rate, min_duration) for r in recordings
+            if kind is None or r.kind == kind]
 
 
 def _as_list(source: Iterable) -> list:

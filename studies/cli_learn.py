@@ -56,7 +56,7 @@ def _check_flags(args: argparse.Namespace) -> None:
 
 def _inputs(args: argparse.Namespace) -> tuple:
     """The recordings, channels and settings of ``mfal learn``, checked before learning."""
-    from mfal.recordings import load_recordings
+    from mfal.recordings import load_recordings, select_recordings
 
     from .learn import SETTINGS, check_settings
     from .settings import merge_settings
@@ -76,17 +76,16 @@ def _inputs(args: argparse.Namespace) -> tuple:
         twice = sorted({c for c in channels if channels.count(c) > 1})
         if twice:
             raise ValueError(f"--channels: {', '.join(twice)} named more than once")
+    recordings = load_recordings(args.recordings, expected_rate=args.rate)  # one read
     loaded = {}
     for kind in ("demonstration", "babbling"):
-        shortest = settings["duration"] if kind == "demonstration" else None
-        loaded[kind] = load_recordings(args.recordings, channels, args.rate, kind, shortest)
-        if not loaded[kind]:
+        if not select_recordings(recordings, kind):
             raise ValueError(f"recordings: {args.recordings!r} holds no {kind} trial "
                              f"(metadata kind={kind})")
         if channels is None:  # the first demonstration's, required of every file
-            channels = list(loaded[kind][0].channels)
-            loaded[kind] = load_recordings(args.recordings, channels, args.rate, kind,
-                                           shortest)
+            channels = list(select_recordings(recordings, kind)[0].channels)
+        loaded[kind] = select_recordings(recordings, kind, channels, min_duration=(
+            settings["duration"] if kind == "demonstration" else None))
     return loaded["demonstration"], loaded["babbling"], tuple(channels), settings
 
 

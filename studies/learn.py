@@ -18,7 +18,6 @@ The learner sees the recordings and the cost basis only, never a model of the hu
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -28,7 +27,7 @@ from numpy.typing import ArrayLike
 from mfal import feature_expectations
 from mfal.babbling import (METHODS, SPACES, subsample_with_validation,
                            transitions_from_recordings)
-from mfal.demonstrations import Demonstrations, Transitions
+from mfal.demonstrations import Demonstrations, Transitions, check_real, check_whole
 from mfal.model_based import get_solver
 from mfal.mwal import MWALResult, mwal
 from mfal.preprocessing import demonstrations_from_recordings
@@ -38,7 +37,7 @@ from ocp import CostBasis, hitting_basis
 from .mf_setup import TDScore, check_options, model_free_oracle
 from .plants import MACCEPA_ILQG_OPTIONS, maccepa, planned_behaviour
 from .recordings_sim import ExperimentSettings
-from .settings import merge_settings
+from .settings import check_mwal_options, merge_settings
 
 __all__ = ["SETTINGS", "LearntWeights", "Subsample", "check_settings", "cost_basis",
            "learn_from_recordings", "maccepa_transfer", "validated_subsample"]
@@ -160,12 +159,6 @@ class LearntWeights:
                 "td_error": self.td_error}
 
 
-# MWAL's options a settings dict may give: all but the data, the truth and the callback
-MWAL_OPTIONS = tuple(name for name, p in inspect.signature(mwal).parameters.items()
-                     if p.kind is p.KEYWORD_ONLY
-                     and name not in ("ranges", "true_weights", "callback"))
-
-
 def check_settings(settings: dict) -> None:
     """Refuse pipeline settings that would fail inside the learner, naming the key.
 
@@ -184,9 +177,7 @@ def check_settings(settings: dict) -> None:
     for key in ("mwal", "cross_validation", "model_free", "maccepa_solver_options"):
         if not isinstance(settings.get(key), dict):
             raise ValueError(f"{key}: expected a dict, got {settings.get(key)!r}")
-    unknown = sorted(set(settings["mwal"]) - set(MWAL_OPTIONS))
-    if unknown:
-        raise ValueError(f"mwal: unknown option(s) {unknown}; known: {list(MWAL_OPTIONS)}")
+    check_mwal_options({"mwal": settings["mwal"]}, reserved=("ranges",))  # ranges: the basis'
     cv = settings["cross_validation"]
     if set(cv) != {"threshold", "max_retries"}:
         raise ValueError(f"cross_validation: expected the keys threshold and max_retries, "
@@ -194,14 +185,10 @@ def check_settings(settings: dict) -> None:
     for name, value, floor in (("n_train", settings["n_train"], 1),
                                ("n_test", settings["n_test"], 1),
                                ("cross_validation.max_retries", cv["max_retries"], 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < floor:
-            raise ValueError(f"{name}: must be an integer >= {floor}, got {value!r}")
-    threshold = cv["threshold"]
+        check_whole(name, value, floor)
     # a negative threshold is allowed: every attempt then fails, and the best one is kept
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not (
-            np.isfinite(threshold)):
-        raise ValueError(f"cross_validation.threshold: must be a finite number (a relative "
-                         f"TD error), got {threshold!r}")
+    check_real("cross_validation.threshold", cv["threshold"],
+               need="must be a finite number (a relative TD error)")
     if settings["subsample_space"] not in SPACES:
         raise ValueError(f"subsample_space: must be one of {', '.join(SPACES)}, "
                          f"got {settings['subsample_space']!r}")
@@ -306,7 +293,8 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
     ValueError
         For bad settings, recordings without a demonstration or babbling trial, missing
         channels, trials too short for ``duration``, a ``dt`` shorter than the sample
-        period, or fewer transitions than ``n_train + n_test``.
+        period, or fewer transitions than ``n_train + n_test``
+        (:func:`mfal.babbling.split_train_test`).
     """
     s = merge_settings(SETTINGS, settings)
     check_settings(s)
@@ -324,9 +312,6 @@ def learn_from_recordings(demonstrations: Sequence[Recording], babbling: Sequenc
         raise ValueError(f"dt: {dt:g} s is shorter than the recordings' sample period "
                          f"{period:g} s")
     data = transitions_from_recordings(babbling, channels, dt)
-    if subsample is None and s["n_train"] + s["n_test"] > len(data.x):
-        raise ValueError(f"n_train, n_test: {s['n_train']} + {s['n_test']} exceed the "
-                         f"babbling's {len(data.x)} transitions")
     if subsample is None:
         subsample = validated_subsample(demos, data, s,
                                         np.random.default_rng(rng.integers(2**63)), basis)

@@ -39,17 +39,15 @@ def data_box(transitions: Transitions,
 def _laplacian(transitions: Transitions, options: dict, rng: np.random.Generator,
                control_box=None):
     lo, hi = data_box(transitions)
+    _refuse_unknown(options, "laplacian")
     if "n_eigenvectors" not in options:
         raise ValueError("model_free: the laplacian basis needs n_eigenvectors")
-    known = set(inspect.signature(GraphLaplacian).parameters) - {"rng", "scale"}
-    if set(options) - known:
-        raise ValueError(f"model_free: unknown option(s) {sorted(set(options) - known)} for "
-                         f"the laplacian basis")
     return GraphLaplacian(options.pop("n_eigenvectors"), rng=rng, scale=(lo, hi), **options)
 
 
 def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Generator,
                     control_box=None):
+    _refuse_unknown(options, "quadratic_grid")
     lo, hi = data_box(transitions)
     nx = transitions.nx
     width, linear = options.pop("width", 1.0), options.pop("linear", True)
@@ -70,9 +68,6 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
     ratio = options.pop("whiten_min_variance", 1e-3)
     if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not 0 < ratio <= 1:
         raise ValueError(f"model_free: whiten_min_variance must be in (0, 1], got {ratio!r}")
-    if options:
-        raise ValueError(f"model_free: unknown option(s) {sorted(options)} for the "
-                         f"quadratic_grid basis")
     # u is mapped to [0, 1] over the control box: the ridge acts in these coordinates;
     # or whitened, when recorded channels mix the actuators (mfal.channels)
     scale = control_box if control_box is not None else (lo[nx:], hi[nx:])
@@ -85,7 +80,7 @@ def _quadratic_grid(transitions: Transitions, options: dict, rng: np.random.Gene
 
 # basis name -> builder(transitions, basis options, rng); the box comes from the data
 BASES = {"laplacian": _laplacian, "quadratic_grid": _quadratic_grid}
-# the options each builder takes (it refuses others, but only once it has data)
+# the options each builder takes (check_options refuses others before there is data)
 BASIS_OPTIONS = {
     "laplacian": tuple(set(inspect.signature(GraphLaplacian).parameters) - {"rng", "scale"}),
     "quadratic_grid": ("points", "width", "linear", "u_points", "u_width", "u_linear",
@@ -114,8 +109,14 @@ def check_options(options: dict, name: str = "model_free") -> None:
     if basis not in BASES:
         raise ValueError(f"{name}.basis: unknown value basis {basis!r}; expected one of "
                          f"{sorted(BASES)}")
-    known = {"basis", "action_candidates", "action_candidates_space", *ORACLE_KEYS,
-             *BASIS_OPTIONS[basis]}
+    _refuse_unknown(options, basis, name, {"basis", "action_candidates",
+                                           "action_candidates_space", *ORACLE_KEYS})
+
+
+def _refuse_unknown(options: dict, basis: str, name: str = "model_free",
+                    others: set = frozenset()) -> None:
+    """Refuse options that neither ``basis`` nor ``others`` take, naming them."""
+    known = {*BASIS_OPTIONS[basis], *others}
     unknown = sorted(set(options) - known)
     if unknown:
         raise ValueError(f"{name}: unknown option(s) {unknown} for the {basis} basis; known: "

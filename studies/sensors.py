@@ -128,11 +128,11 @@ def _method(channels: tuple):
         seed = int(rng.integers(2**31))
         demo_recs, babbling_recs = _recordings(seed, _key(settings))
         sub = _validated_subsample(seed, json.dumps(settings, sort_keys=True))
-        learnt = learn_from_recordings(demo_recs, babbling_recs, channels,
-                                       _pipeline(settings), rng, subsample=sub,
-                                       true_weights=settings["true_weights"])
+        pipeline = _pipeline(settings)
+        learnt = learn_from_recordings(demo_recs, babbling_recs, channels, pipeline, rng,
+                                       subsample=sub, true_weights=settings["true_weights"])
         metrics, curves = mwal_record(learnt.mwal, settings["true_weights"])
-        transfer, plans = maccepa_transfer(_pipeline(settings), learnt.weights,
+        transfer, plans = maccepa_transfer(pipeline, learnt.weights,
                                            settings["starts_deg"], settings["true_weights"])
         metrics.update(cv_retries=sub.retries, cv_accepted=float(sub.accepted),
                        cv_td_error=sub.score, td_error=learnt.td_error, **transfer)

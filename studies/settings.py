@@ -44,16 +44,18 @@ def merge_settings(defaults: dict, overrides: dict | None) -> dict:
     return {**defaults, **{k: merge(defaults.get(k), v, str(k)) for k, v in overrides.items()}}
 
 
-def check_mwal_options(settings: dict, name: str = "") -> None:
+def check_mwal_options(settings: dict, name: str = "", reserved: tuple = ()) -> None:
     """Refuse options :func:`mfal.mwal.mwal` does not take, in any dict keyed ``"mwal"``.
 
     A study passes such a dict on as keyword arguments: a misspelt option would fail
     every trial with a TypeError, after the trials that do not learn had run.
+    ``reserved`` names options the caller passes itself (besides the truth and the
+    callback).
     """
     from mfal.mwal import mwal
 
     known = {n for n, p in inspect.signature(mwal).parameters.items()
-             if p.kind is p.KEYWORD_ONLY} - {"true_weights", "callback"}
+             if p.kind is p.KEYWORD_ONLY} - {"true_weights", "callback", *reserved}
     for key, value in settings.items():
         where = f"{name}.{key}" if name else str(key)
         if key == "mwal" and isinstance(value, dict):
@@ -62,7 +64,7 @@ def check_mwal_options(settings: dict, name: str = "") -> None:
                 raise ValueError(f"{where}: unknown option(s) {unknown}; mwal() takes "
                                  f"{sorted(known)}")
         elif isinstance(value, dict):
-            check_mwal_options(value, where)
+            check_mwal_options(value, where, reserved)
 
 
 def _check_kind(default, override, name: str) -> None:
